@@ -39,6 +39,137 @@ const double* rows_of(const Array& a, py::ssize_t cols, const char* name, py::ss
   return a.data();
 }
 
+// Inputs of any strides (numpy views of a log block, e.g. columns of an (n, 7) array): no copy.
+using StridedArray = py::array_t<double, py::array::forcecast>;
+
+void check_rows(const StridedArray& a, py::ssize_t cols, const char* name, py::ssize_t rows) {
+  if (a.ndim() != 2 || a.shape(1) != cols || a.shape(0) != rows)
+    throw py::value_error(std::string(name) + ": expected an array of shape (" + std::to_string(rows) + ", " +
+                          std::to_string(cols) + ")");
+}
+
+struct RowBuffer {
+  py::array array;  // what is returned: the new array, or a view of the caller's buffer
+  double* data;
+};
+struct StatusBuffer {
+  py::array array;
+  std::uint8_t* data;
+};
+
+// An (n, w) float64 output: a new array when obj is None, else the first n rows of obj, which must be a
+// writeable C-contiguous float64 (m >= n, w) array.
+RowBuffer row_buffer(const py::object& obj, py::ssize_t n, py::ssize_t w, const char* name) {
+  if (obj.is_none()) {
+    py::array_t<double> a({n, w});
+    return {a, a.mutable_data()};
+  }
+  if (!py::isinstance<py::array_t<double>>(obj)) throw py::type_error(std::string(name) + ": expected a float64 array");
+  auto a = py::reinterpret_borrow<py::array_t<double>>(obj);
+  if (a.ndim() != 2 || a.shape(1) != w || a.shape(0) < n || !(a.flags() & py::array::c_style) || !a.writeable())
+    throw py::value_error(std::string(name) + ": expected a writeable C-contiguous float64 array of shape (>= " +
+                          std::to_string(n) + ", " + std::to_string(w) + ")");
+  py::object view = a[py::slice(0, n, 1)];
+  return {py::reinterpret_borrow<py::array>(view), a.mutable_data()};
+}
+
+StatusBuffer status_buffer(const py::object& obj, py::ssize_t n) {
+  if (obj.is_none()) {
+    py::array_t<std::uint8_t> a(n);
+    return {a, a.mutable_data()};
+  }
+  if (!py::isinstance<py::array_t<std::uint8_t>>(obj)) throw py::type_error("status: expected a uint8 array");
+  auto a = py::reinterpret_borrow<py::array_t<std::uint8_t>>(obj);
+  if (a.ndim() != 1 || a.shape(0) < n || !(a.flags() & py::array::c_style) || !a.writeable())
+    throw py::value_error("status: expected a writeable C-contiguous uint8 array of length >= " + std::to_string(n));
+  py::object view = a[py::slice(0, n, 1)];
+  return {py::reinterpret_borrow<py::array>(view), a.mutable_data()};
+}
+
+// One pass over a log block for the reader's checks (piezo_uio.logio.LogReader): the smallest and
+// largest sample interval (the first one from prev_t when it is finite; NaN when an interval is not a
+// number, i.e. some t is NaN or two are infinite), whether U, delta and F are all finite, and the
+// smallest and largest voltage. The detailed (rare) paths that locate an error stay in numpy.
+py::tuple block_summary(const StridedArray& t, const StridedArray& u, const StridedArray& delta,
+                        const py::object& f_obj, double prev_t) {
+  if (t.ndim() != 1) throw py::value_error("t: expected a 1-D array");
+  const py::ssize_t n = t.shape(0);
+  check_rows(u, 2, "U", n);
+  check_rows(delta, 2, "delta", n);
+  const bool has_f = !f_obj.is_none();
+  StridedArray f;  // (an empty array when F is None)
+  if (has_f) {
+    f = f_obj.cast<StridedArray>();
+    check_rows(f, 2, "F", n);
+  }
+  const auto T = t.unchecked<1>();
+  const auto Uu = u.unchecked<2>();
+  const auto Dd = delta.unchecked<2>();
+  double dmin = INFINITY, dmax = -INFINITY, umin = INFINITY, umax = -INFINITY;
+  bool d_nan = false, fin_u = true, fin_d = true, fin_f = true;
+  {
+    py::gil_scoped_release release;
+    double prev = prev_t;
+    for (py::ssize_t k = 0; k < n; ++k) {
+      const double tk = T(k);
+      if (k > 0 || std::isfinite(prev_t)) {
+        const double d = tk - prev;
+        d_nan |= std::isnan(d);
+        dmin = std::min(dmin, d);
+        dmax = std::max(dmax, d);
+      }
+      prev = tk;
+      const double a = Uu(k, 0), b = Uu(k, 1);
+      fin_u &= std::isfinite(a) && std::isfinite(b);
+      fin_d &= std::isfinite(Dd(k, 0)) && std::isfinite(Dd(k, 1));
+      umin = std::min(umin, std::min(a, b));
+      umax = std::max(umax, std::max(a, b));
+    }
+    if (has_f) {
+      const auto Ff = f.unchecked<2>();
+      for (py::ssize_t k = 0; k < n; ++k) fin_f &= std::isfinite(Ff(k, 0)) && std::isfinite(Ff(k, 1));
+    }
+  }
+  if (d_nan) dmin = dmax = NAN;
+  return py::make_tuple(dmin, dmax, fin_u, fin_d, fin_f, umin, umax);
+}
+
+// Per-axis error sums of est - ref over the samples where valid[k] != 0 and the error is finite:
+// (count (2,), sum of squares (2,), max |error| (2,)), as piezo_uio.estimate.ErrorAccumulator keeps them.
+// One pass over strided views (no temporaries); the squares summed in blocks of 1024 (pairwise-like
+// accuracy on long logs).
+py::tuple error_sums(const StridedArray& ref, const StridedArray& est,
+                     const py::array_t<std::uint8_t, py::array::forcecast>& valid) {
+  if (ref.ndim() != 2 || ref.shape(1) != 2) throw py::value_error("F: expected an (N, 2) array");
+  const py::ssize_t n = ref.shape(0);
+  check_rows(est, 2, "F_hat", n);
+  if (valid.ndim() != 1 || valid.shape(0) != n) throw py::value_error("valid: expected one flag per row");
+  const auto R = ref.unchecked<2>();
+  const auto E = est.unchecked<2>();
+  const auto V = valid.unchecked<1>();
+  double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
+  {
+    py::gil_scoped_release release;
+    for (py::ssize_t s = 0; s < n; s += 1024) {
+      const py::ssize_t e = std::min(n, s + 1024);
+      double part[2] = {0, 0};
+      for (py::ssize_t k = s; k < e; ++k) {
+        if (!V(k)) continue;
+        for (int j = 0; j < 2; ++j) {
+          const double d = E(k, j) - R(k, j);
+          if (!std::isfinite(d)) continue;
+          cnt[j] += 1;
+          part[j] += d * d;
+          mx[j] = std::max(mx[j], std::fabs(d));
+        }
+      }
+      sq[0] += part[0];
+      sq[1] += part[1];
+    }
+  }
+  return py::make_tuple(py::make_tuple(cnt[0], cnt[1]), py::make_tuple(sq[0], sq[1]), py::make_tuple(mx[0], mx[1]));
+}
+
 template <typename Hyst>
 void configure_pis(Hyst& h, const PIParamsList& pis) {
   if (pis.size() != 4) throw py::value_error("hysteresis: expected 4 (thresholds, weights) pairs (yy, yz, zy, zz)");
@@ -258,24 +389,49 @@ const double* cols_of(const Array& a, py::ssize_t n, py::ssize_t* cols, const ch
 }
 
 // Formats n rows in parallel (the GIL released): emit(k, out) writes row k at out and returns the end.
-// row_max bounds one row's text; the result is a list of bytes objects (one per thread) to concatenate.
+// row_max bounds one row's text. Thread p writes its rows at bufs[p]. Two kinds of result:
+//  - out is None: a list of bytes objects (one per thread) to concatenate (fresh memory each call);
+//  - out is a writeable byte buffer (a reused bytearray: no page faults for new memory) of at least
+//    format_capacity(n, row_max, threads) bytes: a list of (offset, length) pairs of the text in it.
+inline int format_threads(py::ssize_t n, int threads) {
+  return static_cast<int>(std::max<py::ssize_t>(1, std::min<py::ssize_t>(threads, n / 20000 + 1)));
+}
+inline py::ssize_t format_capacity(py::ssize_t n, py::ssize_t row_max, int threads) {
+  return n * row_max + 64 * format_threads(n, threads);
+}
+
 template <typename Emit>
-py::list format_rows_parallel(py::ssize_t n, py::ssize_t row_max, int threads, const Emit& emit) {
-  const int nthreads = static_cast<int>(std::max<py::ssize_t>(1, std::min<py::ssize_t>(threads, n / 20000 + 1)));
+py::list format_rows_parallel(py::ssize_t n, py::ssize_t row_max, int threads, const Emit& emit,
+                              const py::object& out_obj = py::none()) {
+  const int nthreads = format_threads(n, threads);
   std::vector<PyObject*> objs(nthreads, nullptr);
-  std::vector<py::ssize_t> used(nthreads, 0);
-  for (int p = 0; p < nthreads; ++p) {
-    const py::ssize_t rows = n * (p + 1) / nthreads - n * p / nthreads;
-    // an upper bound of the text; the pages beyond the text are never touched, and the objects are
-    // shrunk to the text afterwards
-    objs[p] = PyBytes_FromStringAndSize(nullptr, rows * row_max + 64);
-    if (!objs[p]) {
-      for (auto* o : objs) Py_XDECREF(o);
-      throw py::error_already_set();
+  std::vector<py::ssize_t> used(nthreads, 0), offset(nthreads, 0);
+  std::vector<char*> bufs(nthreads);
+  py::buffer_info out_info;
+  if (out_obj.is_none()) {
+    for (int p = 0; p < nthreads; ++p) {
+      const py::ssize_t rows = n * (p + 1) / nthreads - n * p / nthreads;
+      // an upper bound of the text; the pages beyond the text are never touched, and the objects are
+      // shrunk to the text afterwards
+      objs[p] = PyBytes_FromStringAndSize(nullptr, rows * row_max + 64);
+      if (!objs[p]) {
+        for (auto* o : objs) Py_XDECREF(o);
+        throw py::error_already_set();
+      }
+      bufs[p] = PyBytes_AS_STRING(objs[p]);
+    }
+  } else {
+    out_info = py::reinterpret_borrow<py::buffer>(out_obj).request(true);  // writeable, or BufferError
+    const py::ssize_t need = format_capacity(n, row_max, threads);
+    if (out_info.itemsize != 1 || out_info.ndim != 1 || out_info.size < need)
+      throw py::value_error("out: expected a writeable byte buffer of at least " + std::to_string(need) +
+                            " bytes (format_capacity)");
+    char* base = static_cast<char*>(out_info.ptr);
+    for (int p = 0; p < nthreads; ++p) {
+      offset[p] = (n * p / nthreads) * row_max + 64 * p;
+      bufs[p] = base + offset[p];
     }
   }
-  std::vector<char*> bufs(nthreads);
-  for (int p = 0; p < nthreads; ++p) bufs[p] = PyBytes_AS_STRING(objs[p]);
   {
     py::gil_scoped_release release;
     (void)csvfmt::pow10();
@@ -294,6 +450,10 @@ py::list format_rows_parallel(py::ssize_t n, py::ssize_t row_max, int threads, c
     }
   }
   py::list out;
+  if (!out_obj.is_none()) {
+    for (int p = 0; p < nthreads; ++p) out.append(py::make_tuple(offset[p], used[p]));
+    return out;
+  }
   for (int p = 0; p < nthreads; ++p) {
     if (_PyBytes_Resize(&objs[p], used[p]) != 0) {
       for (int q = p + 1; q < nthreads; ++q) Py_XDECREF(objs[q]);
@@ -348,12 +508,15 @@ py::list format_estimate_csv(const Array& t, const std::vector<Array>& blocks,
 
 // Rows of an (n, k) array [t, values..., valid] as CSV: t with t_digits, values with digits, the last column
 // as the flag 0 / 1 (nonzero = 1). A list of bytes objects (one per thread) to be concatenated.
-py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int threads) {
+// One row of k columns [t, values..., valid]: at most 26 characters per value and separator.
+inline py::ssize_t estimate_row_max(py::ssize_t k) { return 26 * k + 3; }
+
+py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int threads, const py::object& out) {
   if (rows.ndim() != 2 || rows.shape(1) < 2) throw py::value_error("rows: expected an (n, k >= 2) array");
   check_digits(t_digits, digits);
   const py::ssize_t n = rows.shape(0), k = rows.shape(1);
   const double* R = rows.data();
-  return format_rows_parallel(n, 26 * k + 3, threads, [&](py::ssize_t i, char* o) {
+  return format_rows_parallel(n, estimate_row_max(k), threads, [&](py::ssize_t i, char* o) {
     const double* row = R + i * k;
     o = csvfmt::rounded(o, row[0], t_digits);
     for (py::ssize_t j = 1; j < k - 1; ++j) {
@@ -364,7 +527,7 @@ py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int t
     *o++ = row[k - 1] != 0 ? '1' : '0';
     *o++ = '\n';
     return o;
-  });
+  }, out);
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -489,26 +652,31 @@ void bind_observer(py::module_& m, const char* name) {
            "Batch: U (N, 2) [V], delta (N, 2) [um] -> (F_hat (N, 2), delta_hat (N, 2), x_hat (N, nx), "
            "status (N,) uint8). State carries over between calls (chunked logs).")
       .def("run_rows",
-           [](O& o, const Array& t, const Array& u, const Array& delta, bool with_state) {
+           [](O& o, const StridedArray& t, const StridedArray& u, const StridedArray& delta, bool with_state,
+              py::object out_obj, py::object status_obj) {
              if (t.ndim() != 1) throw py::value_error("t: expected a 1-D array");
              const py::ssize_t n = t.shape(0);
-             const double* T = t.data();
-             const double* U = rows_of(u, 2, "U", n);
-             const double* D = rows_of(delta, 2, "delta", n);
+             check_rows(u, 2, "U", n);
+             check_rows(delta, 2, "delta", n);
              const py::ssize_t nx = with_state ? o.model_order() : 0;
              const py::ssize_t w = 6 + nx;
-             py::array_t<double> rows({n, w});
-             py::array_t<std::uint8_t> status(n);
-             double* r = rows.mutable_data();
-             std::uint8_t* st = status.mutable_data();
+             // the outputs: fresh arrays, or the first n rows of reusable buffers (no page faults: a fresh
+             // block of a few 10 MB costs as much to fault in as the observer takes to fill it)
+             RowBuffer rows = row_buffer(out_obj, n, w, "out");
+             StatusBuffer status = status_buffer(status_obj, n);
+             double* r = rows.data;
+             std::uint8_t* st = status.data;
+             const auto T = t.unchecked<1>();
+             const auto Uu = u.unchecked<2>();
+             const auto Dd = delta.unchecked<2>();
              {
                py::gil_scoped_release release;
                for (py::ssize_t k = 0; k < n; ++k, r += w) {
-                 st[k] = static_cast<std::uint8_t>(o.step(static_cast<Scalar>(U[2 * k]), static_cast<Scalar>(U[2 * k + 1]),
-                                                          static_cast<Scalar>(D[2 * k]), static_cast<Scalar>(D[2 * k + 1])));
+                 st[k] = static_cast<std::uint8_t>(o.step(static_cast<Scalar>(Uu(k, 0)), static_cast<Scalar>(Uu(k, 1)),
+                                                          static_cast<Scalar>(Dd(k, 0)), static_cast<Scalar>(Dd(k, 1))));
                  const auto fk = o.force();
                  const auto dk = o.displacement();
-                 r[0] = T[k];
+                 r[0] = T(k);
                  r[1] = static_cast<double>(fk(0));
                  r[2] = static_cast<double>(fk(1));
                  r[3] = static_cast<double>(dk(0));
@@ -520,12 +688,14 @@ void bind_observer(py::module_& m, const char* name) {
                  r[5 + nx] = st[k] == 0 ? 1.0 : 0.0;
                }
              }
-             return py::make_tuple(rows, status);
+             return py::make_tuple(rows.array, status.array);
            },
-           py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("with_state") = true,
+           py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("with_state") = true, py::arg("out") = py::none(),
+           py::arg("status") = py::none(),
            "Batch, as run (the same numbers), into the rows of the estimate output: t (N,), U (N, 2), delta (N, 2) "
-           "-> (rows (N, 6 + nx) "
-           "= [t, F_hat, delta_hat, x_hat, valid (1.0 / 0.0)], status (N,) uint8).")
+           "(any strides) -> (rows (N, 6 + nx) = [t, F_hat, delta_hat, x_hat, valid (1.0 / 0.0)], status (N,) "
+           "uint8). out / status: C-contiguous float64 (M >= N, 6 + nx) / uint8 (M >= N,) buffers to fill "
+           "instead of new arrays (the returned arrays are then views of their first N rows).")
       .def("reset", &O::reset)
       .def_property_readonly("internal_size", &O::internal_size)
       .def_property_readonly("model_order", &O::model_order);
@@ -572,9 +742,23 @@ PYBIND11_MODULE(_core, m) {
         "threads in parallel).");
 
   m.def("format_estimate_rows", &format_estimate_rows, py::arg("rows"), py::arg("t_digits") = 12,
-        py::arg("digits") = 9, py::arg("threads") = 2,
-        "CSV of the rows [t, values..., valid] of an (n, k) array (as Observer.run_rows gives them), as a list "
-        "of bytes to be concatenated: the text of format_estimate_csv.");
+        py::arg("digits") = 9, py::arg("threads") = 2, py::arg("out") = py::none(),
+        "CSV of the rows [t, values..., valid] of an (n, k) array (as Observer.run_rows gives them): the text "
+        "of format_estimate_csv, as a list of bytes to be concatenated, or, with out (a writeable byte buffer "
+        "of at least estimate_rows_capacity(n, k, threads) bytes, e.g. a reused bytearray), written into out "
+        "and returned as a list of (offset, length) parts in order.");
+  m.def("estimate_rows_capacity",
+        [](py::ssize_t n, py::ssize_t k, int threads) { return format_capacity(n, estimate_row_max(k), threads); },
+        py::arg("n"), py::arg("k"), py::arg("threads") = 2,
+        "Bytes format_estimate_rows needs in its out buffer for n rows of k columns.");
+
+  m.def("block_summary", &block_summary, py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("F"),
+        py::arg("prev_t") = NAN,
+        "One pass over a log block: (min and max sample interval (NaN if one is not a number; the first from "
+        "prev_t when finite), U all finite, delta all finite, F all finite (True when F is None), min U, max U).");
+  m.def("error_sums", &error_sums, py::arg("F"), py::arg("F_hat"), py::arg("valid"),
+        "Per-axis (count, sum of squares, max |F_hat - F|) over rows with valid != 0 and a finite error; "
+        "F, F_hat (N, 2) of any strides, valid (N,).");
 
   bind_plant<double, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaper");
   bind_plant<float, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaperFloat");

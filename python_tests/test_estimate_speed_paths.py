@@ -163,24 +163,55 @@ def test_pipeline_error_late_in_the_log_leaves_no_output(tmp_path, observer):
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".out.csv")]
 
 
-def test_error_accumulator_shortcut_matches_masked_sums():
+def test_error_accumulator_matches_masked_numpy_sums():
+    """The compiled one-pass sums (strided views, invalid rows and non-finite errors left out) against
+    numpy's masked computation. Counts and maxima exact; the sums of squares to 1e-14 relative (numpy sums
+    pairwise, the compiled pass in blocks of 1024: the same terms in another order)."""
     rng = np.random.default_rng(3)
-    F = rng.standard_normal((1000, 2))
-    F_hat = F + 1e-3 * rng.standard_normal((1000, 2))
-    fast = ErrorAccumulator()
-    fast.add(F, F_hat, np.ones(1000, bool))
-    masked = ErrorAccumulator()
-    F2 = F.copy()
-    F2[0, 0] = np.nan  # forces the masked computation ...
-    masked.add(F2[:1], F_hat[:1], np.ones(1, bool))
-    masked.add(F[1:], F_hat[1:], np.ones(999, bool))
-    ok = np.isfinite(F_hat - F2)
-    e = np.where(ok, F_hat - F, 0.0)
-    assert fast.result()["Fy"]["samples"] == 1000
-    assert masked.result()["Fy"]["samples"] == 999 and masked.result()["Fz"]["samples"] == 1000
-    np.testing.assert_allclose(fast.sq, np.sum((F_hat - F) ** 2, axis=0), rtol=0, atol=0)
-    np.testing.assert_allclose(masked.sq, np.sum(e * e, axis=0), rtol=1e-15)
-    np.testing.assert_array_equal(fast.max, np.max(np.abs(F_hat - F), axis=0))
+    n = 5000
+    block = rng.standard_normal((n, 9))
+    F, F_hat = block[:, 1:3], block[:, 4:6] * 1e-3 + block[:, 1:3]  # strided views, as the pipeline passes
+    F = F.copy()
+    F[rng.integers(0, n, 40), 0] = np.nan
+    F[rng.integers(0, n, 40), 1] = np.inf
+    valid = rng.random(n) > 0.1
+    acc = ErrorAccumulator()
+    for s in range(0, n, 1300):
+        acc.add(F[s:s + 1300], F_hat[s:s + 1300], valid[s:s + 1300])
+    err = F_hat - F
+    with np.errstate(invalid="ignore"):
+        ok = valid[:, None] & np.isfinite(err)
+    e = np.where(ok, err, 0.0)
+    np.testing.assert_array_equal(acc.n, ok.sum(axis=0))
+    np.testing.assert_allclose(acc.sq, np.sum(e * e, axis=0), rtol=1e-14, atol=0)
+    np.testing.assert_array_equal(acc.max, np.max(np.abs(e), axis=0))
+    res = acc.result()
+    assert res["Fy"]["samples"] == ok[:, 0].sum() and res["Fz"]["samples"] == ok[:, 1].sum()
+    empty = ErrorAccumulator()
+    empty.add(F[:3], F_hat[:3], np.zeros(3, bool))
+    assert empty.result() == {}
+
+
+def test_run_rows_into_buffers_and_strided_inputs(observer):
+    """run_rows reading strided columns and writing into reusable buffers gives the same numbers (exact:
+    the same operations) as with fresh contiguous arrays; a wrong buffer is refused with its name."""
+    rng = np.random.default_rng(4)
+    t, U, delta, _ = _log(rng, 3000)
+    block = np.column_stack([t, U, delta])  # (n, 5): U and delta are strided views below
+    a, b = Estimator(observer), Estimator(observer)
+    want, want_st = a.run_rows(t, U, delta)
+    out = np.full((4000, 6 + observer.nx), -1.0)
+    st = np.full(4000, 7, np.uint8)
+    got, got_st = b.run_rows(block[:, 0], block[:, 1:3], block[:, 3:5], out=out, status=st)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_st, want_st)
+    assert np.shares_memory(got, out) and np.all(out[3000:] == -1.0)
+    with pytest.raises(ValueError, match="out: expected a writeable C-contiguous"):
+        b.run_rows(t, U, delta, out=np.zeros((10, 6 + observer.nx)))
+    with pytest.raises(ValueError, match="out: expected"):
+        b.run_rows(t, U, delta, with_state=False, out=out)
+    with pytest.raises(TypeError, match="status: expected a uint8 array"):
+        b.run_rows(t, U, delta, out=out, status=np.zeros(4000))
 
 
 def test_estimate_writer_non_flag_valid_falls_back(tmp_path):

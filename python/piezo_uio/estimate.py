@@ -34,19 +34,13 @@ class ErrorAccumulator:
     max: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def add(self, F: np.ndarray, F_hat: np.ndarray, valid: np.ndarray) -> None:
-        err = F_hat - F
-        if len(err) and valid.all() and np.isfinite(err.sum()):
-            # every sample counts (the usual case): the same sums without the masks
-            self.n += err.shape[0]
-            self.sq += np.sum(err * err, axis=0)
-            self.max = np.maximum(self.max, np.max(np.abs(err), axis=0))
-            return
-        ok = valid[:, None] & np.isfinite(err)
-        e = np.where(ok, err, 0.0)
-        self.n += ok.sum(axis=0)
-        self.sq += np.sum(e * e, axis=0)
-        if ok.any():
-            self.max = np.maximum(self.max, np.max(np.abs(e), axis=0))
+        """Add the samples of one chunk: F, F_hat (n, 2) (any strides), valid (n,) bool or 0/1."""
+        from . import _core
+
+        n, sq, mx = _core.error_sums(F, F_hat, valid)
+        self.n += n
+        self.sq += sq
+        self.max = np.maximum(self.max, mx)
 
     def result(self) -> dict:
         out = {}
@@ -101,9 +95,15 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                 logio.progress(info.n_samples or info.n_samples_estimate, os.path.basename(log_path), quiet) as bar, \
                 _Ahead(reader.iter_chunks()) as chunks, _OrderedWriter() as out:
             rows_fast = hasattr(est._core, "run_rows")
+            # output rows and status flags in reused buffers (a buffer is reused once the writer is done
+            # with it and no view of it is left)
+            row_pool = logio.BufferPool(len(writer.columns))
+            status_pool = logio.BufferPool(0, np.uint8)
             for chunk in chunks:
                 if rows_fast:
-                    rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states)
+                    n = len(chunk)
+                    rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
+                                                out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size))
                     out.submit(writer.write_rows, rows)
                     F_hat, delta_hat, valid = rows[:, 1:3], rows[:, 3:5], status == 0
                 else:

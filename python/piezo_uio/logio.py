@@ -272,6 +272,7 @@ class _Raw:
     F: np.ndarray | None
     lines: np.ndarray | None
     all_valid: bool | None = None  # U and delta all finite (set by the checks; None: unknown)
+    summary: tuple | None = None  # _core.block_summary of the block (and the prev_t it was taken with)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -295,6 +296,21 @@ class _Raw:
             None if p0.F is None else np.concatenate([p.F for p in parts]),  # type: ignore[misc]
             None if p0.lines is None else np.concatenate([p.lines for p in parts]),  # type: ignore[misc]
         )
+
+
+def _summary(raw: _Raw, prev_t: float | None, intervals: bool = True) -> tuple:
+    """``_core.block_summary`` of ``raw`` (intervals from ``prev_t`` when given), computed once per block:
+    (min interval, max interval, U finite, delta finite, F finite, min U, max U). ``intervals=False``: only
+    the entries after the intervals are wanted (any cached summary of the block will do)."""
+    key = math.nan if prev_t is None else float(prev_t)
+    got = raw.summary
+    if got is not None and (not intervals or got[0] == key or (math.isnan(got[0]) and math.isnan(key))):
+        return got[1]
+    from . import _core
+
+    res = _core.block_summary(raw.t, raw.U, raw.delta, raw.F, key)
+    raw.summary = (key, res)
+    return res
 
 
 def _empty_raw(n: int, force: bool, lines: bool) -> _Raw:
@@ -722,8 +738,62 @@ def _open_npy(path: str, mapping: Mapping[str, str], block_rows: int,
         )
     if mapping:
         raise LogError(f"{path}: a column mapping cannot be used with a plain (n, k) .npy log")
+    if arr.dtype == np.float64 and arr.flags.c_contiguous and isinstance(arr, np.memmap):
+        # the common case (what write_npy and estimate write): read blocks with readinto into reused
+        # buffers; the columns are views of them (no copies, no page faults of a mapping)
+        src = _NpyBlocks(path, int(arr.offset), arr.shape[0], arr.shape[1], block_rows)
+        del arr
+        return src
     vecs = {c: arr[:, j] for j, c in enumerate(NPY_COLUMNS[: arr.shape[1]])}
     return _ArraySource(path, "npy", vecs, {c: c for c in vecs}, block_rows, release=_mmap_releaser(arr))
+
+
+class _NpyBlocks:
+    """A plain (n, 5) or (n, 7) native float64 .npy log read block by block into reused buffers
+    (:class:`BufferPool`); each block's t, U, delta, F are column views of one (rows, k) buffer."""
+
+    format = "npy"
+
+    def __init__(self, path: str, offset: int, n: int, k: int, block_rows: int):
+        self.path = path
+        self.n, self.k = int(n), int(k)
+        if self.n == 0:
+            raise LogError(f"{path}: no samples (the array is empty)")
+        self.block_rows = max(1, int(block_rows))
+        self.columns = {c: c for c in NPY_COLUMNS[:k]}
+        self.has_force = k == 7
+        self.pool = BufferPool(k)
+        try:
+            self.f: IO[bytes] | None = open(path, "rb", buffering=0)
+            self.f.seek(offset)
+        except OSError as exc:
+            raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+
+    def blocks(self) -> Iterator[_Raw]:
+        try:
+            for start in range(0, self.n, self.block_rows):
+                rows = min(self.n, start + self.block_rows) - start
+                buf = self.pool.get(rows, self.block_rows)
+                want = rows * self.k * 8
+                with memoryview(buf) as mv, mv.cast("B") as b:
+                    got = 0
+                    while got < want:
+                        r = self.f.readinto(b[got:want])  # type: ignore[union-attr]
+                        if not r:
+                            raise LogError(f"{self.path}: cannot read: the file ends at sample {start + got // (8 * self.k)}"
+                                           f" of {self.n} (truncated)")
+                        got += r
+                blk = buf[:rows]
+                yield _Raw(blk[:, 0], blk[:, 1:3], blk[:, 3:5], blk[:, 5:7] if self.has_force else None, None)
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.f is not None:
+            self.f.close()
+            self.f = None
 
 
 # MAT v5 data types and classes (MATLAB "MAT-File Format", level 5): only what numeric vectors need.
@@ -943,6 +1013,35 @@ def _estimate_ts(t: np.ndarray) -> float:
     return med
 
 
+class BufferPool:
+    """Reusable numpy buffers for a stream of blocks: :meth:`get` returns a free buffer of at least the
+    asked rows (its first rows are then the caller's), allocating one only when none is free. A buffer is
+    free when nothing else refers to it (no view of it is alive anywhere: numpy views keep their base), so
+    a block handed on (a queue, a writer thread, a caller holding a chunk) is never overwritten. Reuse
+    matters because the pages of a fresh block of tens of MB cost about as much to fault in as the
+    observer takes to fill them."""
+
+    def __init__(self, cols: int, dtype: Any = np.float64, keep: int = 6):
+        self.cols = int(cols)
+        self.dtype = np.dtype(dtype)
+        self.keep = int(keep)
+        self._bufs: list[np.ndarray] = []
+
+    def get(self, rows: int, min_rows: int = 0) -> np.ndarray:
+        """A C-contiguous (>= rows, cols) buffer (2-D; 1-D of >= rows when cols == 0); a new one has
+        max(rows, min_rows) rows."""
+        rows = int(rows)
+        for b in self._bufs:
+            # references: the list, the loop variable, getrefcount's argument
+            if b.shape[0] >= rows and sys.getrefcount(b) <= 3:
+                return b
+        shape = (max(rows, int(min_rows)),) if self.cols == 0 else (max(rows, int(min_rows)), self.cols)
+        b = np.empty(shape, self.dtype)
+        if len(self._bufs) < self.keep:
+            self._bufs.append(b)
+        return b
+
+
 class LogReader:
     """An open log, streamed in chunks of at most ``chunk_size`` samples; see :func:`open_log`.
 
@@ -1086,24 +1185,24 @@ class LogReader:
         n = t.shape[0]
         if n == 0:
             return None
+        off = 0 if prev_t is None else 1  # d[k] is the interval ending at sample k + 1 - off
+        check_uniform = ts is not None and not self._resample
+        # quick test from the extreme intervals: a non-finite t makes some interval NaN or +-inf
+        if n - 1 + off == 0:
+            if math.isfinite(t[0]):
+                return None
+        else:
+            dmin, dmax = _summary(raw, prev_t)[:2]
+            if dmin > 0 and math.isfinite(dmax) and (
+                    not check_uniform or (dmax - ts <= UNIFORMITY_TOLERANCE * ts  # type: ignore[operator]
+                                          and ts - dmin <= UNIFORMITY_TOLERANCE * ts)):  # type: ignore[operator]
+                return None
         if prev_t is None:
             d = np.subtract(t[1:], t[:-1])
         else:
             d = np.empty(n)
             d[0] = t[0] - prev_t
             np.subtract(t[1:], t[:-1], out=d[1:])
-        off = 0 if prev_t is None else 1  # d[k] is the interval ending at sample k + 1 - off
-        check_uniform = ts is not None and not self._resample
-        # quick test with two reductions: a non-finite t makes some interval NaN or +-inf
-        if d.size == 0:
-            if math.isfinite(t[0]):
-                return None
-        else:
-            dmin, dmax = d.min(), d.max()
-            if dmin > 0 and math.isfinite(dmax) and (
-                    not check_uniform or (dmax - ts <= UNIFORMITY_TOLERANCE * ts  # type: ignore[operator]
-                                          and ts - dmin <= UNIFORMITY_TOLERANCE * ts)):  # type: ignore[operator]
-                return None
         cands = []
         bad = ~np.isfinite(t)
         if bad.any():
@@ -1158,8 +1257,10 @@ class LogReader:
             return
         st = self.stats
         raw.all_valid = True
-        for arr, names in ((raw.U, ("Uy", "Uz")), (raw.delta, ("y", "z")), (raw.F, ("Fy", "Fz"))):
-            if arr is None or np.isfinite(arr.sum()):
+        summ = _summary(raw, self._prev_t, intervals=False)
+        for arr, names, finite in ((raw.U, ("Uy", "Uz"), summ[2]), (raw.delta, ("y", "z"), summ[3]),
+                                   (raw.F, ("Fy", "Fz"), summ[4])):
+            if arr is None or finite:
                 continue
             if names[0] != "Fy":
                 raw.all_valid = False
@@ -1170,7 +1271,7 @@ class LogReader:
                     if k:
                         st.non_finite[canon] = st.non_finite.get(canon, 0) + k
         U = raw.U
-        umax, umin = U.max(), U.min()
+        umin, umax = summ[5], summ[6]
         if umax <= VOLTAGE_LIMIT and umin >= -VOLTAGE_LIMIT:
             return
         for j, canon in enumerate(("Uy", "Uz")):
@@ -1276,7 +1377,7 @@ class LogReader:
         st = self.stats
         n = len(raw)
         ch = LogChunk(t=raw.t, U=raw.U, delta=raw.delta, F=raw.F, first_row=st.n_samples, lines=raw.lines)
-        if not raw.all_valid and not (np.isfinite(raw.U.sum()) and np.isfinite(raw.delta.sum())):
+        if not raw.all_valid and not all(_summary(raw, None, intervals=False)[2:4]):
             st.n_invalid += int(n - np.count_nonzero(ch.valid))
         st.n_samples += n
         st.duration = float(raw.t[-1] - self._t0)
@@ -1449,6 +1550,7 @@ class EstimateWriter:
         self.rows = 0
         self._atomic = AtomicWriter(self.path, "wb")
         self._f: IO[bytes] | None = None
+        self._text = bytearray()  # the compiled formatter's output buffer (write_rows)
 
     def __enter__(self) -> "EstimateWriter":
         self._f = self._atomic.__enter__()
@@ -1494,7 +1596,7 @@ class EstimateWriter:
                 self._f.write(format_csv_block([t[s:e], rest[s:e]], [self.t_digits, self.digits], [valid_i[s:e]]))
         self.rows += n
 
-    def write_rows(self, rows: np.ndarray, block_rows: int = 262_144) -> None:
+    def write_rows(self, rows: np.ndarray, block_rows: int = 65_536) -> None:
         """Append n rows given as one (n, 6 + n_states) float64 array ``[t, F_hat, delta_hat, x_hat, valid]``
         (valid 1.0 / 0.0), as ``Estimator.run_rows`` returns them: written as they are in the binary format,
         formatted as :meth:`write` does for CSV."""
@@ -1512,8 +1614,14 @@ class EstimateWriter:
 
             n = rows.shape[0]
             for s in range(0, n, block_rows):
-                for part in _core.format_estimate_rows(rows[s:s + block_rows], self.t_digits, self.digits, 2):
-                    self._f.write(part)
+                block = rows[s:s + block_rows]
+                need = _core.estimate_rows_capacity(block.shape[0], block.shape[1], 2)
+                if len(self._text) < need:  # one text buffer, reused: no fresh pages to fault in per block
+                    self._text = bytearray(need)
+                parts = _core.format_estimate_rows(block, self.t_digits, self.digits, 2, self._text)
+                with memoryview(self._text) as mv:
+                    for off, length in parts:
+                        self._f.write(mv[off:off + length])
             self.rows += n
             return
         self.write(rows[:, 0], rows[:, 1:3], rows[:, 3:5], rows[:, 5:-1] if self.n_states else None,

@@ -49,8 +49,8 @@ def _pick(scalar: str, fits: bool, fixed, fixed_float, dynamic, what: str):
     return fixed if fits else dynamic
 
 
-def _as_rows(a, name: str, n: int | None = None) -> np.ndarray:
-    arr = np.ascontiguousarray(a, dtype=float)
+def _as_rows(a, name: str, n: int | None = None, copy: bool = True) -> np.ndarray:
+    arr = np.ascontiguousarray(a, dtype=float) if copy else np.asarray(a, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2 or (n is not None and arr.shape[0] != n):
         want = f"({n}, 2)" if n is not None else "(N, 2)"
         raise PiezoUIOError(f"{name}: expected an array of shape {want}, got {arr.shape}")
@@ -137,14 +137,20 @@ class Estimator:
         F, d, x, status = self._core.run(U, delta, with_state)
         return EstimateChunk(F_hat=F, delta_hat=d, x_hat=x, status=status)
 
-    def run_rows(self, t, U, delta, with_state: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def run_rows(self, t, U, delta, with_state: bool = True, out: np.ndarray | None = None,
+                 status: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`run`, into the rows of the estimate output: t (N,), U (N, 2), delta (N, 2) ->
         (rows (N, 6 + nx) = [t, F_hat, delta_hat, x_hat, valid (1.0 / 0.0)], status (N,) uint8); without
-        states the x_hat columns are left out (N, 6). Same numbers as :meth:`run`."""
-        t = np.ascontiguousarray(t, dtype=float).reshape(-1)
-        U = _as_rows(U, "U", t.shape[0])
-        delta = _as_rows(delta, "delta", t.shape[0])
-        return self._core.run_rows(t, U, delta, bool(with_state))
+        states the x_hat columns are left out (N, 6). Same numbers as :meth:`run`. The inputs may be strided
+        views (columns of a log block; not copied). ``out`` / ``status``: reusable buffers (C-contiguous
+        float64 (M >= N, 6 + nx), uint8 (M >= N,)) to fill instead of new arrays; the results are then views
+        of their first N rows."""
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1:
+            raise PiezoUIOError(f"t: expected a 1-D array, got shape {t.shape}")
+        U = _as_rows(U, "U", t.shape[0], copy=False)
+        delta = _as_rows(delta, "delta", t.shape[0], copy=False)
+        return self._core.run_rows(t, U, delta, bool(with_state), out, status)
 
     def step(self, Uy: float, Uz: float, y: float, z: float) -> int:
         return self._core.step(Uy, Uz, y, z)

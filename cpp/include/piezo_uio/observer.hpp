@@ -53,8 +53,8 @@ class Observer {
     m_.block(0, n, nw, kInputs) = bo.template cast<Scalar>();
     m_.block(n, 0, 4, nw) = co.topRows(4).template cast<Scalar>();
     m_.block(n, n, 4, kInputs) = d_o.topRows(4).template cast<Scalar>();
-    cx_.topLeftCorner(nx, nw) = co.bottomRows(nx).template cast<Scalar>();
-    dx_.topRows(nx) = d_o.bottomRows(nx).template cast<Scalar>();
+    mx_.block(0, 0, nx, nw) = co.bottomRows(nx).template cast<Scalar>();
+    mx_.block(0, n, nx, kInputs) = d_o.bottomRows(nx).template cast<Scalar>();
     cp_.leftCols(nw) = cp.template cast<Scalar>();
     dp_ = dp.template cast<Scalar>();
     nw_ = nw;
@@ -104,12 +104,11 @@ class Observer {
   Vector2 displacement() const noexcept { return res_.template tail<2>(); }
   //! Estimated model state x_hat[k] (nx entries in use), computed on demand from the last step.
   const StateVector& state() noexcept {
-    if constexpr (NW == Eigen::Dynamic) {
-      x_.noalias() = cx_ * wu_.head(w_.size());
+    if constexpr (NW != Eigen::Dynamic && NX != Eigen::Dynamic) {
+      detail::colmajor_gemv(mx_, wu_, x_);  // [Cx Dx] [w[k]; u[k]], one fixed-size product
     } else {
-      x_.noalias() = cx_ * wu_.template head<NW>();  // fixed-size product
+      x_.noalias() = mx_ * wu_;
     }
-    x_.noalias() += dx_ * wu_.template tail<kInputs>();
     return x_;
   }
   //! The internal state w[k+1] (for tests and checkpointing).
@@ -129,8 +128,7 @@ class Observer {
  private:
   void resize(Eigen::Index nw, Eigen::Index nx) {
     m_.setZero(nw + 4, nw + kInputs);
-    cx_.setZero(nx, nw);
-    dx_.setZero(nx, kInputs);
+    mx_.setZero(nx, nw + kInputs);
     cp_.setZero(2, nw);
     dp_.setZero();
     w_.setZero(nw);
@@ -146,8 +144,7 @@ class Observer {
 
   Hysteresis gamma_;
   Eigen::Matrix<Scalar, kRows, kCols> m_;     //!< [Ao Bo; Co(0:4) Do(0:4)]
-  Eigen::Matrix<Scalar, NX, NW> cx_;          //!< rows of Co for x_hat
-  Eigen::Matrix<Scalar, NX, kInputs> dx_;
+  Eigen::Matrix<Scalar, NX, kCols> mx_;       //!< [Cx Dx]: the rows of [Co Do] for x_hat
   Eigen::Matrix<Scalar, 2, NW> cp_;           //!< measurement prediction from w
   Eigen::Matrix<Scalar, 2, 4> dp_;            //!< measurement prediction from g
   InternalVector w_;                          //!< w[k+1] after a step
