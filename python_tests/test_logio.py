@@ -660,3 +660,18 @@ def test_progress_is_quiet_without_a_terminal():
     bar = logio.progress(100, "reading", quiet=True)
     assert bar.disable
     bar.close()
+
+
+def test_bench_logs_tool_runs_every_case():
+    """tools/bench_logs.py end to end on a small log (figures not checked: benchmarks print them; a timed
+    test would fail on a slow shared machine)."""
+    import json
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "bench_logs.py"), "--samples", "20000", "--repeat", "1",
+                        "--json"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["samples"] == 20000 and len(res["cases"]) == 4
+    assert all(c["msamples_per_s"] > 0 and c["peak_rss_mb"] > 0 for c in res["cases"].values())

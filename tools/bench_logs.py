@@ -2,12 +2,18 @@
 """End-to-end log processing benchmark (issue 5): samples per second of `estimate` from CSV and from the
 binary .npy format, and the peak memory of each run.
 
-    python3 tools/bench_logs.py [--samples 2000000] [--json]
+    python3 tools/bench_logs.py [--samples 2000000] [--repeat 3] [--json]
 
-Each measurement runs in its own process (so that its peak RSS is its own): read the log in chunks,
-run the paper observer (default design) in C++, write the estimate (CSV -> CSV with and without the
-state columns, npy -> npy). The CPU column is the process's CPU time (all threads: reading, the
-observer and the writer overlap in threads), a steadier figure than the rate on a shared machine. Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
+Each measurement runs in its own process (so that its peak RSS is its own), as `piezo-uio estimate` runs
+it (one BLAS thread): read the log in chunks, run the paper observer (default design) in C++, write the
+estimate (CSV -> CSV with and without the state columns, npy -> npy), from the first byte read to the
+output file renamed into place (interpreter start-up and the design excluded). Each case is run
+--repeat times and the fastest run is reported (the others are printed too): on a shared machine, or a
+virtual machine whose memory pages are slow the first time they are touched, the later runs are the
+machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
+the writer overlap in threads). The write bandwidth of the output directory (1 GB through the page
+cache) is printed as context: the npy cases write 48 B (without states) or 144 B (with) per sample.
+Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -36,37 +43,61 @@ print(json.dumps({"samples": res["samples"], "seconds": dt, "cpu_seconds": cpu,
 
 
 def _run(log: str, out: str, states: bool) -> dict:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # as the command-line tool sets it
     r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0"], capture_output=True,
-                       text=True, check=True)
+                       text=True, check=True, env=env)
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def write_bandwidth(directory: str, total: int = 1 << 30) -> float:
+    """GB/s of writing ``total`` bytes to a new file in ``directory`` in 32 MB blocks (page cache)."""
+    block = os.urandom(1 << 20) * 32
+    path = os.path.join(directory, "bandwidth.bin")
+    t0 = time.perf_counter()
+    with open(path, "wb") as f:
+        for _ in range(total // len(block)):
+            f.write(block)
+    dt = time.perf_counter() - t0
+    os.remove(path)
+    return total / dt / 1e9
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=2_000_000)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest is reported")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = ap.parse_args()
+    if args.samples < 1 or args.repeat < 1:
+        ap.error("--samples and --repeat must be >= 1")
     with tempfile.TemporaryDirectory() as d:
         logs = {}
         for fmt in ("csv", "npy"):
             logs[fmt] = os.path.join(d, f"log.{fmt}")
             subprocess.run([sys.executable, os.path.join(HERE, "make_long_log.py"), "--samples", str(args.samples),
                             "--format", fmt, "--force", "-o", logs[fmt]], check=True, capture_output=True)
+        bw = [write_bandwidth(d) for _ in range(2)]
+        print(f"write bandwidth of the output directory: {bw[0]:.2f} GB/s first, {bw[1]:.2f} GB/s second (1 GB)")
         cases = [("csv -> csv, with states x1..x12", logs["csv"], os.path.join(d, "o1.csv"), True),
                  ("csv -> csv, --no-states", logs["csv"], os.path.join(d, "o2.csv"), False),
                  ("npy -> npy, with states", logs["npy"], os.path.join(d, "o3.npy"), True),
                  ("npy -> npy, --no-states", logs["npy"], os.path.join(d, "o4.npy"), False)]
         results = {}
-        print(f"{'case':36s} {'M samples/s':>12s} {'CPU [s]':>8s} {'peak RSS [MB]':>14s}   ({args.samples} samples)")
+        print(f"{'case':36s} {'M samples/s':>12s} {'CPU [s]':>8s} {'peak RSS [MB]':>14s}   "
+              f"({args.samples} samples; all runs [M samples/s])")
         for name, log, out, states in cases:
-            r = _run(log, out, states)
-            rate = r["samples"] / r["seconds"] / 1e6
-            results[name] = {"msamples_per_s": rate, "cpu_seconds": r["cpu_seconds"], "peak_rss_mb": r["peak_rss_mb"]}
-            print(f"{name:36s} {rate:12.2f} {r['cpu_seconds']:8.2f} {r['peak_rss_mb']:14.0f}")
+            runs = [_run(log, out, states) for _ in range(args.repeat)]
+            rates = [r["samples"] / r["seconds"] / 1e6 for r in runs]
+            best = runs[max(range(len(runs)), key=lambda i: rates[i])]
+            rate = max(rates)
+            results[name] = {"msamples_per_s": rate, "all_msamples_per_s": rates, "cpu_seconds": best["cpu_seconds"],
+                             "peak_rss_mb": max(r["peak_rss_mb"] for r in runs)}
+            print(f"{name:36s} {rate:12.2f} {best['cpu_seconds']:8.2f} {results[name]['peak_rss_mb']:14.0f}   "
+                  f"[{', '.join(f'{x:.2f}' for x in rates)}]")
     print("targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, peak memory <= 1024 MB "
           "(chunked: independent of the log's length)")
     if args.json:
-        print(json.dumps({"samples": args.samples, "cases": results}))
+        print(json.dumps({"samples": args.samples, "write_bandwidth_gb_s": bw, "cases": results}))
     return 0
 
 

@@ -237,7 +237,19 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _single_threaded_blas() -> None:
+    """One BLAS thread unless the user chose otherwise: the tool's matrices are small (20 states), and
+    OpenBLAS's idle threads spin on the cores that the estimate pipeline's reader, observer and writer
+    threads need. Takes effect only before numpy is first imported (as when run as ``piezo-uio``)."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        if var in os.environ:
+            return
+    if "numpy" not in sys.modules:
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _single_threaded_blas()
     parser = _parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
