@@ -106,30 +106,36 @@ py::tuple block_summary(const StridedArray& t, const StridedArray& u, const Stri
   const auto Uu = u.unchecked<2>();
   const auto Dd = delta.unchecked<2>();
   double dmin = INFINITY, dmax = -INFINITY, umin = INFINITY, umax = -INFINITY;
-  bool d_nan = false, fin_u = true, fin_d = true, fin_f = true;
+  // x - x is 0 for a finite x and NaN otherwise: summed, these flag a non-finite value without a branch
+  double nan_d = 0, nan_u = 0, nan_delta = 0, nan_f = 0;
   {
     py::gil_scoped_release release;
+    // one pass (the block is larger than the caches: memory bandwidth decides)
+    const bool has_prev = std::isfinite(prev_t);
+    const double* fp = has_f ? f.data() : nullptr;
+    const py::ssize_t fs0 = has_f ? f.strides(0) / 8 : 0, fs1 = has_f ? f.strides(1) / 8 : 0;
     double prev = prev_t;
     for (py::ssize_t k = 0; k < n; ++k) {
       const double tk = T(k);
-      if (k > 0 || std::isfinite(prev_t)) {
+      if (k > 0 || has_prev) {
         const double d = tk - prev;
-        d_nan |= std::isnan(d);
+        nan_d += d - d;
         dmin = std::min(dmin, d);
         dmax = std::max(dmax, d);
       }
       prev = tk;
-      const double a = Uu(k, 0), b = Uu(k, 1);
-      fin_u &= std::isfinite(a) && std::isfinite(b);
-      fin_d &= std::isfinite(Dd(k, 0)) && std::isfinite(Dd(k, 1));
-      umin = std::min(umin, std::min(a, b));
+      const double a = Uu(k, 0), b = Uu(k, 1), y = Dd(k, 0), z = Dd(k, 1);
+      nan_u += (a - a) + (b - b);
+      nan_delta += (y - y) + (z - z);
+      umin = std::min(umin, std::min(a, b));  // (a NaN is skipped: it is flagged above)
       umax = std::max(umax, std::max(a, b));
-    }
-    if (has_f) {
-      const auto Ff = f.unchecked<2>();
-      for (py::ssize_t k = 0; k < n; ++k) fin_f &= std::isfinite(Ff(k, 0)) && std::isfinite(Ff(k, 1));
+      if (fp) {
+        const double fy = fp[k * fs0], fz = fp[k * fs0 + fs1];
+        nan_f += (fy - fy) + (fz - fz);
+      }
     }
   }
+  const bool d_nan = nan_d != 0, fin_u = nan_u == 0, fin_d = nan_delta == 0, fin_f = nan_f == 0;
   if (d_nan) dmin = dmax = NAN;
   return py::make_tuple(dmin, dmax, fin_u, fin_d, fin_f, umin, umax);
 }

@@ -219,3 +219,31 @@ def test_estimate_writer_non_flag_valid_falls_back(tmp_path):
     with logio.EstimateWriter(str(out), 0) as w:
         w.write(np.array([0.0, 1.0]), np.zeros((2, 2)), np.ones((2, 2)), None, np.array([2, 1]))
     assert out.read_text().splitlines()[1:] == ["0,0,0,1,1,2", "1,0,0,1,1,1"]
+
+
+def test_block_summary_matches_numpy():
+    """The reader's one-pass block checks against the numpy expressions they replace (exact: min, max and
+    differences of the same doubles), on strided views with NaN / inf planted in every column."""
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        n = int(rng.integers(1, 300))
+        a = np.column_stack([np.cumsum(rng.random(n) + 0.5) - 3, rng.standard_normal((n, 6)) * 8])
+        for _ in range(int(rng.integers(0, 3))):
+            a[rng.integers(0, n), rng.integers(0, 7)] = rng.choice([np.nan, np.inf, -np.inf])
+        prev = float(rng.choice([np.nan, a[0, 0] - 0.7, a[0, 0] + 0.1]))
+        F = a[:, 5:7] if trial % 3 else None
+        got = _core.block_summary(a[:, 0], a[:, 1:3], a[:, 3:5], F, prev)
+        t = a[:, 0]
+        d = np.diff(np.concatenate([[prev], t])) if np.isfinite(prev) else np.diff(t)
+        with np.errstate(invalid="ignore"):
+            if d.size:
+                bad = ~np.isfinite(d).all() and np.isnan(d - d).any()
+                want_d = (np.nan, np.nan) if bad else (d.min(), d.max())
+            else:
+                want_d = (np.inf, -np.inf)
+        U = a[:, 1:3]
+        U_num = U[~np.isnan(U)]  # the voltage extremes skip NaN (flagged as not finite instead)
+        want = (*want_d, bool(np.isfinite(U).all()), bool(np.isfinite(a[:, 3:5]).all()),
+                True if F is None else bool(np.isfinite(F).all()),
+                U_num.min() if U_num.size else np.inf, U_num.max() if U_num.size else -np.inf)
+        np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float), err_msg=str(trial))
