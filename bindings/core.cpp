@@ -8,6 +8,8 @@
 
 #include <piezo_uio/piezo_uio.hpp>
 
+#include "csvparse.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -575,6 +577,14 @@ PYBIND11_MODULE(_core, m) {
         py::arg("digits") = 9, py::arg("threads") = 2,
         "CSV of the rows [t, values..., valid] of an (n, k) array (as Observer.run_rows gives them), as a list "
         "of bytes to be concatenated: the text of format_estimate_csv.");
+
+  m.def("parse_csv_block", &csvparse::parse_csv_block, py::arg("buf"), py::arg("lo"), py::arg("end"),
+        py::arg("col_index"), py::arg("n_fields"), py::arg("delimiter"), py::arg("threads") = 2,
+        "The data rows of buf[lo:end] (whole lines) as a float64 array (n_rows, 7) [t, Uy, Uz, y, z, Fy, Fz] "
+        "(NaN in the columns whose col_index is -1), or None unless every line is a data row in the simple "
+        "form (n_fields fields split at delimiter, no quote, comment, blank line or bare CR, every wanted cell "
+        "a number of logio's grammar or empty, t not empty). The numbers are those of Python's float() (GIL "
+        "released, threads parts in parallel).");
 
   bind_plant<double, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaper");
   bind_plant<float, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaperFloat");
