@@ -94,7 +94,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         acc = ErrorAccumulator() if info.has_force else None
         buf = _PlotBuffer(info.n_samples or info.n_samples_estimate) if plot else None
         # No comment line: the header is the first line, as plain CSV readers (numpy, spreadsheets) expect.
-        # Three stages overlap: the reader (pyarrow parses without the GIL) runs ahead in a thread, the
+        # Three stages overlap: the reader (the CSV parsers run without the GIL) runs ahead in a thread, the
         # observer runs here (C++, GIL released), the writer formats and writes in another thread (C++
         # formatter, GIL released); the order of the output and of the errors is the sequential one.
         with logio.EstimateWriter(output, est.nx if states else 0) as writer, \

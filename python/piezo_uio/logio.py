@@ -25,10 +25,11 @@ Formats (chosen by the file extension, or by the file's magic bytes for other ex
   ``np.save(path, np.column_stack([t, Uy, Uz, y, z]))``; NaN marks invalid samples as in CSV.
 
 CSV parsing: the file is read in byte blocks of whole lines (about ``chunk_size`` rows); a block without
-``#`` or quotes is parsed by pyarrow's multithreaded CSV reader (correctly rounded); any other block, or
-one the fast parser refuses, is re-read line by line with Python's csv module with the same number
-grammar, which finds the exact line and column of a problem. pyarrow is optional: without it every block
-takes the slow path (same results, about 20x slower).
+``#`` or quotes is parsed by the compiled parser ``_core.parse_csv_block`` (two threads, the slow path's
+grammar and Python's correctly rounded numbers), or, where it refuses the block, by pyarrow's
+multithreaded CSV reader (correctly rounded); any other block, or one both refuse, is re-read line by
+line with Python's csv module with the same number grammar, which finds the exact line and column of a
+problem. pyarrow is optional: without it such blocks take the slow path (same results, about 20x slower).
 
 NaN, inf or empty cells in U, y, z, F are not errors: they are *invalid samples* (``LogChunk.valid`` is
 False where U or delta is not finite; the observer holds there) and are counted in ``LogReader.stats``. A
@@ -132,8 +133,8 @@ def _quiet_fp(func: Any) -> Any:
 _LOG = logging.getLogger("piezo_uio.logio")
 _LOG.addHandler(logging.NullHandler())  # silent unless the application configures logging
 
-# A numeric cell, as the fast parser (pyarrow) accepts it; the slow path uses the same grammar, so that
-# the result never depends on which parser saw a line.
+# A numeric cell, as the fast parsers (the compiled one, pyarrow) accept it; the slow path uses the same
+# grammar, so that the result never depends on which parser saw a line.
 _NUM_RE = re.compile(
     r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)"
 )
@@ -337,8 +338,24 @@ def _cell_value(text: str) -> float | None:
     return float(s)
 
 
+def _compiled_csv_parser() -> Any:
+    """``_core.parse_csv_block``, or None when the extension is missing or was built without it."""
+    try:
+        from . import _core
+    except ImportError:  # pragma: no cover - the extension is always built with the package
+        return None
+    return getattr(_core, "parse_csv_block", None)
+
+
+def _column_pair(a: np.ndarray, j: int) -> np.ndarray:
+    """Columns j, j + 1 of the C-order rows ``a`` as a contiguous (n, 2) array (the same bytes). Copied
+    as one 16-byte complex item per row: about 3x faster than numpy's copy of the (n, 2) strided view."""
+    return a[:, j:j + 2].view(np.complex128)[:, 0].copy().view(np.float64).reshape(-1, 2)
+
+
 class _CsvSource:
-    """Streams a CSV log in byte blocks; each block parsed by pyarrow, or line by line on any doubt.
+    """Streams a CSV log in byte blocks; each block parsed by the compiled parser or pyarrow, or line by
+    line on any doubt.
 
     The bytes live in one reused bytearray ``ba``; the unparsed data is ``ba[lo:n]``.
     """
@@ -447,6 +464,7 @@ class _CsvSource:
         self.columns = {c: self.names[i] for c, i in self.col_index.items()}
         self.has_force = "Fy" in self.columns or "Fz" in self.columns
         self.n_fields = len(self.names)
+        self.col_fields = [self.col_index.get(c, -1) for c in ALL_COLUMNS]  # for _core.parse_csv_block
         self.header_end = self.consumed
 
     # -- blocks
@@ -510,6 +528,21 @@ class _CsvSource:
         return self._parse_slow(block, first_line), block.count(b"\n")
 
     def _parse_fast(self, lo: int, end: int) -> _Raw | None:
+        """The rows of the simple block ``ba[lo:end]`` (one per line), or None to take the slow path.
+
+        The compiled parser first (the slow path's grammar and numbers, exactly), then pyarrow for what it
+        refuses."""
+        parse = _compiled_csv_parser()
+        if parse is not None:
+            a = parse(self.ba, lo, end, self.col_fields, self.n_fields, self.delimiter, 2)
+            if a is not None:
+                # copied into contiguous arrays, as the other parsers give them: strided views of the rows
+                # would cost more than the copy in the checks' reductions (and in every user's numpy code)
+                return _Raw(a[:, 0].copy(), _column_pair(a, 1), _column_pair(a, 3),
+                            _column_pair(a, 5) if self.has_force else None, None)
+        return self._parse_arrow(lo, end)
+
+    def _parse_arrow(self, lo: int, end: int) -> _Raw | None:
         try:
             import pyarrow as pa
             import pyarrow.csv as pacsv
