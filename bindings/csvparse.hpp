@@ -58,26 +58,46 @@ inline std::uint64_t eight_digits(std::uint64_t v) {
           (((v >> 16) & 0x000000FF000000FFull) * 0x0000271000000001ull)) >> 32;
 }
 
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
+constexpr bool kSwar = false;  // the 8-byte digit runs below read the first byte as the lowest one
+#else
+constexpr bool kSwar = true;
+#endif
+
+// Index of the first byte of a nonzero mask of byte bits (little-endian: the lowest set bit).
+inline int first_byte(std::uint64_t mask) {
+#if defined(__GNUC__) || defined(__clang__)
+  return __builtin_ctzll(mask) >> 3;
+#else
+  int k = 0;
+  while (!(mask & 0xFF)) {
+    mask >>= 8;
+    ++k;
+  }
+  return k;
+#endif
+}
+
 // The digits at p: added to *m while the mantissa has at most kMaxDigits digits, counted in *count.
 // Returns the first byte that is not a digit. 8 bytes at a time (a digit run of the usual length then
 // costs one or two unpredictable branches, not one per digit) while p + 8 <= safe (the end of the
 // readable buffer: the bytes after the run are loaded but not used).
 inline const char* digits(const char* p, const char* safe, std::uint64_t* m, int* count) {
-  while (p + 8 <= safe) {
+  while (kSwar && p + 8 <= safe) {
     std::uint64_t w;
     std::memcpy(&w, p, 8);
     const std::uint64_t x = w ^ 0x3030303030303030ull;  // a digit byte becomes 0..9, any other >= 10
     // bit 7 of each byte: set unless the byte is < 10 (the low 7 bits + 0x76 cannot carry into the next byte)
     const std::uint64_t non =
         (((x & 0x7F7F7F7F7F7F7F7Full) + 0x7676767676767676ull) | x) & 0x8080808080808080ull;
-    const int n = non ? __builtin_ctzll(non) >> 3 : 8;
+    const int n = non ? first_byte(non) : 8;
     if (n == 0) return p;
     if (*count + n <= kMaxDigits) *m = *m * kPow10Int[n] + eight_digits(x << (64 - 8 * n));
     *count += n;
     p += n;
     if (n < 8) return p;
   }
-  for (; is_digit(*p); ++p) {  // near the end of the buffer
+  for (; is_digit(*p); ++p) {  // near the end of the buffer (or big-endian)
     if (*count < kMaxDigits) *m = 10 * *m + static_cast<std::uint64_t>(*p - '0');
     ++*count;
   }
