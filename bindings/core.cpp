@@ -770,11 +770,14 @@ PYBIND11_MODULE(_core, m) {
 
   m.def("parse_csv_block", &csvparse::parse_csv_block, py::arg("buf"), py::arg("lo"), py::arg("end"),
         py::arg("col_index"), py::arg("n_fields"), py::arg("delimiter"), py::arg("threads") = 2,
+        py::arg("out") = py::none(),
         "The data rows of buf[lo:end] (whole lines) as a float64 array (n_rows, 7) [t, Uy, Uz, y, z, Fy, Fz] "
         "(NaN in the columns whose col_index is -1), or None unless every line is a data row in the simple "
         "form (n_fields fields split at delimiter, no quote, comment, blank line or bare CR, every wanted cell "
         "a number of logio's grammar or empty, t not empty). The numbers are those of Python's float() (GIL "
-        "released, threads parts in parallel).");
+        "released, threads parts in parallel). out: a reusable C-contiguous float64 (M, 7) buffer to fill "
+        "instead of a new array when M >= n_rows (the result is then a view of its first rows; a new array "
+        "when M is too small; after None its content is undefined).");
 
   bind_plant<double, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaper");
   bind_plant<float, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaperFloat");

@@ -298,7 +298,7 @@ struct ByteView {
 
 inline py::object parse_csv_block(const py::buffer& buf, py::ssize_t lo, py::ssize_t end,
                                   const std::vector<int>& col_index, int n_fields, const std::string& delimiter,
-                                  int threads) {
+                                  int threads, const py::object& out_obj = py::none()) {
   if (col_index.size() != static_cast<std::size_t>(kCols))
     throw py::value_error("col_index: expected 7 field indices (t, Uy, Uz, y, z, Fy, Fz; -1 when absent)");
   if (n_fields < 1) throw py::value_error("n_fields must be >= 1");
@@ -355,8 +355,25 @@ inline py::object parse_csv_block(const py::buffer& buf, py::ssize_t lo, py::ssi
   for (int k = 0; k < nparts; ++k) part_row[k + 1] = part_row[k] + count_newlines(part_at[k], part_at[k + 1]);
   const std::int64_t rows = part_row[nparts];
 
-  py::array_t<double> out(std::vector<py::ssize_t>{static_cast<py::ssize_t>(rows), kCols});
-  double* o = out.mutable_data();
+  // the output: a new array, or the first rows of the caller's reusable (M >= rows, 7) buffer (a block
+  // of fresh memory costs page faults comparable to the parse itself)
+  py::object out;
+  double* o = nullptr;
+  const bool fits = !out_obj.is_none() && py::isinstance<py::array>(out_obj) &&
+                    py::reinterpret_borrow<py::array>(out_obj).ndim() == 2 &&
+                    py::reinterpret_borrow<py::array>(out_obj).shape(0) >= rows;
+  if (!fits) {  // (a buffer too short for this block: a new array, as without one)
+    py::array_t<double> a(std::vector<py::ssize_t>{static_cast<py::ssize_t>(rows), kCols});
+    o = a.mutable_data();
+    out = std::move(a);
+  } else {
+    if (!py::isinstance<py::array_t<double>>(out_obj)) throw py::type_error("out: expected a float64 array");
+    auto a = py::reinterpret_borrow<py::array_t<double>>(out_obj);
+    if (a.shape(1) != kCols || !(a.flags() & py::array::c_style) || !a.writeable())
+      throw py::value_error("out: expected a writeable C-contiguous float64 array of shape (M, 7)");
+    o = a.mutable_data();
+    out = a[py::slice(0, static_cast<py::ssize_t>(rows), 1)];
+  }
   std::atomic<bool> failed{false};
   {
     py::gil_scoped_release release;
@@ -377,7 +394,7 @@ inline py::object parse_csv_block(const py::buffer& buf, py::ssize_t lo, py::ssi
     for (auto& th : pool) th.join();
   }
   if (failed.load()) return py::none();
-  return std::move(out);
+  return out;
 }
 
 }  // namespace csvparse

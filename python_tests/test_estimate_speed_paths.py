@@ -247,3 +247,23 @@ def test_block_summary_matches_numpy():
                 True if F is None else bool(np.isfinite(F).all()),
                 U_num.min() if U_num.size else np.inf, U_num.max() if U_num.size else -np.inf)
         np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float), err_msg=str(trial))
+
+
+def test_buffer_pool_reuses_only_free_buffers():
+    """A buffer comes back from the pool only when no view of it is alive anywhere."""
+    pool = logio.BufferPool(3)
+    a = pool.get(10)
+    assert a.shape == (10, 3)
+    view = a[2:5, 1]  # a chunk handed on (queue, writer thread, caller)
+    del a
+    b = pool.get(10)
+    assert not np.shares_memory(b, view)  # the first one is still in use
+    del view
+    c = pool.get(8)
+    assert c.shape[0] >= 8 and (np.shares_memory(c, b) is False)  # the first one again, free now
+    del b, c
+    big = pool.get(50, 64)  # the free buffers are too small: one of them is dropped, a new one made
+    assert big.shape == (64, 3)
+    assert len(pool._bufs) <= 2
+    flags = logio.BufferPool(0, np.uint8).get(5)
+    assert flags.shape == (5,) and flags.dtype == np.uint8

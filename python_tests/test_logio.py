@@ -521,7 +521,9 @@ def test_streaming_a_long_csv_in_chunks(tmp_path):
         tracemalloc.stop()
     assert total == n == r.stats.n_samples
     assert r.stats.n_invalid == 200  # the 10 ms NaN gap at 20 kHz
-    assert peak < size / 4, (peak, size)  # a few blocks, never the whole file (~110 MB)
+    # a few blocks (the byte buffer, two or three reused (rows, 7) parse buffers of 100 k rows: ~30 MB),
+    # never the whole file (~110 MB of text, 112 MB as arrays)
+    assert peak < size / 3, (peak, size)
 
 
 def test_tool_writes_npy_and_benches(tmp_path, capsys):

@@ -363,12 +363,6 @@ def _compiled_csv_parser() -> Any:
     return getattr(_core, "parse_csv_block", None)
 
 
-def _column_pair(a: np.ndarray, j: int) -> np.ndarray:
-    """Columns j, j + 1 of the C-order rows ``a`` as a contiguous (n, 2) array (the same bytes). Copied
-    as one 16-byte complex item per row: about 3x faster than numpy's copy of the (n, 2) strided view."""
-    return a[:, j:j + 2].view(np.complex128)[:, 0].copy().view(np.float64).reshape(-1, 2)
-
-
 class _CsvSource:
     """Streams a CSV log in byte blocks; each block parsed by the compiled parser or pyarrow, or line by
     line on any doubt.
@@ -481,6 +475,8 @@ class _CsvSource:
         self.has_force = "Fy" in self.columns or "Fz" in self.columns
         self.n_fields = len(self.names)
         self.col_fields = [self.col_index.get(c, -1) for c in ALL_COLUMNS]  # for _core.parse_csv_block
+        self.pool = BufferPool(7)  # the compiled parser's output blocks
+        self._rows_hint = 0  # rows of a pool buffer: room above the largest block so far
         self.header_end = self.consumed
 
     # -- blocks
@@ -528,35 +524,40 @@ class _CsvSource:
     def _parse_block(self, lo: int, end: int, first_line: int) -> tuple[_Raw, int]:
         """Parse ``ba[lo:end]`` (whole lines); returns the rows and the number of lines in the block."""
         ba = self.ba
-        # Fast path when every line is a row for pyarrow: no comments, no quotes, no bare CR (a line break
-        # for pyarrow, not for us). Then rows == lines; a blank line is a row of nulls, and a null t sends
-        # the block to the slow path (which skips blank lines and reports a bad t).
-        simple = ba.find(b"#", lo, end) < 0 and ba.find(b'"', lo, end) < 0
-        if simple and ba.find(b"\r", lo, end) >= 0:
-            simple = (ba.count(b"\r", lo, end) == ba.count(b"\r\n", lo, end)
-                      and ba.find(b"\n\r\n", lo, end) < 0 and not ba.startswith(b"\r\n", lo, end))
-        if simple:
-            raw = self._parse_fast(lo, end)
-            if raw is not None:
-                raw.lines = np.arange(first_line, first_line + len(raw), dtype=np.int64)
-                return raw, len(raw)
+        # The compiled parser first: it checks the simple form itself (every line a data row: no comment,
+        # quote, blank line or bare CR), so the scans below are paid only when it refuses the block.
+        raw = self._parse_compiled(lo, end)
+        if raw is None:
+            # pyarrow when every line is a row for it: no comments, no quotes, no bare CR (a line break
+            # for pyarrow, not for us). Then rows == lines; a blank line is a row of nulls, and a null t
+            # sends the block to the slow path (which skips blank lines and reports a bad t).
+            simple = ba.find(b"#", lo, end) < 0 and ba.find(b'"', lo, end) < 0
+            if simple and ba.find(b"\r", lo, end) >= 0:
+                simple = (ba.count(b"\r", lo, end) == ba.count(b"\r\n", lo, end)
+                          and ba.find(b"\n\r\n", lo, end) < 0 and not ba.startswith(b"\r\n", lo, end))
+            if simple:
+                raw = self._parse_arrow(lo, end)
+        if raw is not None:
+            raw.lines = np.arange(first_line, first_line + len(raw), dtype=np.int64)
+            return raw, len(raw)
         block = bytes(ba[lo:end])
         return self._parse_slow(block, first_line), block.count(b"\n")
 
-    def _parse_fast(self, lo: int, end: int) -> _Raw | None:
-        """The rows of the simple block ``ba[lo:end]`` (one per line), or None to take the slow path.
-
-        The compiled parser first (the slow path's grammar and numbers, exactly), then pyarrow for what it
-        refuses."""
+    def _parse_compiled(self, lo: int, end: int) -> _Raw | None:
+        """The rows of ``ba[lo:end]`` by the compiled parser (the slow path's grammar and numbers, exactly),
+        or None when it is missing or refuses the block. The rows land in a reused (rows, 7) buffer; t, U,
+        delta and F are column views of it (the reader's checks run over them in one compiled pass)."""
         parse = _compiled_csv_parser()
-        if parse is not None:
-            a = parse(self.ba, lo, end, self.col_fields, self.n_fields, self.delimiter, 2)
-            if a is not None:
-                # copied into contiguous arrays, as the other parsers give them: strided views of the rows
-                # would cost more than the copy in the checks' reductions (and in every user's numpy code)
-                return _Raw(a[:, 0].copy(), _column_pair(a, 1), _column_pair(a, 3),
-                            _column_pair(a, 5) if self.has_force else None, None)
-        return self._parse_arrow(lo, end)
+        if parse is None:
+            return None
+        want = self._rows_hint
+        a = parse(self.ba, lo, end, self.col_fields, self.n_fields, self.delimiter, 2,
+                  self.pool.get(want) if want else None)
+        if a is None:
+            return None
+        if a.shape[0] > self._rows_hint:  # room for 25 % more, in whole 4096-row steps (few reallocations)
+            self._rows_hint = -(-int(a.shape[0] * 1.25) // 4096) * 4096
+        return _Raw(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7] if self.has_force else None, None)
 
     def _parse_arrow(self, lo: int, end: int) -> _Raw | None:
         try:
@@ -1064,10 +1065,14 @@ class BufferPool:
         """A C-contiguous (>= rows, cols) buffer (2-D; 1-D of >= rows when cols == 0); a new one has
         max(rows, min_rows) rows."""
         rows = int(rows)
-        for b in self._bufs:
-            # references: the list, the loop variable, getrefcount's argument
-            if b.shape[0] >= rows and sys.getrefcount(b) <= 3:
-                return b
+        for i in range(len(self._bufs)):  # (not enumerate: its tuple would hold one more reference)
+            b = self._bufs[i]
+            # references: the list, b, getrefcount's argument
+            if sys.getrefcount(b) <= 3:
+                if b.shape[0] >= rows:
+                    return b
+                del self._bufs[i]  # free but too small: dropped (blocks grow only at the start)
+                break
         shape = (max(rows, int(min_rows)),) if self.cols == 0 else (max(rows, int(min_rows)), self.cols)
         b = np.empty(shape, self.dtype)
         if len(self._bufs) < self.keep:
@@ -1423,7 +1428,9 @@ class LogReader:
         """The whole log as one chunk (first_row 0)."""
         chunks = list(self.iter_chunks())
         raw = _Raw.concat([_Raw(c.t, c.U, c.delta, c.F, c.lines) for c in chunks])
-        return LogChunk(t=raw.t, U=raw.U, delta=raw.delta, F=raw.F, first_row=0, lines=raw.lines)
+        # own contiguous arrays (a single chunk may be column views of a reader's larger block buffer)
+        own = [None if a is None else np.ascontiguousarray(a) for a in (raw.t, raw.U, raw.delta, raw.F)]
+        return LogChunk(t=own[0], U=own[1], delta=own[2], F=own[3], first_row=0, lines=raw.lines)
 
     def close(self) -> None:
         """Release the file (idempotent; done automatically at the end of iter_chunks)."""
