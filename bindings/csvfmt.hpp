@@ -2,52 +2,102 @@
 // change without touching the bindings.
 #pragma once
 
+#include <algorithm>
+#include <cfloat>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <string>
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#endif
+#if defined(__SSSE3__)
+#include <tmmintrin.h>
+#endif
 
 // ------------------------------------------------------------------------------------------------
 // Estimate CSV formatting (the text of piezo_uio.logio.format_csv_block, without numpy / pyarrow):
 // each value rounded as round_significant(x, digits) does (same floating-point operations), then
 // written in its shortest round-trip form in pyarrow's layout: fixed notation for decimal exponents
 // -6..9, else d.ddde+XX / d.ddde-X; "nan", "inf", "-inf"; "-0" for negative zero.
+//
+// rounded() has one fast path, taken by nearly every value of an estimate (normal, not within 1e-13 of a
+// power of ten, fixed notation, the rounded integer of exactly `digits` digits): no loop, no call and no
+// branch on the digits; everything else goes through rounded_slow(), the straightforward version.
 namespace csvfmt {
 
-struct Pow10 {
-  double p[309];
-  double neg[309];  // the double nearest 10^-k (as float("1e-k"))
-  Pow10() {
+#if defined(__GNUC__) || defined(__clang__)
+#define CSVFMT_NOINLINE __attribute__((noinline))
+#else
+#define CSVFMT_NOINLINE
+#endif
+
+inline std::uint64_t bits_of(double v) {
+  std::uint64_t b;
+  std::memcpy(&b, &v, sizeof b);
+  return b;
+}
+
+struct Tables {
+  double p[309];    // the double nearest 10^k (as float("1e<k>")): exact for k <= 22
+  double neg[309];  // the double nearest 10^-k (as float("1e-<k>"))
+  // floor(log10(ax)) by binade (the biased exponent field of ax, normal ax), on the bits of ax (for
+  // positive doubles the order of the bits is the order of the values): e = e0 + (bits >= thr), except in
+  // the 1e-13 band around the one power of ten (if any) near the binade, lo < ax < hi, which is
+  // bits - (bits(lo) + 1) < bits(hi) - bits(lo) - 1 = band_w (unsigned; band_w = 0 if there is none),
+  // where libm's log10 decides as in numpy.
+  struct Binade {
+    std::uint64_t thr, band_lo;
+    std::uint32_t band_w;
+    std::int32_t e0;
+  };
+  Binade bin[2048];
+
+  Tables() {
     for (int k = 0; k < 309; ++k) {
       p[k] = std::strtod(("1e" + std::to_string(k)).c_str(), nullptr);
       neg[k] = std::strtod(("1e-" + std::to_string(k)).c_str(), nullptr);
     }
+    auto pk = [this](int k) { return k >= 0 ? p[k] : neg[-k]; };
+    for (int E = 0; E < 2048; ++E) {
+      Binade& B = bin[E];
+      B = {~std::uint64_t{0}, 0, 0, 0};
+      if (E == 0 || E == 2047) continue;  // subnormals and zero, inf and nan: not looked up
+      const double lo2 = std::ldexp(1.0, E - 1023), hi2 = 2 * lo2;  // the binade [lo2, hi2)
+      // e0: the largest k with 10^k <= lo2, so that 10^e0 <= ax < 10^(e0 + 2) in the binade
+      int e0 = std::max(-308, static_cast<int>(std::floor((E - 1023) * 0.30103)) - 2);  // (a few below)
+      while (e0 < 308 && pk(e0 + 1) <= lo2) ++e0;
+      B.e0 = e0;
+      B.thr = e0 < 308 ? bits_of(pk(e0 + 1)) : ~std::uint64_t{0};
+      // the band p(k) * (1 - 1e-13) < ax < p(k) * (1 + 1e-13) of the former loop version (the same double
+      // operations); at most one power of ten (e0 or e0 + 1) is that close to a binade of width 2
+      for (int k = e0; k <= e0 + 1 && k <= 308; ++k) {
+        const double blo = pk(k) * (1 - 1e-13), bhi = pk(k) * (1 + 1e-13);
+        if (bhi > lo2 && blo < hi2) {
+          B.band_lo = bits_of(blo) + 1;
+          B.band_w = static_cast<std::uint32_t>(bits_of(bhi) - bits_of(blo) - 1);  // (about 900)
+        }
+      }
+    }
   }
 };
-const Pow10& pow10() {
-  static const Pow10 t;
-  return t;
-}
+// Built when the module loads (a namespace-scope object: no initialisation guard on each use).
+inline const Tables kTables;
+inline const Tables& pow10() { return kTables; }
 
 // floor(log10(ax)) as numpy computes it.
 inline int floor_log10(double ax) { return static_cast<int>(std::floor(std::log10(ax))); }
 
-// floor(log10(ax)) for finite ax > 0 (as np.floor(np.log10(ax))): from the binary exponent and the table.
-// Within 1e-13 (relative) of a power of ten, libm's log10 decides (it may round up to the power there).
+// floor(log10(ax)) for normal finite ax > 0 (as np.floor(np.log10(ax))): one table entry per binade and
+// one comparison. Within 1e-13 (relative) of a power of ten, libm's log10 decides (it may round up to
+// the power there).
 inline int floor_log10_fast(double ax) {
-  std::uint64_t bits;
-  std::memcpy(&bits, &ax, sizeof bits);
-  const int b = static_cast<int>((bits >> 52) & 0x7ff) - 1022;  // ax = f * 2^b, f in [0.5, 1) (normal ax)
-  int e = ((b - 1) * 78913) >> 18;  // about floor((b - 1) log10(2)); corrected below
-  const Pow10& t = pow10();
-  auto p = [&t](int k) { return k >= 0 ? t.p[k] : t.neg[-k]; };
-  while (e + 1 <= 308 && ax >= p(e + 1)) ++e;
-  while (e > -308 && ax < p(e)) --e;  // (ax >= 1e-300 here: e stays within the tables)
-  // near a power of ten (either side), libm decides, as in numpy
-  if (ax < p(e) * (1 + 1e-13) || (e + 1 <= 308 && ax > p(e + 1) * (1 - 1e-13))) return floor_log10(ax);
-  return e;
+  const std::uint64_t bits = bits_of(ax);
+  const Tables::Binade& B = kTables.bin[bits >> 52];
+  if (bits - B.band_lo < B.band_w) return floor_log10(ax);
+  return B.e0 + (bits >= B.thr);
 }
 
 const char kDigitPairs[] =
@@ -133,8 +183,9 @@ inline char* shortest(char* o, double v) {
 // round_significant(x, digits) then shortest(), with the digits taken from the rounded integer when
 // the scaling is exact (|s| <= 22: the double is then the nearest one to m * 10^-s, whose shortest text is
 // m's digits when digits <= 12, far from the 15.9 digits of a double), else through to_chars of the
-// rounded double.
-inline char* rounded(char* o, double x, int digits) {
+// rounded double. Every value, the rare ones included; rounded() below takes the common ones first.
+CSVFMT_NOINLINE inline char* rounded_slow(char* o, double x, int digits) {
+  const Tables& t = kTables;
   const double ax = std::fabs(x);
   if (!(std::isfinite(x) && ax > 0)) return shortest(o, x);
   if (ax < 1e-300) return shortest(o, [&] {  // numpy's path exactly (subnormal range)
@@ -142,7 +193,7 @@ inline char* rounded(char* o, double x, int digits) {
     const int s = (digits - 1) - e;
     const int as = s < 0 ? -s : s;
     if (as >= 309) return x;
-    const double sc = pow10().p[as];
+    const double sc = t.p[as];
     const double out = s >= 0 ? std::rint(x * sc) / sc : std::rint(x / sc) * sc;
     return std::isfinite(out) ? out : x;
   }());
@@ -150,7 +201,7 @@ inline char* rounded(char* o, double x, int digits) {
   const int s = (digits - 1) - e;
   const int as = s < 0 ? -s : s;
   if (as >= 309) return shortest(o, x);
-  const double sc = pow10().p[as];
+  const double sc = t.p[as];
   if (as <= 22 && digits <= 12) {
     const double m = s >= 0 ? std::rint(x * sc) : std::rint(x / sc);
     if (m == 0) return shortest(o, s >= 0 ? m / sc : m * sc);  // (underflow cannot happen here)
@@ -177,6 +228,208 @@ inline char* rounded(char* o, double x, int digits) {
   }
   const double out = s >= 0 ? std::rint(x * sc) / sc : std::rint(x / sc) * sc;
   return shortest(o, std::isfinite(out) ? out : x);
+}
+
+// 10^k as integers, k = 0..16.
+constexpr std::uint64_t kPow10u[17] = {1,
+                                       10,
+                                       100,
+                                       1000,
+                                       10000,
+                                       100000,
+                                       1000000,
+                                       10000000,
+                                       100000000,
+                                       1000000000,
+                                       10000000000,
+                                       100000000000,
+                                       1000000000000,
+                                       10000000000000,
+                                       100000000000000,
+                                       1000000000000000,
+                                       10000000000000000};
+
+// The index (0..31) of the highest set bit of a nonzero w.
+inline int top_bit(std::uint32_t w) {
+#if defined(__GNUC__) || defined(__clang__)
+  return 31 - __builtin_clz(w);
+#else
+  int k = 0;
+  while (w >>= 1) ++k;
+  return k;
+#endif
+}
+
+// Text as little-endian 64-bit words: byte i of the word is character i of the text (the shifts below
+// move the text by whole characters).
+inline void store8(char* o, std::uint64_t w) {
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
+  w = __builtin_bswap64(w);
+#endif
+  std::memcpy(o, &w, 8);
+}
+constexpr std::uint64_t kZeroPoint = 0x3030303030302E30ULL;  // "0.000000"
+
+// The characters [k, 16) of the 16-character text (a, b), for 0 < k < 16, as two words.
+inline void shift_chars(std::uint64_t a, std::uint64_t b, int k, std::uint64_t& ta, std::uint64_t& tb) {
+  if (k < 8) {
+    ta = (a >> (8 * k)) | (b << (64 - 8 * k));
+    tb = b >> (8 * k);
+  } else {
+    ta = b >> (8 * (k - 8));
+    tb = 0;
+  }
+}
+
+// pyarrow's fixed notation (decimal exponent -6 <= e <= 9) of the 16-character text (a, b): n digits,
+// then '0's. o has 24 writable bytes of slack beyond the text.
+inline char* fixed_words(char* o, std::uint64_t a, std::uint64_t b, int n, int e) {
+  if (e < 0) {  // 0.000ddd
+    store8(o, kZeroPoint);
+    o += 1 - e;
+    store8(o, a);
+    store8(o + 8, b);
+    return o + n;
+  }
+  const int dp = e + 1;  // ddd.ddd, or ddd / ddd00 for an integer
+  store8(o, a);
+  store8(o + 8, b);
+  if (n <= dp) return o + dp;
+  o[dp] = '.';
+  std::uint64_t ta, tb;
+  shift_chars(a, b, dp, ta, tb);
+  store8(o + dp + 1, ta);
+  store8(o + dp + 9, tb);
+  return o + n + 1;
+}
+
+#if (defined(__SSE2__) || defined(_M_X64)) && !defined(CSVFMT_NO_SIMD)
+// The 16 decimal digits of M < 10^16 (leading zeros included) as characters, the first in byte 0, and in
+// n the number of them up to the last nonzero one (M != 0). W. Mula's SSE2 conversion, both 8-digit
+// halves at once (one in each 64-bit lane): no table, no branch, 12 vector operations for the digits.
+inline __m128i digits16(std::uint64_t M, int& n) {
+  const std::uint64_t hi = M / 100000000, lo = M - hi * 100000000;
+  const __m128i v = _mm_set_epi64x(static_cast<long long>(lo), static_cast<long long>(hi));
+  // abcd = v / 10^4 (v * ceil(2^45 / 10^4) >> 45 is exact for v < 10^8), efgh = v % 10^4
+  const __m128i abcd = _mm_srli_epi64(_mm_mul_epu32(v, _mm_set1_epi64x(0xd1b71759)), 45);
+  const __m128i efgh = _mm_sub_epi32(v, _mm_mul_epu32(abcd, _mm_set1_epi64x(10000)));
+  // the 16-bit words [4 abcd, 4 efgh] of each lane, each repeated 4 times: [A A A A E E E E] for hi and lo
+  const __m128i t = _mm_slli_epi64(_mm_or_si128(abcd, _mm_slli_epi64(efgh, 16)), 2);
+  __m128i xh = _mm_unpacklo_epi16(t, t), xl = _mm_unpackhi_epi16(t, t);
+  xh = _mm_unpacklo_epi32(xh, xh);
+  xl = _mm_unpacklo_epi32(xl, xl);
+  // of 4 words 4 x (x < 10^4): x / 1000, x / 100, x / 10, x by two multiply-high steps, then minus 10
+  // times the word before: the 4 digits of x
+  const __m128i div = _mm_setr_epi16(8389, 5243, 13108, -32768, 8389, 5243, 13108, -32768);
+  const __m128i shift = _mm_setr_epi16(1 << 7, 1 << 11, 1 << 13, -32768, 1 << 7, 1 << 11, 1 << 13, -32768);
+  const __m128i ten = _mm_set1_epi16(10);
+  xh = _mm_mulhi_epu16(_mm_mulhi_epu16(xh, div), shift);
+  xl = _mm_mulhi_epu16(_mm_mulhi_epu16(xl, div), shift);
+  xh = _mm_sub_epi16(xh, _mm_slli_epi64(_mm_mullo_epi16(xh, ten), 16));
+  xl = _mm_sub_epi16(xl, _mm_slli_epi64(_mm_mullo_epi16(xl, ten), 16));
+  const __m128i d = _mm_packus_epi16(xh, xl);  // the 16 digits as the bytes 0..9
+  const int zero = _mm_movemask_epi8(_mm_cmpeq_epi8(d, _mm_setzero_si128()));
+  n = top_bit(~static_cast<std::uint32_t>(zero) & 0xffff) + 1;
+  return _mm_add_epi8(d, _mm_set1_epi8('0'));
+}
+
+#if defined(__SSSE3__)
+// pyarrow's fixed notation (decimal exponent -6 <= e <= 9) of the 16 characters D (n digits, then '0's)
+// in two stores, without a branch: "0.000000", then at o + k D as it is (e < 0: k = 1 - e, 0.000ddd) or D
+// with the point inserted after dp = e + 1 digits (e >= 0: k = 0, ddd.ddd; an integer, n <= dp, ends
+// before the point: ddd or ddd00). D[15] is a '0' (digits <= 12): the point pushes out nothing.
+struct PointTable {
+  alignas(16) std::int8_t shuffle[16][16];  // by e + 6: the byte of D at each place (-1: a zero byte)
+  alignas(16) char point[16][16];           // the '.' at dp
+  PointTable() {
+    for (int e = -6; e <= 9; ++e) {
+      const int dp = e + 1;
+      for (int i = 0; i < 16; ++i) {
+        shuffle[e + 6][i] = static_cast<std::int8_t>(e < 0 || i < dp ? i : i == dp ? -1 : i - 1);
+        point[e + 6][i] = e >= 0 && i == dp ? '.' : 0;
+      }
+    }
+  }
+};
+inline const PointTable kPoint;
+
+inline char* fixed(char* o, __m128i D, int n, int e) {
+  const __m128i m = _mm_load_si128(reinterpret_cast<const __m128i*>(kPoint.shuffle[e + 6]));
+  const __m128i p = _mm_load_si128(reinterpret_cast<const __m128i*>(kPoint.point[e + 6]));
+  const int k = e < 0 ? 1 - e : 0;
+  store8(o, kZeroPoint);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(o + k), _mm_or_si128(_mm_shuffle_epi8(D, m), p));
+  const int dp = e + 1;
+  return o + k + (n > dp ? n + (e >= 0) : dp);  // (e < 0: n > dp)
+}
+#else
+inline char* fixed(char* o, __m128i D, int n, int e) {
+  const std::uint64_t a = static_cast<std::uint64_t>(_mm_cvtsi128_si64(D));
+  const std::uint64_t b = static_cast<std::uint64_t>(_mm_cvtsi128_si64(_mm_unpackhi_epi64(D, D)));
+  return fixed_words(o, a, b, n, e);
+}
+#endif
+
+#else
+// The portable version: the 8 decimal digits of n < 10^8 (with leading zeros) as the values 0..9 in
+// the bytes of a word, the first digit in byte 0: the 4-digit halves in the 32-bit lanes, then their
+// 2-digit halves in the 16-bit lanes, then the single digits, each step one multiply for all lanes
+// (x * 10486 >> 20 is x / 100 for x < 10^4, x * 103 >> 10 is x / 10 for x < 100; no lane carries into
+// the next).
+inline std::uint64_t digits8(std::uint32_t n) {
+  const std::uint64_t x = (n / 10000) | (static_cast<std::uint64_t>(n % 10000) << 32);
+  const std::uint64_t h = ((x * 10486) >> 20) & 0x0000007F0000007FULL;
+  const std::uint64_t y = h | ((x - 100 * h) << 16);
+  const std::uint64_t t = ((y * 103) >> 10) & 0x000F000F000F000FULL;
+  return t | ((y - 10 * t) << 8);
+}
+
+struct Digits16 {
+  std::uint64_t a, b;  // characters 0..7 and 8..15
+};
+inline Digits16 digits16(std::uint64_t M, int& n) {
+  const std::uint64_t hi = digits8(static_cast<std::uint32_t>(M / 100000000));
+  const std::uint64_t lo = digits8(static_cast<std::uint32_t>(M % 100000000));
+  // the zero bytes at the high end of a word are the trailing zero digits
+  auto zeros = [](std::uint64_t w) {
+    int k = 0;
+    while (!(w >> 56)) w <<= 8, ++k;
+    return k;
+  };
+  n = lo ? 16 - zeros(lo) : 8 - zeros(hi);
+  return {hi | 0x3030303030303030ULL, lo | 0x3030303030303030ULL};
+}
+inline char* fixed(char* o, Digits16 D, int n, int e) { return fixed_words(o, D.a, D.b, n, e); }
+#endif
+
+// The fast path, else rounded_slow(): for normal x at least 1e-300, away from powers of ten (so that e is
+// the binade's decision), in fixed notation (-6 <= e <= 9, so |s| <= 17 and 10^|s| is exact), whose
+// rounded integer m = rint(x * 10^s) (or rint(x / 10^-s)) has exactly `digits` digits (m = 10^digits after
+// rounding up goes to rounded_slow): the decimal exponent is then e, and m's digits (trailing zeros
+// dropped) are the shortest text, as in rounded_slow.
+inline char* rounded(char* o, double x, int digits) {
+  const Tables& t = kTables;
+  const std::uint64_t bits = bits_of(x), abits = bits & 0x7fffffffffffffffULL;
+  constexpr std::uint64_t kMin = 0x01a56e1fc2f8f359ULL;  // the bits of 1e-300
+  constexpr std::uint64_t kMax = 0x7fefffffffffffffULL;  // DBL_MAX (above: inf and nan)
+  if (abits - kMin <= kMax - kMin && static_cast<unsigned>(digits - 1) < 12) {
+    const Tables::Binade& B = t.bin[abits >> 52];
+    const int e = B.e0 + (abits >= B.thr);
+    if (abits - B.band_lo >= B.band_w && static_cast<unsigned>(e + 6) <= 15) {
+      const int s = (digits - 1) - e;
+      // the operations of round_significant (rint inlines to one instruction with SSE4.1); |r| <= 10^12
+      const double r = std::rint(s >= 0 ? x * t.p[s] : x / t.p[-s]);
+      const auto m = static_cast<std::uint64_t>(static_cast<std::int64_t>(std::fabs(r)));
+      if (m - kPow10u[digits - 1] < kPow10u[digits] - kPow10u[digits - 1]) {
+        int n;
+        const auto D = digits16(m * kPow10u[16 - digits], n);  // m's digits, then '0's
+        *o = '-';
+        o += bits >> 63;
+        return fixed(o, D, n, e);
+      }
+    }
+  }
+  return rounded_slow(o, x, digits);
 }
 
 }  // namespace csvfmt
