@@ -10,11 +10,21 @@
 #include <cstdlib>
 #include <cstring>
 #include <string>
-#if defined(__SSE2__) || defined(_M_X64)
-#include <emmintrin.h>
+
+// The fast path's digits and layout: with AVX-512 IFMA (and VBMI, VL, BW), with AVX2, or portable (SWAR in
+// 64-bit words). -march=native picks the first the machine has; CSVFMT_NO_SIMD forces the portable one.
+#if !defined(CSVFMT_NO_SIMD) && defined(__AVX512IFMA__) && defined(__AVX512VBMI__) && defined(__AVX512VL__) && \
+    defined(__AVX512BW__)
+#define CSVFMT_SIMD 2
+#elif !defined(CSVFMT_NO_SIMD) && defined(__AVX2__)
+#define CSVFMT_SIMD 1
+#else
+#define CSVFMT_SIMD 0
 #endif
-#if defined(__SSSE3__)
-#include <tmmintrin.h>
+#if CSVFMT_SIMD
+#include <immintrin.h>
+#elif defined(__SSE2__) && !defined(CSVFMT_NO_SIMD)
+#include <emmintrin.h>
 #endif
 
 // ------------------------------------------------------------------------------------------------
@@ -270,6 +280,99 @@ inline void store8(char* o, std::uint64_t w) {
 }
 constexpr std::uint64_t kZeroPoint = 0x3030303030302E30ULL;  // "0.000000"
 
+#if CSVFMT_SIMD == 2
+// The digits of m (`digits` of them) as the bytes 0..9, then zeros up to 16 bytes, and in n the number of
+// digits of m up to its last nonzero one. With AVX-512 IFMA (D. Lemire's conversion): m * 10^(12 - digits)
+// as two 6-digit halves h, one digit per 64-bit lane: frac = h * ceil(2^52 / 10^j) mod 2^52 is
+// frac(h / 10^j) * 2^52 (the excess is below h / 2^52 < 2^-32, less than the 10^-j that the fraction is
+// away from the next tenth), and the high part of 10 frac is the digit j places from the end; two
+// multiplies and one permute for all 12.
+inline __m128i digit_chars(std::uint64_t m, int digits, int& n) {
+  const std::uint64_t m12 = m * kPow10u[12 - digits];
+  const std::uint64_t hi = m12 / 1000000, lo = m12 - hi * 1000000;
+  const __m512i c = _mm512_setr_epi64(4503599628LL, 45035996274LL, 450359962738LL, 4503599627371LL, 45035996273705LL,
+                                      450359962737050LL, 0, 0);  // ceil(2^52 / 10^j), j = 6..1; 0: a '0'
+  const __m512i zero = _mm512_setzero_si512(), ten = _mm512_set1_epi64(10);
+  const __m512i fh = _mm512_madd52lo_epu64(zero, _mm512_set1_epi64(static_cast<long long>(hi)), c);
+  const __m512i fl = _mm512_madd52lo_epu64(zero, _mm512_set1_epi64(static_cast<long long>(lo)), c);
+  const __m512i dh = _mm512_madd52hi_epu64(zero, fh, ten), dl = _mm512_madd52hi_epu64(zero, fl, ten);
+  // byte 0 of lanes 0..5 of dh, of lanes 0..5 of dl, then of lane 6 (0)
+  const __m512i idx =
+      _mm512_zextsi128_si512(_mm_setr_epi8(0, 8, 16, 24, 32, 40, 64, 72, 80, 88, 96, 104, 48, 48, 48, 48));
+  const __m128i d = _mm512_castsi512_si128(_mm512_permutex2var_epi8(dh, idx, dl));
+  n = top_bit(_mm_test_epi8_mask(d, d)) + 1;
+  return d;
+}
+#elif CSVFMT_SIMD == 1
+// The 16 decimal digits of M < 10^16 (leading zeros included) as the bytes 0..9, the first in byte 0, and
+// in n the number of them up to the last nonzero one (M != 0). W. Mula's SSE2 conversion, with both 8-digit
+// halves at once (one in each 64-bit lane, then one in each 128-bit half): no table, no branch.
+inline __m128i digits16(std::uint64_t M, int& n) {
+  const std::uint64_t hi = M / 100000000, lo = M - hi * 100000000;
+  const __m128i v = _mm_set_epi64x(static_cast<long long>(lo), static_cast<long long>(hi));
+  // abcd = v / 10^4 (v * ceil(2^45 / 10^4) >> 45 is exact for v < 10^8), efgh = v % 10^4
+  const __m128i abcd = _mm_srli_epi64(_mm_mul_epu32(v, _mm_set1_epi64x(0xd1b71759)), 45);
+  const __m128i efgh = _mm_sub_epi32(v, _mm_mul_epu32(abcd, _mm_set1_epi64x(10000)));
+  // the 16-bit words [4 abcd, 4 efgh] of each lane, each repeated 4 times: [A A A A E E E E] for hi and lo
+  const __m128i t = _mm_slli_epi64(_mm_or_si128(abcd, _mm_slli_epi64(efgh, 16)), 2);
+  __m256i y = _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(t),
+                                  _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 2, 3, 2, 3, 2, 3, 2, 3,  //
+                                                   8, 9, 8, 9, 8, 9, 8, 9, 10, 11, 10, 11, 10, 11, 10, 11));
+  // of 4 words 4 x (x < 10^4): x / 1000, x / 100, x / 10, x by two multiply-high steps, then minus 10
+  // times the word before: the 4 digits of x
+  const __m256i div = _mm256_setr_epi16(8389, 5243, 13108, -32768, 8389, 5243, 13108, -32768,  //
+                                        8389, 5243, 13108, -32768, 8389, 5243, 13108, -32768);
+  const __m256i shift = _mm256_setr_epi16(1 << 7, 1 << 11, 1 << 13, -32768, 1 << 7, 1 << 11, 1 << 13, -32768,  //
+                                          1 << 7, 1 << 11, 1 << 13, -32768, 1 << 7, 1 << 11, 1 << 13, -32768);
+  y = _mm256_mulhi_epu16(_mm256_mulhi_epu16(y, div), shift);
+  y = _mm256_sub_epi16(y, _mm256_slli_epi64(_mm256_mullo_epi16(y, _mm256_set1_epi16(10)), 16));
+  const __m128i d = _mm_packus_epi16(_mm256_castsi256_si128(y), _mm256_extracti128_si256(y, 1));
+  const int zero = _mm_movemask_epi8(_mm_cmpeq_epi8(d, _mm_setzero_si128()));
+  n = top_bit(~static_cast<std::uint32_t>(zero) & 0xffff) + 1;
+  return d;
+}
+inline __m128i digit_chars(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
+#endif
+
+#if CSVFMT_SIMD
+// pyarrow's fixed notation (decimal exponent -6 <= e <= 9) of the 16 digits d (the bytes 0..9: n digits,
+// then zeros) in two stores, with one table row per e and no branch: "0.000000", then at o + k the
+// characters of d as they are (e < 0: k = 1 - e, 0.000ddd) or with the point inserted after dp = e + 1
+// digits (e >= 0: k = 0, ddd.ddd; an integer, n <= dp, ends before the point: ddd or ddd00). d[15] is a 0
+// (digits <= 12): the point pushes out nothing.
+struct PointTable {
+  struct Row {
+    std::int8_t shuffle[16];  // the byte of d at each place (-1: a zero byte, for the point)
+    char add[16];             // then or-ed in: '0', and '.' at the point
+    std::uint8_t end[17];     // by n: k + the length of the text from o + k
+    std::uint8_t k;
+  };
+  Row row[16];  // by e + 6
+  PointTable() {
+    for (int e = -6; e <= 9; ++e) {
+      Row& r = row[e + 6];
+      const int dp = e + 1;
+      r.k = static_cast<std::uint8_t>(e < 0 ? 1 - e : 0);
+      for (int i = 0; i < 16; ++i) {
+        r.shuffle[i] = static_cast<std::int8_t>(e < 0 || i < dp ? i : i == dp ? -1 : i - 1);
+        r.add[i] = e >= 0 && i == dp ? '.' : '0';
+      }
+      // n digits, and the point if it falls inside them; an integer is dp digits long
+      for (int n = 0; n <= 16; ++n) r.end[n] = static_cast<std::uint8_t>(r.k + (n > dp ? n + (e >= 0) : dp));
+    }
+  }
+};
+inline const PointTable kPoint;
+
+inline char* fixed(char* o, __m128i d, int n, int e) {
+  const PointTable::Row& r = kPoint.row[e + 6];
+  const __m128i shuffle = _mm_loadu_si128(reinterpret_cast<const __m128i*>(r.shuffle));
+  const __m128i add = _mm_loadu_si128(reinterpret_cast<const __m128i*>(r.add));
+  store8(o, kZeroPoint);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(o + r.k), _mm_or_si128(_mm_shuffle_epi8(d, shuffle), add));
+  return o + r.end[n];
+}
+#else
 // The characters [k, 16) of the 16-character text (a, b), for 0 < k < 16, as two words.
 inline void shift_chars(std::uint64_t a, std::uint64_t b, int k, std::uint64_t& ta, std::uint64_t& tb) {
   if (k < 8) {
@@ -303,74 +406,6 @@ inline char* fixed_words(char* o, std::uint64_t a, std::uint64_t b, int n, int e
   return o + n + 1;
 }
 
-#if (defined(__SSE2__) || defined(_M_X64)) && !defined(CSVFMT_NO_SIMD)
-// The 16 decimal digits of M < 10^16 (leading zeros included) as characters, the first in byte 0, and in
-// n the number of them up to the last nonzero one (M != 0). W. Mula's SSE2 conversion, both 8-digit
-// halves at once (one in each 64-bit lane): no table, no branch, 12 vector operations for the digits.
-inline __m128i digits16(std::uint64_t M, int& n) {
-  const std::uint64_t hi = M / 100000000, lo = M - hi * 100000000;
-  const __m128i v = _mm_set_epi64x(static_cast<long long>(lo), static_cast<long long>(hi));
-  // abcd = v / 10^4 (v * ceil(2^45 / 10^4) >> 45 is exact for v < 10^8), efgh = v % 10^4
-  const __m128i abcd = _mm_srli_epi64(_mm_mul_epu32(v, _mm_set1_epi64x(0xd1b71759)), 45);
-  const __m128i efgh = _mm_sub_epi32(v, _mm_mul_epu32(abcd, _mm_set1_epi64x(10000)));
-  // the 16-bit words [4 abcd, 4 efgh] of each lane, each repeated 4 times: [A A A A E E E E] for hi and lo
-  const __m128i t = _mm_slli_epi64(_mm_or_si128(abcd, _mm_slli_epi64(efgh, 16)), 2);
-  __m128i xh = _mm_unpacklo_epi16(t, t), xl = _mm_unpackhi_epi16(t, t);
-  xh = _mm_unpacklo_epi32(xh, xh);
-  xl = _mm_unpacklo_epi32(xl, xl);
-  // of 4 words 4 x (x < 10^4): x / 1000, x / 100, x / 10, x by two multiply-high steps, then minus 10
-  // times the word before: the 4 digits of x
-  const __m128i div = _mm_setr_epi16(8389, 5243, 13108, -32768, 8389, 5243, 13108, -32768);
-  const __m128i shift = _mm_setr_epi16(1 << 7, 1 << 11, 1 << 13, -32768, 1 << 7, 1 << 11, 1 << 13, -32768);
-  const __m128i ten = _mm_set1_epi16(10);
-  xh = _mm_mulhi_epu16(_mm_mulhi_epu16(xh, div), shift);
-  xl = _mm_mulhi_epu16(_mm_mulhi_epu16(xl, div), shift);
-  xh = _mm_sub_epi16(xh, _mm_slli_epi64(_mm_mullo_epi16(xh, ten), 16));
-  xl = _mm_sub_epi16(xl, _mm_slli_epi64(_mm_mullo_epi16(xl, ten), 16));
-  const __m128i d = _mm_packus_epi16(xh, xl);  // the 16 digits as the bytes 0..9
-  const int zero = _mm_movemask_epi8(_mm_cmpeq_epi8(d, _mm_setzero_si128()));
-  n = top_bit(~static_cast<std::uint32_t>(zero) & 0xffff) + 1;
-  return _mm_add_epi8(d, _mm_set1_epi8('0'));
-}
-
-#if defined(__SSSE3__)
-// pyarrow's fixed notation (decimal exponent -6 <= e <= 9) of the 16 characters D (n digits, then '0's)
-// in two stores, without a branch: "0.000000", then at o + k D as it is (e < 0: k = 1 - e, 0.000ddd) or D
-// with the point inserted after dp = e + 1 digits (e >= 0: k = 0, ddd.ddd; an integer, n <= dp, ends
-// before the point: ddd or ddd00). D[15] is a '0' (digits <= 12): the point pushes out nothing.
-struct PointTable {
-  alignas(16) std::int8_t shuffle[16][16];  // by e + 6: the byte of D at each place (-1: a zero byte)
-  alignas(16) char point[16][16];           // the '.' at dp
-  PointTable() {
-    for (int e = -6; e <= 9; ++e) {
-      const int dp = e + 1;
-      for (int i = 0; i < 16; ++i) {
-        shuffle[e + 6][i] = static_cast<std::int8_t>(e < 0 || i < dp ? i : i == dp ? -1 : i - 1);
-        point[e + 6][i] = e >= 0 && i == dp ? '.' : 0;
-      }
-    }
-  }
-};
-inline const PointTable kPoint;
-
-inline char* fixed(char* o, __m128i D, int n, int e) {
-  const __m128i m = _mm_load_si128(reinterpret_cast<const __m128i*>(kPoint.shuffle[e + 6]));
-  const __m128i p = _mm_load_si128(reinterpret_cast<const __m128i*>(kPoint.point[e + 6]));
-  const int k = e < 0 ? 1 - e : 0;
-  store8(o, kZeroPoint);
-  _mm_storeu_si128(reinterpret_cast<__m128i*>(o + k), _mm_or_si128(_mm_shuffle_epi8(D, m), p));
-  const int dp = e + 1;
-  return o + k + (n > dp ? n + (e >= 0) : dp);  // (e < 0: n > dp)
-}
-#else
-inline char* fixed(char* o, __m128i D, int n, int e) {
-  const std::uint64_t a = static_cast<std::uint64_t>(_mm_cvtsi128_si64(D));
-  const std::uint64_t b = static_cast<std::uint64_t>(_mm_cvtsi128_si64(_mm_unpackhi_epi64(D, D)));
-  return fixed_words(o, a, b, n, e);
-}
-#endif
-
-#else
 // The portable version: the 8 decimal digits of n < 10^8 (with leading zeros) as the values 0..9 in
 // the bytes of a word, the first digit in byte 0: the 4-digit halves in the 32-bit lanes, then their
 // 2-digit halves in the 16-bit lanes, then the single digits, each step one multiply for all lanes
@@ -399,6 +434,7 @@ inline Digits16 digits16(std::uint64_t M, int& n) {
   n = lo ? 16 - zeros(lo) : 8 - zeros(hi);
   return {hi | 0x3030303030303030ULL, lo | 0x3030303030303030ULL};
 }
+inline Digits16 digit_chars(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
 inline char* fixed(char* o, Digits16 D, int n, int e) { return fixed_words(o, D.a, D.b, n, e); }
 #endif
 
@@ -417,12 +453,18 @@ inline char* rounded(char* o, double x, int digits) {
     const int e = B.e0 + (abits >= B.thr);
     if (abits - B.band_lo >= B.band_w && static_cast<unsigned>(e + 6) <= 15) {
       const int s = (digits - 1) - e;
-      // the operations of round_significant (rint inlines to one instruction with SSE4.1); |r| <= 10^12
-      const double r = std::rint(s >= 0 ? x * t.p[s] : x / t.p[-s]);
-      const auto m = static_cast<std::uint64_t>(static_cast<std::int64_t>(std::fabs(r)));
+      // the operations of round_significant: y = x * 10^s (or x / 10^-s), rint(y) (|y| < 10^12 + 1)
+      const double y = s >= 0 ? x * t.p[s] : x / t.p[-s];
+#if CSVFMT_SIMD || (defined(__SSE2__) && !defined(CSVFMT_NO_SIMD))
+      const std::int64_t r = _mm_cvtsd_si64(_mm_set_sd(y));  // rint(y), in the current rounding mode too
+#else
+      const auto r = static_cast<std::int64_t>(std::rint(y));
+#endif
+      const std::uint64_t neg = 0 - (bits >> 63);
+      const std::uint64_t m = (static_cast<std::uint64_t>(r) ^ neg) - neg;  // |rint(y)| (y has x's sign)
       if (m - kPow10u[digits - 1] < kPow10u[digits] - kPow10u[digits - 1]) {
         int n;
-        const auto D = digits16(m * kPow10u[16 - digits], n);  // m's digits, then '0's
+        const auto D = digit_chars(m, digits, n);  // m's digits, then zeros (or '0's)
         *o = '-';
         o += bits >> 63;
         return fixed(o, D, n, e);
