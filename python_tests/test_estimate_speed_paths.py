@@ -1,7 +1,8 @@
 """The fast paths of `estimate` (issue 5) give the same results as the plain ones they replace:
-the compiled CSV formatter (format_estimate_csv / format_estimate_rows) against format_csv_block,
-Estimator.run_rows against Estimator.run, the threaded estimate_log against a sequential reference,
-and the ErrorAccumulator shortcut against its masked computation. Correctness only, no timing."""
+the compiled CSV formatter (format_estimate_csv / format_estimate_rows) against format_csv_block, on hard
+values and as a property over all floats, Estimator.run_rows against Estimator.run, the threaded
+estimate_log against a sequential reference, and the ErrorAccumulator shortcut against its masked
+computation. Correctness only, no timing."""
 
 from __future__ import annotations
 
@@ -9,12 +10,17 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from piezo_uio import _core, logio
 from piezo_uio.design import design_observer
 from piezo_uio.errors import LogError
 from piezo_uio.estimate import ErrorAccumulator, estimate_log
 from piezo_uio.plant import Estimator
+
+# LOGIO_FUZZ_EXAMPLES=2000 for a longer run of the property test (as in test_logio_fuzz.py)
+N_EXAMPLES = int(os.environ.get("LOGIO_FUZZ_EXAMPLES", "200"))
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +40,14 @@ def _values(rng: np.random.Generator, n: int) -> list[np.ndarray]:
         np.rint(rng.standard_normal(n) * 1e6) / 10.0 ** rng.integers(0, 12, n),
         rng.standard_normal(n) * 10.0 ** rng.integers(-320, 308, n),
         np.resize(special, n),
+        # the compiled fast path's edges: fixed against scientific notation (exponents -7 / -6 and 9 / 10),
+        # short decimals and integers (trailing zeros, 0.000ddd, ddd00), ties, rounding up to a power of ten
+        np.nextafter(rng.uniform(1, 10, n) * 10.0 ** rng.choice([-7, -6, 9, 10], n), rng.choice([0, np.inf], n)),
+        rng.choice([-1, 1], n) * rng.integers(1, 10**7, n) * 10.0 ** rng.integers(-13, 7, n),
+        (rng.integers(0, 10**6, n) + rng.choice([0.5, 0.49999999999, 0.50000000001], n))
+        / 10.0 ** rng.integers(-4, 12, n),
+        (1 - 0.5 * 10.0 ** -rng.integers(1, 13, n)) * 10.0 ** rng.integers(-8, 12, n)
+        * (1 + rng.integers(-2, 3, n) * 2.2e-16),
     ]
 
 
@@ -53,6 +67,29 @@ def test_compiled_formatter_matches_format_csv_block(digits):
                 assert got == want
             rows = np.column_stack([t, X, valid.astype(float)])
             assert b"".join(_core.format_estimate_rows(rows, 12, digits, 2)) == want
+
+
+# values for the property test: every float (nan, inf, subnormals, huge), the fixed-notation range, and short
+# decimals and their ties (the compiled formatter's fast path and its edges)
+_FLOATS = st.one_of(
+    st.floats(),
+    st.floats(min_value=-1e10, max_value=1e10),
+    st.builds(lambda m, k: m * 10.0 ** k, st.integers(-10**13, 10**13), st.integers(-20, 12)),
+    st.builds(lambda m, k: (m + 0.5) * 10.0 ** k, st.integers(-10**12, 10**12), st.integers(-20, 2)),
+)
+
+
+@pytest.mark.parametrize("digits", [9, 12])
+@settings(max_examples=N_EXAMPLES, deadline=None)
+@given(values=st.lists(_FLOATS, min_size=1, max_size=40))
+def test_compiled_formatter_matches_format_csv_block_fuzz(digits, values):
+    v = np.array(values, dtype=np.float64)
+    X = np.stack([v, -v[::-1]], axis=1)
+    valid = np.arange(len(v)) % 3 != 0
+    with np.errstate(all="ignore"):
+        want = logio.format_csv_block([v, X], [12, digits], [valid])
+    rows = np.column_stack([v, X, valid.astype(float)])
+    assert b"".join(_core.format_estimate_rows(rows, 12, digits, 1)) == want
 
 
 def test_compiled_formatter_small_and_empty():
