@@ -11,6 +11,17 @@
 #include <cstring>
 #include <string>
 
+// ------------------------------------------------------------------------------------------------
+// Estimate CSV formatting (the text of piezo_uio.logio.format_csv_block, without numpy / pyarrow):
+// each value rounded as round_significant(x, digits) does (same floating-point operations), then
+// written in its shortest round-trip form in pyarrow's layout: fixed notation for decimal exponents
+// -6..9, else d.ddde+XX / d.ddde-X; "nan", "inf", "-inf"; "-0" for negative zero.
+//
+// rounded() has one fast path, taken by nearly every value of an estimate (normal, not within 1e-13 of a
+// power of ten, fixed notation, the rounded integer of exactly `digits` digits): no loop, no call, and with
+// SIMD no branch on the digits or the layout; everything else goes through rounded_slow(), the
+// straightforward version (the former code).
+
 // The fast path's digits and layout: with AVX-512 IFMA (and VBMI, VL, BW), with AVX2, or portable (SWAR in
 // 64-bit words). -march=native picks the first the machine has; CSVFMT_NO_SIMD forces the portable one.
 #if !defined(CSVFMT_NO_SIMD) && defined(__AVX512IFMA__) && defined(__AVX512VBMI__) && defined(__AVX512VL__) && \
@@ -27,15 +38,6 @@
 #include <emmintrin.h>
 #endif
 
-// ------------------------------------------------------------------------------------------------
-// Estimate CSV formatting (the text of piezo_uio.logio.format_csv_block, without numpy / pyarrow):
-// each value rounded as round_significant(x, digits) does (same floating-point operations), then
-// written in its shortest round-trip form in pyarrow's layout: fixed notation for decimal exponents
-// -6..9, else d.ddde+XX / d.ddde-X; "nan", "inf", "-inf"; "-0" for negative zero.
-//
-// rounded() has one fast path, taken by nearly every value of an estimate (normal, not within 1e-13 of a
-// power of ten, fixed notation, the rounded integer of exactly `digits` digits): no loop, no call and no
-// branch on the digits; everything else goes through rounded_slow(), the straightforward version.
 namespace csvfmt {
 
 #if defined(__GNUC__) || defined(__clang__)
@@ -241,23 +243,9 @@ CSVFMT_NOINLINE inline char* rounded_slow(char* o, double x, int digits) {
 }
 
 // 10^k as integers, k = 0..16.
-constexpr std::uint64_t kPow10u[17] = {1,
-                                       10,
-                                       100,
-                                       1000,
-                                       10000,
-                                       100000,
-                                       1000000,
-                                       10000000,
-                                       100000000,
-                                       1000000000,
-                                       10000000000,
-                                       100000000000,
-                                       1000000000000,
-                                       10000000000000,
-                                       100000000000000,
-                                       1000000000000000,
-                                       10000000000000000};
+constexpr std::uint64_t kPow10u[17] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000,
+                                       1000000000, 10000000000, 100000000000, 1000000000000, 10000000000000,
+                                       100000000000000, 1000000000000000, 10000000000000000};
 
 // The index (0..31) of the highest set bit of a nonzero w.
 inline int top_bit(std::uint32_t w) {
@@ -287,11 +275,11 @@ constexpr std::uint64_t kZeroPoint = 0x3030303030302E30ULL;  // "0.000000"
 // frac(h / 10^j) * 2^52 (the excess is below h / 2^52 < 2^-32, less than the 10^-j that the fraction is
 // away from the next tenth), and the high part of 10 frac is the digit j places from the end; two
 // multiplies and one permute for all 12.
-inline __m128i digit_chars(std::uint64_t m, int digits, int& n) {
+inline __m128i decimal_digits(std::uint64_t m, int digits, int& n) {
   const std::uint64_t m12 = m * kPow10u[12 - digits];
   const std::uint64_t hi = m12 / 1000000, lo = m12 - hi * 1000000;
   const __m512i c = _mm512_setr_epi64(4503599628LL, 45035996274LL, 450359962738LL, 4503599627371LL, 45035996273705LL,
-                                      450359962737050LL, 0, 0);  // ceil(2^52 / 10^j), j = 6..1; 0: a '0'
+                                      450359962737050LL, 0, 0);  // ceil(2^52 / 10^j), j = 6..1; 0: a zero
   const __m512i zero = _mm512_setzero_si512(), ten = _mm512_set1_epi64(10);
   const __m512i fh = _mm512_madd52lo_epu64(zero, _mm512_set1_epi64(static_cast<long long>(hi)), c);
   const __m512i fl = _mm512_madd52lo_epu64(zero, _mm512_set1_epi64(static_cast<long long>(lo)), c);
@@ -331,7 +319,7 @@ inline __m128i digits16(std::uint64_t M, int& n) {
   n = top_bit(~static_cast<std::uint32_t>(zero) & 0xffff) + 1;
   return d;
 }
-inline __m128i digit_chars(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
+inline __m128i decimal_digits(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
 #endif
 
 #if CSVFMT_SIMD
@@ -425,16 +413,21 @@ struct Digits16 {
 inline Digits16 digits16(std::uint64_t M, int& n) {
   const std::uint64_t hi = digits8(static_cast<std::uint32_t>(M / 100000000));
   const std::uint64_t lo = digits8(static_cast<std::uint32_t>(M % 100000000));
-  // the zero bytes at the high end of a word are the trailing zero digits
+  // the zero bytes at the high end of a (nonzero) word are the trailing zero digits
   auto zeros = [](std::uint64_t w) {
+#if defined(__GNUC__) || defined(__clang__)
+    return __builtin_clzll(w) >> 3;
+#else
     int k = 0;
     while (!(w >> 56)) w <<= 8, ++k;
     return k;
+#endif
   };
   n = lo ? 16 - zeros(lo) : 8 - zeros(hi);
   return {hi | 0x3030303030303030ULL, lo | 0x3030303030303030ULL};
 }
-inline Digits16 digit_chars(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
+// (as characters here: the portable layout works on them)
+inline Digits16 decimal_digits(std::uint64_t m, int digits, int& n) { return digits16(m * kPow10u[16 - digits], n); }
 inline char* fixed(char* o, Digits16 D, int n, int e) { return fixed_words(o, D.a, D.b, n, e); }
 #endif
 
@@ -464,7 +457,7 @@ inline char* rounded(char* o, double x, int digits) {
       const std::uint64_t m = (static_cast<std::uint64_t>(r) ^ neg) - neg;  // |rint(y)| (y has x's sign)
       if (m - kPow10u[digits - 1] < kPow10u[digits] - kPow10u[digits - 1]) {
         int n;
-        const auto D = digit_chars(m, digits, n);  // m's digits, then zeros (or '0's)
+        const auto D = decimal_digits(m, digits, n);  // m's digits, then zeros
         *o = '-';
         o += bits >> 63;
         return fixed(o, D, n, e);
