@@ -356,7 +356,8 @@ py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int t
   check_digits(t_digits, digits);
   const py::ssize_t n = rows.shape(0), k = rows.shape(1);
   const double* R = rows.data();
-  return format_rows_parallel(n, estimate_row_max(k), threads, [&](py::ssize_t i, char* o) {
+  return format_rows_parallel(n, estimate_row_max(k), threads, [=](py::ssize_t i, char* o) {  // by value: the
+    // text stores (char*) may alias anything, captured references would be reloaded after each one
     const double* row = R + i * k;
     o = csvfmt::rounded(o, row[0], t_digits);
     for (py::ssize_t j = 1; j < k - 1; ++j) {

@@ -14,6 +14,12 @@ machine's steady state. The CPU column is the process's CPU time (all threads: r
 the writer overlap in threads). The write bandwidth of the output directory (1 GB through the page
 cache) is printed as context: the npy cases write 48 B (without states) or 144 B (with) per sample.
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
+
+--warm-gb N first touches (and frees) N GB of memory. On a virtual machine whose host backs guest memory
+lazily (as on the development VM: touching 12 GB took 28 s there, ~9 us per 4 KB page, and writing a new
+1 GB file ran at 0.4 GB/s against 3.5 GB/s into pages touched before), the output files' page-cache
+pages are then pages the guest has touched already, and the figures show the software and not the
+hypervisor. On a physical machine it changes nothing; the default is 0 (measure the machine as it is).
 """
 
 from __future__ import annotations
@@ -66,8 +72,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=2_000_000)
     ap.add_argument("--repeat", type=int, default=3, help="runs per case; the fastest is reported")
+    ap.add_argument("--warm-gb", type=float, default=0.0,
+                    help="touch and free this many GB of memory first (lazily backed VM memory; see above)")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     args = ap.parse_args()
+    if args.warm_gb > 0:  # in a process of its own (a child's peak RSS would count this one's at fork)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import sys\nw = bytearray(int(float(sys.argv[1]) * 1e9))\n"
+                        "for i in range(0, len(w), 4096):\n    w[i] = 1\n", str(args.warm_gb)], check=True)
+        print(f"touched {args.warm_gb:g} GB in {time.perf_counter() - t0:.1f} s")
     if args.samples < 1 or args.repeat < 1:
         ap.error("--samples and --repeat must be >= 1")
     with tempfile.TemporaryDirectory() as d:
@@ -97,7 +110,8 @@ def main() -> int:
     print("targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, peak memory <= 1024 MB "
           "(chunked: independent of the log's length)")
     if args.json:
-        print(json.dumps({"samples": args.samples, "write_bandwidth_gb_s": bw, "cases": results}))
+        print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_bandwidth_gb_s": bw,
+                          "cases": results}))
     return 0
 
 
