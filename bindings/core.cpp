@@ -494,11 +494,27 @@ void bind_observer(py::module_& m, const char* name) {
            "status (N,) uint8). State carries over between calls (chunked logs).")
       .def("run_rows",
            [](O& o, const StridedArray& t, const StridedArray& u, const StridedArray& delta, bool with_state,
-              py::object out_obj, py::object status_obj) {
+              py::object out_obj, py::object status_obj, py::object f_obj, py::object errors_obj) {
              if (t.ndim() != 1) throw py::value_error("t: expected a 1-D array");
              const py::ssize_t n = t.shape(0);
              check_rows(u, 2, "U", n);
              check_rows(delta, 2, "delta", n);
+             // optional reference force: error sums accumulated while F_hat is at hand (no second pass)
+             const bool with_f = !f_obj.is_none();
+             StridedArray fref;
+             double* err = nullptr;
+             if (with_f) {
+               fref = f_obj.cast<StridedArray>();
+               check_rows(fref, 2, "F", n);
+               if (!py::isinstance<py::array_t<double>>(errors_obj))
+                 throw py::type_error("errors: expected a float64 array of 6 sums (with F)");
+               auto e = py::reinterpret_borrow<py::array_t<double>>(errors_obj);
+               if (e.ndim() != 1 || e.shape(0) != 6 || !(e.flags() & py::array::c_style) || !e.writeable())
+                 throw py::value_error("errors: expected a writeable float64 array of shape (6,)");
+               err = e.mutable_data();
+             }
+             const double* fp = with_f ? fref.data() : nullptr;
+             const py::ssize_t fs0 = with_f ? fref.strides(0) / 8 : 0, fs1 = with_f ? fref.strides(1) / 8 : 0;
              const py::ssize_t nx = with_state ? o.model_order() : 0;
              const py::ssize_t w = 6 + nx;
              // the outputs: fresh arrays, or the first n rows of reusable buffers (no page faults: a fresh
@@ -510,6 +526,7 @@ void bind_observer(py::module_& m, const char* name) {
              const auto T = t.unchecked<1>();
              const auto Uu = u.unchecked<2>();
              const auto Dd = delta.unchecked<2>();
+             double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
              {
                py::gil_scoped_release release;
                for (py::ssize_t k = 0; k < n; ++k, r += w) {
@@ -527,16 +544,39 @@ void bind_observer(py::module_& m, const char* name) {
                    for (py::ssize_t i = 0; i < nx; ++i) r[5 + i] = static_cast<double>(xk(i));
                  }
                  r[5 + nx] = st[k] == 0 ? 1.0 : 0.0;
+                 if (fp != nullptr && st[k] == 0) {
+                   const double e0 = r[1] - fp[k * fs0], e1 = r[2] - fp[k * fs0 + fs1];
+                   if (std::isfinite(e0)) {
+                     cnt[0] += 1;
+                     sq[0] += e0 * e0;
+                     mx[0] = std::max(mx[0], std::fabs(e0));
+                   }
+                   if (std::isfinite(e1)) {
+                     cnt[1] += 1;
+                     sq[1] += e1 * e1;
+                     mx[1] = std::max(mx[1], std::fabs(e1));
+                   }
+                 }
                }
+             }
+             if (err != nullptr) {  // this call's sums (one block) added to the running ones
+               err[0] += cnt[0];
+               err[1] += cnt[1];
+               err[2] += sq[0];
+               err[3] += sq[1];
+               err[4] = std::max(err[4], mx[0]);
+               err[5] = std::max(err[5], mx[1]);
              }
              return py::make_tuple(rows.array, status.array);
            },
            py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("with_state") = true, py::arg("out") = py::none(),
-           py::arg("status") = py::none(),
+           py::arg("status") = py::none(), py::arg("F") = py::none(), py::arg("errors") = py::none(),
            "Batch, as run (the same numbers), into the rows of the estimate output: t (N,), U (N, 2), delta (N, 2) "
            "(any strides) -> (rows (N, 6 + nx) = [t, F_hat, delta_hat, x_hat, valid (1.0 / 0.0)], status (N,) "
            "uint8). out / status: C-contiguous float64 (M >= N, 6 + nx) / uint8 (M >= N,) buffers to fill "
-           "instead of new arrays (the returned arrays are then views of their first N rows).")
+           "instead of new arrays (the returned arrays are then views of their first N rows). F (N, 2) (any "
+           "strides) with errors (6,) float64: the per-axis error sums of error_sums over the valid rows are "
+           "accumulated into errors = [count y, count z, sum sq y, sum sq z, max y, max z].")
       .def("reset", &O::reset)
       .def_property_readonly("internal_size", &O::internal_size)
       .def_property_readonly("model_order", &O::model_order);

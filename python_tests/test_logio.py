@@ -675,5 +675,5 @@ def test_bench_logs_tool_runs_every_case():
                         "--json"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    assert res["samples"] == 20000 and len(res["cases"]) == 4
+    assert res["samples"] == 20000 and len(res["cases"]) == 6
     assert all(c["msamples_per_s"] > 0 and c["peak_rss_mb"] > 0 for c in res["cases"].values())

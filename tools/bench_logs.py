@@ -12,7 +12,9 @@ output file renamed into place (interpreter start-up and the design excluded). E
 virtual machine whose memory pages are slow the first time they are touched, the later runs are the
 machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
 the writer overlap in threads). The write bandwidth of the output directory (1 GB through the page
-cache) is printed as context: the npy cases write 48 B (without states) or 144 B (with) per sample.
+cache) is printed as context: the npy cases write 48 B (without states) or 144 B (with) per sample, CSV
+about 80 / 227 B; the two '(discarded)' cases format the output but do not write it (the software's own
+throughput, for when the disk is the limit).
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
 
 --warm-gb N first touches (and frees) N GB of memory. On a virtual machine whose host backs guest memory
@@ -39,7 +41,28 @@ import resource, sys, time, json
 from piezo_uio.design import design_observer
 from piezo_uio.estimate import estimate_log
 obs = design_observer("paper")
-log, out, states = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
+log, out, states, discard = sys.argv[1], sys.argv[2], sys.argv[3] == "1", sys.argv[4] == "1"
+if discard:  # the output formatted as usual but not written to a file: the software without the disk
+    import contextlib, piezo_uio.logio as L
+
+    class _Null:
+        def write(self, b):
+            return memoryview(b).nbytes
+
+        def seek(self, *a):
+            return 0
+
+    class _NullAtomic:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            return _Null()
+
+        def __exit__(self, *exc):
+            return False
+
+    L.AtomicWriter = _NullAtomic
 t0, c0 = time.perf_counter(), time.process_time()
 res = estimate_log(obs, log, out, quiet=True, states=states)
 dt, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -48,10 +71,10 @@ print(json.dumps({"samples": res["samples"], "seconds": dt, "cpu_seconds": cpu,
 """
 
 
-def _run(log: str, out: str, states: bool) -> dict:
+def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # as the command-line tool sets it
-    r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0"], capture_output=True,
-                       text=True, check=True, env=env)
+    r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0", "1" if discard else "0"],
+                       capture_output=True, text=True, check=True, env=env)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -91,15 +114,18 @@ def main() -> int:
                             "--format", fmt, "--force", "-o", logs[fmt]], check=True, capture_output=True)
         bw = [write_bandwidth(d) for _ in range(2)]
         print(f"write bandwidth of the output directory: {bw[0]:.2f} GB/s first, {bw[1]:.2f} GB/s second (1 GB)")
-        cases = [("csv -> csv, with states x1..x12", logs["csv"], os.path.join(d, "o1.csv"), True),
-                 ("csv -> csv, --no-states", logs["csv"], os.path.join(d, "o2.csv"), False),
-                 ("npy -> npy, with states", logs["npy"], os.path.join(d, "o3.npy"), True),
-                 ("npy -> npy, --no-states", logs["npy"], os.path.join(d, "o4.npy"), False)]
+        cases = [("csv -> csv, with states x1..x12", logs["csv"], os.path.join(d, "o1.csv"), True, False),
+                 ("csv -> csv, --no-states", logs["csv"], os.path.join(d, "o2.csv"), False, False),
+                 ("npy -> npy, with states", logs["npy"], os.path.join(d, "o3.npy"), True, False),
+                 ("npy -> npy, --no-states", logs["npy"], os.path.join(d, "o4.npy"), False, False),
+                 ("csv -> (discarded), with states", logs["csv"], os.path.join(d, "o5.csv"), True, True),
+                 ("npy -> (discarded), with states", logs["npy"], os.path.join(d, "o6.npy"), True, True)]
         results = {}
         print(f"{'case':36s} {'M samples/s':>12s} {'CPU [s]':>8s} {'peak RSS [MB]':>14s}   "
               f"({args.samples} samples; all runs [M samples/s])")
-        for name, log, out, states in cases:
-            runs = [_run(log, out, states) for _ in range(args.repeat)]
+        for name, log, out, states, discard in cases:
+            # a new output file per run (replacing the previous one would add its deletion to the time)
+            runs = [_run(log, f"{out}.{i}{os.path.splitext(out)[1]}", states, discard) for i in range(args.repeat)]
             rates = [r["samples"] / r["seconds"] / 1e6 for r in runs]
             best = runs[max(range(len(runs)), key=lambda i: rates[i])]
             rate = max(rates)
@@ -108,7 +134,8 @@ def main() -> int:
             print(f"{name:36s} {rate:12.2f} {best['cpu_seconds']:8.2f} {results[name]['peak_rss_mb']:14.0f}   "
                   f"[{', '.join(f'{x:.2f}' for x in rates)}]")
     print("targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, peak memory <= 1024 MB "
-          "(chunked: independent of the log's length)")
+          "(chunked: independent of the log's length). '(discarded)': formatted as for the file, not "
+          "written: what the software does when writing costs nothing")
     if args.json:
         print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_bandwidth_gb_s": bw,
                           "cases": results}))

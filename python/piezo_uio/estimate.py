@@ -42,6 +42,13 @@ class ErrorAccumulator:
         self.sq += sq
         self.max = np.maximum(self.max, mx)
 
+    def absorb(self, sums: np.ndarray) -> None:
+        """Add sums accumulated elsewhere (``Estimator.run_rows(..., F=, errors=sums)``): the (6,) array
+        [count y, count z, sum of squares y, z, max |error| y, z]."""
+        self.n += sums[0:2]
+        self.sq += sums[2:4]
+        self.max = np.maximum(self.max, sums[4:6])
+
     def result(self) -> dict:
         out = {}
         for i, ax in enumerate(("Fy", "Fz")):
@@ -73,7 +80,7 @@ class _PlotBuffer:
 
 def estimate_log(observer, log_path: str, output: str, summary: str | None = None, plot: str | None = None,
                  columns: str | None = None, quiet: bool = False, resample: bool = False,
-                 chunk_size: int = 250_000, echo: Callable[[str], None] | None = None,
+                 chunk_size: int = 65_536, echo: Callable[[str], None] | None = None,
                  states: bool = True) -> dict:
     """Estimate forces and states over one log; returns the summary dict (also written to ``summary``).
 
@@ -98,23 +105,27 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             # output rows and status flags in reused buffers (a buffer is reused once the writer is done
             # with it and no view of it is left)
             row_pool = logio.BufferPool(len(writer.columns))
+            err_sums = np.zeros(6)  # the error sums, accumulated by run_rows (rows_fast)
             status_pool = logio.BufferPool(0, np.uint8)
             for chunk in chunks:
                 if rows_fast:
                     n = len(chunk)
                     rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
-                                                out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size))
+                                                out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
+                                                F=chunk.F if acc is not None else None, errors=err_sums)
                     out.submit(writer.write_rows, rows)
-                    F_hat, delta_hat, valid = rows[:, 1:3], rows[:, 3:5], status == 0
+                    F_hat, delta_hat = rows[:, 1:3], rows[:, 3:5]
                 else:
                     res = est.run(chunk.U, chunk.delta, with_state=states)
                     out.submit(writer.write, chunk.t, res.F_hat, res.delta_hat, res.x_hat, res.valid)
                     F_hat, delta_hat, valid = res.F_hat, res.delta_hat, res.valid
-                if acc is not None:
+                if acc is not None and not rows_fast:
                     acc.add(chunk.F, F_hat, valid)
                 if buf is not None:
                     buf.add(chunk.t, F_hat, chunk.delta, delta_hat, chunk.F)
                 bar.update(len(chunk))
+        if acc is not None and rows_fast:
+            acc.absorb(err_sums)
         stats = reader.stats
         warnings = list(reader.warnings)
     result = {

@@ -138,19 +138,26 @@ class Estimator:
         return EstimateChunk(F_hat=F, delta_hat=d, x_hat=x, status=status)
 
     def run_rows(self, t, U, delta, with_state: bool = True, out: np.ndarray | None = None,
-                 status: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 status: np.ndarray | None = None, F=None,
+                 errors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`run`, into the rows of the estimate output: t (N,), U (N, 2), delta (N, 2) ->
         (rows (N, 6 + nx) = [t, F_hat, delta_hat, x_hat, valid (1.0 / 0.0)], status (N,) uint8); without
         states the x_hat columns are left out (N, 6). Same numbers as :meth:`run`. The inputs may be strided
         views (columns of a log block; not copied). ``out`` / ``status``: reusable buffers (C-contiguous
         float64 (M >= N, 6 + nx), uint8 (M >= N,)) to fill instead of new arrays; the results are then views
-        of their first N rows."""
+        of their first N rows. ``F`` (N, 2) reference forces with ``errors`` (a float64 (6,) array): the
+        error sums of :class:`piezo_uio.estimate.ErrorAccumulator` over the valid rows are accumulated into
+        ``errors`` (counts y, z; sums of squares y, z; max |error| y, z) in the same pass."""
         t = np.asarray(t, dtype=float)
         if t.ndim != 1:
             raise PiezoUIOError(f"t: expected a 1-D array, got shape {t.shape}")
         U = _as_rows(U, "U", t.shape[0], copy=False)
         delta = _as_rows(delta, "delta", t.shape[0], copy=False)
-        return self._core.run_rows(t, U, delta, bool(with_state), out, status)
+        if F is not None:
+            F = _as_rows(F, "F", t.shape[0], copy=False)
+            if errors is None:
+                raise PiezoUIOError("run_rows: F needs an errors array (float64, shape (6,)) to accumulate into")
+        return self._core.run_rows(t, U, delta, bool(with_state), out, status, F, errors)
 
     def step(self, Uy: float, Uz: float, y: float, z: float) -> int:
         return self._core.step(Uy, Uz, y, z)
