@@ -304,3 +304,35 @@ def test_buffer_pool_reuses_only_free_buffers():
     assert len(pool._bufs) <= 2
     flags = logio.BufferPool(0, np.uint8).get(5)
     assert flags.shape == (5,) and flags.dtype == np.uint8
+
+
+def test_write_behind_long_output_is_intact_and_errors_name_the_file(tmp_path, monkeypatch):
+    """An output longer than the write-behind threshold (handed to the disk and dropped from the page cache
+    as it goes) reads back byte for byte; a failing sync_file_range is a LogError naming the file, and no
+    output is left."""
+    monkeypatch.setattr(logio._WriteBehind, "START", 1 << 20)
+    monkeypatch.setattr(logio._WriteBehind, "STEP", 1 << 18)
+    monkeypatch.setattr(logio._WriteBehind, "KEEP", 1 << 19)
+    rng = np.random.default_rng(6)
+    rows = np.column_stack([np.arange(40_000) * 5e-5, rng.standard_normal((40_000, 4)), np.ones(40_000)])
+    out = tmp_path / "big.npy"
+    with logio.EstimateWriter(str(out), 0) as w:
+        for s in range(0, len(rows), 3000):
+            w.write_rows(rows[s:s + 3000])
+        if logio._sync_file_range() is not None:
+            assert w._behind.dropped > 0  # the write-behind did run
+    np.testing.assert_array_equal(np.load(out), rows)
+    csv_out = tmp_path / "big.csv"
+    with logio.EstimateWriter(str(csv_out), 0) as w:
+        for s in range(0, len(rows), 3000):
+            w.write_rows(rows[s:s + 3000])
+    assert csv_out.read_bytes().count(b"\n") == len(rows) + 1
+    if logio._sync_file_range() is None:
+        pytest.skip("no sync_file_range here (not Linux): the write-behind is off")
+    monkeypatch.setattr(logio, "_sync_file_range", lambda: (lambda fd, a, b, c: -1))
+    bad = tmp_path / "bad.npy"
+    with pytest.raises(LogError, match=r"bad\.npy: cannot write"):
+        with logio.EstimateWriter(str(bad), 0) as w:
+            for s in range(0, len(rows), 3000):
+                w.write_rows(rows[s:s + 3000])
+    assert not bad.exists() and not [p for p in os.listdir(tmp_path) if p.startswith(".bad")]

@@ -70,6 +70,7 @@ import gzip
 import io
 import logging
 import math
+import mmap
 import os
 import re
 import sys
@@ -721,8 +722,6 @@ def _mmap_releaser(arr: np.ndarray):
     """release(start, stop) dropping the pages of rows [start, stop) of a row-major np.memmap from this
     process (they stay in the page cache): streaming a long .npy log then keeps the resident memory at
     about one block instead of the whole file. None where that is not possible."""
-    import mmap
-
     mm = getattr(arr, "_mmap", None)
     if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED") or \
             not arr.flags.c_contiguous or arr.ndim < 1:
@@ -1561,6 +1560,68 @@ def estimate_header(n_states: int) -> list[str]:
     return list(ESTIMATE_COLUMNS) + [f"x{i}" for i in range(1, int(n_states) + 1)] + ["valid"]
 
 
+def _sync_file_range() -> Any:
+    """libc's sync_file_range (Linux), or None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        fn = ctypes.CDLL(None, use_errno=True).sync_file_range
+    except (OSError, AttributeError):  # pragma: no cover - not glibc / musl
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+class _WriteBehind:
+    """Write-behind for long outputs (Linux): once ``START`` bytes are written, each further ``STEP`` is
+    handed to the disk as it is written, and what lies more than ``KEEP`` bytes behind the write
+    position is waited for and dropped from the page cache. A 10 GB estimate then neither fills the page
+    cache (evicting the user's files) nor needs fresh page-cache pages for all of it: the same pages are
+    reused. On the development VM, whose fresh pages are slow to fault in, a 1 GB file went out at a
+    steady 1.3 GB/s this way against 0.5-2.8 GB/s plain. Does nothing elsewhere or for short outputs."""
+
+    START = 16 << 20
+    STEP = 8 << 20
+    KEEP = 32 << 20
+    _WRITE, _WAIT = 2, 1 | 2 | 4  # SYNC_FILE_RANGE_WRITE; WAIT_BEFORE | WRITE | WAIT_AFTER
+
+    def __init__(self, f: Any, path: str):
+        self.f = f
+        self.path = path
+        self.sfr = _sync_file_range()
+        try:
+            self.fd = f.fileno() if self.sfr is not None and hasattr(os, "posix_fadvise") else -1
+        except (OSError, ValueError, AttributeError):  # pragma: no cover - not a real file
+            self.fd = -1
+        self.started = 0  # bytes handed to writeback
+        self.dropped = 0  # bytes waited for and dropped from the cache
+
+    def _call(self, start: int, length: int, flags: int) -> None:
+        if self.sfr(self.fd, start, length, flags) != 0:
+            import ctypes
+
+            err = ctypes.get_errno()
+            raise LogError(f"{self.path}: cannot write: {os.strerror(err)}")
+
+    def after_write(self) -> None:
+        if self.fd < 0:
+            return
+        pos = self.f.tell()
+        if pos < self.START or pos - self.started < self.STEP:
+            return
+        self.f.flush()
+        self._call(self.started, pos - self.started, self._WRITE)
+        self.started = pos
+        drop_to = (pos - self.KEEP) // mmap.PAGESIZE * mmap.PAGESIZE
+        if drop_to > self.dropped:
+            self._call(self.dropped, drop_to - self.dropped, self._WAIT)
+            os.posix_fadvise(self.fd, self.dropped, drop_to - self.dropped, os.POSIX_FADV_DONTNEED)
+            self.dropped = drop_to
+
+
 class EstimateWriter:
     """Writes the estimate output chunk by chunk, atomically (nothing is left at ``path`` on failure).
 
@@ -1594,6 +1655,7 @@ class EstimateWriter:
 
     def __enter__(self) -> "EstimateWriter":
         self._f = self._atomic.__enter__()
+        self._behind = _WriteBehind(self._f, self.path)
         if self.binary:
             self._f.write(b"\0" * 128)
         else:
@@ -1647,6 +1709,7 @@ class EstimateWriter:
             raise ValueError(f"rows: expected an array of shape (n, {len(self.columns)}), got {rows.shape}")
         if self.binary:
             self._f.write(np.ascontiguousarray(rows, dtype="<f8").data)
+            self._behind.after_write()
             self.rows += rows.shape[0]
             return
         if _fast_csv_ok(self.digits, self.t_digits) and np.all((rows[:, -1] == 0) | (rows[:, -1] == 1)):
@@ -1662,6 +1725,7 @@ class EstimateWriter:
                 with memoryview(self._text) as mv:
                     for off, length in parts:
                         self._f.write(mv[off:off + length])
+                self._behind.after_write()
             self.rows += n
             return
         self.write(rows[:, 0], rows[:, 1:3], rows[:, 3:5], rows[:, 5:-1] if self.n_states else None,
