@@ -13,7 +13,7 @@ Measured:
   core (sched_setaffinity), with SCHED_FIFO priority 50 when allowed (chrt), its memory locked
   (mlockall) and caches warmed by a first pass;
 * batch throughput through the bindings: piezo_uio.Estimator.run(U, delta, with_state=False) on the
-  whole input (best of 3), M samples/s; with_state=True shown for information;
+  whole input (best of 3), M samples/s; with the state x_hat (run_rows in 65536-sample blocks into reused buffers, as estimate runs it) shown for information;
 * the reference loop on the same input: piezo_uio.reference.ReferencePlant.gamma (the PI front end)
   + piezo_uio.observer_reference.ReferenceObserver.run if that module exists, else a plain numpy loop over the runtime form with a numpy PI (on the first 20000 samples), and the
   ratio to the C++ step;
@@ -230,10 +230,18 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             est.run(U, delta, with_state=False)
             rates.append(U.shape[0] / (time.perf_counter() - t0) / 1e6)
-        est.reset()
-        t0 = time.perf_counter()
-        est.run(U, delta, with_state=True)
-        rates_state.append(U.shape[0] / (time.perf_counter() - t0) / 1e6)
+        # with x_hat: as estimate runs it (run_rows in 65536-sample blocks into reused buffers), so that
+        # the figure is the computation and not the page faults of a fresh (N, 12) output
+        t = np.arange(U.shape[0]) * obs.Ts
+        rows_buf = np.empty((65536, 6 + obs.nx))
+        status_buf = np.empty(65536, np.uint8)
+        for _ in range(3):
+            est.reset()
+            t0 = time.perf_counter()
+            for s in range(0, U.shape[0], 65536):
+                est.run_rows(t[s:s + 65536], U[s:s + 65536], delta[s:s + 65536], with_state=True, out=rows_buf,
+                             status=status_buf)
+            rates_state.append(U.shape[0] / (time.perf_counter() - t0) / 1e6)
         batch = max(rates)
 
         ref_us, ref_name = reference_us_per_step(obs, model, U, delta)
@@ -274,7 +282,7 @@ def main(argv=None) -> int:
          f"{r['p9999_ns_per_step']:.0f} / {rn['p9999_ns_per_step']:.0f} ns (raw max {raw_worst / 1e3:.0f} us)", ""),
         ("worst-case conditions", ", ".join(how), ""),
         ("batch via bindings, with_state=False", f"{batch:.1f} M samples/s", ">= 10"),
-        ("batch via bindings, with_state=True", f"{max(rates_state):.1f} M samples/s", "(info)"),
+        ("batch via bindings, with x_hat (run_rows, reused buffers)", f"{max(rates_state):.1f} M samples/s", "(info)"),
         (f"reference loop: {ref_name}", f"{ref_us:.1f} us/step", ""),
         ("speedup C++ step vs reference (-O2 / native)", f"{speedup:.0f} / {speedup_n:.0f} x", ">= 1000 x"),
         ("instructions per step (callgrind, -O2 / native without AVX-512)",

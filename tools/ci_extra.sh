@@ -3,8 +3,10 @@
 #   1. the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer (own build dir);
 #   2. the C++ tests under valgrind memcheck (every test binary, --error-exitcode=1);
 #   3. an outside CMake project (examples/consumer) against the INSTALLED package;
-#   4. tools/firmware_check.sh (Cortex-M4F size / no-heap check, qemu-arm float-vs-double replay).
-# Skip parts with CI_EXTRA_SKIP="asan valgrind consumer firmware" (space separated).
+#   4. tools/firmware_check.sh (Cortex-M4F size / no-heap check, qemu-arm float-vs-double replay);
+#   5. the compiled CSV parser and formatter tests against a portable build of the extension (without
+#      -march=native: their SSE2 / plain 64-bit paths, which a native build on an AVX-512 machine skips).
+# Skip parts with CI_EXTRA_SKIP="asan valgrind consumer firmware portable" (space separated).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -61,6 +63,16 @@ fi
 step "firmware check (tools/firmware_check.sh)"
 if ! skipped firmware; then
   tools/firmware_check.sh
+fi
+
+step "CSV parser and formatter tests, portable extension build (PIEZO_UIO_NATIVE=OFF)"
+if ! skipped portable; then
+  T=$(mktemp -d)
+  python -m pip install -q --no-deps --target "$T" -C cmake.define.PIEZO_UIO_NATIVE=OFF \
+    -C build-dir="$OUT/portable" .
+  PYTHONPATH="$T" python -m pytest -q -p no:cacheprovider python_tests/test_estimate_speed_paths.py \
+    python_tests/test_csv_cparser.py
+  rm -rf "$T"
 fi
 
 echo "ci_extra: all passed in $(( $(date +%s) - t0 )) s"
