@@ -9,6 +9,7 @@
 #include <piezo_uio/piezo_uio.hpp>
 
 #include "csvparse.hpp"
+#include "outbuf.hpp"
 
 #include <algorithm>
 #include <charconv>
@@ -50,43 +51,6 @@ void check_rows(const StridedArray& a, py::ssize_t cols, const char* name, py::s
                           std::to_string(cols) + ")");
 }
 
-struct RowBuffer {
-  py::array array;  // what is returned: the new array, or a view of the caller's buffer
-  double* data;
-};
-struct StatusBuffer {
-  py::array array;
-  std::uint8_t* data;
-};
-
-// An (n, w) float64 output: a new array when obj is None, else the first n rows of obj, which must be a
-// writeable C-contiguous float64 (m >= n, w) array.
-RowBuffer row_buffer(const py::object& obj, py::ssize_t n, py::ssize_t w, const char* name) {
-  if (obj.is_none()) {
-    py::array_t<double> a({n, w});
-    return {a, a.mutable_data()};
-  }
-  if (!py::isinstance<py::array_t<double>>(obj)) throw py::type_error(std::string(name) + ": expected a float64 array");
-  auto a = py::reinterpret_borrow<py::array_t<double>>(obj);
-  if (a.ndim() != 2 || a.shape(1) != w || a.shape(0) < n || !(a.flags() & py::array::c_style) || !a.writeable())
-    throw py::value_error(std::string(name) + ": expected a writeable C-contiguous float64 array of shape (>= " +
-                          std::to_string(n) + ", " + std::to_string(w) + ")");
-  py::object view = a[py::slice(0, n, 1)];
-  return {py::reinterpret_borrow<py::array>(view), a.mutable_data()};
-}
-
-StatusBuffer status_buffer(const py::object& obj, py::ssize_t n) {
-  if (obj.is_none()) {
-    py::array_t<std::uint8_t> a(n);
-    return {a, a.mutable_data()};
-  }
-  if (!py::isinstance<py::array_t<std::uint8_t>>(obj)) throw py::type_error("status: expected a uint8 array");
-  auto a = py::reinterpret_borrow<py::array_t<std::uint8_t>>(obj);
-  if (a.ndim() != 1 || a.shape(0) < n || !(a.flags() & py::array::c_style) || !a.writeable())
-    throw py::value_error("status: expected a writeable C-contiguous uint8 array of length >= " + std::to_string(n));
-  py::object view = a[py::slice(0, n, 1)];
-  return {py::reinterpret_borrow<py::array>(view), a.mutable_data()};
-}
 
 // One pass over a log block for the reader's checks (piezo_uio.logio.LogReader): the smallest and
 // largest sample interval (the first one from prev_t when it is finite; NaN when an interval is not a
@@ -142,10 +106,33 @@ py::tuple block_summary(const StridedArray& t, const StridedArray& u, const Stri
   return py::make_tuple(dmin, dmax, fin_u, fin_d, fin_f, umin, umax);
 }
 
-// Per-axis error sums of est - ref over the samples where valid[k] != 0 and the error is finite:
-// (count (2,), sum of squares (2,), max |error| (2,)), as piezo_uio.estimate.ErrorAccumulator keeps them.
-// One pass over strided views (no temporaries); the squares summed in blocks of 1024 (pairwise-like
-// accuracy on long logs).
+// Per-axis sums of a force error over the samples given to add (those with a finite error count):
+// count, sum of squares and max |error|, as piezo_uio.estimate.ErrorAccumulator keeps them.
+struct ErrorSums {
+  double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
+  void add(int j, double d) noexcept {
+    if (!std::isfinite(d)) return;
+    cnt[j] += 1;
+    sq[j] += d * d;
+    mx[j] = std::max(mx[j], std::fabs(d));
+  }
+  void merge(const ErrorSums& o) noexcept { merge_into(cnt, sq, mx, o); }
+  //! Adds these sums into a flat [count y, count z, sum sq y, sum sq z, max y, max z].
+  void add_to(double* flat) const noexcept { merge_into(flat, flat + 2, flat + 4, *this); }
+
+ private:
+  static void merge_into(double* c, double* q, double* m, const ErrorSums& o) noexcept {
+    for (int j = 0; j < 2; ++j) {
+      c[j] += o.cnt[j];
+      q[j] += o.sq[j];
+      m[j] = std::max(m[j], o.mx[j]);
+    }
+  }
+};
+
+// ErrorSums of est - ref over the rows where valid[k] != 0: (count (2,), sum of squares (2,), max (2,)).
+// One pass over strided views (no temporaries); summed in blocks of 1024 (pairwise-like accuracy on long
+// logs).
 py::tuple error_sums(const StridedArray& ref, const StridedArray& est,
                      const py::array_t<std::uint8_t, py::array::forcecast>& valid) {
   if (ref.ndim() != 2 || ref.shape(1) != 2) throw py::value_error("F: expected an (N, 2) array");
@@ -155,27 +142,19 @@ py::tuple error_sums(const StridedArray& ref, const StridedArray& est,
   const auto R = ref.unchecked<2>();
   const auto E = est.unchecked<2>();
   const auto V = valid.unchecked<1>();
-  double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
+  ErrorSums total;
   {
     py::gil_scoped_release release;
     for (py::ssize_t s = 0; s < n; s += 1024) {
-      const py::ssize_t e = std::min(n, s + 1024);
-      double part[2] = {0, 0};
-      for (py::ssize_t k = s; k < e; ++k) {
-        if (!V(k)) continue;
-        for (int j = 0; j < 2; ++j) {
-          const double d = E(k, j) - R(k, j);
-          if (!std::isfinite(d)) continue;
-          cnt[j] += 1;
-          part[j] += d * d;
-          mx[j] = std::max(mx[j], std::fabs(d));
-        }
-      }
-      sq[0] += part[0];
-      sq[1] += part[1];
+      ErrorSums part;
+      for (py::ssize_t k = s, e = std::min(n, s + 1024); k < e; ++k)
+        if (V(k))
+          for (int j = 0; j < 2; ++j) part.add(j, E(k, j) - R(k, j));
+      total.merge(part);
     }
   }
-  return py::make_tuple(py::make_tuple(cnt[0], cnt[1]), py::make_tuple(sq[0], sq[1]), py::make_tuple(mx[0], mx[1]));
+  return py::make_tuple(py::make_tuple(total.cnt[0], total.cnt[1]), py::make_tuple(total.sq[0], total.sq[1]),
+                        py::make_tuple(total.mx[0], total.mx[1]));
 }
 
 template <typename Hyst>
@@ -519,14 +498,14 @@ void bind_observer(py::module_& m, const char* name) {
              const py::ssize_t w = 6 + nx;
              // the outputs: fresh arrays, or the first n rows of reusable buffers (no page faults: a fresh
              // block of a few 10 MB costs as much to fault in as the observer takes to fill it)
-             RowBuffer rows = row_buffer(out_obj, n, w, "out");
-             StatusBuffer status = status_buffer(status_obj, n);
+             const auto rows = outbuf::rows<double>(out_obj, n, w, "out");
+             const auto status = outbuf::rows<std::uint8_t>(status_obj, n, 0, "status");
              double* r = rows.data;
              std::uint8_t* st = status.data;
              const auto T = t.unchecked<1>();
              const auto Uu = u.unchecked<2>();
              const auto Dd = delta.unchecked<2>();
-             double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
+             ErrorSums sums;
              {
                py::gil_scoped_release release;
                for (py::ssize_t k = 0; k < n; ++k, r += w) {
@@ -545,28 +524,12 @@ void bind_observer(py::module_& m, const char* name) {
                  }
                  r[5 + nx] = st[k] == 0 ? 1.0 : 0.0;
                  if (fp != nullptr && st[k] == 0) {
-                   const double e0 = r[1] - fp[k * fs0], e1 = r[2] - fp[k * fs0 + fs1];
-                   if (std::isfinite(e0)) {
-                     cnt[0] += 1;
-                     sq[0] += e0 * e0;
-                     mx[0] = std::max(mx[0], std::fabs(e0));
-                   }
-                   if (std::isfinite(e1)) {
-                     cnt[1] += 1;
-                     sq[1] += e1 * e1;
-                     mx[1] = std::max(mx[1], std::fabs(e1));
-                   }
+                   sums.add(0, r[1] - fp[k * fs0]);
+                   sums.add(1, r[2] - fp[k * fs0 + fs1]);
                  }
                }
              }
-             if (err != nullptr) {  // this call's sums (one block) added to the running ones
-               err[0] += cnt[0];
-               err[1] += cnt[1];
-               err[2] += sq[0];
-               err[3] += sq[1];
-               err[4] = std::max(err[4], mx[0]);
-               err[5] = std::max(err[5], mx[1]);
-             }
+             if (err != nullptr) sums.add_to(err);  // this call's sums (one block) into the running ones
              return py::make_tuple(rows.array, status.array);
            },
            py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("with_state") = true, py::arg("out") = py::none(),

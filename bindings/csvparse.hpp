@@ -15,6 +15,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "outbuf.hpp"
+
 #include <algorithm>
 #include <atomic>
 #include <charconv>
@@ -357,23 +359,12 @@ inline py::object parse_csv_block(const py::buffer& buf, py::ssize_t lo, py::ssi
 
   // the output: a new array, or the first rows of the caller's reusable (M >= rows, 7) buffer (a block
   // of fresh memory costs page faults comparable to the parse itself)
-  py::object out;
-  double* o = nullptr;
+  // a buffer too short for this block: a new array, as without one
   const bool fits = !out_obj.is_none() && py::isinstance<py::array>(out_obj) &&
                     py::reinterpret_borrow<py::array>(out_obj).ndim() == 2 &&
                     py::reinterpret_borrow<py::array>(out_obj).shape(0) >= rows;
-  if (!fits) {  // (a buffer too short for this block: a new array, as without one)
-    py::array_t<double> a(std::vector<py::ssize_t>{static_cast<py::ssize_t>(rows), kCols});
-    o = a.mutable_data();
-    out = std::move(a);
-  } else {
-    if (!py::isinstance<py::array_t<double>>(out_obj)) throw py::type_error("out: expected a float64 array");
-    auto a = py::reinterpret_borrow<py::array_t<double>>(out_obj);
-    if (a.shape(1) != kCols || !(a.flags() & py::array::c_style) || !a.writeable())
-      throw py::value_error("out: expected a writeable C-contiguous float64 array of shape (M, 7)");
-    o = a.mutable_data();
-    out = a[py::slice(0, static_cast<py::ssize_t>(rows), 1)];
-  }
+  const auto out = outbuf::rows<double>(fits ? out_obj : py::none(), static_cast<py::ssize_t>(rows), kCols, "out");
+  double* o = out.data;
   std::atomic<bool> failed{false};
   {
     py::gil_scoped_release release;
@@ -394,7 +385,7 @@ inline py::object parse_csv_block(const py::buffer& buf, py::ssize_t lo, py::ssi
     for (auto& th : pool) th.join();
   }
   if (failed.load()) return py::none();
-  return out;
+  return out.array;
 }
 
 }  // namespace csvparse
