@@ -53,11 +53,11 @@ void check_rows(const StridedArray& a, py::ssize_t cols, const char* name, py::s
 
 
 // One pass over a log block for the reader's checks (piezo_uio.logio.LogReader): the smallest and
-// largest sample interval (the first one from prev_t when it is finite; NaN when an interval is not a
+// largest sample interval within the block (inf / -inf for one sample; NaN when an interval is not a
 // number, i.e. some t is NaN or two are infinite), whether U, delta and F are all finite, and the
 // smallest and largest voltage. The detailed (rare) paths that locate an error stay in numpy.
 py::tuple block_summary(const StridedArray& t, const StridedArray& u, const StridedArray& delta,
-                        const py::object& f_obj, double prev_t) {
+                        const py::object& f_obj) {
   if (t.ndim() != 1) throw py::value_error("t: expected a 1-D array");
   const py::ssize_t n = t.shape(0);
   check_rows(u, 2, "U", n);
@@ -77,19 +77,15 @@ py::tuple block_summary(const StridedArray& t, const StridedArray& u, const Stri
   {
     py::gil_scoped_release release;
     // one pass (the block is larger than the caches: memory bandwidth decides)
-    const bool has_prev = std::isfinite(prev_t);
     const double* fp = has_f ? f.data() : nullptr;
     const py::ssize_t fs0 = has_f ? f.strides(0) / 8 : 0, fs1 = has_f ? f.strides(1) / 8 : 0;
-    double prev = prev_t;
     for (py::ssize_t k = 0; k < n; ++k) {
-      const double tk = T(k);
-      if (k > 0 || has_prev) {
-        const double d = tk - prev;
+      if (k > 0) {
+        const double d = T(k) - T(k - 1);
         nan_d += d - d;
         dmin = std::min(dmin, d);
         dmax = std::max(dmax, d);
       }
-      prev = tk;
       const double a = Uu(k, 0), b = Uu(k, 1), y = Dd(k, 0), z = Dd(k, 1);
       nan_u += (a - a) + (b - b);
       nan_delta += (y - y) + (z - z);
@@ -597,9 +593,8 @@ PYBIND11_MODULE(_core, m) {
         "Bytes format_estimate_rows needs in its out buffer for n rows of k columns.");
 
   m.def("block_summary", &block_summary, py::arg("t"), py::arg("U"), py::arg("delta"), py::arg("F"),
-        py::arg("prev_t") = NAN,
-        "One pass over a log block: (min and max sample interval (NaN if one is not a number; the first from "
-        "prev_t when finite), U all finite, delta all finite, F all finite (True when F is None), min U, max U).");
+        "One pass over a log block: (min and max sample interval within it (NaN if one is not a number), U all "
+        "finite, delta all finite, F all finite (True when F is None), min U, max U).");
   m.def("error_sums", &error_sums, py::arg("F"), py::arg("F_hat"), py::arg("valid"),
         "Per-axis (count, sum of squares, max |F_hat - F|) over rows with valid != 0 and a finite error; "
         "F, F_hat (N, 2) of any strides, valid (N,).");

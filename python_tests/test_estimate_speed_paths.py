@@ -259,8 +259,9 @@ def test_estimate_writer_non_flag_valid_falls_back(tmp_path):
 
 
 def test_block_summary_matches_numpy():
-    """The reader's one-pass block checks against the numpy expressions they replace (exact: min, max and
-    differences of the same doubles), on strided views with NaN / inf planted in every column."""
+    """The reader's one-pass block checks (block_summary, and the interval from the previous block added by
+    _interval_range) against the numpy expressions they replace (exact: min, max and differences of the
+    same doubles), on strided views with NaN / inf planted in every column."""
     rng = np.random.default_rng(5)
     for trial in range(40):
         n = int(rng.integers(1, 300))
@@ -269,7 +270,11 @@ def test_block_summary_matches_numpy():
             a[rng.integers(0, n), rng.integers(0, 7)] = rng.choice([np.nan, np.inf, -np.inf])
         prev = float(rng.choice([np.nan, a[0, 0] - 0.7, a[0, 0] + 0.1]))
         F = a[:, 5:7] if trial % 3 else None
-        got = _core.block_summary(a[:, 0], a[:, 1:3], a[:, 3:5], F, prev)
+        raw = logio._Raw(a[:, 0], a[:, 1:3], a[:, 3:5], F, None)
+        got = (*logio._interval_range(raw, None if np.isnan(prev) else prev), *logio._summary(raw)[2:])
+        assert logio._summary(raw) is logio._summary(raw)  # computed once per block
+        np.testing.assert_array_equal(np.array(logio._summary(raw), dtype=float),
+                                      np.array(_core.block_summary(a[:, 0], a[:, 1:3], a[:, 3:5], F), dtype=float))
         t = a[:, 0]
         d = np.diff(np.concatenate([[prev], t])) if np.isfinite(prev) else np.diff(t)
         with np.errstate(invalid="ignore"):

@@ -101,30 +101,21 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         with logio.EstimateWriter(output, est.nx if states else 0) as writer, \
                 logio.progress(info.n_samples or info.n_samples_estimate, os.path.basename(log_path), quiet) as bar, \
                 _Ahead(reader.iter_chunks()) as chunks, _OrderedWriter() as out:
-            rows_fast = hasattr(est._core, "run_rows")
             # output rows and status flags in reused buffers (a buffer is reused once the writer is done
-            # with it and no view of it is left)
+            # with it and no view of it is left); the error sums are accumulated by run_rows
             row_pool = logio.BufferPool(len(writer.columns))
-            err_sums = np.zeros(6)  # the error sums, accumulated by run_rows (rows_fast)
             status_pool = logio.BufferPool(0, np.uint8)
+            err_sums = np.zeros(6)
             for chunk in chunks:
-                if rows_fast:
-                    n = len(chunk)
-                    rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
-                                                out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
-                                                F=chunk.F if acc is not None else None, errors=err_sums)
-                    out.submit(writer.write_rows, rows)
-                    F_hat, delta_hat = rows[:, 1:3], rows[:, 3:5]
-                else:
-                    res = est.run(chunk.U, chunk.delta, with_state=states)
-                    out.submit(writer.write, chunk.t, res.F_hat, res.delta_hat, res.x_hat, res.valid)
-                    F_hat, delta_hat, valid = res.F_hat, res.delta_hat, res.valid
-                if acc is not None and not rows_fast:
-                    acc.add(chunk.F, F_hat, valid)
+                n = len(chunk)
+                rows, _ = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
+                                       out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
+                                       F=chunk.F if acc is not None else None, errors=err_sums)
+                out.submit(writer.write_rows, rows)
                 if buf is not None:
-                    buf.add(chunk.t, F_hat, chunk.delta, delta_hat, chunk.F)
+                    buf.add(chunk.t, rows[:, 1:3], chunk.delta, rows[:, 3:5], chunk.F)
                 bar.update(len(chunk))
-        if acc is not None and rows_fast:
+        if acc is not None:
             acc.absorb(err_sums)
         stats = reader.stats
         warnings = list(reader.warnings)

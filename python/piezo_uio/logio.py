@@ -274,7 +274,7 @@ class _Raw:
     F: np.ndarray | None
     lines: np.ndarray | None
     all_valid: bool | None = None  # U and delta all finite (set by the checks; None: unknown)
-    summary: tuple | None = None  # _core.block_summary of the block (and the prev_t it was taken with)
+    summary: tuple | None = None  # _core.block_summary of the block (see _summary)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -300,19 +300,24 @@ class _Raw:
         )
 
 
-def _summary(raw: _Raw, prev_t: float | None, intervals: bool = True) -> tuple:
-    """``_core.block_summary`` of ``raw`` (intervals from ``prev_t`` when given), computed once per block:
-    (min interval, max interval, U finite, delta finite, F finite, min U, max U). ``intervals=False``: only
-    the entries after the intervals are wanted (any cached summary of the block will do)."""
-    key = math.nan if prev_t is None else float(prev_t)
-    got = raw.summary
-    if got is not None and (not intervals or got[0] == key or (math.isnan(got[0]) and math.isnan(key))):
-        return got[1]
-    from . import _core
+def _summary(raw: _Raw) -> tuple:
+    """``_core.block_summary`` of ``raw``, computed once per block: (min and max interval within the block,
+    U finite, delta finite, F finite, min U, max U)."""
+    if raw.summary is None:
+        from . import _core
 
-    res = _core.block_summary(raw.t, raw.U, raw.delta, raw.F, key)
-    raw.summary = (key, res)
-    return res
+        raw.summary = _core.block_summary(raw.t, raw.U, raw.delta, raw.F)
+    return raw.summary
+
+
+def _interval_range(raw: _Raw, prev_t: float | None) -> tuple[float, float]:
+    """Smallest and largest sample interval of ``raw``, the first one from ``prev_t`` (the previous block's
+    last time) when given; NaN for both when an interval is not a number."""
+    dmin, dmax = _summary(raw)[:2]
+    if prev_t is not None:
+        d0 = float(raw.t[0]) - float(prev_t)
+        dmin, dmax = (math.nan, math.nan) if math.isnan(d0) else (min(dmin, d0), max(dmax, d0))
+    return dmin, dmax
 
 
 def _empty_raw(n: int, force: bool, lines: bool) -> _Raw:
@@ -1229,7 +1234,7 @@ class LogReader:
             if math.isfinite(t[0]):
                 return None
         else:
-            dmin, dmax = _summary(raw, prev_t)[:2]
+            dmin, dmax = _interval_range(raw, prev_t)
             if dmin > 0 and math.isfinite(dmax) and (
                     not check_uniform or (dmax - ts <= UNIFORMITY_TOLERANCE * ts  # type: ignore[operator]
                                           and ts - dmin <= UNIFORMITY_TOLERANCE * ts)):  # type: ignore[operator]
@@ -1294,7 +1299,7 @@ class LogReader:
             return
         st = self.stats
         raw.all_valid = True
-        summ = _summary(raw, self._prev_t, intervals=False)
+        summ = _summary(raw)
         for arr, names, finite in ((raw.U, ("Uy", "Uz"), summ[2]), (raw.delta, ("y", "z"), summ[3]),
                                    (raw.F, ("Fy", "Fz"), summ[4])):
             if arr is None or finite:
@@ -1414,7 +1419,7 @@ class LogReader:
         st = self.stats
         n = len(raw)
         ch = LogChunk(t=raw.t, U=raw.U, delta=raw.delta, F=raw.F, first_row=st.n_samples, lines=raw.lines)
-        if not raw.all_valid and not all(_summary(raw, None, intervals=False)[2:4]):
+        if not raw.all_valid and not all(_summary(raw)[2:4]):
             st.n_invalid += int(n - np.count_nonzero(ch.valid))
         st.n_samples += n
         st.duration = float(raw.t[-1] - self._t0)
