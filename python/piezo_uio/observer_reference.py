@@ -36,11 +36,13 @@ class ReferenceObserver:
     def run(self, delta, g) -> dict:
         delta = np.asarray(delta, dtype=float)
         g = np.asarray(g, dtype=float)
-        if self.method in ("uio", "inverse"):
-            return self._run_inverse(delta, g)
-        return self._run_kalman(delta, g)
+        N = delta.shape[0]
+        out = {"F_hat": np.empty((N, 2)), "delta_hat": np.empty((N, 2)), "x_hat": np.empty((N, self.nx)),
+               "delta_replaced": np.zeros(N, dtype=bool), "g_held": np.zeros(N, dtype=bool)}
+        (self._run_inverse if self.method in ("uio", "inverse") else self._run_kalman)(delta, g, out)
+        return out
 
-    def _run_inverse(self, delta, g):
+    def _run_inverse(self, delta, g, out):
         """Eq. 9-12, discrete (design module doc):
 
         delta'[k] = (delta[k] - delta[k-1]) / Ts,   beta[k-1] = Bw g[k-1]
@@ -63,11 +65,8 @@ class ReferenceObserver:
         N = delta.shape[0]
         n = self.nx
         nf = Af.shape[0]
-        F_hat = np.empty((N, 2))
-        d_hat = np.empty((N, 2))
-        x_hat = np.empty((N, n))
-        d_rep = np.zeros(N, dtype=bool)
-        g_held = np.zeros(N, dtype=bool)
+        F_hat, d_hat, x_hat, d_rep, g_held = (out[k] for k in ("F_hat", "delta_hat", "x_hat", "delta_replaced",
+                                                                  "g_held"))
         xhat_prev = np.zeros(n)
         delta_prev = np.zeros(2)
         g_prev = np.zeros(4)
@@ -98,10 +97,8 @@ class ReferenceObserver:
             d_hat[k] = C @ xhat
             x_hat[k] = xhat
             xhat_prev, delta_prev, g_prev, Fhat_prev = xhat, dk, gk, Fhat
-        return {"F_hat": F_hat, "delta_hat": d_hat, "x_hat": x_hat,
-                "delta_replaced": d_rep, "g_held": g_held}
 
-    def _run_kalman(self, delta, g):
+    def _run_kalman(self, delta, g, out):
         """Steady-state Kalman filter on xa = [x, F(, Fdot)]:
 
         innovation  nu = delta[k] - Ca xa[k|k-1]          (a missing delta[k] -> Ca xa[k|k-1])
@@ -114,11 +111,8 @@ class ReferenceObserver:
         n = self.nx
         C = Ca[:, :n]
         N = delta.shape[0]
-        F_hat = np.empty((N, 2))
-        d_hat = np.empty((N, 2))
-        x_hat = np.empty((N, n))
-        d_rep = np.zeros(N, dtype=bool)
-        g_held = np.zeros(N, dtype=bool)
+        F_hat, d_hat, x_hat, d_rep, g_held = (out[k] for k in ("F_hat", "delta_hat", "x_hat", "delta_replaced",
+                                                                  "g_held"))
         g_last = np.zeros(4)
         xpred = np.zeros(Aa.shape[0])
         for k in range(N):
@@ -137,5 +131,3 @@ class ReferenceObserver:
             x_hat[k] = xupd[:n]
             d_hat[k] = C @ xupd[:n]
             xpred = Aa @ xupd + Ba @ gk
-        return {"F_hat": F_hat, "delta_hat": d_hat, "x_hat": x_hat,
-                "delta_replaced": d_rep, "g_held": g_held}
