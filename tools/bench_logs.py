@@ -18,8 +18,8 @@ throughput, for when the disk is the limit).
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
 
 --warm-gb N first touches (and frees) N GB of memory. On a virtual machine whose host backs guest memory
-lazily (as on the development VM: touching 12 GB took 28 s there, ~9 us per 4 KB page, and writing a new
-1 GB file ran at 0.4 GB/s against 3.5 GB/s into pages touched before), the output files' page-cache
+lazily (as on the development VM: --warm-gb 8 touched 8 GB in 21 s there, ~10 us per 4 KB page, and a new
+1 GB file was written at 0.3-0.5 GB/s against 3-4 GB/s into pages touched before), the output files' page-cache
 pages are then pages the guest has touched already, and the figures show the software and not the
 hypervisor. On a physical machine it changes nothing; the default is 0 (measure the machine as it is).
 """

@@ -1585,8 +1585,9 @@ class _WriteBehind:
     handed to the disk as it is written, and what lies more than ``KEEP`` bytes behind the write
     position is waited for and dropped from the page cache. A 10 GB estimate then neither fills the page
     cache (evicting the user's files) nor needs fresh page-cache pages for all of it: the same pages are
-    reused. On the development VM, whose fresh pages are slow to fault in, a 1 GB file went out at a
-    steady 1.3 GB/s this way against 0.5-2.8 GB/s plain. Does nothing elsewhere or for short outputs."""
+    reused. On the development VM, whose fresh pages are slow to fault in, this took npy -> npy with the
+    state columns from 2.5 to 5.5 M samples/s in tools/bench_logs.py. Does nothing elsewhere or for short
+    outputs."""
 
     START = 16 << 20
     STEP = 8 << 20
