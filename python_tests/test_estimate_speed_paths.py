@@ -6,6 +6,7 @@ computation. Correctness only, no timing."""
 
 from __future__ import annotations
 
+import errno
 import os
 
 import numpy as np
@@ -311,33 +312,117 @@ def test_buffer_pool_reuses_only_free_buffers():
     assert flags.shape == (5,) and flags.dtype == np.uint8
 
 
+def _long_rows(n=40_000, k=4, seed=6):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([np.arange(n) * 5e-5, rng.standard_normal((n, k)), np.ones(n)])
+
+
+def _write_in_blocks(path, rows, block=3000):
+    with logio.EstimateWriter(str(path), rows.shape[1] - 6) as w:
+        for s in range(0, len(rows), block):
+            w.write_rows(rows[s:s + block])
+    return w
+
+
 def test_write_behind_long_output_is_intact_and_errors_name_the_file(tmp_path, monkeypatch):
-    """An output longer than the write-behind threshold (handed to the disk and dropped from the page cache
-    as it goes) reads back byte for byte; a failing sync_file_range is a LogError naming the file, and no
-    output is left."""
+    """With direct I/O unavailable (the page-cache path): an output longer than the write-behind threshold
+    (handed to the disk and dropped from the page cache as it goes) reads back byte for byte; a failing
+    sync_file_range is a LogError naming the file, and no output is left."""
+    monkeypatch.setattr(logio, "_direct_io", lambda: False)
     monkeypatch.setattr(logio._WriteBehind, "START", 1 << 20)
     monkeypatch.setattr(logio._WriteBehind, "STEP", 1 << 18)
     monkeypatch.setattr(logio._WriteBehind, "KEEP", 1 << 19)
-    rng = np.random.default_rng(6)
-    rows = np.column_stack([np.arange(40_000) * 5e-5, rng.standard_normal((40_000, 4)), np.ones(40_000)])
+    rows = _long_rows()
     out = tmp_path / "big.npy"
-    with logio.EstimateWriter(str(out), 0) as w:
-        for s in range(0, len(rows), 3000):
-            w.write_rows(rows[s:s + 3000])
-        if logio._sync_file_range() is not None:
-            assert w._behind.dropped > 0  # the write-behind did run
+    w = _write_in_blocks(out, rows)
+    assert isinstance(w._out, logio._WriteBehind)
+    if logio._sync_file_range() is not None:
+        assert w._out.dropped > 0  # the write-behind did run
     np.testing.assert_array_equal(np.load(out), rows)
     csv_out = tmp_path / "big.csv"
-    with logio.EstimateWriter(str(csv_out), 0) as w:
-        for s in range(0, len(rows), 3000):
-            w.write_rows(rows[s:s + 3000])
+    _write_in_blocks(csv_out, rows)
     assert csv_out.read_bytes().count(b"\n") == len(rows) + 1
     if logio._sync_file_range() is None:
         pytest.skip("no sync_file_range here (not Linux): the write-behind is off")
     monkeypatch.setattr(logio, "_sync_file_range", lambda: (lambda fd, a, b, c: -1))
     bad = tmp_path / "bad.npy"
     with pytest.raises(LogError, match=r"bad\.npy: cannot write"):
-        with logio.EstimateWriter(str(bad), 0) as w:
-            for s in range(0, len(rows), 3000):
-                w.write_rows(rows[s:s + 3000])
+        _write_in_blocks(bad, rows)
     assert not bad.exists() and not [p for p in os.listdir(tmp_path) if p.startswith(".bad")]
+
+
+needs_direct = pytest.mark.skipif(not logio._direct_io(), reason="direct I/O (O_DIRECT, os.pwrite) is Linux only")
+
+
+@needs_direct
+@pytest.mark.parametrize("n", [1, 1000, 40_000, 40_001])
+def test_direct_writer_output_is_the_page_cache_output(tmp_path, monkeypatch, n):
+    """The direct-I/O writer (staging buffers shrunk to 64 KB so that a test output spans many, with an
+    unaligned tail) writes the same bytes as the page-cache path, for npy and CSV, lengths from less than
+    one buffer to many buffers plus a partial one."""
+    rows = _long_rows(n, k=12)
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    for ext in ("npy", "csv"):
+        direct = _write_in_blocks(tmp_path / f"d.{ext}", rows, block=2999)
+        assert isinstance(direct._out, logio._DirectWriter)
+        with monkeypatch.context() as m:
+            m.setattr(logio, "_direct_io", lambda: False)
+            _write_in_blocks(tmp_path / f"c.{ext}", rows, block=2999)
+        assert (tmp_path / f"d.{ext}").read_bytes() == (tmp_path / f"c.{ext}").read_bytes()
+        size = (tmp_path / f"d.{ext}").stat().st_size
+        assert direct._out.written == size  # every byte went through pwrite
+        if size > 16 * 4096 and direct._out.direct_bytes == 0:
+            pytest.skip("this file system refuses O_DIRECT: the writer fell back to the page cache (checked above)")
+        if size > 16 * 4096:
+            assert direct._out.direct_bytes >= size // (16 * 4096) * 16 * 4096 - 16 * 4096
+    np.testing.assert_array_equal(np.load(tmp_path / "d.npy"), rows)
+
+
+@needs_direct
+def test_direct_writer_falls_back_when_direct_writes_are_refused(tmp_path, monkeypatch):
+    """A file system that accepts the O_DIRECT flag but refuses the writes (EINVAL) gets the same bytes
+    through the page cache."""
+    import fcntl
+
+    rows = _long_rows(20_000)
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    real = os.pwrite
+
+    def pwrite(fd, data, offset):
+        if fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", pwrite)
+    w = _write_in_blocks(tmp_path / "f.npy", rows)
+    assert w._out.direct_bytes == 0 and w._out.written == (tmp_path / "f.npy").stat().st_size
+    np.testing.assert_array_equal(np.load(tmp_path / "f.npy"), rows)
+
+
+@needs_direct
+@pytest.mark.parametrize("fail_at", [0, 3, "last"])
+def test_direct_writer_failure_names_the_file_and_leaves_nothing(tmp_path, monkeypatch, fail_at):
+    """A write failing in the I/O thread (disk full at the first, a middle, or the final write) is a LogError
+    naming the file, raised by a later write or at the end; no output and no temporary file is left."""
+    rows = _long_rows(30_000)
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    real, calls = os.pwrite, [0]
+    if fail_at == "last":  # count the writes of a good run first
+        monkeypatch.setattr(os, "pwrite", lambda fd, data, offset: (calls.__setitem__(0, calls[0] + 1),
+                                                                    real(fd, data, offset))[1])
+        _write_in_blocks(tmp_path / "count.csv", rows)
+        os.unlink(tmp_path / "count.csv")
+        fail_at, calls[0] = calls[0] - 1, 0
+        assert fail_at > 3
+
+    def pwrite(fd, data, offset):
+        calls[0] += 1
+        if calls[0] > fail_at:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", pwrite)
+    bad = tmp_path / "full.csv"
+    with pytest.raises(LogError, match=r"full\.csv: cannot write: No space left on device"):
+        _write_in_blocks(bad, rows)
+    assert not bad.exists() and os.listdir(tmp_path) == []

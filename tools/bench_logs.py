@@ -11,10 +11,12 @@ output file renamed into place (interpreter start-up and the design excluded). E
 --repeat times and the fastest run is reported (the others are printed too): on a shared machine, or a
 virtual machine whose memory pages are slow the first time they are touched, the later runs are the
 machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
-the writer overlap in threads). The write bandwidth of the output directory (1 GB through the page
-cache) is printed as context: the npy cases write 48 B (without states) or 144 B (with) per sample, CSV
-about 80 / 227 B; the two '(discarded)' cases format the output but do not write it (the software's own
-throughput, for when the disk is the limit).
+the writer overlap in threads). Writing 1 GB to the output directory the three ways logio can (page
+cache, write-behind, direct I/O; GB/s and CPU seconds per GB) is printed as context: the npy cases write
+48 B (without states) or 144 B (with) per sample, CSV about 80 / 227 B; the two '(discarded)' cases
+format the output but do not write it (the software's own throughput, for when the disk is the limit).
+A run has fixed costs (threads, first use of its buffers: ~0.1 s on the development VM) that weigh on the
+default 2 M samples (0.2-1 s per run); --samples 20000000 shows the rate of a long log.
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
 
 --warm-gb N first touches (and frees) N GB of memory. On a virtual machine whose host backs guest memory
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -63,6 +66,7 @@ if discard:  # the output formatted as usual but not written to a file: the soft
             return False
 
     L.AtomicWriter = _NullAtomic
+    L._direct_io = lambda: False  # no file: written straight to _Null
 t0, c0 = time.perf_counter(), time.process_time()
 res = estimate_log(obs, log, out, quiet=True, states=states)
 dt, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -78,17 +82,33 @@ def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def write_bandwidth(directory: str, total: int = 1 << 30) -> float:
-    """GB/s of writing ``total`` bytes to a new file in ``directory`` in 32 MB blocks (page cache)."""
-    block = os.urandom(1 << 20) * 32
-    path = os.path.join(directory, "bandwidth.bin")
-    t0 = time.perf_counter()
-    with open(path, "wb") as f:
-        for _ in range(total // len(block)):
-            f.write(block)
-    dt = time.perf_counter() - t0
-    os.remove(path)
-    return total / dt / 1e9
+def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, float]]:
+    """Writing ``total`` bytes (a reused 8 MB block) to a new file in ``directory`` the three ways the
+    estimate output can go: through the page cache as it is ("page cache"), with logio's write-behind
+    ("write-behind", the fallback), and with logio's direct-I/O writer ("direct", the default on Linux).
+    Returns {mode: (GB/s, CPU seconds of this process, all threads, per GB)}."""
+    sys.path.insert(0, os.path.join(HERE, os.pardir, "python"))
+    from piezo_uio import logio
+
+    block = os.urandom(1 << 20) * 8
+    out = {}
+    for mode in ("page cache", "write-behind", "direct"):
+        if mode == "direct" and not logio._direct_io():
+            continue
+        path = os.path.join(directory, "bandwidth.bin")
+        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+        with open(path, "wb") as f:
+            sink = (logio._DirectWriter(f, path) if mode == "direct" else
+                    logio._WriteBehind(f, path) if mode == "write-behind" else None)
+            for _ in range(total // len(block)):
+                f.write(block) if sink is None else sink.write(block)
+            if sink is not None:
+                sink.finish()
+        dt, r1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
+        os.remove(path)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        out[mode] = (total / dt / 1e9, cpu / (total / 1e9))
+    return out
 
 
 def main() -> int:
@@ -112,8 +132,9 @@ def main() -> int:
             logs[fmt] = os.path.join(d, f"log.{fmt}")
             subprocess.run([sys.executable, os.path.join(HERE, "make_long_log.py"), "--samples", str(args.samples),
                             "--format", fmt, "--force", "-o", logs[fmt]], check=True, capture_output=True)
-        bw = [write_bandwidth(d) for _ in range(2)]
-        print(f"write bandwidth of the output directory: {bw[0]:.2f} GB/s first, {bw[1]:.2f} GB/s second (1 GB)")
+        modes = write_modes(d)
+        print("writing 1 GB to the output directory: " + "; ".join(
+            f"{m} {gbs:.2f} GB/s, {cpu:.2f} CPU s/GB" for m, (gbs, cpu) in modes.items()))
         cases = [("csv -> csv, with states x1..x12", logs["csv"], os.path.join(d, "o1.csv"), True, False),
                  ("csv -> csv, --no-states", logs["csv"], os.path.join(d, "o2.csv"), False, False),
                  ("npy -> npy, with states", logs["npy"], os.path.join(d, "o3.npy"), True, False),
@@ -137,7 +158,7 @@ def main() -> int:
           "(chunked: independent of the log's length). '(discarded)': formatted as for the file, not "
           "written: what the software does when writing costs nothing")
     if args.json:
-        print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_bandwidth_gb_s": bw,
+        print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_modes": {m: {"gb_per_s": g, "cpu_s_per_gb": c} for m, (g, c) in modes.items()},
                           "cases": results}))
     return 0
 

@@ -66,6 +66,7 @@ vary; ``first_row`` gives each chunk's position). Memory stays at a few chunks w
 from __future__ import annotations
 
 import csv
+import errno
 import gzip
 import io
 import logging
@@ -1612,6 +1613,16 @@ class _WriteBehind:
             err = ctypes.get_errno()
             raise LogError(f"{self.path}: cannot write: {os.strerror(err)}")
 
+    def write(self, data: Any) -> None:
+        self.f.write(data)
+        self.after_write()
+
+    def finish(self) -> None:
+        pass
+
+    def abort(self) -> None:
+        pass
+
     def after_write(self) -> None:
         if self.fd < 0:
             return
@@ -1626,6 +1637,203 @@ class _WriteBehind:
             self._call(self.dropped, drop_to - self.dropped, self._WAIT)
             os.posix_fadvise(self.fd, self.dropped, drop_to - self.dropped, os.POSIX_FADV_DONTNEED)
             self.dropped = drop_to
+
+
+
+def _direct_io() -> bool:
+    """Uncached (O_DIRECT) writing can be tried here: Linux, with os.pwrite and fcntl."""
+    return sys.platform.startswith("linux") and hasattr(os, "O_DIRECT") and hasattr(os, "pwrite")
+
+
+class _DirectWriter:
+    """Uncached writing for long outputs (Linux O_DIRECT), with the writes to the disk in their own thread.
+
+    Everything written is copied into one of ``BUFFERS`` page-aligned staging buffers of ``BUFFER`` bytes;
+    a full buffer is handed to an I/O thread, which writes it with ``pwrite`` on the file opened for direct
+    I/O (set on the first full buffer), while the next one is filled. The output then never goes through
+    the page cache: a 10 GB estimate does not evict the user's files, and no fresh page-cache pages are
+    needed for it at all (on the development VM, whose fresh pages are slow to fault in, a new file was
+    written through the page cache at 0.3-0.5 GB/s and with direct I/O at about 0.85 GB/s; see
+    tools/bench_logs.py). The last partial buffer is written with direct I/O up to its last whole
+    ``ALIGN`` block, the rest through the page cache. An output shorter than one buffer is one ordinary
+    write at the end. Where the file system refuses direct I/O (at the fcntl, or a write that fails
+    with EINVAL), the same writes go through the page cache instead.
+
+    ``write`` raises the first failure of the I/O thread as a LogError naming the file; ``finish`` writes
+    the rest and waits; ``abort`` drops what is pending. Not thread-safe: one writer thread calls it.
+    """
+
+    BUFFER = 4 << 20  # bytes per staging buffer: a multiple of ALIGN
+    BUFFERS = 3  # one being filled, up to two being written
+    ALIGN = 4096  # direct I/O alignment of addresses, sizes and offsets (a multiple of any block size)
+
+    def __init__(self, f: Any, path: str):
+        import queue
+        import threading
+
+        f.flush()
+        self.f = f
+        self.path = path
+        self.fd = f.fileno()
+        self.direct = False  # O_DIRECT is set on fd
+        self._tried = False  # setting it was tried
+        self.offset = 0  # file offset of the buffer being filled
+        self.fill = 0  # bytes in it
+        self.written = 0  # bytes the I/O thread has written
+        self.direct_bytes = 0  # of which with direct I/O
+        self._error: OSError | None = None
+        self._cancel = False
+        self._all: list[tuple[mmap.mmap, memoryview]] = []
+        self._free: "queue.Queue" = queue.Queue()
+        self._todo: "queue.Queue" = queue.Queue()
+        self._cur: tuple[mmap.mmap, memoryview] | None = None
+        self._thread = threading.Thread(target=self._run, name="piezo_uio-io", daemon=True)
+        self._started = False
+
+    # -- the writer thread ------------------------------------------------------------------------------
+    def write(self, data: Any) -> None:
+        self._raise()
+        with memoryview(data) as whole:
+            mv = whole if whole.ndim == 1 and whole.format == "B" else whole.cast("B")
+            try:
+                n, pos = len(mv), 0
+                while pos < n:
+                    if self._cur is None:
+                        self._cur = self._buffer()
+                    k = min(n - pos, self.BUFFER - self.fill)
+                    self._cur[1][self.fill:self.fill + k] = mv[pos:pos + k]
+                    self.fill += k
+                    pos += k
+                    if self.fill == self.BUFFER:
+                        self._submit()
+            finally:
+                if mv is not whole:
+                    mv.release()
+
+    def _buffer(self) -> tuple[mmap.mmap, memoryview]:
+        import queue
+
+        try:
+            return self._free.get_nowait()
+        except queue.Empty:
+            pass
+        if len(self._all) < self.BUFFERS:
+            mm = mmap.mmap(-1, self.BUFFER)  # anonymous: page-aligned
+            buf = (mm, memoryview(mm))
+            self._all.append(buf)
+            return buf
+        buf = self._free.get()  # all in flight: wait for one
+        self._raise()
+        return buf
+
+    def _submit(self) -> None:
+        if not self._tried:
+            self._tried = True
+            self._set_direct(True)
+        if not self._started:
+            self._started = True
+            self._thread.start()
+        self._todo.put((self._cur, self.offset, self.fill))
+        self.offset += self.fill
+        self._cur, self.fill = None, 0
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise LogError(f"{self.path}: cannot write: {self._error.strerror or self._error}")
+
+    def _stop_thread(self) -> None:
+        if self._started:
+            self._todo.put(None)
+            self._thread.join()
+            self._started = False
+
+    def finish(self) -> None:
+        """Write what is left, wait for the I/O thread, leave the file in ordinary (cached) mode."""
+        self._stop_thread()
+        self._raise()
+        try:
+            if self.fill:
+                n = self.fill
+                whole = n // self.ALIGN * self.ALIGN if self.direct else 0
+                if whole:
+                    self._pwrite(self._cur[1], self.offset, whole)
+                self._set_direct(False)
+                self._pwrite(self._cur[1], self.offset, n, whole)
+                self.offset += n
+                self.fill = 0
+            self._set_direct(False)
+        except OSError as exc:
+            self._error = exc
+        self._release()
+        self._raise()
+
+    def abort(self) -> None:
+        """Drop what is pending (the output is being discarded)."""
+        self._cancel = True
+        self._stop_thread()
+        try:
+            self._set_direct(False)
+        except OSError:
+            pass
+        self._release()
+
+    def _release(self) -> None:
+        for mm, mv in self._all:
+            mv.release()
+            mm.close()
+        self._all = []
+        self._cur = None
+
+    # -- the I/O thread ---------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            item = self._todo.get()
+            if item is None:
+                return
+            buf, offset, n = item
+            try:
+                if self._error is None and not self._cancel:
+                    self._pwrite(buf[1], offset, n)
+            except BaseException as exc:  # kept for the writer thread; the buffer goes back either way
+                self._error = exc if isinstance(exc, OSError) else OSError(errno.EIO, f"{type(exc).__name__}: {exc}")
+            finally:
+                self._free.put(buf)
+
+    def _set_direct(self, on: bool) -> None:
+        if on == self.direct:
+            return
+        import fcntl
+
+        flags = fcntl.fcntl(self.fd, fcntl.F_GETFL)
+        try:
+            fcntl.fcntl(self.fd, fcntl.F_SETFL, (flags | os.O_DIRECT) if on else (flags & ~os.O_DIRECT))
+        except OSError:
+            if not on:
+                raise
+            return  # not supported by this file system: stay cached
+        self.direct = on
+
+    def _pwrite(self, mv: memoryview, offset: int, n: int, start: int = 0) -> None:
+        """Write mv[start:n] at offset + start, whole."""
+        done = start
+        while done < n:
+            direct = self.direct
+            try:
+                with mv[done:n] as part:
+                    k = os.pwrite(self.fd, part, offset + done)
+            except OSError as exc:
+                if direct and exc.errno == errno.EINVAL:  # refused for direct I/O: through the cache
+                    self._set_direct(False)
+                    continue
+                raise
+            if k <= 0:
+                raise OSError(errno.EIO, "write returned no progress")
+            done += k
+            self.written += k
+            if direct:
+                self.direct_bytes += k
+                if (offset + done) % self.ALIGN:  # a short write off the block grid: the rest cached
+                    self._set_direct(False)
 
 
 class EstimateWriter:
@@ -1661,12 +1869,18 @@ class EstimateWriter:
 
     def __enter__(self) -> "EstimateWriter":
         self._f = self._atomic.__enter__()
-        self._behind = _WriteBehind(self._f, self.path)
-        if self.binary:
-            self._f.write(b"\0" * 128)
-        else:
-            head = "".join(f"# {c}\n" for c in self.comments) + ",".join(self.columns) + "\n"
-            self._f.write(head.encode("utf-8"))
+        try:
+            # every byte goes through self._out: direct (uncached) I/O in its own thread where it works,
+            # else the page cache with write-behind
+            self._out = _DirectWriter(self._f, self.path) if _direct_io() else _WriteBehind(self._f, self.path)
+            if self.binary:
+                self._out.write(b"\0" * 128)
+            else:
+                head = "".join(f"# {c}\n" for c in self.comments) + ",".join(self.columns) + "\n"
+                self._out.write(head.encode("utf-8"))
+        except BaseException:
+            self._atomic.__exit__(*sys.exc_info())
+            raise
         return self
 
     def write(self, t: np.ndarray, F_hat: np.ndarray, delta_hat: np.ndarray, x_hat: np.ndarray | None,
@@ -1687,7 +1901,7 @@ class EstimateWriter:
             block[:, 0] = t
             block[:, 1:-1] = np.concatenate(parts, axis=1)
             block[:, -1] = valid_i
-            self._f.write(block.astype("<f8", copy=False).tobytes())
+            self._out.write(block.astype("<f8", copy=False))
         elif _fast_csv_ok(self.digits, self.t_digits) and (valid_u := _flags_u8(valid, valid_i)) is not None:
             # the C++ formatter: the same text as format_csv_block, without the concatenation
             from . import _core
@@ -1696,12 +1910,12 @@ class EstimateWriter:
                 e = min(n, s + block_rows)
                 for part in _core.format_estimate_csv(t[s:e], [p[s:e] for p in parts], valid_u[s:e],
                                                       self.t_digits, self.digits, 2):
-                    self._f.write(part)
+                    self._out.write(part)
         else:
             rest = np.concatenate(parts, axis=1)
             for s in range(0, n, block_rows):
                 e = min(n, s + block_rows)
-                self._f.write(format_csv_block([t[s:e], rest[s:e]], [self.t_digits, self.digits], [valid_i[s:e]]))
+                self._out.write(format_csv_block([t[s:e], rest[s:e]], [self.t_digits, self.digits], [valid_i[s:e]]))
         self.rows += n
 
     def write_rows(self, rows: np.ndarray, block_rows: int = 65_536) -> None:
@@ -1714,8 +1928,7 @@ class EstimateWriter:
         if rows.ndim != 2 or rows.shape[1] != len(self.columns):
             raise ValueError(f"rows: expected an array of shape (n, {len(self.columns)}), got {rows.shape}")
         if self.binary:
-            self._f.write(np.ascontiguousarray(rows, dtype="<f8").data)
-            self._behind.after_write()
+            self._out.write(np.ascontiguousarray(rows, dtype="<f8"))
             self.rows += rows.shape[0]
             return
         if _fast_csv_ok(self.digits, self.t_digits) and np.all((rows[:, -1] == 0) | (rows[:, -1] == 1)):
@@ -1730,16 +1943,26 @@ class EstimateWriter:
                 parts = _core.format_estimate_rows(block, self.t_digits, self.digits, 2, self._text)
                 with memoryview(self._text) as mv:
                     for off, length in parts:
-                        self._f.write(mv[off:off + length])
-                self._behind.after_write()
+                        self._out.write(mv[off:off + length])
             self.rows += n
             return
         self.write(rows[:, 0], rows[:, 1:3], rows[:, 3:5], rows[:, 5:-1] if self.n_states else None,
                    rows[:, -1] != 0, block_rows)
 
     def __exit__(self, *exc: Any) -> None:
-        if exc[0] is None and self.binary and self._f is not None:
-            _npy_header(self._f, self.rows, len(self.columns))
+        if exc[0] is None:
+            try:
+                self._out.finish()
+                if self.binary:
+                    try:
+                        _npy_header(self._f, self.rows, len(self.columns))
+                    except OSError as e:
+                        raise LogError(f"{self.path}: cannot write: {e.strerror or e}") from None
+            except BaseException:
+                self._atomic.__exit__(*sys.exc_info())
+                raise
+        else:
+            self._out.abort()
         self._atomic.__exit__(*exc)
 
 
