@@ -381,11 +381,14 @@ def test_direct_writer_output_is_the_page_cache_output(tmp_path, monkeypatch, n)
 @needs_direct
 def test_direct_writer_falls_back_when_direct_writes_are_refused(tmp_path, monkeypatch):
     """A file system that accepts the O_DIRECT flag but refuses the writes (EINVAL) gets the same bytes
-    through the page cache."""
+    through the page cache, with the write-behind."""
     import fcntl
 
     rows = _long_rows(20_000)
     monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    monkeypatch.setattr(logio._WriteBehind, "START", 1 << 18)
+    monkeypatch.setattr(logio._WriteBehind, "STEP", 1 << 16)
+    monkeypatch.setattr(logio._WriteBehind, "KEEP", 1 << 17)
     real = os.pwrite
 
     def pwrite(fd, data, offset):
@@ -396,6 +399,8 @@ def test_direct_writer_falls_back_when_direct_writes_are_refused(tmp_path, monke
     monkeypatch.setattr(os, "pwrite", pwrite)
     w = _write_in_blocks(tmp_path / "f.npy", rows)
     assert w._out.direct_bytes == 0 and w._out.written == (tmp_path / "f.npy").stat().st_size
+    if logio._sync_file_range() is not None:
+        assert w._out._behind.dropped > 0
     np.testing.assert_array_equal(np.load(tmp_path / "f.npy"), rows)
 
 
@@ -426,3 +431,18 @@ def test_direct_writer_failure_names_the_file_and_leaves_nothing(tmp_path, monke
     with pytest.raises(LogError, match=r"full\.csv: cannot write: No space left on device"):
         _write_in_blocks(bad, rows)
     assert not bad.exists() and os.listdir(tmp_path) == []
+
+
+@needs_direct
+def test_direct_writer_unexpected_failure_is_a_log_error_not_a_hang(tmp_path, monkeypatch):
+    """Any exception in the I/O thread (not only an OSError) returns its buffer and comes out as a LogError
+    naming the file, instead of leaving the writer waiting for a buffer."""
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+
+    def pwrite(fd, data, offset):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(os, "pwrite", pwrite)
+    with pytest.raises(LogError, match=r"odd\.npy: cannot write: RuntimeError: boom"):
+        _write_in_blocks(tmp_path / "odd.npy", _long_rows(30_000))
+    assert os.listdir(tmp_path) == []

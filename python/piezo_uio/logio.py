@@ -1623,10 +1623,13 @@ class _WriteBehind:
     def abort(self) -> None:
         pass
 
-    def after_write(self) -> None:
+    def after_write(self, pos: int | None = None) -> None:
+        """After a write through ``f`` (pos None), or an ``os.pwrite`` on its descriptor ending at ``pos``
+        (the output written in order)."""
         if self.fd < 0:
             return
-        pos = self.f.tell()
+        if pos is None:
+            pos = self.f.tell()
         if pos < self.START or pos - self.started < self.STEP:
             return
         self.f.flush()
@@ -1681,7 +1684,8 @@ class _DirectWriter:
         self.fill = 0  # bytes in it
         self.written = 0  # bytes the I/O thread has written
         self.direct_bytes = 0  # of which with direct I/O
-        self._error: OSError | None = None
+        self._error: BaseException | None = None
+        self._behind = _WriteBehind(f, path)  # for writes through the page cache (direct I/O refused)
         self._cancel = False
         self._all: list[tuple[mmap.mmap, memoryview]] = []
         self._free: "queue.Queue" = queue.Queue()
@@ -1738,8 +1742,14 @@ class _DirectWriter:
         self._cur, self.fill = None, 0
 
     def _raise(self) -> None:
-        if self._error is not None:
-            raise LogError(f"{self.path}: cannot write: {self._error.strerror or self._error}")
+        exc = self._error
+        if exc is None:
+            return
+        if isinstance(exc, LogError):
+            raise exc
+        if isinstance(exc, OSError):
+            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}")
+        raise LogError(f"{self.path}: cannot write: {type(exc).__name__}: {exc}")
 
     def _stop_thread(self) -> None:
         if self._started:
@@ -1762,7 +1772,7 @@ class _DirectWriter:
                 self.offset += n
                 self.fill = 0
             self._set_direct(False)
-        except OSError as exc:
+        except (OSError, LogError) as exc:
             self._error = exc
         self._release()
         self._raise()
@@ -1795,7 +1805,7 @@ class _DirectWriter:
                 if self._error is None and not self._cancel:
                     self._pwrite(buf[1], offset, n)
             except BaseException as exc:  # kept for the writer thread; the buffer goes back either way
-                self._error = exc if isinstance(exc, OSError) else OSError(errno.EIO, f"{type(exc).__name__}: {exc}")
+                self._error = exc
             finally:
                 self._free.put(buf)
 
@@ -1834,6 +1844,8 @@ class _DirectWriter:
                 self.direct_bytes += k
                 if (offset + done) % self.ALIGN:  # a short write off the block grid: the rest cached
                     self._set_direct(False)
+            elif self.direct_bytes == 0:  # direct I/O refused from the start: the page cache, written behind
+                self._behind.after_write(offset + done)
 
 
 class EstimateWriter:
