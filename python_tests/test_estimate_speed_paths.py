@@ -259,6 +259,21 @@ def test_estimate_writer_non_flag_valid_falls_back(tmp_path):
     assert out.read_text().splitlines()[1:] == ["0,0,0,1,1,2", "1,0,0,1,1,1"]
 
 
+def test_write_rows_valid_other_than_0_1_is_written_as_1(tmp_path):
+    """write_rows writes a valid value other than 0 (2, 0.5, NaN) as 1, as write() does with valid != 0:
+    the compiled formatter's rule, with no separate check of the column."""
+    rows = np.zeros((4, 6))
+    rows[:, 0] = np.arange(4) * 5e-5
+    rows[:, -1] = [2.0, np.nan, 0.0, 0.5]
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    with logio.EstimateWriter(str(a), 0) as w:
+        w.write_rows(rows)
+    with logio.EstimateWriter(str(b), 0) as w:
+        w.write(rows[:, 0], rows[:, 1:3], rows[:, 3:5], None, rows[:, -1] != 0)
+    assert a.read_bytes() == b.read_bytes()
+    assert [line.rsplit(",", 1)[1] for line in a.read_text().splitlines()[1:]] == ["1", "1", "0", "1"]
+
+
 def test_block_summary_matches_numpy():
     """The reader's one-pass block checks (block_summary, and the interval from the previous block added by
     _interval_range) against the numpy expressions they replace (exact: min, max and differences of the

@@ -1730,16 +1730,47 @@ class _DirectWriter:
         self._raise()
         return buf
 
+    def write_formatted(self, fmt: Any, rows: np.ndarray, row_max: int, extra: int) -> None:
+        """Format ``rows`` straight into the staging buffers (no copy): ``fmt(block, out)`` writes the text
+        of ``block`` at the start of ``out``, a writeable buffer of at least ``len(block) * row_max + extra``
+        bytes, and returns its parts [(0, length)]."""
+        self._raise()
+        i, n = 0, rows.shape[0]
+        while i < n:
+            if self._cur is None:
+                self._cur = self._buffer()
+            m = min(n - i, (self.BUFFER - self.fill - extra) // row_max)
+            if m < min(n - i, 256) and self.fill >= self.ALIGN:  # little room left: hand the buffer on
+                self._submit()
+                continue
+            if m < 1:
+                raise ValueError(f"write_formatted: a row needs up to {row_max + extra} bytes, more than "
+                                 f"a staging buffer ({self.BUFFER} B) holds")
+            with self._cur[1][self.fill:] as out:
+                parts = fmt(rows[i:i + m], out)
+            if len(parts) != 1 or parts[0][0] != 0:
+                raise RuntimeError("write_formatted: fmt must return [(0, length)]")
+            self.fill += parts[0][1]
+            i += m
+
     def _submit(self) -> None:
+        """Hand the buffer being filled to the I/O thread, up to its last whole ALIGN block; the rest (a
+        partly filled buffer) is carried to the start of the next one."""
         if not self._tried:
             self._tried = True
             self._set_direct(True)
         if not self._started:
             self._started = True
             self._thread.start()
-        self._todo.put((self._cur, self.offset, self.fill))
-        self.offset += self.fill
-        self._cur, self.fill = None, 0
+        whole = self.fill // self.ALIGN * self.ALIGN
+        tail = self.fill - whole
+        cur, nxt = self._cur, None
+        if tail:
+            nxt = self._buffer()
+            nxt[1][:tail] = cur[1][whole:self.fill]
+        self._todo.put((cur, self.offset, whole))
+        self.offset += whole
+        self._cur, self.fill = nxt, tail
 
     def _raise(self) -> None:
         exc = self._error
@@ -1943,10 +1974,22 @@ class EstimateWriter:
             self._out.write(np.ascontiguousarray(rows, dtype="<f8"))
             self.rows += rows.shape[0]
             return
-        if _fast_csv_ok(self.digits, self.t_digits) and np.all((rows[:, -1] == 0) | (rows[:, -1] == 1)):
+        # valid: any value other than 0 is written as 1 by both paths (the compiled formatter and write()),
+        # so the column is not checked here (a strided pass over every row, 4 % of the CSV pipeline's CPU)
+        if _fast_csv_ok(self.digits, self.t_digits):
             from . import _core
 
             n = rows.shape[0]
+            if isinstance(self._out, _DirectWriter):
+                # into the staging buffers directly, one formatting thread (no copy of the text)
+                k = rows.shape[1]
+                one = _core.estimate_rows_capacity(1, k, 1)
+                row_max = _core.estimate_rows_capacity(2, k, 1) - one
+                t_digits, digits = self.t_digits, self.digits
+                self._out.write_formatted(lambda b, o: _core.format_estimate_rows(b, t_digits, digits, 1, o),
+                                          rows, row_max, one - row_max)
+                self.rows += n
+                return
             for s in range(0, n, block_rows):
                 block = rows[s:s + block_rows]
                 need = _core.estimate_rows_capacity(block.shape[0], block.shape[1], 2)
