@@ -12,7 +12,8 @@ output file renamed into place (interpreter start-up and the design excluded). E
 virtual machine whose memory pages are slow the first time they are touched, the later runs are the
 machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
 the writer overlap in threads). Writing 1 GB to the output directory the three ways logio can (page
-cache, write-behind, direct I/O; GB/s and CPU seconds per GB) is printed as context: the npy cases write
+cache, write-behind, direct I/O; GB/s to the disk, fsync included, and the whole machine's CPU seconds
+per GB) is printed as context: the npy cases write
 48 B (without states) or 144 B (with) per sample, CSV about 80 / 227 B; the two '(discarded)' cases
 format the output but do not write it (the software's own throughput, for when the disk is the limit).
 A run has fixed costs (threads, first use of its buffers: ~0.1 s on the development VM) that weigh on the
@@ -82,11 +83,24 @@ def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def _busy_cpu_seconds() -> float | None:
+    """CPU seconds the whole machine has spent busy (all CPUs, kernel threads such as writeback
+    included), from /proc/stat; None where there is none."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    user, nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fields[1:8])
+    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
+
+
 def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, float]]:
     """Writing ``total`` bytes (a reused 8 MB block) to a new file in ``directory`` the three ways the
     estimate output can go: through the page cache as it is ("page cache"), with logio's write-behind
     ("write-behind", the fallback), and with logio's direct-I/O writer ("direct", the default on Linux).
-    Returns {mode: (GB/s, CPU seconds of this process, all threads, per GB)}."""
+    Returns {mode: (GB/s, CPU seconds per GB)}: the whole machine's busy CPU time (/proc/stat), so that
+    the kernel's writeback threads count too; this process's CPU time where /proc/stat is missing."""
     sys.path.insert(0, os.path.join(HERE, os.pardir, "python"))
     from piezo_uio import logio
 
@@ -96,7 +110,7 @@ def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, 
         if mode == "direct" and not logio._direct_io():
             continue
         path = os.path.join(directory, "bandwidth.bin")
-        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+        b0, r0, t0 = _busy_cpu_seconds(), resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         with open(path, "wb") as f:
             sink = (logio._DirectWriter(f, path) if mode == "direct" else
                     logio._WriteBehind(f, path) if mode == "write-behind" else None)
@@ -104,9 +118,14 @@ def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, 
                 f.write(block) if sink is None else sink.write(block)
             if sink is not None:
                 sink.finish()
-        dt, r1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
+            f.flush()
+            os.fsync(f.fileno())  # on the disk, for each mode: the page-cache ones are not done before
+        dt, b1, r1 = time.perf_counter() - t0, _busy_cpu_seconds(), resource.getrusage(resource.RUSAGE_SELF)
         os.remove(path)
-        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        if b0 is not None and b1 is not None:
+            cpu = b1 - b0
+        else:
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
         out[mode] = (total / dt / 1e9, cpu / (total / 1e9))
     return out
 

@@ -1668,6 +1668,7 @@ class _DirectWriter:
 
     BUFFER = 4 << 20  # bytes per staging buffer: a multiple of ALIGN
     BUFFERS = 3  # one being filled, up to two being written
+    IO_THREADS = 2  # two writes in flight: more bandwidth than one on the development VM's virtual disk
     ALIGN = 4096  # direct I/O alignment of addresses, sizes and offsets (a multiple of any block size)
 
     def __init__(self, f: Any, path: str):
@@ -1691,7 +1692,10 @@ class _DirectWriter:
         self._free: "queue.Queue" = queue.Queue()
         self._todo: "queue.Queue" = queue.Queue()
         self._cur: tuple[mmap.mmap, memoryview] | None = None
-        self._thread = threading.Thread(target=self._run, name="piezo_uio-io", daemon=True)
+        self._threads = [threading.Thread(target=self._run, name=f"piezo_uio-io{i}", daemon=True)
+                         for i in range(self.IO_THREADS)]
+        self._count_lock = threading.Lock()
+        self._behind_lock = threading.Lock()
         self._started = False
 
     # -- the writer thread ------------------------------------------------------------------------------
@@ -1761,7 +1765,8 @@ class _DirectWriter:
             self._set_direct(True)
         if not self._started:
             self._started = True
-            self._thread.start()
+            for t in self._threads:
+                t.start()
         whole = self.fill // self.ALIGN * self.ALIGN
         tail = self.fill - whole
         cur, nxt = self._cur, None
@@ -1784,8 +1789,10 @@ class _DirectWriter:
 
     def _stop_thread(self) -> None:
         if self._started:
-            self._todo.put(None)
-            self._thread.join()
+            for _ in self._threads:
+                self._todo.put(None)
+            for t in self._threads:
+                t.join()
             self._started = False
 
     def finish(self) -> None:
@@ -1870,13 +1877,16 @@ class _DirectWriter:
             if k <= 0:
                 raise OSError(errno.EIO, "write returned no progress")
             done += k
-            self.written += k
+            with self._count_lock:
+                self.written += k
+                if direct:
+                    self.direct_bytes += k
             if direct:
-                self.direct_bytes += k
                 if (offset + done) % self.ALIGN:  # a short write off the block grid: the rest cached
                     self._set_direct(False)
             elif self.direct_bytes == 0:  # direct I/O refused from the start: the page cache, written behind
-                self._behind.after_write(offset + done)
+                with self._behind_lock:  # one I/O thread at a time hands ranges to the disk
+                    self._behind.after_write(offset + done)
 
 
 class EstimateWriter:
