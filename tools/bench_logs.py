@@ -80,6 +80,8 @@ def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # as the command-line tool sets it
     r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0", "1" if discard else "0"],
                        capture_output=True, text=True, check=True, env=env)
+    if os.path.exists(out):  # each run writes a new file; the last one is not kept (a 20 M-sample CSV is 4.6 GB)
+        os.remove(out)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
