@@ -46,6 +46,10 @@ from piezo_uio.design import design_observer
 from piezo_uio.estimate import estimate_log
 obs = design_observer("paper")
 log, out, states, discard = sys.argv[1], sys.argv[2], sys.argv[3] == "1", sys.argv[4] == "1"
+if sys.argv[5] == "1":  # --write-behind: the page-cache writer instead of direct I/O
+    import piezo_uio.logio as L
+
+    L._direct_io = lambda: False
 if discard:  # the output formatted as usual but not written to a file: the software without the disk
     import contextlib, piezo_uio.logio as L
 
@@ -76,9 +80,13 @@ print(json.dumps({"samples": res["samples"], "seconds": dt, "cpu_seconds": cpu,
 """
 
 
+WRITE_BEHIND = False  # --write-behind
+
+
 def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # as the command-line tool sets it
-    r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0", "1" if discard else "0"],
+    r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0", "1" if discard else "0",
+                        "1" if WRITE_BEHIND else "0"],
                        capture_output=True, text=True, check=True, env=env)
     if os.path.exists(out):  # each run writes a new file; the last one is not kept (a 20 M-sample CSV is 4.6 GB)
         os.remove(out)
@@ -139,7 +147,12 @@ def main() -> int:
     ap.add_argument("--warm-gb", type=float, default=0.0,
                     help="touch and free this many GB of memory first (lazily backed VM memory; see above)")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    ap.add_argument("--write-behind", action="store_true",
+                    help="write the outputs through the page cache with write-behind (the fallback) instead of "
+                         "direct I/O, to compare the two")
     args = ap.parse_args()
+    global WRITE_BEHIND
+    WRITE_BEHIND = args.write_behind
     if args.warm_gb > 0:  # in a process of its own (a child's peak RSS would count this one's at fork)
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-c", "import sys\nw = bytearray(int(float(sys.argv[1]) * 1e9))\n"
@@ -164,7 +177,8 @@ def main() -> int:
                  ("npy -> (discarded), with states", logs["npy"], os.path.join(d, "o6.npy"), True, True)]
         results = {}
         print(f"{'case':36s} {'M samples/s':>12s} {'CPU [s]':>8s} {'peak RSS [MB]':>14s}   "
-              f"({args.samples} samples; all runs [M samples/s])")
+              f"({args.samples} samples; all runs [M samples/s]; output written "
+              f"{'through the page cache, write-behind' if args.write_behind else 'as estimate writes it'})")
         for name, log, out, states, discard in cases:
             # a new output file per run (replacing the previous one would add its deletion to the time)
             runs = [_run(log, f"{out}.{i}{os.path.splitext(out)[1]}", states, discard) for i in range(args.repeat)]
@@ -179,7 +193,7 @@ def main() -> int:
           "(chunked: independent of the log's length). '(discarded)': formatted as for the file, not "
           "written: what the software does when writing costs nothing")
     if args.json:
-        print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_modes": {m: {"gb_per_s": g, "cpu_s_per_gb": c} for m, (g, c) in modes.items()},
+        print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_behind": args.write_behind, "write_modes": {m: {"gb_per_s": g, "cpu_s_per_gb": c} for m, (g, c) in modes.items()},
                           "cases": results}))
     return 0
 
