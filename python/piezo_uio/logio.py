@@ -1649,20 +1649,22 @@ def _direct_io() -> bool:
 
 
 class _DirectWriter:
-    """Uncached writing for long outputs (Linux O_DIRECT), with the writes to the disk in their own thread.
+    """Uncached writing for long outputs (Linux O_DIRECT), with the writes to the disk in threads of their own.
 
-    Everything written is copied into one of ``BUFFERS`` page-aligned staging buffers of ``BUFFER`` bytes;
-    a full buffer is handed to an I/O thread, which writes it with ``pwrite`` on the file opened for direct
-    I/O (set on the first full buffer), while the next one is filled. The output then never goes through
-    the page cache: a 10 GB estimate does not evict the user's files, and no fresh page-cache pages are
-    needed for it at all (on the development VM, whose fresh pages are slow to fault in, a new file was
-    written through the page cache at 0.3-0.5 GB/s and with direct I/O at about 0.85 GB/s; see
-    tools/bench_logs.py). The last partial buffer is written with direct I/O up to its last whole
-    ``ALIGN`` block, the rest through the page cache. An output shorter than one buffer is one ordinary
-    write at the end. Where the file system refuses direct I/O (at the fcntl, or a write that fails
-    with EINVAL), the same writes go through the page cache instead.
+    The output goes into one of ``BUFFERS`` page-aligned staging buffers of ``BUFFER`` bytes: copied in by
+    ``write``, or formatted straight into it by ``write_formatted`` (CSV text, no copy). A buffer that is
+    full (or too full for the next block) is handed to the I/O threads up to its last whole ``ALIGN``
+    block, the rest carried to the start of the next buffer; they write it with ``pwrite`` on the file
+    switched to direct I/O (on the first hand-over) while the next one is filled. The output then never
+    goes through the page cache: a 10 GB estimate does not evict the user's files, costs no page-cache copy
+    or writeback, and needs no fresh page-cache pages (slow to fault in on a VM whose memory the host backs
+    lazily; ``tools/bench_logs.py`` prints each way of writing's GB/s and CPU s per GB). At ``finish`` the
+    last buffer is written direct up to its last whole block, the rest through the page cache; an output
+    shorter than one buffer is one ordinary write. Where the file system refuses direct I/O (at the fcntl,
+    or a write failing with EINVAL) the same writes go through the page cache, with the write-behind of
+    :class:`_WriteBehind`.
 
-    ``write`` raises the first failure of the I/O thread as a LogError naming the file; ``finish`` writes
+    ``write`` raises the first failure of the I/O threads as a LogError naming the file; ``finish`` writes
     the rest and waits; ``abort`` drops what is pending. Not thread-safe: one writer thread calls it.
     """
 
