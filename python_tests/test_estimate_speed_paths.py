@@ -162,8 +162,16 @@ def _same_errors(got, want):
         assert got[ax]["rms_error_mN"] == pytest.approx(want[ax]["rms_error_mN"], rel=1e-12)
 
 
+@pytest.mark.parametrize("writer", ["default", "small-buffers", "page-cache"])
 @pytest.mark.parametrize("states", [True, False])
-def test_estimate_log_matches_sequential_reference(tmp_path, observer, states):
+def test_estimate_log_matches_sequential_reference(tmp_path, observer, states, writer, monkeypatch):
+    """The pipeline's CSV and npy outputs are the sequential reference's, byte for byte, with each writer:
+    the default (direct I/O on Linux; this output fits in one staging buffer), direct I/O with 64 KB
+    staging buffers (many hand-overs, carried tails, two I/O threads), and the page-cache writer."""
+    if writer == "small-buffers":
+        monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    elif writer == "page-cache":
+        monkeypatch.setattr(logio, "_direct_io", lambda: False)
     rng = np.random.default_rng(1)
     n = 12_000
     t, U, delta, F = _log(rng, n)
@@ -461,3 +469,21 @@ def test_direct_writer_unexpected_failure_is_a_log_error_not_a_hang(tmp_path, mo
     with pytest.raises(LogError, match=r"odd\.npy: cannot write: RuntimeError: boom"):
         _write_in_blocks(tmp_path / "odd.npy", _long_rows(30_000))
     assert os.listdir(tmp_path) == []
+
+
+@needs_direct
+def test_direct_writer_abort_leaves_nothing_and_stops_its_threads(tmp_path, monkeypatch):
+    """An exception (here a KeyboardInterrupt) while the I/O threads hold pending writes: nothing is left,
+    the file is not written further, and the I/O threads end."""
+    import threading
+
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    rows = _long_rows(30_000)
+    before = {t.ident for t in threading.enumerate()}
+    with pytest.raises(KeyboardInterrupt):
+        with logio.EstimateWriter(str(tmp_path / "cut.csv"), 0) as w:
+            w.write_rows(rows)
+            assert w._out._started  # buffers were handed to the I/O threads
+            raise KeyboardInterrupt
+    assert os.listdir(tmp_path) == []
+    assert not [t for t in threading.enumerate() if t.ident not in before and t.name.startswith("piezo_uio-io")]
