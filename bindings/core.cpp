@@ -321,10 +321,12 @@ py::list format_estimate_csv(const Array& t, const std::vector<Array>& blocks,
   });
 }
 
-// Rows of an (n, k) array [t, values..., valid] as CSV: t with t_digits, values with digits, the last column
-// as the flag 0 / 1 (nonzero = 1). A list of bytes objects (one per thread) to be concatenated.
 // One row of k columns [t, values..., valid]: at most 26 characters per value and separator.
 inline py::ssize_t estimate_row_max(py::ssize_t k) { return 26 * k + 3; }
+
+// Rows of an (n, k) array [t, values..., valid] as CSV: t with t_digits, values with digits, the last column
+// as the flag 0 / 1 (nonzero = 1). A list of bytes objects (one per thread) to be concatenated, or, with
+// out, (offset, length) parts in it (format_rows_parallel).
 
 py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int threads, const py::object& out) {
   if (rows.ndim() != 2 || rows.shape(1) < 2) throw py::value_error("rows: expected an (n, k >= 2) array");

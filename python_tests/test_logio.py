@@ -672,7 +672,7 @@ def test_bench_logs_tool_runs_every_case():
     import sys
 
     r = subprocess.run([sys.executable, str(ROOT / "tools" / "bench_logs.py"), "--samples", "20000", "--repeat", "1",
-                        "--json"], capture_output=True, text=True, timeout=600)
+                        "--write-mb", "16", "--json"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert res["samples"] == 20000 and len(res["cases"]) == 6

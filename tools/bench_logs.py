@@ -11,9 +11,9 @@ output file renamed into place (interpreter start-up and the design excluded). E
 --repeat times and the fastest run is reported (the others are printed too): on a shared machine, or a
 virtual machine whose memory pages are slow the first time they are touched, the later runs are the
 machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
-the writer overlap in threads). Writing 1 GB to the output directory the three ways logio can (page
-cache, write-behind, direct I/O; GB/s to the disk, fsync included, and the whole machine's CPU seconds
-per GB) is printed as context: the npy cases write
+the writer overlap in threads). Writing --write-mb (1 GB by default) to the output directory the three ways logio can
+(page cache, write-behind, direct I/O; GB/s to the disk, fsync included, and the whole machine's CPU
+seconds per GB) is printed as context: the npy cases write
 48 B (without states) or 144 B (with) per sample, CSV about 80 / 227 B; the two '(discarded)' cases
 format the output but do not write it (the software's own throughput, for when the disk is the limit).
 A run has fixed costs (threads, first use of its buffers: ~0.1 s on the development VM) that weigh on the
@@ -115,6 +115,8 @@ def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, 
     from piezo_uio import logio
 
     block = os.urandom(1 << 20) * 8
+    count = max(1, total // len(block))
+    total = count * len(block)  # whole blocks
     out = {}
     for mode in ("page cache", "write-behind", "direct"):
         if mode == "direct" and not logio._direct_io():
@@ -124,7 +126,7 @@ def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, 
         with open(path, "wb") as f:
             sink = (logio._DirectWriter(f, path) if mode == "direct" else
                     logio._WriteBehind(f, path) if mode == "write-behind" else None)
-            for _ in range(total // len(block)):
+            for _ in range(count):
                 f.write(block) if sink is None else sink.write(block)
             if sink is not None:
                 sink.finish()
@@ -147,6 +149,8 @@ def main() -> int:
     ap.add_argument("--warm-gb", type=float, default=0.0,
                     help="touch and free this many GB of memory first (lazily backed VM memory; see above)")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    ap.add_argument("--write-mb", type=int, default=1024,
+                    help="MB written in each of the three write figures (default 1024)")
     ap.add_argument("--write-behind", action="store_true",
                     help="write the outputs through the page cache with write-behind (the fallback) instead of "
                          "direct I/O, to compare the two")
@@ -158,16 +162,16 @@ def main() -> int:
         subprocess.run([sys.executable, "-c", "import sys\nw = bytearray(int(float(sys.argv[1]) * 1e9))\n"
                         "for i in range(0, len(w), 4096):\n    w[i] = 1\n", str(args.warm_gb)], check=True)
         print(f"touched {args.warm_gb:g} GB in {time.perf_counter() - t0:.1f} s")
-    if args.samples < 1 or args.repeat < 1:
-        ap.error("--samples and --repeat must be >= 1")
+    if args.samples < 1 or args.repeat < 1 or args.write_mb < 8:
+        ap.error("--samples and --repeat must be >= 1, --write-mb >= 8")
     with tempfile.TemporaryDirectory() as d:
         logs = {}
         for fmt in ("csv", "npy"):
             logs[fmt] = os.path.join(d, f"log.{fmt}")
             subprocess.run([sys.executable, os.path.join(HERE, "make_long_log.py"), "--samples", str(args.samples),
                             "--format", fmt, "--force", "-o", logs[fmt]], check=True, capture_output=True)
-        modes = write_modes(d)
-        print("writing 1 GB to the output directory: " + "; ".join(
+        modes = write_modes(d, args.write_mb << 20)
+        print(f"writing {args.write_mb} MB to the output directory: " + "; ".join(
             f"{m} {gbs:.2f} GB/s, {cpu:.2f} CPU s/GB" for m, (gbs, cpu) in modes.items()))
         cases = [("csv -> csv, with states x1..x12", logs["csv"], os.path.join(d, "o1.csv"), True, False),
                  ("csv -> csv, --no-states", logs["csv"], os.path.join(d, "o2.csv"), False, False),

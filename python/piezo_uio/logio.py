@@ -1642,7 +1642,6 @@ class _WriteBehind:
             self.dropped = drop_to
 
 
-
 def _direct_io() -> bool:
     """Uncached (O_DIRECT) writing can be tried here: Linux, with os.pwrite and fcntl."""
     return sys.platform.startswith("linux") and hasattr(os, "O_DIRECT") and hasattr(os, "pwrite")
