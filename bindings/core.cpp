@@ -52,6 +52,13 @@ void check_rows(const StridedArray& a, py::ssize_t cols, const char* name, py::s
 }
 
 
+// Nonzero when x is not finite (inf or NaN): its exponent bits all set.
+inline std::uint64_t nonfinite_bits(double x) noexcept {
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  return (b & 0x7ff0000000000000ULL) == 0x7ff0000000000000ULL;
+}
+
 // One pass over a log block for the reader's checks (piezo_uio.logio.LogReader): the smallest and
 // largest sample interval within the block (inf / -inf for one sample; NaN when an interval is not a
 // number, i.e. some t is NaN or two are infinite), whether U, delta and F are all finite, and the
@@ -71,35 +78,54 @@ py::tuple block_summary(const StridedArray& t, const StridedArray& u, const Stri
   const auto T = t.unchecked<1>();
   const auto Uu = u.unchecked<2>();
   const auto Dd = delta.unchecked<2>();
-  double dmin = INFINITY, dmax = -INFINITY, umin = INFINITY, umax = -INFINITY;
-  // x - x is 0 for a finite x and NaN otherwise: summed, these flag a non-finite value without a branch
-  double nan_d = 0, nan_u = 0, nan_delta = 0, nan_f = 0;
+  // Four interleaved lanes (samples k = 4i + lane) so that the running minima and maxima are four short
+  // chains instead of one long one; a non-finite value is flagged by its exponent bits, ORed together
+  // (exact, one-cycle chains). Minima and maxima of numbers do not depend on the order: the result is
+  // the one of a single running pass (up to the sign of a zero, which no caller distinguishes).
+  double dmin[4], dmax[4], umin[4], umax[4];
+  std::uint64_t bad_d = 0, bad_u = 0, bad_delta = 0, bad_f = 0;
+  for (int j = 0; j < 4; ++j) {
+    dmin[j] = umin[j] = INFINITY;
+    dmax[j] = umax[j] = -INFINITY;
+  }
   {
     py::gil_scoped_release release;
-    // one pass (the block is larger than the caches: memory bandwidth decides)
     const double* fp = has_f ? f.data() : nullptr;
     const py::ssize_t fs0 = has_f ? f.strides(0) / 8 : 0, fs1 = has_f ? f.strides(1) / 8 : 0;
-    for (py::ssize_t k = 0; k < n; ++k) {
+    auto sample = [&](py::ssize_t k, int j) {
       if (k > 0) {
         const double d = T(k) - T(k - 1);
-        nan_d += d - d;
-        dmin = std::min(dmin, d);
-        dmax = std::max(dmax, d);
+        bad_d |= nonfinite_bits(d);
+        dmin[j] = std::min(dmin[j], d);
+        dmax[j] = std::max(dmax[j], d);
       }
       const double a = Uu(k, 0), b = Uu(k, 1), y = Dd(k, 0), z = Dd(k, 1);
-      nan_u += (a - a) + (b - b);
-      nan_delta += (y - y) + (z - z);
-      umin = std::min(umin, std::min(a, b));  // (a NaN is skipped: it is flagged above)
-      umax = std::max(umax, std::max(a, b));
-      if (fp) {
-        const double fy = fp[k * fs0], fz = fp[k * fs0 + fs1];
-        nan_f += (fy - fy) + (fz - fz);
-      }
+      bad_u |= nonfinite_bits(a) | nonfinite_bits(b);
+      bad_delta |= nonfinite_bits(y) | nonfinite_bits(z);
+      umin[j] = std::min(std::min(umin[j], a), b);  // (a NaN is skipped, on its own: it is flagged above)
+      umax[j] = std::max(std::max(umax[j], a), b);
+      if (fp) bad_f |= nonfinite_bits(fp[k * fs0]) | nonfinite_bits(fp[k * fs0 + fs1]);
+    };
+    py::ssize_t k = 0;
+    for (; k + 4 <= n; k += 4) {
+      sample(k, 0);
+      sample(k + 1, 1);
+      sample(k + 2, 2);
+      sample(k + 3, 3);
     }
+    for (int j = 0; k < n; ++k, ++j) sample(k, j);
   }
-  const bool d_nan = nan_d != 0, fin_u = nan_u == 0, fin_d = nan_delta == 0, fin_f = nan_f == 0;
-  if (d_nan) dmin = dmax = NAN;
-  return py::make_tuple(dmin, dmax, fin_u, fin_d, fin_f, umin, umax);
+  // (a NaN never reaches the lanes' minima and maxima: std::min(m, NaN) is m)
+  for (int j = 1; j < 4; ++j) {
+    dmin[0] = std::min(dmin[0], dmin[j]);
+    dmax[0] = std::max(dmax[0], dmax[j]);
+    umin[0] = std::min(umin[0], umin[j]);
+    umax[0] = std::max(umax[0], umax[j]);
+  }
+  const bool d_nan = bad_d != 0, fin_u = bad_u == 0, fin_d = bad_delta == 0, fin_f = bad_f == 0;
+  double dlo = dmin[0], dhi = dmax[0];
+  if (d_nan) dlo = dhi = NAN;
+  return py::make_tuple(dlo, dhi, fin_u, fin_d, fin_f, umin[0], umax[0]);
 }
 
 // Per-axis sums of a force error over the samples given to add (those with a finite error count):

@@ -292,6 +292,9 @@ def test_block_summary_matches_numpy():
         a = np.column_stack([np.cumsum(rng.random(n) + 0.5) - 3, rng.standard_normal((n, 6)) * 8])
         for _ in range(int(rng.integers(0, 3))):
             a[rng.integers(0, n), rng.integers(0, 7)] = rng.choice([np.nan, np.inf, -np.inf])
+        if trial % 4 == 1:  # a NaN voltage beside the other axis' extreme: that extreme still counts
+            k = int(np.argmax(a[:, 2]))
+            a[k, 1] = np.nan
         prev = float(rng.choice([np.nan, a[0, 0] - 0.7, a[0, 0] + 0.1]))
         F = a[:, 5:7] if trial % 3 else None
         raw = logio._Raw(a[:, 0], a[:, 1:3], a[:, 3:5], F, None)
@@ -487,3 +490,91 @@ def test_direct_writer_abort_leaves_nothing_and_stops_its_threads(tmp_path, monk
             raise KeyboardInterrupt
     assert os.listdir(tmp_path) == []
     assert not [t for t in threading.enumerate() if t.ident not in before and t.name.startswith("piezo_uio-io")]
+
+
+@needs_direct
+@pytest.mark.parametrize("k", [0, 12])
+def test_rows_computed_in_place_are_the_written_rows(tmp_path, monkeypatch, k):
+    """Rows filled straight into the staging buffers (rows_room / commit_rows, 64 KB buffers so that the
+    rooms end short of a buffer's end and rows carry over), mixed with write_rows, give the file write_rows
+    alone gives; a room never holds more than asked, and reserving and committing are checked."""
+    rows = _long_rows(9_001, k=k + 4)  # t, F_hat, delta_hat, k states, valid
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    want = tmp_path / "want.npy"
+    _write_in_blocks(want, rows, block=777)
+    got = tmp_path / "got.npy"
+    sizes = []
+    with logio.EstimateWriter(str(got), k) as w:
+        assert w.in_place
+        s, i = 0, 0
+        while s < len(rows):
+            n = min(len(rows) - s, [1, 500, 3000, 7][i % 4])
+            if i % 5 == 4:
+                w.write_rows(rows[s:s + n])  # the copying path in between
+                s += n
+            else:
+                room = w.rows_room(n)
+                m = room.shape[0]
+                assert 1 <= m <= n and room.flags.c_contiguous and room.flags.writeable
+                room[:] = rows[s:s + m]
+                sizes.append(m)
+                del room
+                w.commit_rows(m)
+                s += m
+            i += 1
+        with pytest.raises(ValueError, match="commit"):
+            w._out.commit(logio._DirectWriter.BUFFER + 1)
+        with pytest.raises(ValueError, match="reserve"):
+            w._out.reserve(logio._DirectWriter.BUFFER, 1)
+    assert got.read_bytes() == want.read_bytes()
+    assert any(m < n for m, n in zip(sizes, [1, 500, 3000, 7] * len(sizes)))  # some rooms were short
+    with logio.EstimateWriter(str(tmp_path / "t.csv"), k) as w:
+        assert not w.in_place  # text is formatted, not computed in place
+        with pytest.raises(RuntimeError, match="in place"):
+            w.rows_room(10)
+
+
+@needs_direct
+def test_failure_while_a_room_is_filled_leaves_nothing(tmp_path, observer, monkeypatch):
+    """An exception while the observer fills a room of the staging buffer (its view still alive in the
+    traceback): the error comes out as it is, no output or temporary file is left."""
+    rng = np.random.default_rng(7)
+    t, U, delta, F = _log(rng, 50_000, gaps=False)
+    np.save(tmp_path / "log.npy", np.column_stack([t, U, delta, F]))
+    real, calls = Estimator.run_rows, [0]
+
+    def run_rows(self, *a, **kw):
+        calls[0] += 1
+        if calls[0] == 3:
+            kw["out"][:] = 1.0
+            raise RuntimeError("observer failed")
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Estimator, "run_rows", run_rows)
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    with pytest.raises(RuntimeError, match="observer failed"):
+        estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "out.npy"), quiet=True, chunk_size=4096)
+    assert sorted(os.listdir(tmp_path)) == ["log.npy"]
+
+
+def test_npy_output_with_plot_and_summary_in_parts(tmp_path, observer, monkeypatch):
+    """The binary output's rows computed in parts (small staging buffers): the summary's error sums and the
+    plot's decimated series are those of the CSV run over the same log."""
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    rng = np.random.default_rng(8)
+    t, U, delta, F = _log(rng, 30_000)
+    np.save(tmp_path / "log.npy", np.column_stack([t, U, delta, F]))
+    seen = []
+    import piezo_uio.plots as plots
+
+    monkeypatch.setattr(plots, "save_estimate_plot", lambda path, *arrays, **kw: seen.append(arrays))
+    a = estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "a.npy"), plot=str(tmp_path / "a.png"),
+                     quiet=True, chunk_size=5000)
+    monkeypatch.setattr(logio, "_direct_io", lambda: False)  # the copying path (page-cache writer)
+    b = estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "b.npy"), plot=str(tmp_path / "b.png"),
+                     quiet=True, chunk_size=5000)
+    assert (tmp_path / "a.npy").read_bytes() == (tmp_path / "b.npy").read_bytes()
+    _same_errors(a["errors"], b["errors"])
+    assert a["samples"] == b["samples"] == 30_000 and a["invalid_samples"] == b["invalid_samples"] > 0
+    for x, y in zip(seen[0], seen[1]):
+        np.testing.assert_array_equal(x, y)

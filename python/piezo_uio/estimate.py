@@ -106,15 +106,35 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             row_pool = logio.BufferPool(len(writer.columns))
             status_pool = logio.BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
+            in_place = writer.in_place
             for chunk in chunks:
                 n = len(chunk)
-                rows, _ = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
-                                       out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
-                                       F=chunk.F if acc is not None else None, errors=err_sums)
-                out.submit(writer.write_rows, rows)
-                if buf is not None:
-                    buf.add(chunk.t, rows[:, 1:3], chunk.delta, rows[:, 3:5], chunk.F)
-                bar.update(len(chunk))
+                if not in_place:
+                    rows, _ = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
+                                           out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
+                                           F=chunk.F if acc is not None else None, errors=err_sums)
+                    out.submit(writer.write_rows, rows)
+                    if buf is not None:
+                        buf.add(chunk.t, rows[:, 1:3], chunk.delta, rows[:, 3:5], chunk.F)
+                    bar.update(n)
+                    continue
+                # binary output: the rows are computed straight into the output's staging buffers (no
+                # copy, no writer thread), in as many parts as the buffers' room asks
+                done = 0
+                while done < n:
+                    room = writer.rows_room(n - done)
+                    m = room.shape[0]
+                    part = slice(done, done + m)
+                    F = chunk.F[part] if chunk.F is not None else None
+                    rows, _ = est.run_rows(chunk.t[part], chunk.U[part], chunk.delta[part], with_state=states,
+                                           out=room, status=status_pool.get(m, chunk_size),
+                                           F=F if acc is not None else None, errors=err_sums)
+                    if buf is not None:
+                        buf.add(chunk.t[part], rows[:, 1:3], chunk.delta[part], rows[:, 3:5], F)
+                    rows = room = None  # (the views of the buffer go before it is handed on)
+                    writer.commit_rows(m)
+                    done += m
+                bar.update(n)
         if acc is not None:
             acc.absorb(err_sums)
         stats = reader.stats

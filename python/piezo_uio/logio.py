@@ -1758,6 +1758,34 @@ class _DirectWriter:
             self.fill += parts[0][1]
             i += m
 
+    def reserve(self, unit: int, want: int) -> tuple[memoryview, int]:
+        """Room in the buffer being filled for up to ``want`` items of ``unit`` bytes, to be written there in
+        place (no copy) and then handed on with :meth:`commit`: (a writeable view of the room, how many
+        items it holds, at least 1 and at most ``want``). Nothing is written until the commit; a reservation
+        that is not committed is dropped by the next one. The view must be let go before :meth:`finish`."""
+        self._raise()
+        unit, want = int(unit), int(want)
+        if not 0 < unit <= self.BUFFER - self.ALIGN or want < 1:
+            raise ValueError(f"reserve: unit {unit} B (at most {self.BUFFER - self.ALIGN}) and want {want} (>= 1)")
+        if self._cur is None:
+            self._cur = self._buffer()
+        m = min(want, (self.BUFFER - self.fill) // unit)
+        if m < min(want, 256) and self.fill >= self.ALIGN:  # little room left: hand the buffer on
+            self._submit()
+            if self._cur is None:
+                self._cur = self._buffer()
+            m = min(want, (self.BUFFER - self.fill) // unit)
+        return self._cur[1][self.fill:self.fill + m * unit], m
+
+    def commit(self, nbytes: int) -> None:
+        """The first ``nbytes`` of the last :meth:`reserve`'s room are written: they are part of the output."""
+        nbytes = int(nbytes)
+        if self._cur is None or not 0 <= nbytes <= self.BUFFER - self.fill:
+            raise ValueError(f"commit: {nbytes} B is more than the room reserved")
+        self.fill += nbytes
+        if self.fill == self.BUFFER:
+            self._submit()
+
     def _submit(self) -> None:
         """Hand the buffer being filled to the I/O thread, up to its last whole ALIGN block; the rest (a
         partly filled buffer) is carried to the start of the next one."""
@@ -1828,8 +1856,11 @@ class _DirectWriter:
 
     def _release(self) -> None:
         for mm, mv in self._all:
-            mv.release()
-            mm.close()
+            try:
+                mv.release()
+                mm.close()
+            except BufferError:  # a view of a reserved room is still alive (an exception on the way): the
+                pass  # mapping is unmapped when the last view of it goes
         self._all = []
         self._cur = None
 
@@ -1971,6 +2002,29 @@ class EstimateWriter:
                 e = min(n, s + block_rows)
                 self._out.write(format_csv_block([t[s:e], rest[s:e]], [self.t_digits, self.digits], [valid_i[s:e]]))
         self.rows += n
+
+    @property
+    def in_place(self) -> bool:
+        """Rows can be computed straight into the output's buffers (:meth:`rows_room`, :meth:`commit_rows`):
+        the binary format written by the staging writer (Linux) on a little-endian machine."""
+        return self.binary and isinstance(getattr(self, "_out", None), _DirectWriter) and sys.byteorder == "little"
+
+    def rows_room(self, want: int) -> np.ndarray:
+        """An (m, 6 + n_states) float64 array, 1 <= m <= ``want``, inside the output's staging buffer (only
+        where :attr:`in_place`): fill it with the rows of the binary format (``Estimator.run_rows(out=...)``),
+        then :meth:`commit_rows` (m) and let the array go. It saves copying every row into the buffer."""
+        if self._f is None:
+            raise RuntimeError("use EstimateWriter as a context manager")
+        if not self.in_place:
+            raise RuntimeError("rows_room: this output is not written in place (see in_place); use write_rows")
+        k = len(self.columns)
+        mv, m = self._out.reserve(8 * k, want)
+        return np.frombuffer(mv, dtype=np.float64, count=m * k).reshape(m, k)
+
+    def commit_rows(self, m: int) -> None:
+        """The first ``m`` rows of the last :meth:`rows_room` are filled: append them to the output."""
+        self._out.commit(8 * len(self.columns) * int(m))
+        self.rows += int(m)
 
     def write_rows(self, rows: np.ndarray, block_rows: int = 65_536) -> None:
         """Append n rows given as one (n, 6 + n_states) float64 array ``[t, F_hat, delta_hat, x_hat, valid]``
