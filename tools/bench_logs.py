@@ -15,7 +15,9 @@ the writer overlap in threads). Writing --write-mb (1 GB by default) to the outp
 (page cache, write-behind, direct I/O; GB/s to the disk, fsync included, and the whole machine's CPU
 seconds per GB) is printed as context: the npy cases write
 48 B (without states) or 144 B (with) per sample, CSV about 80 / 227 B; the two '(discarded)' cases
-format the output but do not write it (the software's own throughput, for when the disk is the limit).
+produce the output as usual (formatted, or for npy computed in place, into the direct writer's staging
+buffers) but do not write the buffers to the file: the software's own throughput, for when the disk is
+the limit.
 A run has fixed costs (threads, first use of its buffers: ~0.1 s on the development VM) that weigh on the
 default 2 M samples (0.2-1 s per run); --samples 20000000 shows the rate of a long log.
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
@@ -50,8 +52,14 @@ if sys.argv[5] == "1":  # --write-behind: the page-cache writer instead of direc
     import piezo_uio.logio as L
 
     L._direct_io = lambda: False
-if discard:  # the output formatted as usual but not written to a file: the software without the disk
-    import contextlib, piezo_uio.logio as L
+if discard and sys.argv[5] != "1" and __import__("piezo_uio.logio").logio._direct_io():
+    # the output formatted (or, binary, computed in place) into the staging buffers as usual, but the
+    # buffers are not written to the file: the software without the disk
+    import piezo_uio.logio as L
+
+    L._DirectWriter._pwrite = lambda self, mv, offset, n, start=0: None
+elif discard:  # no staging writer: the output formatted as usual but written nowhere
+    import piezo_uio.logio as L
 
     class _Null:
         def write(self, b):
@@ -87,7 +95,9 @@ def _run(log: str, out: str, states: bool, discard: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # as the command-line tool sets it
     r = subprocess.run([sys.executable, "-c", CHILD, log, out, "1" if states else "0", "1" if discard else "0",
                         "1" if WRITE_BEHIND else "0"],
-                       capture_output=True, text=True, check=True, env=env)
+                       capture_output=True, text=True, env=env)
+    if r.returncode != 0:  # (e.g. piezo_uio not installed: `pip install .` first)
+        raise SystemExit(f"bench_logs: the estimate run failed (exit {r.returncode}):\n{r.stderr.strip()[-2000:]}")
     if os.path.exists(out):  # each run writes a new file; the last one is not kept (a 20 M-sample CSV is 4.6 GB)
         os.remove(out)
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -194,8 +204,8 @@ def main() -> int:
             print(f"{name:36s} {rate:12.2f} {best['cpu_seconds']:8.2f} {results[name]['peak_rss_mb']:14.0f}   "
                   f"[{', '.join(f'{x:.2f}' for x in rates)}]")
     print("targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, peak memory <= 1024 MB "
-          "(chunked: independent of the log's length). '(discarded)': formatted as for the file, not "
-          "written: what the software does when writing costs nothing")
+          "(chunked: independent of the log's length). '(discarded)': produced as for the file, not "
+          "written to it: what the software does when writing costs nothing")
     if args.json:
         print(json.dumps({"samples": args.samples, "warm_gb": args.warm_gb, "write_behind": args.write_behind, "write_modes": {m: {"gb_per_s": g, "cpu_s_per_gb": c} for m, (g, c) in modes.items()},
                           "cases": results}))
