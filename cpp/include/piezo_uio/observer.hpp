@@ -77,7 +77,6 @@ class Observer {
     } else {
       status |= StepStatus::VoltageHeld;
     }
-    const Eigen::Index n = w_.size();
     auto u = wu_.template tail<kInputs>();
     u.template tail<4>() = gamma_.output();
     if (detail::finite(y) && detail::finite(z)) {
@@ -88,13 +87,18 @@ class Observer {
       u.template head<2>().noalias() += dp_ * gamma_.output();
       status |= StepStatus::MeasurementPredicted;
     }
-    wu_.head(n) = w_;                 // w[k], kept for state()
     if constexpr (NW != Eigen::Dynamic) {
+      // fixed-size copies: a head(n) of run-time length compiles (GCC, -O3 -march=native) to alignment
+      // peeling and two memmove calls per step; these are plain vector moves (same values)
+      wu_.template head<NW>() = w_;  // w[k], kept for state()
       detail::colmajor_gemv(m_, wu_, res_);  // [w[k+1]; F_hat[k]; delta_hat[k]]
+      w_ = res_.template head<NW>();
     } else {
+      const Eigen::Index n = w_.size();
+      wu_.head(n) = w_;
       res_.noalias() = m_ * wu_;
+      w_ = res_.head(n);
     }
-    w_ = res_.head(n);
     return status;
   }
 
