@@ -2040,7 +2040,8 @@ class EstimateWriter:
             self.rows += rows.shape[0]
             return
         # valid: any value other than 0 is written as 1 by both paths (the compiled formatter and write()),
-        # so the column is not checked here (a strided pass over every row, 4 % of the CSV pipeline's CPU)
+        # so the column is not checked here (a strided pass over every row, visible in a perf profile of the CSV
+        # pipeline)
         if _fast_csv_ok(self.digits, self.t_digits):
             from . import _core
 
