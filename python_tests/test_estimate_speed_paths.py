@@ -524,6 +524,13 @@ def test_rows_computed_in_place_are_the_written_rows(tmp_path, monkeypatch, k):
             i += 1
         with pytest.raises(ValueError, match="commit"):
             w._out.commit(logio._DirectWriter.BUFFER + 1)
+        mv, m = w._out.reserve(8 * rows.shape[1], 3)
+        mv.release()
+        with pytest.raises(ValueError, match="room reserved is"):
+            w._out.commit(8 * rows.shape[1] * (m + 1))  # more than the room: refused, nothing appended
+        w._out.commit(0)
+        with pytest.raises(ValueError, match="room reserved is 0 B"):
+            w._out.commit(8)  # a room is committed once
         with pytest.raises(ValueError, match="reserve"):
             w._out.reserve(logio._DirectWriter.BUFFER, 1)
     assert got.read_bytes() == want.read_bytes()
@@ -578,3 +585,28 @@ def test_npy_output_with_plot_and_summary_in_parts(tmp_path, observer, monkeypat
     assert a["samples"] == b["samples"] == 30_000 and a["invalid_samples"] == b["invalid_samples"] > 0
     for x, y in zip(seen[0], seen[1]):
         np.testing.assert_array_equal(x, y)
+
+
+@needs_direct
+def test_direct_writes_refused_while_both_io_threads_write(tmp_path, monkeypatch):
+    """Both I/O threads get EINVAL at about the same time (the refusal comes while the other one is switching
+    the file back to the page cache): every write ends up through the cache, counted so, and the bytes are
+    right. The refusal is slowed down to widen that window; 20 outputs of 120+ small writes each."""
+    import fcntl
+    import time
+
+    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 2 * 4096)
+    real = os.pwrite
+
+    def pwrite(fd, data, offset):
+        time.sleep(0.001)  # between the writer's look at its flag and the write: the other thread may switch
+        if fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", pwrite)
+    rows = _long_rows(3_000)
+    for i in range(20):
+        w = _write_in_blocks(tmp_path / f"r{i}.npy", rows, block=50)
+        assert w._out.direct_bytes == 0 and w._out.written == (tmp_path / f"r{i}.npy").stat().st_size
+        np.testing.assert_array_equal(np.load(tmp_path / f"r{i}.npy"), rows)

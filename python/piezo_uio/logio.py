@@ -1697,7 +1697,9 @@ class _DirectWriter:
                          for i in range(self.IO_THREADS)]
         self._count_lock = threading.Lock()
         self._behind_lock = threading.Lock()
+        self._direct_lock = threading.Lock()
         self._started = False
+        self._room = 0  # bytes of the last reserve()'s room not committed yet
 
     # -- the writer thread ------------------------------------------------------------------------------
     def write(self, data: Any) -> None:
@@ -1775,13 +1777,15 @@ class _DirectWriter:
             if self._cur is None:
                 self._cur = self._buffer()
             m = min(want, (self.BUFFER - self.fill) // unit)
-        return self._cur[1][self.fill:self.fill + m * unit], m
+        self._room = m * unit
+        return self._cur[1][self.fill:self.fill + self._room], m
 
     def commit(self, nbytes: int) -> None:
         """The first ``nbytes`` of the last :meth:`reserve`'s room are written: they are part of the output."""
         nbytes = int(nbytes)
-        if self._cur is None or not 0 <= nbytes <= self.BUFFER - self.fill:
-            raise ValueError(f"commit: {nbytes} B is more than the room reserved")
+        if self._cur is None or not 0 <= nbytes <= self._room:
+            raise ValueError(f"commit: {nbytes} B, but the room reserved is {self._room} B")
+        self._room = 0
         self.fill += nbytes
         if self.fill == self.BUFFER:
             self._submit()
@@ -1880,18 +1884,29 @@ class _DirectWriter:
                 self._free.put(buf)
 
     def _set_direct(self, on: bool) -> None:
-        if on == self.direct:
-            return
         import fcntl
 
-        flags = fcntl.fcntl(self.fd, fcntl.F_GETFL)
-        try:
-            fcntl.fcntl(self.fd, fcntl.F_SETFL, (flags | os.O_DIRECT) if on else (flags & ~os.O_DIRECT))
-        except OSError:
-            if not on:
-                raise
-            return  # not supported by this file system: stay cached
-        self.direct = on
+        with self._direct_lock:  # the two I/O threads may both turn it off
+            if on == self.direct:
+                return
+            flags = fcntl.fcntl(self.fd, fcntl.F_GETFL)
+            if not on:  # first, so that a write of the other I/O thread ending after the switch counts as cached
+                self.direct = False
+            try:
+                fcntl.fcntl(self.fd, fcntl.F_SETFL, (flags | os.O_DIRECT) if on else (flags & ~os.O_DIRECT))
+            except OSError:
+                if not on:
+                    self.direct = True  # (still set: as it is)
+                    raise
+                return  # not supported by this file system: stay cached
+            self.direct = on
+
+    def _fd_direct(self) -> bool:
+        """O_DIRECT is set on the file (whatever self.direct says while the other thread switches it)."""
+        import fcntl
+
+        with self._direct_lock:
+            return bool(fcntl.fcntl(self.fd, fcntl.F_GETFL) & os.O_DIRECT)
 
     def _pwrite(self, mv: memoryview, offset: int, n: int, start: int = 0) -> None:
         """Write mv[start:n] at offset + start, whole."""
@@ -1902,13 +1917,15 @@ class _DirectWriter:
                 with mv[done:n] as part:
                     k = os.pwrite(self.fd, part, offset + done)
             except OSError as exc:
-                if direct and exc.errno == errno.EINVAL:  # refused for direct I/O: through the cache
-                    self._set_direct(False)
+                if exc.errno == errno.EINVAL and (direct or self._fd_direct()):  # refused for direct I/O:
+                    self._set_direct(False)  # through the cache (the other I/O thread may be switching it)
                     continue
                 raise
             if k <= 0:
                 raise OSError(errno.EIO, "write returned no progress")
             done += k
+            if direct and not self.direct:  # the other I/O thread turned direct I/O off meanwhile (EINVAL):
+                direct = False  # this write may have gone either way; it is counted as cached
             with self._count_lock:
                 self.written += k
                 if direct:
