@@ -1744,12 +1744,7 @@ class _DirectWriter:
         self._raise()
         i, n = 0, rows.shape[0]
         while i < n:
-            if self._cur is None:
-                self._cur = self._buffer()
-            m = min(n - i, (self.BUFFER - self.fill - extra) // row_max)
-            if m < min(n - i, 256) and self.fill >= self.ALIGN:  # little room left: hand the buffer on
-                self._submit()
-                continue
+            m = self._fit(row_max, n - i, extra)
             if m < 1:
                 raise ValueError(f"write_formatted: a row needs up to {row_max + extra} bytes, more than "
                                  f"a staging buffer ({self.BUFFER} B) holds")
@@ -1769,16 +1764,22 @@ class _DirectWriter:
         unit, want = int(unit), int(want)
         if not 0 < unit <= self.BUFFER - self.ALIGN or want < 1:
             raise ValueError(f"reserve: unit {unit} B (at most {self.BUFFER - self.ALIGN}) and want {want} (>= 1)")
+        m = self._fit(unit, want)
+        self._room = m * unit
+        return self._cur[1][self.fill:self.fill + self._room], m
+
+    def _fit(self, unit: int, want: int, extra: int = 0) -> int:
+        """How many of ``want`` items of up to ``unit`` bytes (plus ``extra`` once) fit in the buffer being
+        filled, at most ``want``; a buffer with little room left (fewer than 256 items) is handed on first."""
         if self._cur is None:
             self._cur = self._buffer()
-        m = min(want, (self.BUFFER - self.fill) // unit)
+        m = min(want, (self.BUFFER - self.fill - extra) // unit)
         if m < min(want, 256) and self.fill >= self.ALIGN:  # little room left: hand the buffer on
             self._submit()
             if self._cur is None:
                 self._cur = self._buffer()
-            m = min(want, (self.BUFFER - self.fill) // unit)
-        self._room = m * unit
-        return self._cur[1][self.fill:self.fill + self._room], m
+            m = min(want, (self.BUFFER - self.fill - extra) // unit)
+        return m
 
     def commit(self, nbytes: int) -> None:
         """The first ``nbytes`` of the last :meth:`reserve`'s room are written: they are part of the output."""
