@@ -4,7 +4,8 @@ project(piezo_uio VERSION 0.1.0 LANGUAGES CXX)
 # ---------------------------------------------------------------------------------------------------
 # Eigen 3.4, found in this order: an explicit Eigen3_DIR, the system package (Debian libeigen3-dev),
 # the cmeel-eigen wheel (a build requirement of the Python package, so a fresh machine with only PyPI
-# builds too).
+# builds too). pip's isolated build environment puts its requirements on sys.path (an overlay), not in
+# the interpreter's purelib: every sys.path entry is searched for cmeel.prefix.
 # ---------------------------------------------------------------------------------------------------
 find_package(Eigen3 3.4 QUIET NO_MODULE)
 if(NOT Eigen3_FOUND)
@@ -12,7 +13,7 @@ if(NOT Eigen3_FOUND)
   if(Python_Interpreter_FOUND)
     execute_process(
       COMMAND "${Python_EXECUTABLE}" -c
-              "import os, sysconfig; print(os.path.join(sysconfig.get_paths()['purelib'], 'cmeel.prefix'))"
+              "import os, sys, sysconfig; c = [os.path.join(p, 'cmeel.prefix') for p in sys.path + [sysconfig.get_paths()['purelib']] if p]; print(next((d for d in c if os.path.isdir(d)), ''))"
       OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
     if(_cmeel_prefix AND EXISTS "${_cmeel_prefix}")
       find_package(Eigen3 3.4 NO_MODULE PATHS "${_cmeel_prefix}" NO_DEFAULT_PATH)
