@@ -6,8 +6,12 @@ project(piezo_uio VERSION 0.1.0 LANGUAGES CXX)
 # the cmeel-eigen wheel (a build requirement of the Python package, so a fresh machine with only PyPI
 # builds too). pip's isolated build environment puts its requirements on sys.path (an overlay), not in
 # the interpreter's purelib: every sys.path entry is searched for cmeel.prefix.
+# PIEZO_UIO_SYSTEM_EIGEN=OFF skips the system package (CI checks the bare-machine path with it).
 # ---------------------------------------------------------------------------------------------------
-find_package(Eigen3 3.4 QUIET NO_MODULE)
+option(PIEZO_UIO_SYSTEM_EIGEN "Look for Eigen in the system (and Eigen3_DIR) before cmeel-eigen" ON)
+if(PIEZO_UIO_SYSTEM_EIGEN)
+  find_package(Eigen3 3.4 QUIET NO_MODULE)
+endif()
 if(NOT Eigen3_FOUND)
   find_package(Python COMPONENTS Interpreter QUIET)
   if(Python_Interpreter_FOUND)
@@ -26,6 +30,18 @@ endif()
 message(STATUS "piezo_uio: Eigen ${Eigen3_VERSION} from ${Eigen3_DIR}")
 
 include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+# Where the headers and the CMake package go: the usual prefix layout for `cmake --install`; inside the
+# Python package when scikit-build-core builds the wheel (piezo_uio/include, piezo_uio/share/cmake/piezo_uio),
+# so that piezo_uio.get_include() and piezo_uio.get_cmake_dir() point at them.
+if(SKBUILD)
+  set(PIEZO_UIO_INSTALL_INCLUDEDIR piezo_uio/include)
+  set(PIEZO_UIO_INSTALL_CMAKEDIR piezo_uio/share/cmake/piezo_uio)
+else()
+  set(PIEZO_UIO_INSTALL_INCLUDEDIR ${CMAKE_INSTALL_INCLUDEDIR})
+  set(PIEZO_UIO_INSTALL_CMAKEDIR ${CMAKE_INSTALL_DATADIR}/piezo_uio/cmake)
+endif()
 
 # ---------------------------------------------------------------------------------------------------
 # The header-only core
@@ -34,7 +50,7 @@ add_library(piezo_uio INTERFACE)
 add_library(piezo_uio::piezo_uio ALIAS piezo_uio)
 target_include_directories(piezo_uio INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>
-  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  $<INSTALL_INTERFACE:${PIEZO_UIO_INSTALL_INCLUDEDIR}>)
 target_link_libraries(piezo_uio INTERFACE Eigen3::Eigen)
 target_compile_features(piezo_uio INTERFACE cxx_std_17)
 
@@ -42,6 +58,22 @@ set(_top_level OFF)
 if(CMAKE_CURRENT_SOURCE_DIR STREQUAL CMAKE_SOURCE_DIR)
   set(_top_level ON)
 endif()
+
+# ---------------------------------------------------------------------------------------------------
+# Install and export: find_package(piezo_uio) works after `cmake --install`, and from a pip-installed
+# wheel with -DCMAKE_PREFIX_PATH=$(python -c "import piezo_uio; print(piezo_uio.get_cmake_dir())")
+# ---------------------------------------------------------------------------------------------------
+install(DIRECTORY cpp/include/piezo_uio DESTINATION ${PIEZO_UIO_INSTALL_INCLUDEDIR})
+install(TARGETS piezo_uio EXPORT piezo_uioTargets)
+install(EXPORT piezo_uioTargets NAMESPACE piezo_uio:: DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
+configure_package_config_file(cmake/piezo_uioConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake
+  INSTALL_DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
+# Header-only and architecture-independent: one install serves any compiler target.
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfigVersion.cmake
+  DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
 
 if(SKBUILD)
   # -------------------------------------------------------------------------------------------------
@@ -66,22 +98,6 @@ if(SKBUILD)
   install(TARGETS _core DESTINATION piezo_uio)
   return()
 endif()
-
-# ---------------------------------------------------------------------------------------------------
-# Install and export: find_package(piezo_uio) works after `cmake --install`
-# ---------------------------------------------------------------------------------------------------
-include(CMakePackageConfigHelpers)
-install(DIRECTORY cpp/include/piezo_uio DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(TARGETS piezo_uio EXPORT piezo_uioTargets)
-install(EXPORT piezo_uioTargets NAMESPACE piezo_uio:: DESTINATION ${CMAKE_INSTALL_DATADIR}/piezo_uio/cmake)
-configure_package_config_file(cmake/piezo_uioConfig.cmake.in
-  ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake
-  INSTALL_DESTINATION ${CMAKE_INSTALL_DATADIR}/piezo_uio/cmake)
-# Header-only and architecture-independent: one install serves any compiler target.
-write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfigVersion.cmake
-  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfigVersion.cmake
-  DESTINATION ${CMAKE_INSTALL_DATADIR}/piezo_uio/cmake)
 
 # ---------------------------------------------------------------------------------------------------
 # C++ tests (top level only), warnings as errors

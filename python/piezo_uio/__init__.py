@@ -7,6 +7,7 @@ The compiled core (``piezo_uio._core``) and the heavier modules are imported on 
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
 
 __version__ = "0.1.0"
@@ -27,7 +28,48 @@ _LAZY = {
     "fit_prandtl_ishlinskii": "piezo_uio.identify",
 }
 
-__all__ = sorted(_LAZY) + ["__version__"]
+__all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include"]
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _first_existing(candidates: list[str], missing: str) -> str:
+    for c in candidates:
+        if os.path.isdir(c):
+            return c
+    raise FileNotFoundError(f"piezo_uio: {missing} (looked in {', '.join(candidates[:3])}"
+                            f"{', ...' if len(candidates) > 3 else ''})")
+
+
+_NOT_INSTALLED = "the C++ headers and the CMake package come with an installed piezo_uio (pip install .)"
+
+
+def get_include() -> str:
+    """Folder of the C++ headers (``#include <piezo_uio/piezo_uio.hpp>`` works with ``-I`` this folder).
+
+    Installed with the wheel (``<site-packages>/piezo_uio/include``); from a source checkout on
+    PYTHONPATH, the repository's ``cpp/include``. Eigen 3.4 is a separate include folder: the cmeel-eigen
+    dependency's ``<site-packages>/cmeel.prefix/include/eigen3``, see :func:`get_eigen_include`."""
+    return _first_existing([os.path.join(_HERE, "include"),
+                            os.path.normpath(os.path.join(_HERE, "..", "..", "cpp", "include"))], _NOT_INSTALLED)
+
+
+def get_cmake_dir() -> str:
+    """Folder of the installed CMake package: ``-DCMAKE_PREFIX_PATH=<this>`` (or ``-Dpiezo_uio_DIR``) makes
+    ``find_package(piezo_uio)`` find it, target ``piezo_uio::piezo_uio``, Eigen from cmeel-eigen when the
+    system has none. Only in an installed piezo_uio (the wheel ships it)."""
+    return _first_existing([os.path.join(_HERE, "share", "cmake", "piezo_uio")], _NOT_INSTALLED)
+
+
+def get_eigen_include() -> str:
+    """Folder of the Eigen 3.4 headers that came with the cmeel-eigen dependency (``-I`` it next to
+    :func:`get_include` for a build without CMake)."""
+    import sys
+    import sysconfig
+
+    roots = [p for p in sys.path if p] + [sysconfig.get_paths()["purelib"]]
+    return _first_existing([os.path.join(p, "cmeel.prefix", "include", "eigen3") for p in roots],
+                           "no Eigen from cmeel-eigen: pip install 'cmeel-eigen>=3.4,<3.5'")
 
 
 def __getattr__(name: str) -> Any:

@@ -61,20 +61,21 @@ def cmd_simulate(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
+    echo = (lambda msg: None) if args.quiet else _echo
     estimation = None
     if not args.no_estimation:
         try:
             from .demo_estimation import estimation_demo as estimation
         except ImportError:  # the observer part is optional while it is being built
             estimation = None
-    files = run_demo(args.out, _load_model("paper"), echo=_echo, estimation=estimation)
+    files = run_demo(args.out, _load_model("paper"), echo=echo, estimation=estimation)
     if not args.no_estimation and not args.no_end_to_end:
         from .labsim import end_to_end
 
-        _echo("End to end on a lab-like plant (not in the model class): calibration logs -> identify -> "
-              "design -> estimate")
-        e2e = end_to_end(os.path.join(args.out, "end_to_end"), echo=_echo)
-        _echo("wrote: " + ", ".join(os.path.relpath(f, args.out) for f in e2e) + f" in {args.out}")
+        echo("End to end on a lab-like plant (not in the model class): calibration logs -> identify -> "
+             "design -> estimate")
+        e2e = end_to_end(os.path.join(args.out, "end_to_end"), echo=echo)
+        echo("wrote: " + ", ".join(os.path.relpath(f, args.out) for f in e2e) + f" in {args.out}")
         files += e2e
     return 0
 
@@ -149,70 +150,101 @@ def cmd_identify(args) -> int:
 
 # -------------------------------------------------------------------------------------- export-header
 def cmd_export_header(args) -> int:
-    from .design import load_observer
     from .export import export_header
 
-    export_header(load_observer(args.observer), args.output, scalar=args.scalar)
+    export_header(_load_observer_or_design(args.observer, args), args.output, scalar=args.scalar)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0
 
 
 # ----------------------------------------------------------------------------------------------- main
+_COLUMNS_HELP = "column names of the log, e.g. y=disp_y,Uy=V1 (default: t, Uy, Uz, y, z, Fy, Fz)"
+
+_VERBOSE_HELP = "print notes (DC normalisation of a model file, ...) (default: off)"
+_QUIET_HELP = "print nothing but errors and warnings: no progress bar, no report (default: off)"
+
+
+def _common_options(q: argparse.ArgumentParser, top: bool) -> None:
+    """-v / -q, accepted before the subcommand and after it (``piezo-uio -v estimate ...`` and
+    ``piezo-uio estimate ... -v``). On the subcommands the default is SUPPRESS, so that an option given
+    before the subcommand is not reset by the subcommand's default."""
+    kw = {} if top else {"default": argparse.SUPPRESS}
+    q.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE_HELP, **kw)
+    q.add_argument("-q", "--quiet", action="store_true", help=_QUIET_HELP, **kw)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="piezo-uio", description="Force and state estimation for 2-DoF "
-                                "piezoelectric cantilevers (PI hysteresis + inverse-dynamics UIO).")
+                                "piezoelectric cantilevers (PI hysteresis + inverse-dynamics UIO).",
+                                epilog="'piezo-uio COMMAND --help' for each command's options. MODEL is a "
+                                       "model file or 'paper' (the built-in model); OBS an observer file.")
     p.add_argument("--version", action="version", version=f"piezo-uio {__version__}")
-    p.add_argument("-v", "--verbose", action="store_true", help="log details (normalisation notes, ...)")
+    _common_options(p, top=True)
+    common = argparse.ArgumentParser(add_help=False)
+    _common_options(common, top=False)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    d = sub.add_parser("demo", help="the paper's experiments in simulation on the built-in model")
+    def add(name: str, **kw) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[common], **kw)
+
+    d = add("demo", help="the paper's experiments in simulation on the built-in model")
     d.add_argument("--out", default="piezo_uio_demo", help="output folder for the PNG plots (default %(default)s)")
-    d.add_argument("--no-estimation", action="store_true", help="calibration experiments only")
+    d.add_argument("--no-estimation", action="store_true",
+                   help="calibration experiments only (Figs. 2, 3) (default: force estimation too)")
     d.add_argument("--no-end-to-end", action="store_true",
-                   help="skip the end-to-end part (lab-like logs -> identify -> design -> estimate, ~1 min)")
+                   help="skip the end-to-end part (lab-like logs -> identify -> design -> estimate, ~1 min) "
+                        "(default: run it)")
     d.set_defaults(func=cmd_demo)
 
-    s = sub.add_parser("simulate", help="plant response to the U (and F) columns of a CSV")
+    s = add("simulate", help="plant response to the U (and F) columns of a log")
     s.add_argument("model", help="model file, or 'paper'")
-    s.add_argument("input", help="CSV with columns t, Uy, Uz and optionally Fy, Fz")
-    s.add_argument("-o", "--output", required=True, help="output CSV: t, Uy, Uz, Fy, Fz, y, z")
-    s.add_argument("--columns", help="column mapping, e.g. Uy=V1,Uz=V2")
-    s.add_argument("-q", "--quiet", action="store_true")
+    s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy)")
+    s.add_argument("-o", "--output", required=True, help="output log: t, Uy, Uz, Fy, Fz, y, z")
+    s.add_argument("--columns", help=_COLUMNS_HELP)
     s.set_defaults(func=cmd_simulate)
 
     def design_options(q):
         q.add_argument("--method", default="uio", choices=["uio", "inverse", "kalman"],
                        help="uio: the paper's inverse-dynamics UIO; inverse: open-loop inverse dynamics; "
                             "kalman: augmented-state Kalman filter (default %(default)s)")
-        q.add_argument("--bandwidth", type=float, help="force bandwidth [Hz]: the bandwidth / noise trade-off")
-        q.add_argument("--noise", type=float, default=0.005, help="displacement sensor noise RMS [um] "
-                       "(default %(default)s)")
-        q.add_argument("--tau-f", type=float, help="the paper's filter time constant [s] (e.g. 5e-5 = Ts)")
+        q.add_argument("--bandwidth", type=float, metavar="HZ",
+                       help="force bandwidth [Hz], the bandwidth / noise trade-off (default: 40 Hz filter for "
+                            "uio / inverse, 25 Hz for kalman)")
+        q.add_argument("--noise", type=float, default=0.005, metavar="UM",
+                       help="displacement sensor noise RMS [um] (default %(default)s)")
+        q.add_argument("--tau-f", type=float, metavar="S",
+                       help="the paper's first-order filter time constant [s], e.g. 5e-5 = Ts (default: not "
+                            "used, the --bandwidth filter instead)")
 
-    g = sub.add_parser("design", help="design an observer from a model")
+    g = add("design", help="design an observer from a model, print its report")
     g.add_argument("model", help="model file, or 'paper'")
-    g.add_argument("-o", "--output", required=True, help="observer file (JSON)")
+    g.add_argument("-o", "--output", required=True, help="observer file to write (JSON)")
     design_options(g)
-    g.add_argument("-q", "--quiet", action="store_true")
     g.set_defaults(func=cmd_design)
 
-    e = sub.add_parser("estimate", help="estimate forces and states from logs")
-    e.add_argument("observer", help="observer file, or a model file / 'paper' (designed with the defaults)")
-    e.add_argument("logs", nargs="+", help="log files (CSV, .mat, .npy)")
-    e.add_argument("-o", "--output", help="output CSV (one log); a name ending in .npy writes binary")
-    e.add_argument("--out-dir", help="output folder (several logs): one CSV per log")
-    e.add_argument("--summary", help="summary JSON (per-axis errors when the log has Fy, Fz)")
-    e.add_argument("--plot", help="PNG of the estimates (and the reference force) and displacements")
-    e.add_argument("--columns", help="column mapping, e.g. y=disp_y,Uy=V1")
-    e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel")
-    e.add_argument("--resample", action="store_true", help="resample a log whose Ts differs from the observer's")
-    e.add_argument("--no-states", action="store_true", help="leave the state columns x1..xn out of the output")
-    e.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary lines")
+    e = add("estimate", help="estimate forces and states from logs")
+    e.add_argument("observer", metavar="OBS|MODEL",
+                   help="observer file, or a model file / 'paper' (observer designed on the fly with the "
+                        "design options below)")
+    e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy)")
+    e.add_argument("-o", "--output", help="output file for one log (.csv, or .npy for binary)")
+    e.add_argument("--out-dir", metavar="DIR", help="output folder for several logs: DIR/<log>.estimate.csv")
+    e.add_argument("--summary", metavar="S.json",
+                   help="summary JSON: one object per log (a list for several logs), errors per axis when "
+                        "the log has Fy, Fz (default: none)")
+    e.add_argument("--plot", metavar="P.png",
+                   help="PNG of the estimates and displacements; several logs: P-<log>.png (default: none)")
+    e.add_argument("--columns", help=_COLUMNS_HELP)
+    e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel (default %(default)s)")
+    e.add_argument("--resample", action="store_true",
+                   help="resample a log whose Ts differs from the observer's (default: refuse it)")
+    e.add_argument("--no-states", action="store_true",
+                   help="leave the state columns x1..xn out of the output (default: written)")
     design_options(e)
     e.set_defaults(func=cmd_estimate)
 
-    i = sub.add_parser("identify", help="identify a model from calibration logs (paper Sections 3.1-3.3)")
+    i = add("identify", help="identify a model from calibration logs (paper Sections 3.1-3.3)")
     for opt, what in (("--step-y", "5 V step on Uy, Uz = 0"), ("--step-z", "5 V step on Uz, Uy = 0"),
                       ("--sine-y", "quasi-static (0.1 Hz) sine on Uy"), ("--sine-z", "quasi-static sine on Uz"),
                       ("--push-y", "static pushes in y at U = 0, with Fy, Fz"),
@@ -223,16 +255,19 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--order", type=int, default=3, help="order of each D_ij (default %(default)s)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
                    help="step-response fit: ARMAX, output-error, or the better of both (default %(default)s)")
-    i.add_argument("--report", metavar="DIR", help="write Fig. 2- and Fig. 3-style plots (measured vs model)")
-    i.add_argument("--columns", help="column mapping, e.g. y=disp_y,Uy=V1")
-    i.add_argument("-q", "--quiet", action="store_true")
+    i.add_argument("--report", metavar="DIR",
+                   help="write Fig. 2- and Fig. 3-style plots, measured vs model (default: none)")
+    i.add_argument("--columns", help=_COLUMNS_HELP)
     i.set_defaults(func=cmd_identify)
 
-    x = sub.add_parser("export-header", help="constexpr parameters of an observer for a firmware build")
-    x.add_argument("observer", help="observer file (from piezo-uio design)")
+    x = add("export-header", help="constexpr parameters of an observer for a firmware build")
+    x.add_argument("observer", metavar="OBS|MODEL",
+                   help="observer file, or a model file / 'paper' (observer designed on the fly with the "
+                        "design options below)")
     x.add_argument("-o", "--output", required=True, help="header to write, e.g. observer_params.hpp")
-    x.add_argument("--scalar", default="float", choices=["float", "double"], help="(default %(default)s)")
-    x.add_argument("-q", "--quiet", action="store_true")
+    x.add_argument("--scalar", default="float", choices=["float", "double"],
+                   help="scalar type of the exported parameters (default %(default)s)")
+    design_options(x)
     x.set_defaults(func=cmd_export_header)
     return p
 
@@ -252,6 +287,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     _single_threaded_blas()
     parser = _parser()
     args = parser.parse_args(argv)
+    args.verbose = getattr(args, "verbose", False)
+    args.quiet = getattr(args, "quiet", False)
+    if args.verbose and args.quiet:
+        parser.error("-v/--verbose and -q/--quiet exclude each other")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="piezo-uio: %(message)s")
     if not getattr(args, "func", None):

@@ -161,11 +161,23 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
     if echo is not None and not quiet:
         for w in warnings:
             echo(f"warning: {log_path}: {w}")
-        line = f"{os.path.basename(log_path)}: {result['samples']} samples, {result['invalid_samples']} invalid"
-        for ax, e in result.get("errors", {}).items():
-            line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
-        echo(line + f" -> {output}")
+        echo(summary_line(result, output))
     return result
+
+
+def summary_line(result: dict, output: str | None = None) -> str:
+    """The console line of one estimated log (the same for one log and for many, whatever --jobs):
+    ``LOG: N samples, K invalid[; Fy error max A mN, RMS B mN; Fz ...] -> OUTPUT``."""
+    line = f"{result['log']}: {result['samples']} samples, {result['invalid_samples']} invalid"
+    for ax, e in result.get("errors", {}).items():
+        line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
+    return line + f" -> {output if output is not None else result['output']}"
+
+
+def plot_path_for(plot: str, log_name: str) -> str:
+    """``--plot P.png`` with several logs: one figure per log, ``P-<log>.png`` next to P."""
+    root, ext = os.path.splitext(plot)
+    return f"{root}-{log_name}{ext or '.png'}"
 
 
 class _Ahead:
@@ -276,8 +288,15 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     """One log to ``output``, or many logs to ``out_dir/<name>.estimate.csv`` (``jobs`` in parallel).
 
     With several logs, a log that fails is reported and the others go on; the call then raises a
-    LogError naming every failed log (after the others are written). ``summary`` collects every log's
-    summary (a list when several)."""
+    LogError naming every failed log (after the others are written). Every log prints the same console
+    line (:func:`summary_line`), whatever ``jobs``; ``plot`` with several logs writes one figure per log
+    (:func:`plot_path_for`).
+
+    ``summary`` (JSON): one log -> one object; several logs -> a list of them, in the order of ``logs``.
+    The object: ``log``, ``output`` (file names), ``method``, ``samples``, ``invalid_samples``,
+    ``duration_s``, ``sample_time_s``, ``warnings`` (list of strings) and, when the log has Fy, Fz,
+    ``errors``: ``{"Fy": {"max_error_mN", "rms_error_mN", "samples"}, "Fz": {...}}``. A log that failed
+    (several logs only) is ``{"log", "error"}``."""
     if jobs < 1:
         raise PiezoUIOError(f"--jobs: must be >= 1, got {jobs}")
     if output is not None:
@@ -293,7 +312,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     kw = {"columns": columns, "quiet": quiet or jobs > 1, "resample": resample, "states": states}
     job_list = []
     for log, name in zip(logs, names):
-        per = dict(kw, plot=os.path.join(out_dir, f"{name}.png") if plot else None, echo=echo if jobs == 1 else None)
+        per = dict(kw, plot=plot_path_for(plot, name) if plot else None, echo=echo if jobs == 1 else None)
         job_list.append((observer, log, os.path.join(out_dir, f"{name}.estimate.csv"), per))
     if jobs == 1:
         results = [_one(j) for j in job_list]
@@ -306,7 +325,9 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
             if "error" in r:
                 echo(f"failed: {r['error']}")
             elif jobs > 1 and not quiet:
-                echo(f"{r['log']}: {r['samples']} samples, {r['invalid_samples']} invalid -> {r['output']}")
+                for w in r.get("warnings", []):
+                    echo(f"warning: {r['log']}: {w}")
+                echo(summary_line(r, os.path.join(out_dir, r["output"])))
     if summary:
         _write_json_atomic(summary, results)
     if failed:
