@@ -159,10 +159,10 @@ def cmd_export_header(args) -> int:
 
 
 # ----------------------------------------------------------------------------------------------- main
-_COLUMNS_HELP = "column names of the log, e.g. y=disp_y,Uy=V1 (default: t, Uy, Uz, y, z, Fy, Fz)"
+_COLUMNS_HELP = "other column names, e.g. y=disp_y,Uy=V1 (default: none)"
 
-_VERBOSE_HELP = "print notes (DC normalisation of a model file, ...) (default: off)"
-_QUIET_HELP = "print nothing but errors and warnings: no progress bar, no report (default: off)"
+_VERBOSE_HELP = "notes, e.g. a model's DC normalisation (default: off)"
+_QUIET_HELP = "errors and warnings only (default: off)"
 
 
 def _common_options(q: argparse.ArgumentParser, top: bool) -> None:
@@ -200,47 +200,43 @@ def _parser() -> argparse.ArgumentParser:
     s = add("simulate", help="plant response to the U (and F) columns of a log")
     s.add_argument("model", help="model file, or 'paper'")
     s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy)")
-    s.add_argument("-o", "--output", required=True, help="output log: t, Uy, Uz, Fy, Fz, y, z")
-    s.add_argument("--columns", help=_COLUMNS_HELP)
+    s.add_argument("-o", "--output", required=True, metavar="OUT", help="output log: t, Uy, Uz, Fy, Fz, y, z")
+    s.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     s.set_defaults(func=cmd_simulate)
 
     def design_options(q):
         q.add_argument("--method", default="uio", choices=["uio", "inverse", "kalman"],
-                       help="uio: the paper's inverse-dynamics UIO; inverse: open-loop inverse dynamics; "
-                            "kalman: augmented-state Kalman filter (default %(default)s)")
+                       help="the paper's UIO, open-loop inverse dynamics, or augmented-state Kalman filter "
+                            "(default %(default)s)")
         q.add_argument("--bandwidth", type=float, metavar="HZ",
-                       help="force bandwidth [Hz], the bandwidth / noise trade-off (default: 40 Hz filter for "
-                            "uio / inverse, 25 Hz for kalman)")
+                       help="force bandwidth [Hz] vs noise (default 40, kalman 25)")
         q.add_argument("--noise", type=float, default=0.005, metavar="UM",
                        help="displacement sensor noise RMS [um] (default %(default)s)")
         q.add_argument("--tau-f", type=float, metavar="S",
-                       help="the paper's first-order filter time constant [s], e.g. 5e-5 = Ts (default: not "
-                            "used, the --bandwidth filter instead)")
+                       help="paper's Eq. 12 filter constant [s], 5e-5 (default: off)")
 
     g = add("design", help="design an observer from a model, print its report")
     g.add_argument("model", help="model file, or 'paper'")
-    g.add_argument("-o", "--output", required=True, help="observer file to write (JSON)")
+    g.add_argument("-o", "--output", required=True, metavar="OUT", help="observer file to write (JSON)")
     design_options(g)
     g.set_defaults(func=cmd_design)
 
     e = add("estimate", help="estimate forces and states from logs")
     e.add_argument("observer", metavar="OBS|MODEL",
-                   help="observer file, or a model file / 'paper' (observer designed on the fly with the "
-                        "design options below)")
+                   help="observer file, or model file / 'paper' (designed now)")
     e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy)")
-    e.add_argument("-o", "--output", help="output file for one log (.csv, or .npy for binary)")
-    e.add_argument("--out-dir", metavar="DIR", help="output folder for several logs: DIR/<log>.estimate.csv")
+    e.add_argument("-o", "--output", metavar="OUT", help="output for one log, .csv or .npy (no default: -o or --out-dir)")
+    e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
     e.add_argument("--summary", metavar="S.json",
-                   help="summary JSON: one object per log (a list for several logs), errors per axis when "
-                        "the log has Fy, Fz (default: none)")
+                   help="JSON summary, errors if the log has Fy, Fz (default: none)")
     e.add_argument("--plot", metavar="P.png",
-                   help="PNG of the estimates and displacements; several logs: P-<log>.png (default: none)")
-    e.add_argument("--columns", help=_COLUMNS_HELP)
-    e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel (default %(default)s)")
+                   help="PNG figure; several logs: P-<log>.png (default: none)")
+    e.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
+    e.add_argument("--jobs", type=int, default=1, metavar="N", help="logs processed in parallel (default %(default)s)")
     e.add_argument("--resample", action="store_true",
-                   help="resample a log whose Ts differs from the observer's (default: refuse it)")
+                   help="resample a log of another Ts (default: refuse it)")
     e.add_argument("--no-states", action="store_true",
-                   help="leave the state columns x1..xn out of the output (default: written)")
+                   help="leave out the state columns x1..xn (default: written)")
     design_options(e)
     e.set_defaults(func=cmd_estimate)
 
@@ -250,21 +246,20 @@ def _parser() -> argparse.ArgumentParser:
                       ("--push-y", "static pushes in y at U = 0, with Fy, Fz"),
                       ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
-    i.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
-    i.add_argument("--hysterons", type=int, default=15, help="hysterons per PI (default %(default)s)")
-    i.add_argument("--order", type=int, default=3, help="order of each D_ij (default %(default)s)")
+    i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (JSON)")
+    i.add_argument("--hysterons", type=int, default=15, metavar="N", help="hysterons per PI (default %(default)s)")
+    i.add_argument("--order", type=int, default=3, metavar="N", help="order of each D_ij (default %(default)s)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
                    help="step-response fit: ARMAX, output-error, or the better of both (default %(default)s)")
     i.add_argument("--report", metavar="DIR",
                    help="write Fig. 2- and Fig. 3-style plots, measured vs model (default: none)")
-    i.add_argument("--columns", help=_COLUMNS_HELP)
+    i.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     i.set_defaults(func=cmd_identify)
 
     x = add("export-header", help="constexpr parameters of an observer for a firmware build")
     x.add_argument("observer", metavar="OBS|MODEL",
-                   help="observer file, or a model file / 'paper' (observer designed on the fly with the "
-                        "design options below)")
-    x.add_argument("-o", "--output", required=True, help="header to write, e.g. observer_params.hpp")
+                   help="observer file, or model file / 'paper' (designed now)")
+    x.add_argument("-o", "--output", required=True, metavar="OUT", help="header to write, e.g. observer_params.hpp")
     x.add_argument("--scalar", default="float", choices=["float", "double"],
                    help="scalar type of the exported parameters (default %(default)s)")
     design_options(x)

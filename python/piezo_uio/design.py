@@ -824,41 +824,10 @@ def design_report(obs_mats, plant, zeros, cbf_cond, noise_rms, extra=None) -> di
 
 
 def format_report(report: dict) -> str:
-    """Human-readable text of a design report."""
-    lines = []
-    m = report.get("method", "?")
-    lines.append(f"observer design: method {m}, Ts = {report.get('sample_time', float('nan')):g} s")
-    for key in ("structure", "filter", "force_model", "note"):
-        if key in report and report[key] is not None:
-            lines.append(f"  {key}: {report[key]}")
-    lines.append(f"  C BF condition number: {report['cbf_condition_number']:.4g}")
-    st = "stable" if report["stable"] else "UNSTABLE"
-    lines.append(f"  complete observer: {st}, spectral radius {report['spectral_radius']:.6f} "
-                 f"(margin {report['stability_margin']:.3g})")
-    if report.get("steady_state_gain") is not None:
-        lines.append(f"  steady-state gain F -> Fhat: {np.array2string(np.asarray(report['steady_state_gain']), precision=12)}"
-                     f" (max |error| {report['steady_state_gain_error']:.2e})")
-        bw = report["force_bandwidth_hz"]
-        ng = report["force_noise_gain_mN_per_nm"]
-        en = report["expected_force_noise_rms_mN"]
-        lines.append(f"  force bandwidth (-3 dB): Fy {bw[0]:.1f} Hz, Fz {bw[1]:.1f} Hz")
-        lines.append(f"  force-noise gain: Fy {ng[0]:.4g}, Fz {ng[1]:.4g} mN RMS per nm RMS "
-                     f"-> {en[0]:.3g}, {en[1]:.3g} mN RMS at {report['noise_rms_um'] * 1000:g} nm RMS")
+    """Human-readable text of a design report (verdict line first; see :mod:`piezo_uio.report`)."""
+    from .report import format_design_report
 
-    def table(title, rows):
-        lines.append(f"  {title} ({len(rows)}):")
-        lines.append("      |z|        z                         f [Hz]    damping   tau [ms]")
-        for r in rows:
-            z = complex(*r["z"])
-            f = "-" if r["freq_hz"] is None else f"{r['freq_hz']:9.2f}"
-            d = "-" if r["damping"] is None else f"{r['damping']:8.4f}"
-            tc = r["time_constant_s"]
-            t = "inf" if tc is None or not math.isfinite(tc) else f"{tc * 1e3:8.3f}"
-            lines.append(f"    {r['abs_z']:.6f}  {z.real:+.6f}{z.imag:+.6f}j  {f:>9}  {d:>8}  {t:>8}")
-
-    table("invariant zeros of (Ad, BF, C)", report["invariant_zeros"])
-    table("observer poles (eig Ao)", report["observer_poles"])
-    return "\n".join(lines)
+    return format_design_report(report)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -1,0 +1,117 @@
+"""One consistent command line (issue 14): -v / -q before or after the subcommand, ``python -m
+piezo_uio``, export-header from MODEL or 'paper', every option's help states its default, and every
+help fits one screen; the design report reads at a glance."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from piezo_uio.cli import _parser, main
+
+#: one screen: an 80-column terminal of 40 lines (argparse wraps to COLUMNS)
+SCREEN_LINES = 40
+
+
+def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            return dict(a.choices)
+    raise AssertionError("no subcommands")
+
+
+def _help_text(p: argparse.ArgumentParser, monkeypatch) -> str:
+    monkeypatch.setenv("COLUMNS", "80")
+    return p.format_help()
+
+
+def test_every_help_fits_one_screen(monkeypatch):
+    p = _parser()
+    texts = {"piezo-uio": _help_text(p, monkeypatch)}
+    texts.update({name: _help_text(sp, monkeypatch) for name, sp in _subparsers(p).items()})
+    assert {"demo", "simulate", "identify", "design", "estimate", "export-header"} <= set(texts)
+    for name, text in texts.items():
+        n = len(text.splitlines())
+        assert n <= SCREEN_LINES, f"{name} --help is {n} lines at 80 columns:\n{text}"
+
+
+def test_every_option_states_its_default():
+    for name, sp in _subparsers(_parser()).items():
+        for a in sp._actions:
+            if not a.option_strings or isinstance(a, argparse._HelpAction) or a.required:
+                continue
+            assert a.help and "default" in a.help, f"{name} {a.option_strings[0]}: help without its default: {a.help!r}"
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_verbose_and_quiet_before_or_after_the_subcommand(tmp_path, capsys, where):
+    out = tmp_path / "obs.json"
+    args = ["design", "paper", "-o", str(out)]
+    argv = ["-q", *args] if where == "before" else [*args, "-q"]
+    assert main(argv) == 0
+    assert capsys.readouterr().out == ""  # quiet: no report
+    assert json.loads(out.read_text())["format"] == "piezo_uio.observer"
+    ns = _parser().parse_args(["-v", "estimate", "paper", "x.csv", "-o", "y.csv"])
+    assert ns.verbose is True and not getattr(ns, "quiet", False)  # the subcommand does not reset it
+    ns = _parser().parse_args(["estimate", "paper", "x.csv", "-o", "y.csv", "-v"])
+    assert ns.verbose is True
+
+
+def test_verbose_and_quiet_together_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["design", "paper", "-o", "x.json", "-v", "-q"])
+    assert exc.value.code == 2 and "exclude each other" in capsys.readouterr().err
+
+
+def test_python_dash_m(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "piezo_uio", "--help"], capture_output=True, text=True,
+                       env={**os.environ, "COLUMNS": "80"})
+    assert r.returncode == 0 and "export-header" in r.stdout and r.stdout.startswith("usage: piezo-uio")
+    r = subprocess.run([sys.executable, "-m", "piezo_uio", "design", "nonexistent.json", "-o", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "nonexistent.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_export_header_from_paper_and_from_a_model_file(tmp_path):
+    from piezo_uio.model import load_model
+
+    assert main(["export-header", "paper", "-o", str(tmp_path / "p.hpp"), "-q"]) == 0
+    load_model("paper").save(str(tmp_path / "m.json"))
+    assert main(["export-header", str(tmp_path / "m.json"), "-o", str(tmp_path / "m.hpp"), "-q"]) == 0
+    assert main(["design", "paper", "-o", str(tmp_path / "obs.json"), "-q"]) == 0
+    assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "o.hpp"), "-q"]) == 0
+    # the same default design each way: the same header
+    assert (tmp_path / "p.hpp").read_text() == (tmp_path / "o.hpp").read_text() == (tmp_path / "m.hpp").read_text()
+    assert main(["export-header", "paper", "--method", "kalman", "-o", str(tmp_path / "k.hpp"), "-q"]) == 0
+    assert (tmp_path / "k.hpp").read_text() != (tmp_path / "p.hpp").read_text()
+
+
+def test_design_report_reads_at_a_glance(capsys, tmp_path):
+    assert main(["design", "paper", "-o", str(tmp_path / "obs.json")]) == 0
+    text = capsys.readouterr().out
+    first = text.splitlines()[0]
+    # the verdict: method, stable, force bandwidth, noise, the slowest invariant zero
+    for needle in ("uio observer: stable", "force bandwidth 40.0 / 40.0 Hz", "force noise", "nm sensor noise",
+                   "slowest invariant zero 498 Hz"):
+        assert needle in first, first
+    assert "[[" not in text and "e-1" not in text.replace("e-14", "")  # no raw arrays, no 12-digit floats
+    # the four poles at z = 0 as deadbeat, not as "52535 Hz, damping 0.98"
+    assert "4 x deadbeat (z = 0)" in text and "5253" not in text and "5338" not in text
+    assert "margin to the unit circle" in text
+    # the observer file keeps the full report data
+    rep = json.loads((tmp_path / "obs.json").read_text())["report"]
+    assert len(rep["observer_poles"]) == 20 and isinstance(rep["steady_state_gain"][0][1], float)
+    assert rep["stability_margin"] == pytest.approx(1 - rep["spectral_radius"], abs=0)
+
+
+def test_unstable_report_says_so_first():
+    from piezo_uio.report import format_design_report
+
+    text = format_design_report({"method": "uio", "stable": False, "spectral_radius": 1.0021,
+                                 "stability_margin": -0.0021, "observer_poles": [], "invariant_zeros": []})
+    assert text.splitlines()[0].startswith("uio observer: UNSTABLE (spectral radius 1.00210")
