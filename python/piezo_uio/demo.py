@@ -18,6 +18,7 @@ from .plant import Plant
 
 STEP_AMPLITUDE = 5.0  #: [V], paper Fig. 2
 STEP_DURATION = 0.3  #: [s] (the resonances decay in ~50 ms time constants)
+STEP_ZOOM = 0.02  #: [s] shown in Fig. 2's panels (the ~500 Hz ringing; the inset shows the whole response)
 SINE_AMPLITUDE = 5.0  #: [V], paper Fig. 3
 SINE_FREQUENCY = 0.1  #: [Hz]
 SINE_PERIODS = 2
@@ -83,6 +84,26 @@ def calibration_summary(res: dict) -> list[str]:
     return lines
 
 
+def _eq5_gains(model: Model) -> dict[str, float]:
+    """Eq. 5's DC gains per panel of Fig. 2 ({'yUy': um/V, ...}) from the model's load-time normalisation."""
+    norm = (model.metadata or {}).get("normalisation") or {}
+    return {f"{key[0]}U{key[1]}": float(g) for key, g in norm.items() if isinstance(g, (int, float))}
+
+
+def step_gain_note(model: Model, res: dict) -> str:
+    """Why a step settles away from Eq. 5's DC gain x amplitude (the note under Fig. 2)."""
+    gains = _eq5_gains(model)
+    if "yUy" not in gains:
+        return ""
+    y = res["steps"]["Uy"][:, 0]
+    final = float(np.mean(y[-len(y) // 10:]))
+    return (f"Why y settles at {final:.1f} um, not {gains['yUy']:.2f} um/V x {STEP_AMPLITUDE:g} V = "
+            f"{gains['yUy'] * STEP_AMPLITUDE:.1f} um: D(s) has unit DC gain and the static gain lives in "
+            f"the hysteresis Gamma, whose Eq. 5 gain is the slope of the +-10 V loop. A step from rest "
+            f"follows Gamma's initial loading curve instead: the hysterons with thresholds above "
+            f"{STEP_AMPLITUDE:g} V do not move, the others lag by their threshold.")
+
+
 def run_demo(out_dir: str, model: Model, echo: Callable[[str], None] = print,
              estimation: Callable[..., list[str]] | None = None) -> list[str]:
     """Run the demo, write PNGs into ``out_dir``, print the summary; returns the files written."""
@@ -93,7 +114,9 @@ def run_demo(out_dir: str, model: Model, echo: Callable[[str], None] = print,
     res = calibration_experiments(model)
     files = [
         plots.save_step_responses(os.path.join(out_dir, "fig2_step_responses.png"), res["t_step"], res["steps"],
-                                  STEP_AMPLITUDE, title="Step responses (paper Fig. 2), simulated"),
+                                  STEP_AMPLITUDE, title="Step responses (paper Fig. 2), simulated",
+                                  zoom_s=STEP_ZOOM, reference_gains=_eq5_gains(model),
+                                  note=step_gain_note(model, res)),
         plots.save_hysteresis_loops(os.path.join(out_dir, "fig3_hysteresis.png"), res["sine_u"], res["sines"],
                                     title="Hysteresis at 0.1 Hz (paper Fig. 3), simulated"),
     ]

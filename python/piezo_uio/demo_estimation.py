@@ -74,5 +74,6 @@ def estimation_demo(out_dir: str, model: Model, echo: Callable[[str], None] = pr
         est = {m: res["results"][("mismatched", exp_name, m)]["F_hat"] for m in METHODS}
         files.append(save_force_estimates(os.path.join(out_dir, fname), exp["t"], exp["F"], est,
                                           title=f"{title}: mismatched plant, 5 nm RMS noise",
-                                          marks=np.asarray(exp["step_times"])))
+                                          marks=np.asarray(exp["step_times"]), U=exp["U"],
+                                          reference_label="applied force (simulated)"))
     return files

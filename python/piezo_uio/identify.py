@@ -1046,9 +1046,11 @@ def _figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
         for i, out in enumerate("yz"):
             a = axes[li, i]
             a.plot(ch.F[:, li], ch.delta[:, i] - comp["offsets"][li, i], color="0.6", lw=0.8, label="measured")
-            pred = -(ch.F @ S[i])
-            a.plot(ch.F[:, li], pred, color="C2", lw=1.0, label=f"s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
-            a.set_xlabel(f"F{ax} [mN]")
+            # the fit as the straight line it is (delta = -s F over the pushed range), not a curve drawn
+            # from the noisy measured forces
+            f_line = np.array([np.min(ch.F[:, li]), np.max(ch.F[:, li])])
+            a.plot(f_line, -S[i, li] * f_line, color="C2", lw=1.2, label=f"fit: s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
+            a.set_xlabel(f"F{ax} [mN], force sensor (reference)")
             a.set_ylabel(f"{out} [um]")
             a.grid(True, alpha=0.3)
             a.legend(fontsize=8)

@@ -344,6 +344,11 @@ def _step_times(U, Ts, t):
     return [float(t[k]) for k in jumps]
 
 
+#: figure titles of the validation logs, in words
+_TITLES = {"null_force": "null force under voltage steps", "pushes": "pushes at zero voltage",
+           "combined": "pushes during voltage sines"}
+
+
 def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plant: LabPlant | None = None,
                design_options: dict | None = None, **signal_options) -> list:
     """Calibrate on the lab logs, design the default observer, estimate the validation logs.
@@ -391,7 +396,8 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
         table[name] = met
         files.append(plots.save_force_estimates(os.path.join(out_dir, f"lab_{name}.png"), ch.t, ch.F,
                                                 {"identified model + UIO": est.F_hat},
-                                                title=f"lab-like plant: {name}", marks=steps or None))
+                                                title=f"Lab-like plant: {_TITLES.get(name, name)}",
+                                                marks=steps or None, U=ch.U))
     echo("estimation on the validation logs (mN, y / z):")
     echo("  log          max               max excl. 30 ms after steps   RMS            target")
     targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.3", "combined": "RMS <= 0.5"}

@@ -16,8 +16,9 @@ __all__ = ["save_step_responses", "save_hysteresis_loops", "save_force_estimates
 _AXES = ("y", "z")
 
 
-def _save(fig, path: str) -> str:
-    fig.tight_layout()
+def _save(fig, path: str, layout: bool = True) -> str:
+    if layout:
+        fig.tight_layout()
     try:
         with AtomicWriter(path, "wb") as f:
             fig.savefig(f, format="png", dpi=110)
@@ -27,26 +28,49 @@ def _save(fig, path: str) -> str:
 
 
 def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarray], amplitude: float,
-                        measured: dict[str, np.ndarray] | None = None, title: str = "") -> str:
+                        measured: dict[str, np.ndarray] | None = None, title: str = "",
+                        zoom_s: float | None = None, reference_gains: dict[str, float] | None = None,
+                        note: str = "") -> str:
     """Fig. 2 style: ``responses['Uy']`` is delta (N, 2) for a step of ``amplitude`` V on Uy (Uz = 0),
-    likewise 'Uz'. ``measured`` (same layout) is drawn behind the model when given."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
+    likewise 'Uz'. ``measured`` (same layout) is drawn behind the model when given.
+
+    ``zoom_s``: the panels show the first ``zoom_s`` seconds (where the ringing can be seen) and an inset
+    the whole response with its settled value. ``reference_gains`` {'yUy': um/V, ...}: a dashed line at
+    gain x amplitude (e.g. Eq. 5's DC gain), labelled. ``note``: a line of text under the figure."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.8 if note else 6.5), sharex=True)
     for row, inp in enumerate(("Uy", "Uz")):
         for col, out in enumerate(_AXES):
             ax = axes[row, col]
+            sel = slice(None) if zoom_s is None else (t <= zoom_s)
+            tt = t[sel] * 1e3
             if measured is not None and inp in measured:
-                ax.plot(t * 1e3, measured[inp][:, col], color="0.6", lw=1.0, label="measured")
-            ax.plot(t * 1e3, responses[inp][:, col], color="C0", lw=1.0, label="model")
+                ax.plot(tt, measured[inp][sel, col], color="0.6", lw=1.0, label="measured")
+            ax.plot(tt, responses[inp][sel, col], color="C0", lw=1.0, label="model")
+            y = responses[inp][:, col]
+            final = float(np.mean(y[-max(1, len(y) // 10):]))
+            ax.axhline(final, color="C0", lw=0.7, ls=":", label=f"settled {final:.3g} um")
+            gain = (reference_gains or {}).get(out + inp)
+            if gain is not None:
+                ax.axhline(gain * amplitude, color="C3", lw=0.8, ls="--",
+                           label=f"Eq. 5 DC gain x {amplitude:g} V = {gain * amplitude:.3g} um")
             ax.set_title(f"{out} after a {amplitude:g} V step on {inp}")
             ax.set_ylabel(f"{out} [um]")
             ax.grid(True, alpha=0.3)
             if row == 1:
                 ax.set_xlabel("time [ms]")
-            if measured is not None:
-                ax.legend(loc="best", fontsize=8)
+            ax.legend(loc="lower right", fontsize=7)
+            if zoom_s is not None:
+                ins = ax.inset_axes([0.55, 0.55, 0.42, 0.4])
+                ins.plot(t * 1e3, y, color="C0", lw=0.4)
+                ins.axhline(final, color="C0", lw=0.7, ls=":")
+                ins.set_title(f"whole {t[-1] * 1e3:.0f} ms", fontsize=7)
+                ins.tick_params(labelsize=6)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    if note:
+        fig.text(0.01, 0.005, note, fontsize=7.5, wrap=True, va="bottom")
+        fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, path, layout=not note)
 
 
 def save_hysteresis_loops(path: str, U: dict[str, np.ndarray], delta: dict[str, np.ndarray],
@@ -70,30 +94,71 @@ def save_hysteresis_loops(path: str, U: dict[str, np.ndarray], delta: dict[str, 
     return _save(fig, path)
 
 
+def _merge_coinciding(estimates: dict[str, np.ndarray], tol: float) -> list[tuple[str, np.ndarray]]:
+    """Estimates that are the same curve (max |difference| <= tol mN on both axes) drawn once, named
+    together: [("uio = inverse (identical estimates)", F_hat), ("kalman", F_hat)]."""
+    groups: list[tuple[list[str], np.ndarray]] = []
+    for name, Fh in estimates.items():
+        for names, ref in groups:
+            if ref.shape == Fh.shape and float(np.max(np.abs(ref - Fh), initial=0.0)) <= tol:
+                names.append(name)
+                break
+        else:
+            groups.append(([name], Fh))
+    return [(" = ".join(n) + (" (identical estimates)" if len(n) > 1 else ""), Fh) for n, Fh in groups]
+
+
 def save_force_estimates(path: str, t: np.ndarray, F: np.ndarray, estimates: dict[str, np.ndarray],
-                         title: str = "", marks: np.ndarray | None = None) -> str:
-    """Fig. 5 / 6 style: reference force F (N, 2) and each method's F_hat (N, 2), one panel per axis,
-    plus the estimation error below."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+                         title: str = "", marks: np.ndarray | None = None, U: np.ndarray | None = None,
+                         reference_label: str = "force sensor (reference)", coincide_mN: float = 1e-6) -> str:
+    """Fig. 5 / 6 style: reference force F (N, 2) and each method's F_hat (N, 2), one column per axis,
+    the estimation error below and, with ``U`` (N, 2) [V], the voltages at the bottom.
+
+    Methods whose estimates coincide (within ``coincide_mN``) are one line, named together; a reference
+    that is zero on an axis is drawn as the zero line without a legend entry (the panel title says so);
+    the legend lists only lines that can be seen. ``marks``: times of the voltage steps (thin lines)."""
+    if U is not None and not np.any(np.nan_to_num(U)):
+        U = None  # zero voltage throughout: a row of flat lines would say nothing (the title says it)
+    # the error row only where it differs from the estimate row (a reference that is not zero)
+    with_error = not bool(np.all(F == 0))
+    rows = 1 + int(with_error) + int(U is not None)
+    ratios = ([2] + [1] * (rows - 1))
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.2 + 2.0 * rows), sharex=True, squeeze=False,
+                             gridspec_kw={"height_ratios": ratios})
+    merged = _merge_coinciding(estimates, coincide_mN)
     for col, out in enumerate(_AXES):
-        ax, axe = axes[0, col], axes[1, col]
-        ax.plot(t, F[:, col], color="k", lw=1.5, label="applied force")
-        items = list(enumerate(estimates.items()))
-        # the first method on top (drawn last); later ones dashed, so that coinciding curves stay visible
-        for i, (name, Fh) in reversed(items):
-            style = {"color": f"C{i}", "ls": "-" if i == 0 else (0, (4, 3)), "zorder": 3 + len(items) - i}
+        ax = axes[0, col]
+        axe = axes[1, col] if with_error else None
+        zero_ref = bool(np.all(F[:, col] == 0))
+        if zero_ref:
+            ax.axhline(0.0, color="k", lw=0.8, zorder=1)
+        else:
+            ax.plot(t, F[:, col], color="k", lw=1.5, label=reference_label, zorder=2)
+        for i, (name, Fh) in reversed(list(enumerate(merged))):
+            style = {"color": f"C{i}", "ls": "-" if i == 0 else (0, (4, 3)), "zorder": 3 + len(merged) - i}
             ax.plot(t, Fh[:, col], lw=0.8, label=name, **style)
-            axe.plot(t, Fh[:, col] - F[:, col], lw=0.6, label=name, **style)
-        if marks is not None:
-            for m in marks:
-                ax.axvline(m, color="0.8", lw=0.6, zorder=0)
-        ax.set_title(f"F{out}")
+            if axe is not None:
+                axe.plot(t, Fh[:, col] - F[:, col], lw=0.6, **style)
+        for a in axes[:, col]:
+            for m in (marks if marks is not None else []):
+                a.axvline(m, color="0.8", lw=0.6, zorder=0)
+        ax.set_title(f"force F{out}" + (f" ({reference_label}: zero throughout)" if zero_ref else ""))
         ax.set_ylabel(f"F{out} [mN]")
-        axe.set_ylabel("error [mN]")
-        axe.set_xlabel("time [s]")
         ax.grid(True, alpha=0.3)
-        axe.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        if axe is not None:
+            axe.set_ylabel("estimate - reference [mN]", fontsize=8)
+            axe.grid(True, alpha=0.3)
+        handles, labels = ax.get_legend_handles_labels()
+        order = sorted(range(len(labels)), key=lambda k: labels[k] != reference_label)
+        ax.legend([handles[k] for k in order], [labels[k] for k in order], loc="best", fontsize=8)
+        if U is not None:
+            axu = axes[-1, col]
+            for j, name in enumerate(("Uy", "Uz")):
+                axu.plot(t, U[:, j], lw=0.9, color=("C4", "C5")[j], label=name)
+            axu.set_ylabel("voltage [V]")
+            axu.legend(loc="best", fontsize=8)
+            axu.grid(True, alpha=0.3)
+        axes[-1, col].set_xlabel("time [s]")
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -107,7 +172,7 @@ def save_estimate_plot(path: str, t: np.ndarray, F_hat: np.ndarray, delta: np.nd
     for col, out in enumerate(_AXES):
         ax = axes[0, col]
         if F is not None:
-            ax.plot(t, F[:, col], color="k", lw=1.2, label="reference")
+            ax.plot(t, F[:, col], color="k", lw=1.2, label="force sensor (reference)")
         ax.plot(t, F_hat[:, col], color="C0", lw=0.8, label="estimate")
         ax.set_ylabel(f"F{out} [mN]")
         ax.legend(loc="best", fontsize=8)
