@@ -1,0 +1,67 @@
+"""The figures read like the paper's (issue 14): coinciding methods are one legend entry, a zero
+reference is not in the legend, the voltages are shown, the reference is named, Fig. 2 explains its
+settled gain."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_uio import plots
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    figs = []
+
+    def keep(fig, path, layout=True):
+        figs.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "_save", keep)
+    return figs
+
+
+def _legend(ax):
+    leg = ax.get_legend()
+    return [t.get_text() for t in leg.get_texts()] if leg else []
+
+
+def test_force_figure_legend_names_only_visible_lines(captured):
+    t = np.arange(1000) * 5e-5
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(1000, 2)) * 0.01
+    est = {"uio": a, "inverse": a + 1e-12, "kalman": a * 2}
+    U = np.zeros((1000, 2))
+    U[500:, 0] = 5.0
+    plots.save_force_estimates("x.png", t, np.zeros((1000, 2)), est, U=U, reference_label="applied force")
+    fig = captured[-1]
+    axes = fig.axes
+    assert _legend(axes[0]) == ["kalman", "uio = inverse (identical estimates)"]
+    assert "zero throughout" in axes[0].get_title()
+    # zero reference: no error row (it would repeat the estimate); the voltage row instead
+    assert len(axes) == 4 and axes[2].get_ylabel() == "voltage [V]" and _legend(axes[2]) == ["Uy", "Uz"]
+    # a reference that is not zero is drawn, named first; methods that differ by more than 1e-6 mN stay apart
+    F = np.zeros((1000, 2))
+    F[300:, :] = 2.0
+    est2 = {"uio": a, "inverse": a + 1e-3}
+    plots.save_force_estimates("y.png", t, F, est2, U=np.zeros((1000, 2)))
+    axes = captured[-1].axes
+    assert _legend(axes[0]) == ["force sensor (reference)", "inverse", "uio"]
+    assert len(axes) == 4 and axes[2].get_ylabel().startswith("estimate - reference")  # no all-zero voltage row
+
+
+def test_step_figure_zoom_and_note(captured):
+    from piezo_uio.demo import calibration_experiments, step_gain_note, _eq5_gains
+    from piezo_uio.model import load_model
+
+    model = load_model("paper")
+    res = calibration_experiments(model)
+    note = step_gain_note(model, res)
+    final = float(np.mean(res["steps"]["Uy"][-len(res["steps"]["Uy"]) // 10:, 0]))
+    assert f"{final:.1f} um" in note and "27.6 um" in note  # 5.52 um/V x 5 V
+    plots.save_step_responses("s.png", res["t_step"], res["steps"], 5.0, zoom_s=0.02,
+                              reference_gains=_eq5_gains(model), note=note)
+    ax = captured[-1].axes[0]
+    assert ax.get_xlim()[1] < 25  # ms: the first 20 ms, not the whole 300
+    assert any("Eq. 5 DC gain" in s for s in _legend(ax))
