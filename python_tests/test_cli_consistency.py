@@ -115,3 +115,52 @@ def test_unstable_report_says_so_first():
     text = format_design_report({"method": "uio", "stable": False, "spectral_radius": 1.0021,
                                  "stability_margin": -0.0021, "observer_poles": [], "invariant_zeros": []})
     assert text.splitlines()[0].startswith("uio observer: UNSTABLE (spectral radius 1.00210")
+
+
+def _small_logs(tmp_path, names=("a", "b")):
+    import numpy as np
+
+    from piezo_uio import scenarios
+    from piezo_uio.logio import LogChunk, write_log_csv
+    from piezo_uio.model import load_model
+
+    model = load_model("paper")
+    exp = scenarios.fig6_pushes(model.sample_time, duration=0.3, starts=(0.05, 0.15), rise=0.05, hold=0.02)
+    paths = []
+    for i, n in enumerate(names):
+        lab = scenarios.simulate_lab(model, exp, noise_rms=0.005, seed=i)
+        p = tmp_path / f"{n}.csv"
+        write_log_csv(p, LogChunk(t=exp["t"], U=exp["U"], delta=lab["delta"], F=exp["F"], first_row=0))
+        paths.append(str(p))
+    assert np.any(exp["F"])
+    return paths
+
+
+def _estimate_lines(out: str) -> list[str]:
+    return sorted(line for line in out.splitlines() if " samples, " in line)
+
+
+def test_many_logs_behave_like_one(tmp_path, capsys):
+    logs = _small_logs(tmp_path)
+    assert main(["design", "paper", "-o", str(tmp_path / "obs.json"), "-q"]) == 0
+    obs = str(tmp_path / "obs.json")
+    # one log: the console line with its error figures, the summary object
+    assert main(["estimate", obs, logs[0], "-o", str(tmp_path / "one.csv"), "--summary", str(tmp_path / "one.json")]) == 0
+    one_line = _estimate_lines(capsys.readouterr().out)
+    assert len(one_line) == 1 and "Fy error max" in one_line[0] and "Fz error max" in one_line[0]
+    one = json.loads((tmp_path / "one.json").read_text())
+    # several logs, sequential and in parallel: the same line per log, a list of the same objects
+    lines = {}
+    for jobs in ("1", "2"):
+        d = tmp_path / f"out{jobs}"
+        assert main(["estimate", obs, *logs, "--out-dir", str(d), "--jobs", jobs, "--summary",
+                     str(tmp_path / f"s{jobs}.json"), "--plot", str(tmp_path / f"p{jobs}.png")]) == 0
+        lines[jobs] = _estimate_lines(capsys.readouterr().out)
+        summ = json.loads((tmp_path / f"s{jobs}.json").read_text())
+        assert isinstance(summ, list) and [s["log"] for s in summ] == ["a.csv", "b.csv"]
+        assert set(summ[0]) == set(one) and summ[0]["errors"] == one["errors"]
+        for n in ("a", "b"):  # --plot named per log
+            assert (tmp_path / f"p{jobs}-{n}.png").stat().st_size > 10_000
+    assert len(lines["1"]) == 2 and [ln.replace("out1", "outN") for ln in lines["1"]] == \
+        [ln.replace("out2", "outN") for ln in lines["2"]]
+    assert lines["1"][0].split(" -> ")[0] == one_line[0].split(" -> ")[0]
