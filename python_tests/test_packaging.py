@@ -51,7 +51,7 @@ def test_consumer_builds_against_the_pip_installed_package(tmp_path):
     build = tmp_path / "build"
     gen = ["-G", "Ninja"] if shutil.which("ninja") else []
     cfg = subprocess.run([CMAKE, "-S", str(ROOT / "examples" / "consumer"), "-B", str(build), *gen,
-                          f"-DCMAKE_PREFIX_PATH={cmake_dir}", "-DCMAKE_BUILD_TYPE=Release"],
+                          f"-DCMAKE_PREFIX_PATH={cmake_dir}"],  # no build type: -O0, the quickest compile
                          capture_output=True, text=True)
     assert cfg.returncode == 0, cfg.stdout + cfg.stderr
     # the package's own headers, not the source tree's

@@ -78,7 +78,7 @@ def test_cpp_snippet_compiles_and_runs(tmp_path):
     src = tmp_path / "app.cpp"
     src.write_text(_blocks("cpp")[0])
     exe = tmp_path / "app"
-    cmd = [CXX, "-std=c++17", "-O1", "-Wall", "-Wextra", "-Werror", "-fno-exceptions", "-fno-rtti",
+    cmd = [CXX, "-std=c++17", "-O0", "-Wall", "-Wextra", "-Werror", "-fno-exceptions", "-fno-rtti",
            f"-I{_include()}", f"-I{_eigen()}", f"-I{tmp_path}", str(src), "-o", str(exe)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -103,7 +103,7 @@ def test_c_api_snippet_compiles_and_links(tmp_path):
                         "-o", str(tmp_path / "snippet.o")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     objs.append(str(tmp_path / "snippet.o"))
-    r = subprocess.run([CXX, "-std=c++17", "-O1", "-fno-exceptions", "-fno-rtti", f"-I{_include()}", f"-I{_eigen()}",
+    r = subprocess.run([CXX, "-std=c++17", "-O0", "-fno-exceptions", "-fno-rtti", f"-I{_include()}", f"-I{_eigen()}",
                         f"-I{src_dir}", f"-I{float_params.parent}", "-c", str(src_dir / "piezo_uio_c.cpp"),
                         "-o", str(tmp_path / "c_api.o")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -1,12 +1,15 @@
-"""``piezo-uio``: the command-line tool.
+"""``piezo-uio`` (also ``python -m piezo_uio``): the command-line tool.
 
-    piezo-uio demo [--out DIR]                      the paper's experiments in simulation (built-in model)
-    piezo-uio simulate MODEL IN.csv -o OUT.csv      plant response (y, z) to the U and F columns of IN
+    piezo-uio demo --out DIR                        the paper's experiments in simulation (built-in model)
+    piezo-uio simulate MODEL IN -o OUT              plant response (y, z) to the U and F columns of IN
+    piezo-uio identify ... -o MODEL.json            model from calibration logs
     piezo-uio design MODEL -o OBS.json [...]        observer gains and the design report
-    piezo-uio estimate OBS|MODEL LOG... -o OUT.csv  force and state estimates
+    piezo-uio estimate OBS|MODEL LOG... -o OUT      force and state estimates
+    piezo-uio export-header OBS|MODEL -o H.hpp      constexpr parameters for a firmware build
 
-MODEL is a model file or ``paper`` (the built-in model). Errors are one line on stderr, exit code 2 for
-bad usage and 1 for bad input; nothing half-written is left behind.
+MODEL is a model file or ``paper`` (the built-in model); where an observer is expected, a model designs
+the default observer on the fly. ``-v`` / ``-q`` go before or after the command. Errors are one line on
+stderr, exit code 2 for bad usage and 1 for bad input; nothing half-written is left behind.
 """
 
 from __future__ import annotations
