@@ -1022,7 +1022,8 @@ def _figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
         meas["U" + ax], mod["U" + ax] = m, d
     amp = checks["step_y"]["amplitude_V"]
     files.append(plots.save_step_responses(os.path.join(report_dir, "identify_steps.png"), t, mod, amp,
-                                           measured=meas, title="Step responses: measured and identified D(s)"))
+                                           measured=meas, title="Step responses: measured and identified D(s)",
+                                           zoom_s=0.02))
     # Fig. 3 style: loops
     U, meas, mod = {}, {}, {}
     for j, ax in enumerate("yz"):

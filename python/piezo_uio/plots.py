@@ -48,7 +48,7 @@ def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarra
             ax.plot(tt, responses[inp][sel, col], color="C0", lw=1.0, label="model")
             y = responses[inp][:, col]
             final = float(np.mean(y[-max(1, len(y) // 10):]))
-            ax.axhline(final, color="C0", lw=0.7, ls=":", label=f"settled {final:.3g} um")
+            ax.axhline(final, color="C0", lw=0.7, ls=":", label=f"last 10 % mean {final:.3g} um")
             gain = (reference_gains or {}).get(out + inp)
             if gain is not None:
                 ax.axhline(gain * amplitude, color="C3", lw=0.8, ls="--",
