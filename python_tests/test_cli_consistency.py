@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -99,7 +100,7 @@ def test_design_report_reads_at_a_glance(capsys, tmp_path):
     for needle in ("uio observer: stable", "force bandwidth 40.0 / 40.0 Hz", "force noise", "nm sensor noise",
                    "slowest invariant zero 498 Hz"):
         assert needle in first, first
-    assert "[[" not in text and "e-1" not in text.replace("e-14", "")  # no raw arrays, no 12-digit floats
+    assert "[[" not in text and not re.search(r"\.\d{9,}", text)  # no raw arrays, no 12-digit floats
     # the four poles at z = 0 as deadbeat, not as "52535 Hz, damping 0.98"
     assert "4 x deadbeat (z = 0)" in text and "5253" not in text and "5338" not in text
     assert "margin to the unit circle" in text
