@@ -141,6 +141,8 @@ def cmd_identify(args) -> int:
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
                                    method=args.method, columns=args.columns)
     model.save(args.output)
+    for w in report.get("warnings") or ():
+        print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:
         _echo(format_identification_report(report))
         _echo(f"identify: model -> {args.output}" + (f", plots in {args.report}" if args.report else ""))
@@ -182,9 +184,10 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_simulate)
 
     def design_options(q):
-        q.add_argument("--method", default="uio", choices=["uio", "inverse", "kalman"],
+        q.add_argument("--method", default="auto", choices=["auto", "uio", "inverse", "kalman"],
                        help="uio: the paper's inverse-dynamics UIO; inverse: open-loop inverse dynamics; "
-                            "kalman: augmented-state Kalman filter (default %(default)s)")
+                            "kalman: augmented-state Kalman filter; auto: uio when the model is strongly "
+                            "detectable, else kalman (default %(default)s)")
         q.add_argument("--bandwidth", type=float, help="force bandwidth [Hz]: the bandwidth / noise trade-off")
         q.add_argument("--noise", type=float, default=0.005, help="displacement sensor noise RMS [um] "
                        "(default %(default)s)")
@@ -220,9 +223,11 @@ def _parser() -> argparse.ArgumentParser:
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
     i.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
     i.add_argument("--hysterons", type=int, default=15, help="hysterons per PI (default %(default)s)")
-    i.add_argument("--order", type=int, default=3, help="order of each D_ij (default %(default)s)")
+    i.add_argument("--order", type=int, default=None,
+                   help="order of each D_ij (default: chosen among 3, 4, 5, the best invertible fit)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
-                   help="step-response fit: ARMAX, output-error, or the better of both (default %(default)s)")
+                   help="step-response fit: ARMAX, output-error, or auto: every estimator compared, the best "
+                        "invertible fit kept (default %(default)s)")
     i.add_argument("--report", metavar="DIR", help="write Fig. 2- and Fig. 3-style plots (measured vs model)")
     i.add_argument("--columns", help="column mapping, e.g. y=disp_y,Uy=V1")
     i.add_argument("-q", "--quiet", action="store_true")

@@ -42,8 +42,12 @@ Methods (docs/observer_design_notes.md has the derivations and the figures reach
     noise ``noise_rms``, process noise ``q_state`` on x and, per axis, on the last force state, set so
     that each axis' -3 dB force bandwidth is the requested one (secant iteration).
 
-Every design is checked (C BF full rank, strong detectability, stability of the complete observer)
-and carries a report (``format_report``).
+Every design is checked (C BF full rank, stability of the complete observer; strong detectability,
+i.e. every invariant zero of the sampled force path (Ad, BF, C) inside the unit circle, for "uio" and
+"inverse" only: a Kalman filter needs only the detectability of the augmented pair and a stabilising
+Riccati solution, which are checked for "kalman") and carries a report (``format_report``). A refusal
+names what works on the model: another method (tried) or the identify options of the model's own
+identification report that give an invertible model.
 """
 
 from __future__ import annotations
@@ -423,14 +427,94 @@ def _continuous_zero_check(model, zeros, Ts, slow=0.3):
             "slow_limit_sTs": slow, "max_distance_slow": max(dist) if dist else 0.0}
 
 
-def _check_zeros(zeros, Ts):
-    bad = [z for z in zeros if abs(z) >= 1.0 - ZERO_MARGIN]
+def _bad_zeros(zeros):
+    """The invariant zeros on or outside the circle |z| = 1 - ZERO_MARGIN (largest first)."""
+    return sorted((z for z in zeros if abs(z) >= 1.0 - ZERO_MARGIN), key=lambda q: -abs(q))
+
+
+def _check_zeros(zeros, Ts, method="uio", alternatives=""):
+    """Strong detectability, required by the inverse-dynamics methods ("uio", "inverse") only.
+
+    ``alternatives``: the sentence naming what works instead (see ``_what_works``)."""
+    bad = _bad_zeros(zeros)
     if bad:
-        desc = ", ".join(_describe_z(z, Ts) for z in sorted(bad, key=lambda q: -abs(q)))
+        desc = ", ".join(_describe_z(z, Ts) for z in bad)
         raise DesignError(
-            "not strongly detectable: invariant zero(s) of (Ad, BF, C) on or outside the unit circle: "
-            f"{desc}. The inverse dynamics would be unstable (a non-minimum-phase force path); "
-            "no inverse-dynamics observer can estimate the force from this model"
+            f"not strongly detectable: invariant zero(s) of (Ad, BF, C) on or outside the unit circle: "
+            f"{desc}. The inverse dynamics would be unstable (a non-minimum-phase sampled force path): "
+            f"the inverse-dynamics methods (uio, inverse; asked: {method}) cannot be used on this model"
+            + (f"; {alternatives}" if alternatives else "")
+        )
+
+
+def _identify_alternatives(model) -> str:
+    """Identification candidates of ``model``'s own identify report that are invertible (from
+    ``metadata.identification.selection``), as identify options; "" when there are none."""
+    meta = getattr(model, "metadata", None) or (model.get("metadata") if isinstance(model, dict) else None) or {}
+    sel = (meta.get("identification") or {}).get("selection") if isinstance(meta, dict) else None
+    if not isinstance(sel, dict):
+        return ""
+    ok = [c for c in sel.get("candidates", []) if isinstance(c, dict) and c.get("invertible")]
+    ok.sort(key=lambda c: -(c.get("fit_pct") or -1e9))
+    if not ok:
+        return ""
+    opts = [f"`identify --order {c['order']} --method {c['method']}` (max |zero| "
+            f"{c['max_zero_abs']:.4f}, fit {c['fit_pct']:.2f} %)" for c in ok[:3]]
+    return "re-identifying with " + " or ".join(opts) + " gives an invertible model (identify's report)"
+
+
+def _what_works(model, noise_rms, method):
+    """The sentence of a refusal of ``method`` that names what works: ``--method kalman`` when a
+    Kalman design on this model succeeds (it is tried), and the identify options of the model's own
+    identification report that give an invertible model."""
+    parts = []
+    if method != "kalman":
+        try:
+            design_observer(model, method="kalman", noise_rms=noise_rms)
+            parts.append("`design --method kalman` works on this model (checked: detectable augmented pair, "
+                         "stabilising Riccati solution, stable observer)")
+        except DesignError as exc:
+            parts.append(f"`--method kalman` does not work either ({str(exc).split(';')[0]})")
+    alt = _identify_alternatives(model)
+    if alt:
+        parts.append(alt)
+    elif method != "kalman":
+        parts.append("re-identifying with another `--order` (e.g. 4 or 5) or `--method armax` may give an "
+                     "invertible model")
+    return "; ".join(parts)
+
+
+def _kalman_alternative(model, noise_rms, bad_zeros) -> str:
+    """"; `--method uio` works ..." after a Kalman refusal, when it does (tried)."""
+    if bad_zeros:
+        return "; the inverse-dynamics methods cannot be used either (not strongly detectable)"
+    try:
+        design_observer(model, method="uio", noise_rms=noise_rms)
+    except DesignError:
+        return "; `--method uio` does not work either"
+    return "; `design --method uio` works on this model (checked)"
+
+
+def _check_detectable(Aa, Ca, what="Kalman filter"):
+    """PBH test: every eigenvalue of Aa on or outside the unit circle is observable through Ca
+    (rank [lambda I - Aa; Ca] = na). That, not strong detectability, is what a Kalman filter needs."""
+    na = Aa.shape[0]
+    lam = np.linalg.eigvals(Aa)
+    scale = max(1.0, float(np.linalg.norm(Aa, 2)))
+    bad = []
+    for q in lam:
+        if abs(q) < 1.0 - 1e-9:
+            continue
+        Mpbh = np.vstack([q * np.eye(na) - Aa, Ca.astype(complex)])
+        sv = np.linalg.svd(Mpbh, compute_uv=False)
+        if sv[-1] <= 1e-9 * scale:
+            bad.append(q)
+    if bad:
+        desc = ", ".join(f"z = {q.real:.6g}{q.imag:+.6g}j" for q in bad[:4])
+        raise DesignError(
+            f"{what}: the augmented pair (Aa, Ca) (state, force model) is not detectable: mode(s) {desc} on or "
+            "outside the unit circle are not seen by the displacements (an invariant zero of the force path "
+            "at z = 1, or a compliance that hides a force): no steady-state Kalman filter exists"
         )
 
 
@@ -828,7 +912,7 @@ def format_report(report: dict) -> str:
     lines = []
     m = report.get("method", "?")
     lines.append(f"observer design: method {m}, Ts = {report.get('sample_time', float('nan')):g} s")
-    for key in ("structure", "filter", "force_model", "note"):
+    for key in ("method_choice", "structure", "filter", "force_model", "note"):
         if key in report and report[key] is not None:
             lines.append(f"  {key}: {report[key]}")
     lines.append(f"  C BF condition number: {report['cbf_condition_number']:.4g}")
@@ -865,12 +949,13 @@ def format_report(report: dict) -> str:
 # Design entry point
 
 
-def design_observer(model, method="uio", bandwidth=None, noise_rms=0.005, filter_order=None,
+def design_observer(model, method="auto", bandwidth=None, noise_rms=0.005, filter_order=None,
                     tau_f=None, poles=None, filter_kind=None, force_model=None, q_state=None,
                     feedback="raw", allow_unstable=False) -> Observer:
     """Design an observer for ``model`` (any object with the ``Model`` attributes).
 
-    method: "uio" | "inverse" | "kalman" (module doc).
+    method: "uio" | "inverse" | "kalman" (module doc), or "auto": "uio" when the model is strongly
+        detectable, else "kalman" (report["method_choice"] says which and why).
     bandwidth [Hz]: force bandwidth (the force filter's -3 dB frequency for "uio"/"inverse", the
         Kalman force process noise for "kalman"); default ``DEFAULTS[method]``.
     noise_rms [um]: displacement sensor noise (Kalman R; reported force noise).
@@ -889,21 +974,37 @@ def design_observer(model, method="uio", bandwidth=None, noise_rms=0.005, filter
     allow_unstable: return (with report["stable"] False) instead of raising when the complete
         observer is unstable.
     """
-    if method not in METHODS:
-        raise DesignError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in METHODS + ("auto",):
+        raise DesignError(f"method must be one of {METHODS + ('auto',)}, got {method!r}")
     if isinstance(model, (str, os.PathLike)):
         from .model import load_model
 
         model = load_model(model)
     if not (noise_rms is not None and noise_rms > 0 and math.isfinite(noise_rms)):
         raise DesignError(f"noise_rms must be a positive number of um, got {noise_rms!r}")
-    defaults = DEFAULTS[method]
+    defaults = DEFAULTS.get(method)
     plant = discretize(model)
     n = plant.n
     M, cbf_cond = _check_cbf(plant)
     zeros = invariant_zeros(plant.Ad, plant.BF, plant.C)
-    _check_zeros(zeros, plant.Ts)
-    extra = {"method": method}
+    bad_zeros = _bad_zeros(zeros)
+    auto_note = None
+    if method == "auto":  # the paper's UIO where it can work, else the Kalman filter (which needs less)
+        method = "kalman" if bad_zeros else "uio"
+        auto_note = ("method auto -> " + method + (": the model is strongly detectable" if not bad_zeros else
+                     ": the model is not strongly detectable (max |invariant zero| "
+                     f"{abs(bad_zeros[0]):.4f}), the inverse-dynamics methods cannot be used"))
+        defaults = DEFAULTS[method]
+    if method in ("uio", "inverse") and bad_zeros:
+        # strong detectability is needed by the inverse-dynamics methods only; the refusal names what works
+        _check_zeros(zeros, plant.Ts, method, _what_works(model, noise_rms, method))
+    extra = {"method": method, "strongly_detectable": not bad_zeros}
+    if auto_note:
+        extra["method_choice"] = auto_note
+    if bad_zeros:
+        extra["note"] = ("not strongly detectable (invariant zero(s) " + ", ".join(
+            _describe_z(z, plant.Ts) for z in bad_zeros) + "): the inverse-dynamics methods cannot be used; "
+            "the Kalman filter needs only the detectability of the augmented pair, checked")
     if method in ("uio", "inverse"):
         if filter_order is None:  # a literal tau_f means the paper's first-order Eq. 12
             order = 1 if tau_f is not None else defaults["filter_order"]
@@ -949,6 +1050,10 @@ def design_observer(model, method="uio", bandwidth=None, noise_rms=0.005, filter
     else:
         fm = defaults["force_model"] if force_model is None else force_model
         Aa, Ba, Ca, na = _kalman_augmented(plant, fm)
+        try:
+            _check_detectable(Aa, Ca)
+        except DesignError as exc:
+            raise DesignError(f"{exc}{_kalman_alternative(model, noise_rms, bad_zeros)}") from None
         R = noise_rms ** 2 * np.eye(2)
         qx = defaults["q_state"] if q_state is None else float(q_state)
         if not (qx >= 0 and math.isfinite(qx)):
@@ -967,7 +1072,10 @@ def design_observer(model, method="uio", bandwidth=None, noise_rms=0.005, filter
             L, _ = _kalman_gain(Aa, Ca, Q, R)
             return L, Q, _compose_kalman(plant, Aa, Ba, Ca, L)
 
-        q = _tune_kalman(build, plant, bw_req)
+        try:
+            q = _tune_kalman(build, plant, bw_req)
+        except DesignError as exc:
+            raise DesignError(f"{exc}{_kalman_alternative(model, noise_rms, bad_zeros)}") from None
         L, Q, (Ao, Bo, Co, Do, Cp, Dp) = build(q)
         gains = {"L": L, "Aa": Aa, "Ba": Ba, "Ca": Ca, "Q": Q, "R": R, "force_model": fm,
                  "q_force": np.asarray(q), "q_state": qx, "M": M,

@@ -836,7 +836,7 @@ def _dyn_filter(num, den, Ts):
 
 
 def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | None = None,
-                         n_hysterons: int = DEFAULT_HYSTERONS, order: int = DEFAULT_ORDER,
+                         n_hysterons: int = DEFAULT_HYSTERONS, order: int | None = None,
                          method: str = "auto", report_dir=None) -> tuple[Model, dict]:
     """:func:`identify_model` on LogChunks already read ({"step_y": chunk, ...}); ``names`` label them."""
     names = {k: (names or {}).get(k, k.replace("_", "-") + " log") for k in _LOG_NAMES}
@@ -844,11 +844,13 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
     if missing:
         raise PiezoUIOError(f"identify: missing log(s) {', '.join(missing)}")
     n_hysterons = int(n_hysterons)
-    order = int(order)
+    order = None if order is None else int(order)
     if not 1 <= n_hysterons <= 200:
         raise PiezoUIOError(f"--hysterons must be in 1..200, got {n_hysterons}")
-    if not 1 <= order <= 8:
+    if order is not None and not 1 <= order <= 8:
         raise PiezoUIOError(f"--order must be in 1..8, got {order}")
+    if method not in ("auto", "armax", "oe"):
+        raise PiezoUIOError(f"--method must be auto, armax or oe, got {method!r}")
     checks = {}
     for k in _LOG_NAMES:
         kind, ax = k.split("_")
@@ -867,44 +869,26 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
         report["logs"][k] = {"file": os.path.basename(str(names[k])),
                              **{a: b for a, b in checks[k].items() if a != "k0"}}
 
-    # ---- D(s) from the steps. Unconstrained first; when the force path of the result is not minimum
-    # phase (invariant zeros of (Ad, BF, C) outside the unit circle: no inverse-dynamics observer
-    # exists), the direct transfers are refitted with left-half-plane zeros, then all four.
-    def fit_all(constrained):
-        dyn, fits = {}, {}
-        for j, ax in enumerate("yz"):
-            ch, k0 = chunks[f"step_{ax}"], checks[f"step_{ax}"]["k0"]
-            for i, out in enumerate("yz"):
-                key = out + ax
-                res = fit_step(ch.delta[:, i], k0, Ts, order, method, n_pre=min(k0, 400),
-                               minimum_phase=key in constrained)
-                fits[key] = res
-                dyn[key] = (res["chosen"].num, res["chosen"].den)
-        return dyn, fits
-
-    def zeros_of(dyn):
-        from .design import invariant_zeros
-        from .realization import discretize
-
-        trial = Model.build(Ts, dyn, S_probe, {k: ([0.0], [1.0]) for k in TRANSFERS})
-        pl = discretize(trial)
-        return invariant_zeros(pl.Ad, pl.BF, pl.C)
+    # ---- D(s) from the steps: order and estimator chosen among the candidates whose sampled force path
+    # is invertible (invariant zeros of (Ad, BF, C) inside the unit circle with a margin), best fit first
+    # (piezo_uio.dynamics_select)
+    from .dynamics_select import select_dynamics
 
     comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
                            (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
-    S_probe = comp["compliance"]
-    attempts = []
-    for constrained in ((), ("yy", "zz"), TRANSFERS):
-        dyn, fits = fit_all(constrained)
-        try:
-            zmax = float(np.max(np.abs(zeros_of(dyn))))
-        except Exception:  # noqa: BLE001 - a model the realisation refuses is simply not usable
-            zmax = float("inf")
-        attempts.append({"minimum_phase": list(constrained), "max_invariant_zero_abs": zmax})
-        if zmax < 1.0:
-            break
-    report["minimum_phase"] = {"constrained": list(constrained), "attempts": attempts,
-                               "strongly_detectable": bool(zmax < 1.0)}
+    try:
+        dyn, fits, selection = select_dynamics(chunks, checks, Ts, comp["compliance"], order=order,
+                                               method=method)
+    except ValueError as exc:
+        raise PiezoUIOError(f"identify: {exc}") from None
+    chosen_c = selection["candidates"][selection["chosen"]]
+    report["order"] = chosen_c["order"]
+    report["order_requested"] = order
+    report["selection"] = selection
+    report["warnings"] = list(selection["warnings"])
+    report["minimum_phase"] = {"constrained": chosen_c["constrained"],
+                               "strongly_detectable": bool(chosen_c["invertible"]),
+                               "max_invariant_zero_abs": chosen_c["max_zero_abs"]}
     for j, ax in enumerate("yz"):
         for i, out in enumerate("yz"):
             key = out + ax
@@ -963,7 +947,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
 
 
 def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: int = DEFAULT_HYSTERONS,
-                   order: int = DEFAULT_ORDER, report_dir=None, method: str = "auto",
+                   order: int | None = None, report_dir=None, method: str = "auto",
                    columns=None) -> tuple[Model, dict]:
     """The model from the six calibration logs (paths). Returns (Model, report).
 
@@ -972,6 +956,12 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     the compliance with its standard error; with ``report_dir`` it also lists the PNGs written there
     (Fig. 2-style step responses, Fig. 3-style loops, the push fit). Every log problem is a LogError
     naming the file. ``columns``: a column mapping for logio (e.g. "y=disp_y").
+
+    ``order`` None (default) compares the orders 3, 4, 5; ``method`` "auto" (default) compares ARMAX,
+    output error and the per-transfer better of both; the candidate kept is the best fit among those
+    whose sampled force path is invertible (:mod:`piezo_uio.dynamics_select`; the table of every
+    candidate is ``report["selection"]``). ``report["warnings"]`` says when the model written is not
+    invertible (and what works) or the chosen fit sits on a bound of its parametrisation.
     """
     from .logio import read_log
 
@@ -1059,7 +1049,8 @@ def _figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
 
 def format_identification_report(report: Mapping[str, Any]) -> str:
     """The printed summary of :func:`identify_model`'s report."""
-    L = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}, "
+    L = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}"
+         + (" (chosen)" if report.get("order_requested", report["order"]) is None else "") + ", "
          f"{report['n_hysterons']} hysterons, D estimator {report.get('method', 'auto')}"]
     L.append("logs:")
     for k, info in report["logs"].items():
@@ -1082,12 +1073,10 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
         oe = f"{d['oe']['fit_pct']:10.4f}" if d["oe"] else "    failed"
         L.append(f"  {key}  {d['armax']['fit_pct']:12.4f} {oe}   {d['chosen']:6s}  {rs:15s}  {rp:9s}  "
                  f"{d['step_static_gain_um_per_V']:.4f}")
-    mp = report.get("minimum_phase")
-    if mp:
-        L.append(f"  zeros constrained to the left half-plane: {', '.join(mp['constrained']) or 'none'} "
-                 f"(force path {'minimum phase' if mp['strongly_detectable'] else 'NOT minimum phase'}; "
-                 + "; ".join(f"{','.join(a['minimum_phase']) or 'free'}: max |zero| {a['max_invariant_zero_abs']:.4f}"
-                             for a in mp["attempts"]) + ")")
+    if report.get("selection"):
+        from .dynamics_select import format_selection
+
+        L += format_selection(report["selection"])
     L.append("Gamma (PI) from the sines:")
     L.append("  key   RMS [um]   range [um]   RMS % of range   offset [um]   sign   gain at step [um/V] PI / step")
     for key in TRANSFERS:
@@ -1102,4 +1091,6 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
                                    for j in range(2)) + f"   (residual RMS {c['rms_um'][i]:.4f} um)")
     if report.get("figures"):
         L.append("figures: " + ", ".join(os.path.basename(f) for f in report["figures"]))
+    for w in report.get("warnings") or ():
+        L.append(f"WARNING: {w}")
     return "\n".join(L)
