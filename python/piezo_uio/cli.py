@@ -127,6 +127,20 @@ def cmd_estimate(args) -> int:
     if not args.output and not args.out_dir:
         raise _Fail("estimate: give -o OUT.csv (one log) or --out-dir DIR")
     observer = _load_observer_or_design(args.observer, args)
+    if args.smooth:
+        from .smooth import smooth_log
+
+        if args.jobs != 1:
+            raise _Fail("estimate --smooth: one log at a time (--jobs 1)")
+        for log in args.logs:
+            out = args.output or os.path.join(
+                args.out_dir, os.path.splitext(os.path.basename(log))[0] + ".smoothed.csv")
+            if args.out_dir:
+                os.makedirs(args.out_dir, exist_ok=True)
+            smooth_log(observer, log, out, summary=args.summary if len(args.logs) == 1 else None,
+                       plot=args.plot if len(args.logs) == 1 else None, columns=args.columns, quiet=args.quiet,
+                       resample=args.resample, echo=_echo, states=not args.no_states)
+        return 0
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
                   resample=args.resample, echo=_echo, states=not args.no_states)
@@ -211,6 +225,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel")
     e.add_argument("--resample", action="store_true", help="resample a log whose Ts differs from the observer's")
     e.add_argument("--no-states", action="store_true", help="leave the state columns x1..xn out of the output")
+    e.add_argument("--smooth", action="store_true",
+                   help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): no lag, "
+                        "same output columns")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary lines")
     design_options(e)
     e.set_defaults(func=cmd_estimate)

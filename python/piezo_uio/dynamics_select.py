@@ -113,7 +113,7 @@ def _evaluate(fits: dict, est: str, order: int, Ts: float, S, margin: float, con
     cand["fit_pct_per_transfer"] = {k: float(chosen[k].fit_pct) for k in TRANSFERS}
     cand["estimator_per_transfer"] = {k: chosen[k].method for k in TRANSFERS}
     for k in TRANSFERS:
-        cand["on_bound"] += [f"{k}: {f}" for f in bound_flags(chosen[k], Ts)]
+        cand["on_bound"] += [f"{k}: {f}" for f in dict.fromkeys(bound_flags(chosen[k], Ts))]
     dyn = {k: (chosen[k].num, chosen[k].den) for k in TRANSFERS}
     try:
         z = sampled_force_zeros(Ts, dyn, S)
@@ -218,16 +218,25 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
         if not usable:
             raise ValueError("no candidate D(s) could be fitted and realised: "
                              + "; ".join(f"order {c['order']} {c['method']}: {c['note']}" for c in cands))
-        chosen = min(usable, key=lambda c: c["max_zero_abs"])
+        # nothing invertible: the Kalman filter (which does not need it) is what will run on the model, so
+        # the best fit is written -- the first, best fit first, on which a Kalman design works
+        ranked = sorted(usable, key=lambda c: -c["fit_pct"])
+        chosen, hint = ranked[0], None
+        for c in ranked[:4]:
+            h = _kalman_hint(c, Ts, S)
+            if h.startswith("`design --method kalman` works"):
+                chosen, hint = c, h
+                break
         z = chosen["worst_zero"]
-        reason = (f"order {chosen['order']}, {chosen['method']}: no candidate is invertible; the one with the "
-                  f"smallest max |invariant zero| ({chosen['max_zero_abs']:.4f}) is written")
+        reason = (f"order {chosen['order']}, {chosen['method']}: no candidate is invertible; the best fit "
+                  f"({chosen['fit_pct']:.3f} %) " + ("on which a Kalman design works " if hint else "")
+                  + f"is written (max |invariant zero| {chosen['max_zero_abs']:.4f})")
         warnings.append(
             f"the identified model is not strongly detectable: its sampled force path has an invariant zero at "
             f"z = {z[0]:.4g}{z[1]:+.4g}j (|z| = {chosen['max_zero_abs']:.4f} > {1 - margin:.6g}) with every order "
             f"({', '.join(map(str, orders))}) and estimator tried: `design --method uio` and `--method inverse` "
             f"will refuse it, `design` with its default `--method auto` uses the Kalman filter; "
-            f"{_kalman_hint(chosen, Ts, S)}"
+            f"{hint or _kalman_hint(chosen, Ts, S)}"
             + ("" if order is None else "; try without --order (orders 3..5 are then compared)")
             + ("" if method == "auto" else "; try --method auto"))
     for c in cands:
