@@ -78,10 +78,21 @@ def test_refuses_a_non_minimum_phase_force_path(paper):
     outside = zeros[np.abs(zeros) >= 1]
     assert outside.size == 1  # the flipped zero, near exp(+4000 Ts) = 1.22
     assert abs(outside[0] - math.exp(4000 * 5e-5)) < 0.01
-    for method in METHODS:
+    for method in ("uio", "inverse"):  # strong detectability: the inverse-dynamics methods only
         with pytest.raises(DesignError, match="not strongly detectable") as exc:
             design_observer(bad, method=method)
         assert f"{outside[0].real:.6g}" in str(exc.value)  # the message names the zero
+        # ... and what works instead, checked (issue 12)
+        assert "`design --method kalman` works on this model (checked" in str(exc.value)
+    # the Kalman filter needs only a detectable augmented pair: designed, stable, unit DC gain
+    kal = design_observer(bad, method="kalman")
+    assert kal.report["stable"] and kal.report["strongly_detectable"] is False
+    assert kal.report["steady_state_gain_error"] < 1e-9  # integrated random walk: exact DC
+    assert "not strongly detectable" in kal.report["note"]
+    # the default method (auto) falls back to it and says why
+    auto = design_observer(bad)
+    assert auto.method == "kalman" and "not strongly detectable" in auto.report["method_choice"]
+    assert design_observer(paper).method == "uio"  # strongly detectable: the paper's UIO
 
 
 def test_refuses_rank_deficient_cbf(paper):

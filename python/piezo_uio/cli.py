@@ -241,7 +241,7 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
     i.add_argument("--hysterons", type=int, default=15, help="hysterons per PI (default %(default)s)")
     i.add_argument("--order", type=int, default=None,
-                   help="order of each D_ij (default: chosen among 3, 4, 5, the best invertible fit)")
+                   help="order of each D_ij (default: chosen among 3 and 4, the best invertible fit)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
                    help="step-response fit: ARMAX, output-error, or auto: every estimator compared, the best "
                         "invertible fit kept (default %(default)s)")

@@ -6,9 +6,10 @@ left-half-plane zero at |s| Ts > ~3.6 samples to a zero outside z = -1 (issue 12
 with its zeros bounded at 4 / Ts wrote a model with a zero at z = -1.12). So the zeros are judged where
 they act, in discrete time, on the model that will be written:
 
-1. candidates: every order of ``orders`` (default 3, 4, 5) x every estimator -- ``armax`` (all four
-   transfers), ``oe`` (all four) and ``mixed`` (per transfer the better simulation fit of the two, the
-   behaviour of ``--method auto`` before) -- each fitted once per transfer and order;
+1. candidates: every order of ``orders`` (default 3, 4; order 5 doubled the time and was never
+   invertible on the lab logs measured; ``--order 5`` still fits it) x every estimator -- ``armax``
+   (all four transfers), ``oe`` (all four) and ``mixed`` (per transfer the better simulation fit of
+   the two, the behaviour of ``--method auto`` before) -- each fitted once per transfer and order;
 2. each candidate is assembled with the compliance of the push logs and discretised exactly as
    ``design`` does (:func:`piezo_uio.realization.discretize`); its invariant zeros are computed with
    :func:`piezo_uio.design.invariant_zeros` (the function ``design`` checks);
@@ -42,7 +43,7 @@ from .model import TRANSFERS
 __all__ = ["SELECT_ORDERS", "ZERO_TAU_MAX", "zero_margin", "PARSIMONY_PCT", "ESTIMATORS", "select_dynamics",
            "sampled_force_zeros", "bound_flags", "format_selection"]
 
-SELECT_ORDERS = (3, 4, 5)  #: orders tried when ``--order`` is not given (the LHP fallback: the first)
+SELECT_ORDERS = (3, 4)  #: orders tried when ``--order`` is not given (the LHP fallback: the first)
 ZERO_TAU_MAX = 0.1  #: [s] invertible: every invariant-zero mode decays at least this fast
 PARSIMONY_PCT = 0.05  #: a lower order within this many fit-% points of the best is preferred
 ESTIMATORS = ("mixed", "armax", "oe")  #: candidate estimators (``mixed``: per transfer the better fit)
@@ -237,7 +238,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
             f"({', '.join(map(str, orders))}) and estimator tried: `design --method uio` and `--method inverse` "
             f"will refuse it, `design` with its default `--method auto` uses the Kalman filter; "
             f"{hint or _kalman_hint(chosen, Ts, S)}"
-            + ("" if order is None else "; try without --order (orders 3..5 are then compared)")
+            + ("" if order is None else "; try without --order (orders 3, 4 are then compared)")
             + ("" if method == "auto" else "; try --method auto"))
     for c in cands:
         if c is chosen and c["on_bound"]:

@@ -957,7 +957,7 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     (Fig. 2-style step responses, Fig. 3-style loops, the push fit). Every log problem is a LogError
     naming the file. ``columns``: a column mapping for logio (e.g. "y=disp_y").
 
-    ``order`` None (default) compares the orders 3, 4, 5; ``method`` "auto" (default) compares ARMAX,
+    ``order`` None (default) compares the orders 3 and 4; ``method`` "auto" (default) compares ARMAX,
     output error and the per-transfer better of both; the candidate kept is the best fit among those
     whose sampled force path is invertible (:mod:`piezo_uio.dynamics_select`; the table of every
     candidate is ``report["selection"]``). ``report["warnings"]`` says when the model written is not
