@@ -421,3 +421,41 @@ def test_metrics_exclusion_window():
     m = metrics(t, F, Fh, [0.1])
     assert m["max"] == [1.0, 0.5] and m["max_excluding"] == [0.0, 0.5]
     assert m["rms"][0] == pytest.approx(math.sqrt(1 / 1000))
+
+
+# --------------------------------------------------------------------------------------------------
+# issue 12: what each method needs, refusals that name what works
+
+
+def _non_minimum_phase(paper):
+    num = paper.dynamics["yy"].num
+    z = np.roots(num)
+    z2 = np.where(np.abs(z + 4000) < 100, -z, z)
+    n2 = np.real(np.poly(z2)) * num[0]
+    n2 = n2 * num[-1] / n2[-1]
+    return dataclasses.replace(paper, dynamics={**paper.dynamics, "yy": Transfer(n2, paper.dynamics["yy"].den)})
+
+
+def test_kalman_needs_a_detectable_augmented_pair():
+    from piezo_uio.design import _check_detectable
+
+    Aa = np.diag([1.0, 0.5, 0.9])
+    _check_detectable(Aa, np.array([[1.0, 0.0, 0.0]]))  # the unit mode is seen; the others are stable
+    with pytest.raises(DesignError, match="not detectable: mode"):
+        _check_detectable(Aa, np.array([[0.0, 1.0, 1.0]]))  # the random-walk mode is not seen
+
+
+def test_refusal_names_the_identify_options_that_work(paper):
+    bad = _non_minimum_phase(paper)
+    sel = {"candidates": [
+        {"order": 3, "method": "oe", "invertible": False, "max_zero_abs": 1.12, "fit_pct": 96.0},
+        {"order": 4, "method": "armax", "invertible": True, "max_zero_abs": 0.9984, "fit_pct": 95.3},
+    ]}
+    bad = dataclasses.replace(bad, metadata={**dict(bad.metadata or {}), "identification": {"selection": sel}})
+    with pytest.raises(DesignError) as exc:
+        design_observer(bad, method="inverse")
+    msg = str(exc.value)
+    assert "asked: inverse" in msg
+    assert "`identify --order 4 --method armax` (max |zero| 0.9984, fit 95.30 %)" in msg
+    assert "--order 3 --method oe" not in msg  # a candidate that is not invertible is not offered
+    assert "`design --method kalman` works on this model (checked" in msg

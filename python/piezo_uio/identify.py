@@ -393,7 +393,9 @@ def fit_step_armax(y, k0: int, Ts: float, order: int = DEFAULT_ORDER, n_pre: int
             A = np.r_[1.0, p[:n]]
             B = np.r_[0.0, p[n:2 * n]]
             C = np.r_[1.0, p[2 * n:]]
-            return scipy.signal.lfilter(A, C, yy) - scipy.signal.lfilter(B, C, u)
+            with np.errstate(all="ignore"):  # a trial point with an unstable C: inf residuals, refused below
+                r = scipy.signal.lfilter(A, C, yy) - scipy.signal.lfilter(B, C, u)
+            return np.where(np.isfinite(r), r, 1e12)
 
         p = np.r_[theta, c]
         try:

@@ -1,0 +1,101 @@
+"""identify's choice of D(s) order / estimator judged in discrete time (piezo_uio.dynamics_select), on the
+issue-12 case: lab-simulator logs whose sensor lag made the previous default identify write a model with a
+sampled invariant zero near z = -1.12, which design refused with every method."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_uio.design import DesignError, design_observer
+from piezo_uio.dynamics_select import zero_margin
+from piezo_uio.identify import format_identification_report, identify_model
+from piezo_uio.labsim import LOG_NAMES, LabPlant, write_lab_logs
+from piezo_uio.model import TRANSFERS
+
+#: the pinned case: the lab simulator with its displacement sensor at 1.2 kHz (2nd-order Butterworth)
+#: instead of 1.5 kHz, seed 0. Measured with the identify of the parent commit: the left-half-plane
+#: fallback (every zero bounded at 4 / Ts) gave max |zero| 1.1186 (z = -1.119) and design refused uio,
+#: inverse and kalman. (Cut-off 1 kHz gave 1.1239; 1.5, 2 and 3 kHz gave an invertible 0.9984.)
+CASE = {"sensor_cutoff_hz": 1200.0}
+SEED = 0
+
+
+@pytest.fixture(scope="module")
+def lag_case(tmp_path_factory):
+    d = tmp_path_factory.mktemp("lab1200")
+    logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)))
+    model, report = identify_model(*(logs[k] for k in LOG_NAMES))
+    return model, report
+
+
+def test_the_old_fallback_is_the_issue_case_and_is_flagged(lag_case):
+    _, rep = lag_case
+    sel = rep["selection"]
+    old = [c for c in sel["candidates"] if c["order"] == 3 and c["method"] == "oe"
+           and sorted(c["constrained"]) == sorted(TRANSFERS)]
+    assert len(old) == 1
+    c = old[0]
+    # the issue's zero: real, just outside z = -1 (|z| 1.1186 measured), from zeros on the 4/Ts bound
+    assert 1.05 < c["max_zero_abs"] < 1.2 and c["worst_zero"][0] < -1.0 and abs(c["worst_zero"][1]) < 1e-9
+    assert not c["invertible"]
+    assert c["on_bound"] and all("4/Ts bound" in f for f in c["on_bound"])
+
+
+def test_not_invertible_model_is_written_with_a_warning_naming_what_works(lag_case):
+    model, rep = lag_case
+    sel = rep["selection"]
+    print(format_identification_report(rep))
+    margin = zero_margin(model.sample_time)
+    for c in sel["candidates"]:  # every candidate is judged on its sampled force path
+        assert c["invertible"] == (c["max_zero_abs"] is not None and c["max_zero_abs"] <= 1 - margin)
+    chosen = sel["candidates"][sel["chosen"]]
+    if chosen["invertible"]:  # (a change of the fits may find an invertible one: then uio must pass)
+        assert design_observer(model).method == "uio"
+        return
+    # nothing invertible (measured: max |z| >= 1.6 for every unconstrained order 3 / 4 fit): the best fit
+    # is written, and the warning says that design's uio / inverse refuse it and that kalman works
+    usable = [c for c in sel["candidates"] if c["fit_pct"] is not None and c["max_zero_abs"] is not None]
+    assert chosen["fit_pct"] >= max(c["fit_pct"] for c in usable) - 1e-9 or "Kalman" in sel["reason"]
+    w = " ".join(rep["warnings"])
+    assert "not strongly detectable" in w and "`design --method kalman` works on it (checked" in w
+    assert "`design --method uio` and `--method inverse` will refuse it" in w
+    text = format_identification_report(rep)
+    assert "chosen: order" in text and "WARNING" in text and "max |z|" in text
+
+
+def test_design_defaults_accept_the_model_and_refusals_name_what_works(lag_case):
+    model, rep = lag_case
+    obs = design_observer(model)  # the defaults: method auto
+    assert obs.report["stable"]
+    if rep["selection"]["candidates"][rep["selection"]["chosen"]]["invertible"]:
+        assert obs.method == "uio"
+        return
+    assert obs.method == "kalman" and "not strongly detectable" in obs.report["method_choice"]
+    assert obs.report["steady_state_gain_error"] < 1e-6
+    with pytest.raises(DesignError) as exc:
+        design_observer(model, method="uio")
+    msg = str(exc.value)
+    assert "z = -1" in msg or "z = " in msg
+    assert "`design --method kalman` works on this model (checked" in msg
+
+
+def test_default_lab_plant_gives_an_invertible_model():
+    """The default lab simulator (1.5 kHz sensor), seed 1: identify chooses an invertible candidate and
+    design's default is the paper's UIO (measured: order 3, zeros of yy, zz held in the left half-plane,
+    max |z| 0.9984, the lightly damped zeros of the ~505 Hz modes)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        logs = write_lab_logs(d, seed=1)
+        model, rep = identify_model(*(logs[k] for k in LOG_NAMES))
+    c = rep["selection"]["candidates"][rep["selection"]["chosen"]]
+    assert c["invertible"] and c["max_zero_abs"] <= 1 - zero_margin(model.sample_time)
+    obs = design_observer(model)
+    assert obs.method == "uio" and obs.report["stable"]
+    # the zeros the model carries are those of design's own check
+    from piezo_uio.design import invariant_zeros
+    from piezo_uio.realization import discretize
+
+    pl = discretize(model)
+    assert abs(np.max(np.abs(invariant_zeros(pl.Ad, pl.BF, pl.C))) - c["max_zero_abs"]) < 1e-9
