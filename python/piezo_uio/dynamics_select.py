@@ -240,11 +240,15 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
             f"{hint or _kalman_hint(chosen, Ts, S)}"
             + ("" if order is None else "; try without --order (orders 3, 4 are then compared)")
             + ("" if method == "auto" else "; try --method auto"))
-    for c in cands:
-        if c is chosen and c["on_bound"]:
-            warnings.append(f"the chosen fit sits on a bound of its parametrisation ({'; '.join(c['on_bound'])}): "
-                            "the model class misses a dynamic (e.g. the displacement sensor's lag); "
-                            "a higher --order may absorb it")
+    if chosen["on_bound"]:
+        higher = [c for c in usable if c["order"] > chosen["order"]]
+        if higher and not any(c["invertible"] for c in higher):
+            hint = (f"the higher orders tried ({', '.join(sorted({str(c['order']) for c in higher}))}) "
+                    "are not invertible (table)")
+        else:
+            hint = "a higher --order may absorb it"
+        warnings.append(f"the chosen fit sits on a bound of its parametrisation ({'; '.join(chosen['on_bound'])}): "
+                        f"the model class misses a dynamic (e.g. the displacement sensor's lag); {hint}")
     fits = {}
     for k in TRANSFERS:
         res = fits_by[(chosen["order"], tuple(chosen["constrained"]))][k]

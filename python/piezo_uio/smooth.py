@@ -27,9 +27,9 @@ Aa^T instead of (Aa (I - L Ca))^T at a skipped sample, are not followed).
 Memory: bounded whatever the log's length. The forward pass streams the log in chunks and writes, per
 sample, t, the status, the reference force and the displacements, xp[k] and nu[k] (6 + na + 2 float64
 values, 192 bytes at na = 16) to a temporary file next to the output; the backward pass runs over that
-file from its end in blocks (memory-mapped), overwriting xp by xs; a last forward pass writes the output in the format of
-``estimate`` (t, Fy_hat, Fz_hat, y_hat, z_hat, x1..xn, valid) through the same atomic writer. The
-temporary file is removed in every case.
+file from its end in blocks (memory-mapped), overwriting xp by xs; a last forward pass writes the output
+in the format of ``estimate`` (t, Fy_hat, Fz_hat, y_hat, z_hat, x1..xn, valid) through the same atomic
+writer. The temporary file is removed in every case.
 
 The smoothed estimate has no lag: a force step is placed at its sample (its 50 % crossing within a
 sample or two, against the causal filter's milliseconds) and the noise is lower than the causal filter's
