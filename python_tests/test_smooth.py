@@ -11,7 +11,7 @@ import scipy.linalg
 
 from piezo_uio.cli import main
 from piezo_uio.design import design_observer
-from piezo_uio.logio import LogChunk, read_log, write_log_csv
+from piezo_uio.logio import LogChunk, write_log_csv
 from piezo_uio.model import load_model
 from piezo_uio.plant import Estimator
 from piezo_uio.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
@@ -162,4 +162,7 @@ def test_cli_estimate_smooth_output_format(tmp_path, paper):
     assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "s.npy"), "--smooth", "-q"]) == 0
     b = np.load(tmp_path / "s.npy")
     np.testing.assert_allclose(b, a, rtol=1e-8, atol=1e-9)  # CSV keeps 9 significant digits
-    assert read_log is not None
+    # the input is never overwritten
+    before = log.read_bytes()
+    assert main(["estimate", "paper", str(log), "-o", str(log), "--smooth", "-q"]) == 1
+    assert log.read_bytes() == before

@@ -166,11 +166,16 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     from .estimate import ErrorAccumulator, _PlotBuffer, _write_json_atomic
     from .plant import Estimator
 
+    if os.path.exists(output) and os.path.exists(log_path) and os.path.samefile(output, log_path):
+        raise PiezoUIOError(f"{output}: the output is the input log {log_path}; refusing to overwrite it")
     sm = SmootherModel(observer)
     est = Estimator(sm.forward, sm.model)
     width = H + sm.na + 2
     out_dir = os.path.dirname(os.path.abspath(output)) or "."
-    fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp", dir=out_dir)
+    try:  # next to the output (same file system as the result); a special output (a pipe): the temp dir
+        fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp", dir=out_dir)
+    except OSError:
+        fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh, logio.open_log(log_path, columns=columns, expected_ts=sm.Ts,
                                                        resample=resample, chunk_size=chunk_size) as reader:
