@@ -99,3 +99,22 @@ def test_default_lab_plant_gives_an_invertible_model():
 
     pl = discretize(model)
     assert abs(np.max(np.abs(invariant_zeros(pl.Ad, pl.BF, pl.C))) - c["max_zero_abs"]) < 1e-9
+
+
+def test_cli_identify_prints_the_warnings_on_stderr_even_quiet(tmp_path, monkeypatch, capsys):
+    import piezo_uio.identify as ident
+    from piezo_uio.cli import main
+    from piezo_uio.paper import paper_model
+
+    def fake(*_a, **_k):
+        return paper_model(), {"warnings": ["the identified model is not strongly detectable: ..."]}
+
+    monkeypatch.setattr(ident, "identify_model", fake)
+    out = tmp_path / "m.json"
+    args = ["identify", "-o", str(out), "-q"]
+    for opt in ("--step-y", "--step-z", "--sine-y", "--sine-z", "--push-y", "--push-z"):
+        args += [opt, "x.csv"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "piezo-uio: warning: the identified model is not strongly detectable" in err
+    assert out.exists()
