@@ -476,10 +476,15 @@ def _what_works(model, noise_rms, method):
         except DesignError as exc:
             parts.append(f"`--method kalman` does not work either ({str(exc).split(';')[0]})")
     alt = _identify_alternatives(model)
+    meta = getattr(model, "metadata", None) or {}
+    tried = isinstance(meta, dict) and isinstance((meta.get("identification") or {}).get("selection"), dict)
     if alt:
         parts.append(alt)
+    elif tried:
+        parts.append("identify found no invertible order / estimator on its calibration logs (the candidate "
+                     "table of the model's identification report)")
     elif method != "kalman":
-        parts.append("re-identifying with another `--order` (e.g. 4 or 5) or `--method armax` may give an "
+        parts.append("re-identifying with another `--order` (e.g. 4) or `--method armax` may give an "
                      "invertible model")
     return "; ".join(parts)
 
