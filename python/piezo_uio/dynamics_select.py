@@ -149,7 +149,8 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
     Returns (dyn {key: (num, den)}, fits {key: fit_step-like dict with "chosen"}, selection) where
     selection (JSON-ready) has "candidates" (every candidate: order, method, fit_pct (mean over the
     four transfers), fit_pct_min, max_zero_abs, worst_zero, invertible, on_bound, constrained, note),
-    "chosen" (its index), "reason", "margin" and "warnings".
+    "chosen" (its index), "reason", "margin", "warnings" (the model is not invertible: what to do) and
+    "notes" (the chosen fit sits on a bound).
     """
     from .identify import fit_step
 
@@ -195,7 +196,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
             best = _best(cands)
             if best is not None:
                 break
-    warnings = []
+    warnings, notes = [], []
     usable = [c for c in cands if c["fit_pct"] is not None and c["max_zero_abs"] is not None]
     if best is not None:
         chosen = best
@@ -247,8 +248,8 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
                     "are not invertible (table)")
         else:
             hint = "a higher --order may absorb it"
-        warnings.append(f"the chosen fit sits on a bound of its parametrisation ({'; '.join(chosen['on_bound'])}): "
-                        f"the model class misses a dynamic (e.g. the displacement sensor's lag); {hint}")
+        notes.append(f"the chosen fit sits on a bound of its parametrisation ({'; '.join(chosen['on_bound'])}): "
+                     f"the model class misses a dynamic (e.g. the displacement sensor's lag); {hint}")
     fits = {}
     for k in TRANSFERS:
         res = fits_by[(chosen["order"], tuple(chosen["constrained"]))][k]
@@ -261,7 +262,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
     idx = cands.index(chosen)
     public = [{k: v for k, v in c.items() if not k.startswith("_")} for c in cands]
     selection = {"candidates": public, "chosen": idx, "reason": reason, "margin": margin,
-                 "orders": list(orders), "estimators": list(ests), "warnings": warnings}
+                 "orders": list(orders), "estimators": list(ests), "warnings": warnings, "notes": notes}
     return dyn, fits, selection
 
 
@@ -293,4 +294,5 @@ def format_selection(sel: Mapping[str, Any]) -> list[str]:
         L.append(f"{mark}  {c['order']:5d}  {c['method']:6s}  {cons:11s}  {fp:9s}  {fm:9s}  {mz:8s}  "
                  f"{'yes' if c['invertible'] else 'NO':10s}  {ob}")
     L.append(f"  chosen: {sel['reason']}")
+    L += [f"  note: {n}" for n in sel.get("notes", ())]
     return L
