@@ -166,3 +166,28 @@ def test_cli_estimate_smooth_output_format(tmp_path, paper):
     before = log.read_bytes()
     assert main(["estimate", "paper", str(log), "-o", str(log), "--smooth", "-q"]) == 1
     assert log.read_bytes() == before
+
+
+def test_chunked_log_equals_the_in_memory_smoother(tmp_path, paper, observers, monkeypatch):
+    """The streamed smoother (forward in reader chunks, backward in blocks over the on-disk store) gives
+    the numbers of the in-memory one: block and chunk boundaries (here 777 and 1000 samples, not
+    multiples of each other) change nothing."""
+    import piezo_uio.smooth as smooth
+
+    sc = fig6_pushes(paper.sample_time, duration=0.25, starts=(0.02, 0.12), rise=0.05, hold=0.03)
+    lab = simulate_lab(paper, sc, seed=6)
+    delta = lab["delta"].copy()
+    delta[[10, 999, 1000, 3001]] = np.nan
+    log = tmp_path / "log.npy"
+    from piezo_uio.logio import write_npy
+
+    write_npy(log, LogChunk(t=sc["t"], U=sc["U"], delta=delta, F=sc["F"], first_row=0))
+    monkeypatch.setattr(smooth, "BLOCK", 777)
+    res = smooth.smooth_log(observers["uio"], str(log), str(tmp_path / "out.npy"), chunk_size=1000, quiet=True)
+    assert res["samples"] == len(sc["t"]) and res["invalid_samples"] == 4
+    out = np.load(tmp_path / "out.npy")
+    ref = smooth_arrays(observers["uio"], sc["U"], delta, model=paper)
+    # the same double-precision operations in another grouping: 1e-12 mN / um
+    np.testing.assert_allclose(out[:, 1:3], ref["F_hat"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out[:, 3:5], ref["delta_hat"], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out[:, -1], ref["valid"].astype(float))
