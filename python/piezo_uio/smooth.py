@@ -27,7 +27,7 @@ Aa^T instead of (Aa (I - L Ca))^T at a skipped sample, are not followed).
 Memory: bounded whatever the log's length. The forward pass streams the log in chunks and writes, per
 sample, t, the status, the reference force and the displacements, xp[k] and nu[k] (6 + na + 2 float64
 values, 192 bytes at na = 16) to a temporary file next to the output; the backward pass runs over that
-file from its end in blocks (memory-mapped), overwriting xp by xs; a last forward pass writes the output
+file from its end in blocks (pread / pwrite, no mapping of the whole file), overwriting xp by xs; a last forward pass writes the output
 in the format of ``estimate`` (t, Fy_hat, Fz_hat, y_hat, z_hat, x1..xn, valid) through the same atomic
 writer. The temporary file is removed in every case.
 
@@ -118,7 +118,46 @@ def smoother_model(observer, model=None) -> SmootherModel:
 H = 6  #: leading columns of the temporary store: t, status, Fy, Fz, y, z
 
 
-def _backward(sm: SmootherModel, store: np.ndarray, echo_bar=None) -> None:
+class _ArrayStore:
+    """The per-sample store in memory (``smooth_arrays``)."""
+
+    def __init__(self, a: np.ndarray):
+        self.a = a
+        self.shape = a.shape
+
+    def read(self, start: int, end: int) -> np.ndarray:
+        return np.array(self.a[start:end])
+
+    def write(self, start: int, blk: np.ndarray) -> None:
+        self.a[start:start + blk.shape[0]] = blk
+
+
+class _FileStore:
+    """The per-sample store in a file, read and written by blocks with pread / pwrite (no mapping of the
+    whole file: the process's memory stays at a few blocks whatever the log's length)."""
+
+    def __init__(self, fd: int, n: int, width: int):
+        self.fd, self.shape, self.width = fd, (n, width), width
+
+    def read(self, start: int, end: int) -> np.ndarray:
+        want = (end - start) * self.width * 8
+        parts, got = [], 0
+        while got < want:
+            b = os.pread(self.fd, want - got, start * self.width * 8 + got)
+            if not b:
+                raise PiezoUIOError("estimate --smooth: the temporary store is shorter than written")
+            parts.append(b)
+            got += len(b)
+        return np.frombuffer(b"".join(parts), dtype=np.float64).reshape(end - start, self.width).copy()
+
+    def write(self, start: int, blk: np.ndarray) -> None:
+        data = memoryview(np.ascontiguousarray(blk, dtype=np.float64)).cast("B")
+        off, done = start * self.width * 8, 0
+        while done < len(data):
+            done += os.pwrite(self.fd, data[done:], off + done)
+
+
+def _backward(sm: SmootherModel, store, echo_bar=None) -> None:
     """Backward pass in place over ``store`` (N, H + na + 2) = [t, status, Fy, Fz, y, z, xp, nu]:
     xp -> xs = xp + P lambda, from the end of the log in blocks (the compiled runtime keeps lambda)."""
     from .plant import Estimator
@@ -131,10 +170,11 @@ def _backward(sm: SmootherModel, store: np.ndarray, echo_bar=None) -> None:
     end = N
     while end > 0:
         start = max(0, end - BLOCK)
-        blk = np.array(store[start:end])
+        blk = store.read(start, end)
         ch = back.run(np.zeros((end - start, 2)), np.ascontiguousarray(blk[::-1, nu]))
         P_lam = np.concatenate([ch.F_hat, ch.delta_hat, ch.x_hat], axis=1)[::-1]
-        store[start:end, xp] = blk[:, xp] + P_lam
+        blk[:, xp] += P_lam
+        store.write(start, blk)
         if echo_bar is not None:
             echo_bar.update(end - start)
         end = start
@@ -151,7 +191,7 @@ def smooth_arrays(observer, U, delta, model=None) -> dict:
     store = np.zeros((ch.F_hat.shape[0], H + sm.na + 2))
     store[:, 1] = ch.status
     store[:, H:] = ch.x_hat
-    _backward(sm, store)
+    _backward(sm, _ArrayStore(store))
     xs = store[:, H:H + sm.na]
     return {"F_hat": xs[:, sm.force_index].copy(), "delta_hat": xs[:, :sm.n] @ sm.C.T,
             "x_hat": xs[:, :sm.n].copy(), "valid": ch.valid, "F_filtered": ch.F_hat}
@@ -172,6 +212,7 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     est = Estimator(sm.forward, sm.model)
     width = H + sm.na + 2
     out_dir = os.path.dirname(os.path.abspath(output)) or "."
+    sfd = None
     try:  # next to the output (same file system as the result); a special output (a pipe): the temp dir
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp", dir=out_dir)
     except OSError:
@@ -201,17 +242,17 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             sample_time = float(info.sample_time)
         if n == 0:
             raise PiezoUIOError(f"{log_path}: no samples to smooth")
-        store = np.memmap(tmp, dtype=np.float64, mode="r+", shape=(n, width))
+        sfd = os.open(tmp, os.O_RDWR)
+        store = _FileStore(sfd, n, width)
         with logio.progress(n, os.path.basename(log_path) + " (backward)", quiet) as bar:
             _backward(sm, store, bar)
-        store.flush()
         # output pass (forward order); reference forces read again for the error figures
         acc = ErrorAccumulator() if has_force else None
         buf = _PlotBuffer(n) if plot else None
         nx = sm.n
         with logio.EstimateWriter(output, nx if states else 0) as writer:
             for k in range(0, n, BLOCK):
-                blk = np.array(store[k:k + BLOCK])
+                blk = store.read(k, min(n, k + BLOCK))
                 F_s, d_s, x_s = _rows(sm, blk)
                 valid = blk[:, 1] == 0
                 writer.write(blk[:, 0], F_s, d_s, x_s if states else None, valid)
@@ -219,8 +260,9 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                     acc.add(np.ascontiguousarray(blk[:, 2:4]), F_s, valid)
                 if buf is not None:
                     buf.add(blk[:, 0], F_s, blk[:, 4:6], d_s, blk[:, 2:4] if has_force else None)
-        del store
     finally:
+        if sfd is not None:
+            os.close(sfd)
         try:
             os.unlink(tmp)
         except FileNotFoundError:
