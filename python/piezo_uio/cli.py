@@ -131,6 +131,20 @@ def cmd_estimate(args) -> int:
     if not args.output and not args.out_dir:
         raise _Fail("estimate: give -o OUT.csv (one log) or --out-dir DIR")
     observer = _load_observer_or_design(args.observer, args)
+    if args.smooth:
+        from .smooth import smooth_log
+
+        if args.jobs != 1:
+            raise _Fail("estimate --smooth: one log at a time (--jobs 1)")
+        for log in args.logs:
+            out = args.output or os.path.join(
+                args.out_dir, os.path.splitext(os.path.basename(log))[0] + ".smoothed.csv")
+            if args.out_dir:
+                os.makedirs(args.out_dir, exist_ok=True)
+            smooth_log(observer, log, out, summary=args.summary if len(args.logs) == 1 else None,
+                       plot=args.plot if len(args.logs) == 1 else None, columns=args.columns, quiet=args.quiet,
+                       resample=args.resample, echo=_echo, states=not args.no_states)
+        return 0
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
                   resample=args.resample, echo=_echo, states=not args.no_states)
@@ -145,6 +159,8 @@ def cmd_identify(args) -> int:
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
                                    method=args.method, columns=args.columns)
     model.save(args.output)
+    for w in report.get("warnings") or ():
+        print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:
         _echo(format_identification_report(report))
         _echo(f"identify: model -> {args.output}" + (f", plots in {args.report}" if args.report else ""))
@@ -208,8 +224,9 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_simulate)
 
     def design_options(q):
-        q.add_argument("--method", default="uio", choices=["uio", "inverse", "kalman"],
-                       help="the paper's UIO, open-loop inverse dynamics, or augmented-state Kalman filter "
+        q.add_argument("--method", default="auto", choices=["auto", "uio", "inverse", "kalman"],
+                       help="uio: the paper's UIO; inverse: open-loop inverse dynamics; kalman: augmented-state "
+                            "Kalman filter; auto: uio if the model is strongly detectable, else kalman "
                             "(default %(default)s)")
         q.add_argument("--bandwidth", type=float, metavar="HZ",
                        help="force bandwidth [Hz] vs noise (default 40, kalman 25)")
@@ -240,6 +257,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="resample a log of another Ts (default: refuse it)")
     e.add_argument("--no-states", action="store_true",
                    help="leave out the state columns x1..xn (default: written)")
+    e.add_argument("--smooth", action="store_true",
+                   help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): "
+                        "no lag, same columns (default: causal observer)")
     design_options(e)
     e.set_defaults(func=cmd_estimate)
 
@@ -251,9 +271,11 @@ def _parser() -> argparse.ArgumentParser:
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
     i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (JSON)")
     i.add_argument("--hysterons", type=int, default=15, metavar="N", help="hysterons per PI (default %(default)s)")
-    i.add_argument("--order", type=int, default=3, metavar="N", help="order of each D_ij (default %(default)s)")
+    i.add_argument("--order", type=int, default=None, metavar="N",
+                   help="order of each D_ij (default: 3 or 4, the best invertible fit)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
-                   help="step-response fit: ARMAX, output-error, or the better of both (default %(default)s)")
+                   help="step-response fit: ARMAX, output-error, or auto: all compared, the best invertible "
+                        "fit kept (default %(default)s)")
     i.add_argument("--report", metavar="DIR",
                    help="write Fig. 2- and Fig. 3-style plots, measured vs model (default: none)")
     i.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)

@@ -136,7 +136,7 @@ def format_design_report(report: dict) -> str:
     ts = report.get("sample_time")
     if ts is not None:
         lines.append(f"  sample time: {_g(ts * 1e6)} us")
-    for key, label in (("structure", "structure"), ("filter", "force filter"), ("force_model", "force model"),
+    for key, label in (("method_choice", "method chosen"), ("structure", "structure"), ("filter", "force filter"), ("force_model", "force model"),
                        ("note", "note")):
         if report.get(key) is not None:
             lines.append(f"  {label}: {report[key]}")
