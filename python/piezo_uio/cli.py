@@ -22,13 +22,29 @@ from .errors import PiezoUIOError
 
 _LOG = logging.getLogger("piezo_uio")
 
+#: The PNGs that ``identify --report DIR`` writes (identify._figures), checked against the inputs.
+REPORT_FIGURES = ("identify_steps.png", "identify_hysteresis.png", "identify_compliance.png")
+
 
 class _Fail(Exception):
     pass
 
 
+_ECHO = {"stream": None}  # where the status lines go: stdout, or stderr when an output is stdout ("-")
+
+
 def _echo(msg: str) -> None:
-    print(msg, flush=True)
+    print(msg, flush=True, file=_ECHO["stream"] or sys.stdout)
+
+
+def _check_paths(inputs, outputs) -> None:
+    """Every output against every input and every other output (the same file, not just the same name),
+    before anything is written; status lines go to stderr when an output is standard output."""
+    from .outputs import check_paths
+
+    check_paths(inputs, outputs)
+    if any(p == "-" for _label, p in outputs):
+        _ECHO["stream"] = sys.stderr
 
 
 def _load_model(spec: str):
@@ -44,14 +60,21 @@ def cmd_simulate(args) -> int:
     from . import logio
     from .plant import Plant
 
+    from .outputs import output_format
+
+    fmt = output_format(args.output, "table")
+    _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
     model = _load_model(args.model)
     log = logio.read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
                          expected_ts=model.sample_time)
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     delta = Plant(model).simulate(U, F)
-    cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
-    logio.write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
+    if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
+        logio.write_npy(args.output, logio.LogChunk(log.t, U, delta, F, 0))
+    else:
+        cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
+        logio.write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
     if not args.quiet:
         _echo(f"simulate: {len(log.t)} samples -> {args.output}")
     return 0
@@ -60,6 +83,9 @@ def cmd_simulate(args) -> int:
 # ----------------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import run_demo
+
+    if os.path.lexists(args.out) and not os.path.isdir(args.out):
+        raise PiezoUIOError(f"--out {args.out}: exists and is not a directory")
 
     estimation = None
     if not args.no_estimation:
@@ -91,7 +117,10 @@ def _design_kwargs(args) -> dict:
 
 def cmd_design(args) -> int:
     from .design import design_observer, format_report
+    from .outputs import output_format
 
+    output_format(args.output, "json")
+    _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
     obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
@@ -122,10 +151,20 @@ def _load_observer_or_design(spec: str, args):
 def cmd_estimate(args) -> int:
     from .estimate import estimate_logs
 
+    from .estimate import estimate_outputs
+
+    if args.output and args.out_dir:
+        raise _Fail("estimate: give -o OUT (one log) or --out-dir DIR, not both")
     if len(args.logs) > 1 and args.output:
         raise _Fail("estimate: several logs need --out-dir DIR, not -o")
     if not args.output and not args.out_dir:
         raise _Fail("estimate: give -o OUT.csv (one log) or --out-dir DIR")
+    if args.logs.count("-") > 1:
+        raise _Fail("estimate: standard input ('-') can be read once")
+    # every output (generated names included) against every input, before anything is read or written
+    outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
+                            plot=args.plot)
+    _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
@@ -136,7 +175,17 @@ def cmd_estimate(args) -> int:
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
     from .identify import format_identification_report, identify_model
+    from .outputs import output_format
 
+    output_format(args.output, "json")
+    logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),
+            ("--sine-z", args.sine_z), ("--push-y", args.push_y), ("--push-z", args.push_z)]
+    outs = [("-o", args.output)]
+    if args.report:
+        if os.path.lexists(args.report) and not os.path.isdir(args.report):
+            raise PiezoUIOError(f"--report {args.report}: exists and is not a directory")
+        outs += [("--report", os.path.join(args.report, f)) for f in REPORT_FIGURES]
+    _check_paths(logs, outs)
     model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
                                    method=args.method, columns=args.columns)
@@ -151,7 +200,10 @@ def cmd_identify(args) -> int:
 def cmd_export_header(args) -> int:
     from .design import load_observer
     from .export import export_header
+    from .outputs import output_format
 
+    output_format(args.output, "header")
+    _check_paths([("OBS", args.observer)], [("-o", args.output)])
     export_header(load_observer(args.observer), args.output, scalar=args.scalar)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
@@ -257,6 +309,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from .signals import exit_code, install
+
+    install()  # SIGTERM / SIGHUP: cleaned up like SIGINT
     try:
         return args.func(args)
     except _Fail as exc:
@@ -269,9 +324,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"piezo-uio: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("piezo-uio: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Interrupted)
+        code = exit_code(exc)
+        print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
+        return code
+    except RecursionError:
+        print("piezo-uio: error: input nested too deeply", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print("piezo-uio: error: out of memory", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -20,9 +20,12 @@ import numpy as np
 from . import logio
 from .errors import LogError, PiezoUIOError
 
-__all__ = ["estimate_log", "estimate_logs", "ErrorAccumulator"]
+__all__ = ["estimate_log", "estimate_logs", "estimate_outputs", "ErrorAccumulator"]
 
 PLOT_POINTS = 20_000  #: at most this many points per curve in --plot (min/max decimation beyond)
+#: |U| [V] or |y|, |z| [um] beyond this is not a measurement: the observer treats the sample as invalid
+#: (as a NaN: voltage held, displacement predicted; piezo_uio::kInputLimit in the C++ core)
+INPUT_LIMIT = 1e6
 
 
 @dataclass
@@ -99,13 +102,14 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         # observer runs here (C++, GIL released), the writer formats and writes in another thread (C++
         # formatter, GIL released); the order of the output and of the errors is the sequential one.
         with logio.EstimateWriter(output, est.nx if states else 0) as writer, \
-                logio.progress(info.n_samples or info.n_samples_estimate, os.path.basename(log_path), quiet) as bar, \
+                logio.progress(info.n_samples or info.n_samples_estimate, _log_name(log_path), quiet) as bar, \
                 _Ahead(reader.iter_chunks()) as chunks, _OrderedWriter() as out:
             # output rows and status flags in reused buffers (a buffer is reused once the writer is done
             # with it and no view of it is left); the error sums are accumulated by run_rows
             row_pool = logio.BufferPool(len(writer.columns))
             status_pool = logio.BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
+            n_flagged = 0  # samples the observer did not take as measured (status != 0): the invalid ones
             in_place = writer.in_place
             for chunk in chunks:
                 n = len(chunk)
@@ -113,6 +117,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                     rows, _ = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
                                            out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
                                            F=chunk.F if acc is not None else None, errors=err_sums)
+                    n_flagged += int(np.count_nonzero(_))
                     out.submit(writer.write_rows, rows)
                     if buf is not None:
                         buf.add(chunk.t, rows[:, 1:3], chunk.delta, rows[:, 3:5], chunk.F)
@@ -126,9 +131,11 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                     m = room.shape[0]
                     part = slice(done, done + m)
                     F = chunk.F[part] if chunk.F is not None else None
-                    rows, _ = est.run_rows(chunk.t[part], chunk.U[part], chunk.delta[part], with_state=states,
-                                           out=room, status=status_pool.get(m, chunk_size),
-                                           F=F if acc is not None else None, errors=err_sums)
+                    rows, st = est.run_rows(chunk.t[part], chunk.U[part], chunk.delta[part], with_state=states,
+                                            out=room, status=status_pool.get(m, chunk_size),
+                                            F=F if acc is not None else None, errors=err_sums)
+                    n_flagged += int(np.count_nonzero(st))
+                    st = None
                     if buf is not None:
                         buf.add(chunk.t[part], rows[:, 1:3], chunk.delta[part], rows[:, 3:5], F)
                     rows = room = None  # (the views of the buffer go before it is handed on)
@@ -139,12 +146,16 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             acc.absorb(err_sums)
         stats = reader.stats
         warnings = list(reader.warnings)
+    if n_flagged > stats.n_invalid:
+        # finite but beyond the observer's input bound, or an update that would overflow: invalid too
+        warnings.append(f"{n_flagged - stats.n_invalid} finite sample(s) treated as invalid: |U| or |y|, |z| "
+                        f"beyond {INPUT_LIMIT:g} (V, um), or an update that would overflow")
     result = {
-        "log": os.path.basename(log_path),
-        "output": os.path.basename(output),
+        "log": _log_name(log_path),
+        "output": "stdout" if output == "-" else os.path.basename(output),
         "method": observer.method,
         "samples": int(stats.n_samples),
-        "invalid_samples": int(stats.n_invalid),
+        "invalid_samples": int(max(n_flagged, stats.n_invalid)),
         "duration_s": float(stats.duration),
         "sample_time_s": float(info.sample_time),
         "warnings": warnings,
@@ -155,13 +166,13 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         from .plots import save_estimate_plot
 
         t, F_hat, delta, delta_hat, F = buf.arrays()
-        save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{os.path.basename(log_path)}: {observer.method}")
+        save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{_log_name(log_path)}: {observer.method}")
     if summary:
         _write_json_atomic(summary, result)
     if echo is not None and not quiet:
         for w in warnings:
             echo(f"warning: {log_path}: {w}")
-        line = f"{os.path.basename(log_path)}: {result['samples']} samples, {result['invalid_samples']} invalid"
+        line = f"{_log_name(log_path)}: {result['samples']} samples, {result['invalid_samples']} invalid"
         for ax, e in result.get("errors", {}).items():
             line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
         echo(line + f" -> {output}")
@@ -255,18 +266,117 @@ class _OrderedWriter:
             self._pool.shutdown(wait=True)
 
 
+def _finite_json(obj):
+    """A copy of ``obj`` in which every non-finite float is None (JSON null): the summary stays JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v) for v in obj]
+    return obj
+
+
 def _write_json_atomic(path: str, data) -> None:
+    text = json.dumps(_finite_json(data), indent=2, allow_nan=False)
     with logio.AtomicWriter(path, "w") as f:
-        json.dump(data, f, indent=2)
+        f.write(text)
         f.write("\n")
 
 
+def _worker_init() -> None:
+    """In a --jobs worker: SIGTERM / SIGHUP raise like SIGINT, so that the worker's outputs are cleaned up."""
+    from .signals import install
+
+    install()
+
+
 def _one(job):
+    from .signals import Interrupted
+
     observer, log, out, kw = job
     try:
         return estimate_log(observer, log, out, **kw)
     except PiezoUIOError as exc:
-        return {"log": os.path.basename(log), "error": str(exc)}
+        return {"log": _log_name(log), "error": str(exc)}
+    except KeyboardInterrupt as exc:  # (Interrupted included) the temporary files are gone: end the worker
+        if _in_worker():
+            os._exit(128 + (exc.signum if isinstance(exc, Interrupted) else 2))
+        raise
+
+
+def _in_worker() -> bool:
+    import multiprocessing
+
+    return multiprocessing.parent_process() is not None
+
+
+def _log_name(log: str) -> str:
+    return "stdin" if log == "-" else os.path.basename(log)
+
+
+def _out_names(logs: Sequence[str]) -> list[str]:
+    return ["stdin" if p == "-" else os.path.splitext(os.path.basename(p))[0] for p in logs]
+
+
+def estimate_outputs(logs: Sequence[str], output: str | None = None, out_dir: str | None = None,
+                     summary: str | None = None, plot: str | None = None) -> list[tuple[str, str]]:
+    """Every file :func:`estimate_logs` would write, as (option, path) pairs (``--out-dir``'s generated
+    names included), for :func:`piezo_uio.outputs.check_paths`; checks each one's format by extension."""
+    from .outputs import output_format
+
+    outs: list[tuple[str, str]] = []
+    if output is not None:
+        output_format(output, "table", "-o")
+        outs.append(("-o", output))
+        if plot:
+            output_format(plot, "plot", "--plot")
+            outs.append(("--plot", plot))
+    elif out_dir is not None:
+        if os.path.lexists(out_dir) and not os.path.isdir(out_dir):
+            raise PiezoUIOError(f"--out-dir {out_dir}: exists and is not a directory")
+        for name in _out_names(logs):
+            outs.append(("--out-dir", os.path.join(out_dir, f"{name}.estimate.csv")))
+            if plot:
+                outs.append(("--plot", os.path.join(out_dir, f"{name}.png")))
+    if summary:
+        output_format(summary, "json", "--summary")
+        outs.append(("--summary", summary))
+    return outs
+
+
+def _cpus() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run_pool(job_list, jobs: int) -> list[dict]:
+    """The jobs in ``jobs`` worker processes; on an interruption (SIGINT, SIGTERM, SIGHUP in this process)
+    the workers are stopped (SIGTERM: each removes its temporary files), waited for, and the
+    interruption is raised again."""
+    import signal
+
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
+    try:
+        results = list(pool.map(_one, job_list))
+    except BaseException:
+        procs = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            try:
+                p.send_signal(signal.SIGTERM) if hasattr(p, "send_signal") else os.kill(p.pid, signal.SIGTERM)
+            except (OSError, ValueError):
+                pass
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():  # pragma: no cover - a worker that does not end on SIGTERM
+                p.kill()
+                p.join(timeout=5)
+        raise
+    pool.shutdown(wait=True)
+    return results
 
 
 def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_dir: str | None = None,
@@ -278,18 +388,34 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     With several logs, a log that fails is reported and the others go on; the call then raises a
     LogError naming every failed log (after the others are written). ``summary`` collects every log's
     summary (a list when several)."""
-    if jobs < 1:
-        raise PiezoUIOError(f"--jobs: must be >= 1, got {jobs}")
+    from .outputs import check_paths
+
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise PiezoUIOError(f"--jobs: must be an integer >= 1, got {jobs!r}")
+    if output is not None and out_dir is not None:
+        raise PiezoUIOError("estimate: give -o OUT (one log) or --out-dir DIR, not both")
+    if output is None and out_dir is None:
+        raise PiezoUIOError("estimate: give -o OUT (one log) or --out-dir DIR")
+    logs = [os.fspath(p) for p in logs]
+    # no output may be an input or another output (the same file, not just the same name)
+    check_paths([("LOG", p) for p in logs], estimate_outputs(logs, output, out_dir, summary, plot))
     if output is not None:
         if len(logs) != 1:
             raise PiezoUIOError("estimate: -o takes one log; use --out-dir for several")
         res = estimate_log(observer, logs[0], output, summary=summary, plot=plot, columns=columns, quiet=quiet,
                            resample=resample, echo=echo, states=states)
         return [res]
-    os.makedirs(out_dir, exist_ok=True)
-    names = [os.path.splitext(os.path.basename(p))[0] for p in logs]
+    names = _out_names(logs)
     if len(set(names)) != len(names):
         raise PiezoUIOError("estimate: two logs have the same file name; their outputs would collide in --out-dir")
+    cap = min(jobs, len(logs), _cpus())
+    if cap < jobs and echo is not None and not quiet:
+        echo(f"note: --jobs {jobs} capped at {cap} (at most one worker per log and per CPU)")
+    jobs = cap
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise PiezoUIOError(f"--out-dir {out_dir}: cannot create: {exc.strerror or exc}") from None
     kw = {"columns": columns, "quiet": quiet or jobs > 1, "resample": resample, "states": states}
     job_list = []
     for log, name in zip(logs, names):
@@ -298,8 +424,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     if jobs == 1:
         results = [_one(j) for j in job_list]
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = list(pool.map(_one, job_list))
+        results = _run_pool(job_list, jobs)
     failed = [r for r in results if "error" in r]
     if echo is not None:
         for r in results:

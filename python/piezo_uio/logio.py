@@ -384,7 +384,10 @@ class _CsvSource:
         self.path = path
         self.target_rows = target_rows  # adapt block_bytes so that a block holds about this many rows
         try:
-            if path.lower().endswith(".gz"):
+            if path == "-":  # standard input (a duplicate of it, closed at the end like a file)
+                self.f = os.fdopen(os.dup(sys.stdin.fileno()), "rb")
+                self.size = 0
+            elif path.lower().endswith(".gz"):
                 self.f: IO[bytes] = gzip.open(path, "rb")  # type: ignore[assignment]
                 self.size = 0
             else:
@@ -1019,6 +1022,8 @@ class _H5Vector:
 
 
 def _detect_format(path: str) -> str:
+    if path == "-":
+        return "csv"  # standard input: CSV text
     low = path.lower()
     ext = os.path.splitext(low[:-3] if low.endswith(".gz") else low)[1]
     if low.endswith(".gz"):
@@ -1116,9 +1121,9 @@ class LogReader:
         self._raw_rows = 0
         self._resample = False
         self._ts_raw = math.nan
-        if os.path.isdir(self.path):
+        if os.path.isdir(self.path) and self.path != "-":
             raise LogError(f"{self.path}: is a directory, not a log file")
-        if not os.path.exists(self.path):
+        if not os.path.exists(self.path) and self.path != "-":
             raise LogError(f"{self.path}: cannot open: no such file")
         fmt = _detect_format(self.path)
         if fmt == "csv":
@@ -1975,7 +1980,15 @@ class EstimateWriter:
         try:
             # every byte goes through self._out: direct (uncached) I/O in its own thread where it works,
             # else the page cache with write-behind
-            self._out = _DirectWriter(self._f, self.path) if _direct_io() else _WriteBehind(self._f, self.path)
+            if self._atomic.in_place:
+                # standard output, a device or a FIFO: written through in order (no offsets, no page-cache
+                # advice); a .npy needs its header rewritten at the end, so only a seekable one takes it
+                if self.binary and not _seekable(self._f):
+                    raise LogError(f"{self.path}: cannot write a .npy here (its header is written last, the "
+                                   "output must be seekable); write CSV to a pipe or standard output")
+                self._out = _PlainWriter(self._f, self.path)
+            else:
+                self._out = _DirectWriter(self._f, self.path) if _direct_io() else _WriteBehind(self._f, self.path)
             if self.binary:
                 self._out.write(b"\0" * 128)
             else:
@@ -2103,6 +2116,36 @@ class EstimateWriter:
         else:
             self._out.abort()
         self._atomic.__exit__(*exc)
+
+
+def _seekable(f: Any) -> bool:
+    try:
+        return bool(f.seekable())
+    except (OSError, ValueError):
+        return False
+
+
+class _PlainWriter:
+    """Writes in order with ``f.write`` (standard output, devices, FIFOs: written through in place)."""
+
+    def __init__(self, f: Any, path: str):
+        self.f = f
+        self.path = path
+
+    def write(self, data: Any) -> None:
+        try:
+            self.f.write(data)
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+
+    def finish(self) -> None:
+        try:
+            self.f.flush()
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+
+    def abort(self) -> None:
+        pass
 
 
 def _fast_csv_ok(digits: int, t_digits: int) -> bool:
