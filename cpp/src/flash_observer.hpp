@@ -219,7 +219,7 @@ class BasicFlashObserver {
   StepStatus step(Scalar uy, Scalar uz, Scalar y, Scalar z) noexcept {
     if (!configured_) return StepStatus::NotConfigured;
     StepStatus status = StepStatus::Ok;
-    if (detail::finite(uy) && detail::finite(uz)) {
+    if (detail::usable(uy) && detail::usable(uz)) {  // |U| beyond kInputLimit: as non-finite
       gamma_.step(uy, uz);
     } else {
       status |= StepStatus::VoltageHeld;
@@ -227,7 +227,7 @@ class BasicFlashObserver {
     auto u = wu_.template tail<6>();
     const auto w = wu_.template head<kNw>();
     u.template tail<4>() = gamma_.output();
-    if (detail::finite(y) && detail::finite(z)) {
+    if (detail::usable(y) && detail::usable(z)) {
       u(0) = y;
       u(1) = z;
     } else {
@@ -236,6 +236,18 @@ class BasicFlashObserver {
       status |= StepStatus::MeasurementPredicted;
     }
     product();  // res_ = S wu_ = [w[k+1]; out[k]]
+    if (!detail::all_finite(res_)) {
+      // as Observer::step: the update would overflow; redo it with the prediction, else restart from 0
+      status |= StepStatus::Overflow | StepStatus::MeasurementPredicted;
+      u.template head<2>().noalias() = cp() * w;
+      u.template head<2>().noalias() += dp() * gamma_.output();
+      product();
+      if (!detail::all_finite(res_)) {
+        wu_.setZero();
+        res_.setZero();
+        return status;
+      }
+    }
     wu_.template head<kNw>() = res_.template head<kNw>();
     return status;
   }

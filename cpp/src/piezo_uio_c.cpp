@@ -32,7 +32,13 @@ namespace {
 
 piezo_uio_ctx g_pool[PIEZO_UIO_MAX_CONTEXTS];
 
-constexpr int to_c(pu::StepStatus s) noexcept { return static_cast<int>(s); }
+// the core's flags are the C API's, except Overflow (16 in the core, PIEZO_UIO_OVERFLOW = 4 here: 16 is an error)
+constexpr int to_c(pu::StepStatus s) noexcept {
+  return pu::has(s, pu::StepStatus::Overflow)
+             ? (static_cast<int>(s) & ~static_cast<int>(pu::StepStatus::Overflow)) | PIEZO_UIO_OVERFLOW
+             : static_cast<int>(s);
+}
+static_assert(to_c(pu::StepStatus::Overflow) == PIEZO_UIO_OVERFLOW, "status values");
 static_assert(to_c(pu::StepStatus::VoltageHeld) == PIEZO_UIO_VOLTAGE_HELD, "status values");
 static_assert(to_c(pu::StepStatus::MeasurementPredicted) == PIEZO_UIO_MEASUREMENT_PREDICTED, "status values");
 static_assert(to_c(pu::StepStatus::NotConfigured) == PIEZO_UIO_NOT_CONFIGURED, "status values");
@@ -114,6 +120,7 @@ const char* piezo_uio_status_string(int status) {
   if (status & PIEZO_UIO_CONFIG_FAILED) return "compiled-in parameters refused";
   if (status & PIEZO_UIO_INVALID_ARGUMENT) return "invalid argument (null pointer)";
   if (status & PIEZO_UIO_NOT_CONFIGURED) return "not configured";
+  if (status & PIEZO_UIO_OVERFLOW) return "update would overflow: measurement predicted";
   if (status & PIEZO_UIO_MEASUREMENT_PREDICTED) return "measurement not finite: predicted";
   if (status & PIEZO_UIO_VOLTAGE_HELD) return "voltage not finite: held";
   if (status == PIEZO_UIO_OK) return "ok";

@@ -28,12 +28,14 @@ typedef double piezo_uio_real;
 typedef float piezo_uio_real;
 #endif
 
-/* Status codes, bit flags. 1 and 2 are warnings (the outputs are valid estimates); 8 and above are
+/* Status codes, bit flags. |U| [V] or |y|, |z| [um] beyond 1e6 counts as not finite (no measurement
+ * of a piezo actuator; one corrupt sample cannot overflow the state). 1, 2 and 4 are warnings (the outputs are valid estimates); 8 and above are
  * errors (the outputs, where the pointers allow, are set to 0). */
 enum piezo_uio_status {
   PIEZO_UIO_OK = 0,
   PIEZO_UIO_VOLTAGE_HELD = 1,          /* Uy or Uz not finite: the last finite voltages were used   */
   PIEZO_UIO_MEASUREMENT_PREDICTED = 2, /* y or z not finite: replaced by the observer's prediction  */
+  PIEZO_UIO_OVERFLOW = 4,              /* the update would overflow: predicted instead (state finite) */
   PIEZO_UIO_NOT_CONFIGURED = 8,        /* context not initialised (or released)                     */
   PIEZO_UIO_INVALID_ARGUMENT = 16,     /* a null pointer                                            */
   PIEZO_UIO_CONFIG_FAILED = 32,        /* init: the compiled-in parameters were refused             */

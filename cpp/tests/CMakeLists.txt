@@ -51,3 +51,14 @@ target_compile_options(piezo_uio_c_api_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:$
   $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
 set_target_properties(piezo_uio_c_api_tests PROPERTIES LINKER_LANGUAGE CXX)
 add_test(NAME piezo_uio_c_api_tests COMMAND piezo_uio_c_api_tests)
+
+# Hostile samples through the C API (issue 13): 1.7e308 / 1e308 in the double build (the target above
+# includes test_c_api_overflow.cpp too), 3e38 in this float build of the same fixture.
+target_sources(piezo_uio_c_api_tests PRIVATE test_c_api_overflow.cpp)
+add_executable(piezo_uio_c_api_float_tests test_main.cpp test_c_api_overflow.cpp ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
+target_link_libraries(piezo_uio_c_api_float_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
+target_include_directories(piezo_uio_c_api_float_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(piezo_uio_c_api_float_tests PRIVATE PIEZO_UIO_MAX_CONTEXTS=2
+  PIEZO_UIO_PARAMS_HEADER="c_api_test_params.hpp" EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(piezo_uio_c_api_float_tests PRIVATE ${PIEZO_UIO_WARNINGS} -UNDEBUG)
+add_test(NAME piezo_uio_c_api_float_tests COMMAND piezo_uio_c_api_float_tests)

@@ -3,12 +3,19 @@
 // hysterons. Not a physical design: it only has to exercise every entry of the runtime form.
 #pragma once
 
-#define PIEZO_UIO_PARAMS_SCALAR_IS_DOUBLE 1
 #define PIEZO_UIO_PARAMS_HAS_SPARSE 1
+#if defined(PIEZO_UIO_DOUBLE)
+#define PIEZO_UIO_PARAMS_SCALAR_IS_DOUBLE 1
+#endif
 
 namespace piezo_uio_params {
 
+// the same values as double or float (the float C API build: test_c_api_overflow.cpp)
+#if defined(PIEZO_UIO_DOUBLE)
 using Scalar = double;
+#else
+using Scalar = float;
+#endif
 inline constexpr const char kMethod[] = "test";
 inline constexpr const char kBasis[] = "design";
 inline constexpr double kTs = 5e-05;

@@ -5,7 +5,9 @@
 #include <piezo_uio/piezo_uio.hpp>
 
 #include <cmath>
+#include <limits>
 #include <random>
+#include <type_traits>
 
 #include "test_util.hpp"
 
@@ -113,4 +115,51 @@ TEST_CASE("observer validation") {
   CHECK(obs.configure(big, Eigen::MatrixXd::Zero(21, 6), Eigen::MatrixXd::Zero(16, 21), Eigen::MatrixXd::Zero(16, 6),
                       Eigen::MatrixXd::Zero(2, 21), d.dp) == ConfigStatus::SizeMismatch);
   CHECK_FALSE(obs.configured());
+}
+
+TEST_CASE_TEMPLATE("observer: huge finite samples are invalid, an overflowing update is redone, the state stays finite",
+                   Scalar, float, double) {
+  const RandomDesign d(test_util::seed() + 5);
+  const Scalar huge = std::is_same<Scalar, float>::value ? Scalar(3e38) : Scalar(1.7e308);
+  const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
+  piezo_uio::Observer<Scalar, 20, 12, 15> a, b;
+  configure(a, d);
+  configure(b, d);
+  for (int k = 0; k < 300; ++k) {
+    const Scalar uy = Scalar(std::sin(k * 0.01)), y = Scalar(0.1 * std::cos(k * 0.03));
+    const bool bad = k == 50 || k == 51;
+    const StepStatus sa = a.step(k == 50 ? huge : uy, Scalar(1), k == 51 ? -huge : y, bad ? huge : Scalar(0.2));
+    const StepStatus sb = b.step(k == 50 ? nan : uy, Scalar(1), k == 51 ? nan : y, bad ? nan : Scalar(0.2));
+    INFO("sample " << k);
+    REQUIRE(sa == sb);  // as a NaN sample: voltage held / measurement predicted, nothing else
+    if (bad) CHECK(piezo_uio::has(sa, StepStatus::MeasurementPredicted));
+    REQUIRE(a.force()(0) == b.force()(0));
+    REQUIRE(a.displacement()(1) == b.displacement()(1));
+    REQUIRE(piezo_uio::detail::all_finite(a.internal_state()));
+  }
+  // |y| = 1e6 is usable, but with gains of 1e300 (double) / 1e33 (float) the update overflows: it is redone
+  // with the prediction (flagged Overflow), and the state stays finite
+  RandomDesign g(test_util::seed() + 6);
+  g.bo *= std::is_same<Scalar, float>::value ? 1e33 : 1e303;
+  piezo_uio::Observer<Scalar, 20, 12, 15> c;
+  configure(c, g);
+  for (int k = 0; k < 20; ++k) c.step(Scalar(1), Scalar(1), Scalar(1e-3), Scalar(1e-3));
+  const StepStatus s = c.step(Scalar(1), Scalar(1), Scalar(1e6), Scalar(0));
+  CHECK(piezo_uio::has(s, StepStatus::Overflow));
+  CHECK(piezo_uio::has(s, StepStatus::MeasurementPredicted));
+  CHECK(piezo_uio::detail::all_finite(c.internal_state()));
+  CHECK(std::isfinite(c.force()(0)));
+  // an unstable design (spectral radius 10): the state would overflow; it is restarted, never inf / NaN
+  RandomDesign u(test_util::seed() + 7);
+  u.ao = 10.0 * Eigen::MatrixXd::Identity(u.nw, u.nw);
+  piezo_uio::Observer<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic> e;
+  configure(e, u);
+  bool overflowed = false;
+  for (int k = 0; k < 800; ++k) {
+    const StepStatus se = e.step(Scalar(1), Scalar(2), Scalar(0.1), Scalar(0.2));
+    overflowed = overflowed || piezo_uio::has(se, StepStatus::Overflow);
+    REQUIRE(piezo_uio::detail::all_finite(e.internal_state()));
+    REQUIRE(std::isfinite(e.force()(1)));
+  }
+  CHECK(overflowed);
 }

@@ -17,6 +17,9 @@ namespace piezo_uio {
 //! (the inverse-dynamics UIO of Eq. 9-12 with its filter, the open-loop inverse dynamics, or the
 //! augmented Kalman filter) into this form and checks its stability. When delta[k] is not finite it is
 //! replaced by the prediction Cp w[k] + Dp g[k]; when U[k] is not finite the PI states are held (last g).
+//! A finite input beyond kInputLimit is treated as a non-finite one; an update that would overflow
+//! anyway (non-finite w[k+1] or output) is redone with the prediction, and resets w if that overflows
+//! too (StepStatus::Overflow): the state is always finite.
 //! NW internal states, NX model states, NH hysterons per PI; smaller designs are zero-padded (exact).
 template <typename Scalar, int NW, int NX, int NH>
 class Observer {
@@ -72,14 +75,14 @@ class Observer {
   StepStatus step(Scalar uy, Scalar uz, Scalar y, Scalar z) noexcept {
     if (!configured()) return StepStatus::NotConfigured;
     StepStatus status = StepStatus::Ok;
-    if (detail::finite(uy) && detail::finite(uz)) {
+    if (detail::usable(uy) && detail::usable(uz)) {
       gamma_.step(uy, uz);
     } else {
       status |= StepStatus::VoltageHeld;
     }
     auto u = wu_.template tail<kInputs>();
     u.template tail<4>() = gamma_.output();
-    if (detail::finite(y) && detail::finite(z)) {
+    if (detail::usable(y) && detail::usable(z)) {
       u(0) = y;
       u(1) = z;
     } else {
@@ -99,6 +102,7 @@ class Observer {
       res_.noalias() = m_ * wu_;
       w_ = res_.head(n);
     }
+    if (!detail::all_finite(res_)) status |= recover();
     return status;
   }
 
@@ -130,6 +134,32 @@ class Observer {
   Eigen::Index model_order() const noexcept { return nx_; }
 
  private:
+  //! The update overflowed (cold path): redo it from w[k] with the predicted measurement; when that
+  //! overflows too (w[k] itself is out of range), restart from w = 0. Returns the flags to add.
+  StepStatus recover() noexcept {
+    auto u = wu_.template tail<kInputs>();
+    bool ok;
+    if constexpr (NW != Eigen::Dynamic) {
+      u.template head<2>().noalias() = cp_ * wu_.template head<NW>();
+      u.template head<2>().noalias() += dp_ * gamma_.output();
+      detail::colmajor_gemv(m_, wu_, res_);
+      ok = detail::all_finite(res_);
+      if (ok) w_ = res_.template head<NW>();
+    } else {
+      const Eigen::Index n = w_.size();
+      u.template head<2>().noalias() = cp_ * wu_.head(n);
+      u.template head<2>().noalias() += dp_ * gamma_.output();
+      res_.noalias() = m_ * wu_;
+      ok = detail::all_finite(res_);
+      if (ok) w_ = res_.head(n);
+    }
+    if (ok) return StepStatus::Overflow | StepStatus::MeasurementPredicted;
+    w_.setZero();
+    wu_.setZero();
+    res_.setZero();
+    return StepStatus::Overflow | StepStatus::MeasurementPredicted;
+  }
+
   void resize(Eigen::Index nw, Eigen::Index nx) {
     m_.setZero(nw + 4, nw + kInputs);
     mx_.setZero(nx, nw + kInputs);

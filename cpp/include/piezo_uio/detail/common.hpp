@@ -25,7 +25,15 @@ enum class StepStatus : std::uint8_t {
   MeasurementPredicted = 2, //!< delta was not finite: replaced by the observer's own prediction
   ForceHeld = 4,            //!< F was not finite (plant only): the last finite F was used
   NotConfigured = 8,        //!< step() called before a successful configure(): outputs are zero
+  Overflow = 16,            //!< observer: the update would overflow (a non-finite new state or output from
+                            //!< finite inputs): the measurement was predicted instead (if that overflowed
+                            //!< too, the observer state was reset to zero); the state stays finite
 };
+
+//! |U| [V] or |y|, |z| [um] beyond this is no measurement of a piezo actuator (stroke +-50 um, drive
+//! +-10 V.. a few 100 V): the observer treats such a finite sample as it treats a non-finite one (voltage
+//! held, displacement predicted), so that one corrupt sample (1e308, 3e38) cannot overflow its state.
+inline constexpr double kInputLimit = 1e6;
 
 constexpr StepStatus operator|(StepStatus a, StepStatus b) noexcept {
   return static_cast<StepStatus>(static_cast<std::uint8_t>(a) | static_cast<std::uint8_t>(b));
@@ -54,6 +62,12 @@ namespace detail {
 template <typename Scalar>
 inline bool finite(Scalar v) noexcept {
   return std::isfinite(v);
+}
+
+//! |v| <= kInputLimit (false for NaN and inf): an input the observer takes as a measurement.
+template <typename Scalar>
+inline bool usable(Scalar v) noexcept {
+  return std::abs(v) <= static_cast<Scalar>(kInputLimit);
 }
 
 template <typename Derived>
