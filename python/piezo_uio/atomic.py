@@ -17,7 +17,7 @@ __all__ = ["AtomicWriter", "STDOUT", "output_kind"]
 STDOUT = "-"
 
 
-def output_kind(path: str | os.PathLike[str]) -> str:
+def output_kind(path: str | os.PathLike[str], verb: str = "write") -> str:
     """How :class:`AtomicWriter` writes ``path``:
 
     * ``"stdout"``: ``path`` is ``-``;
@@ -36,17 +36,17 @@ def output_kind(path: str | os.PathLike[str]) -> str:
     except FileNotFoundError:
         real = os.path.realpath(p)
         if not os.path.isdir(os.path.dirname(real) or "."):
-            raise PiezoUIOError(f"{p}: cannot write: the directory {os.path.dirname(real)!r} does not exist") from None
+            raise PiezoUIOError(f"{p}: cannot {verb}: the directory {os.path.dirname(real)!r} does not exist") from None
         return "atomic"
     except OSError as exc:
-        raise PiezoUIOError(f"{p}: cannot write: {exc.strerror or exc}") from None
+        raise PiezoUIOError(f"{p}: cannot {verb}: {exc.strerror or exc}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise PiezoUIOError(f"{p}: cannot write: is a directory")
+        raise PiezoUIOError(f"{p}: cannot {verb}: is a directory")
     if stat.S_ISREG(st.st_mode):
         return "atomic"
     if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) or stat.S_ISFIFO(st.st_mode):
         return "through"
-    raise PiezoUIOError(f"{p}: cannot write: not a regular file, device or FIFO")
+    raise PiezoUIOError(f"{p}: cannot {verb}: not a regular file, device or FIFO")
 
 
 class AtomicWriter:
@@ -84,7 +84,7 @@ class AtomicWriter:
 
     def __enter__(self) -> IO[Any]:
         try:
-            self._kind = output_kind(self.path)
+            self._kind = output_kind(self.path, self.verb)
         except PiezoUIOError as exc:
             raise self.error(str(exc)) from None
         if self._kind == "stdout":

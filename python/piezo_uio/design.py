@@ -1034,7 +1034,8 @@ def _tune_kalman(build, plant, bw_req):
 def run_runtime(observer: Observer, delta, g) -> dict:
     """Run the runtime form ``w[k+1] = Ao w + Bo u``, ``out = Co w + Do u`` over (N, 2), (N, 4).
 
-    A non-finite delta[k] (any component) is replaced by ``Cp w[k] + Dp g[k]``; a non-finite g[k]
+    A non-finite delta[k] (any component, or one beyond ``limits.INPUT_LIMIT``) is replaced by
+    ``Cp w[k] + Dp g[k]``; a non-finite g[k]
     (any component) by the last finite g (zeros before the first), and that held g is what the
     prediction uses. Returns F_hat (N, 2), delta_hat (N, 2), x_hat (N, nx), delta_replaced (N,),
     g_held (N,) and u (N, 6), the inputs actually used.
@@ -1044,6 +1045,8 @@ def run_runtime(observer: Observer, delta, g) -> dict:
     N = delta.shape[0]
     if delta.shape != (N, 2) or g.shape != (N, 4):
         raise ValueError(f"delta must be (N, 2) and g (N, 4); got {delta.shape}, {g.shape}")
+    from .limits import INPUT_LIMIT
+
     g_held = ~np.all(np.isfinite(g), axis=1)
     if np.any(g_held):
         last = np.zeros(4)
@@ -1052,7 +1055,8 @@ def run_runtime(observer: Observer, delta, g) -> dict:
                 g[k] = last
             else:
                 last = g[k]
-    d_rep = ~np.all(np.isfinite(delta), axis=1)
+    with np.errstate(invalid="ignore"):  # (NaN compared)
+        d_rep = ~np.all(np.abs(delta) <= INPUT_LIMIT, axis=1)  # beyond the input bound: as NaN (C++ step)
     Ao, Bo, Co, Do, Cp, Dp = (observer.Ao, observer.Bo, observer.Co, observer.Do, observer.Cp, observer.Dp)
     u = np.hstack([np.where(d_rep[:, None], 0.0, delta), g])
     BoU = u @ Bo.T

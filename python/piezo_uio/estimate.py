@@ -19,13 +19,11 @@ import numpy as np
 
 from . import logio
 from .errors import LogError, PiezoUIOError
+from .limits import INPUT_LIMIT
 
 __all__ = ["estimate_log", "estimate_logs", "estimate_outputs", "ErrorAccumulator"]
 
 PLOT_POINTS = 20_000  #: at most this many points per curve in --plot (min/max decimation beyond)
-#: |U| [V] or |y|, |z| [um] beyond this is not a measurement: the observer treats the sample as invalid
-#: (as a NaN: voltage held, displacement predicted; piezo_uio::kInputLimit in the C++ core)
-INPUT_LIMIT = 1e6
 
 
 @dataclass

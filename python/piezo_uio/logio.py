@@ -82,6 +82,7 @@ import numpy as np
 
 from piezo_uio.atomic import AtomicWriter as _AtomicWriter
 from piezo_uio.errors import LogError
+from piezo_uio.limits import MAT5_MAX_BYTES, MAX_LINE_BYTES
 
 __all__ = [
     "REQUIRED",
@@ -439,14 +440,26 @@ class _CsvSource:
         self.ba, self.lo, self.n = new, 0, k
 
     def _line_end(self, start: int) -> int:
-        """Index of the newline ending the line that starts at ``start`` (-1 at the end of the file)."""
-        pos = self.ba.find(b"\n", start, self.n)
-        while pos < 0 and not self.eof:
-            off = start - self.lo
-            self._fill(self.n - self.lo + (1 << 16))
-            start = self.lo + off
-            pos = self.ba.find(b"\n", start, self.n)
-        return pos
+        """Index of the newline ending the line that starts at ``ba[lo]`` (line ``line_no``), searched from
+        ``start`` (>= lo; -1 at the end of the file). Each byte is searched once and the buffer grows
+        geometrically (linear time whatever the content); a line longer than :data:`MAX_LINE_BYTES` is a
+        LogError naming it (a file without line breaks: a NUL tail, CR-only line ends, /dev/zero)."""
+        off = start - self.lo  # where to search from, relative to lo (lo moves when the buffer is compacted)
+        while True:
+            pos = self.ba.find(b"\n", self.lo + off, self.n)
+            if pos >= 0:
+                return pos
+            off = self.n - self.lo
+            if off > MAX_LINE_BYTES:
+                head = bytes(self.ba[self.lo:self.lo + min(off, 1 << 16)])
+                why = ("the line ends are CR only: convert them to LF or CR LF" if b"\r" in head else
+                       "binary data or a NUL-filled tail (a log that was preallocated and not finished?)"
+                       if b"\x00" in head else "no line break")
+                raise LogError(f"{self.path}: line {self.line_no}: longer than {MAX_LINE_BYTES} bytes, the "
+                               f"longest line a log may have ({why})")
+            if self.eof:
+                return -1
+            self._fill(off + max(1 << 16, off // 2))
 
     def _read_header(self, mapping: Mapping[str, str], required: Sequence[str] = REQUIRED) -> None:
         first = True
@@ -632,6 +645,10 @@ class _CsvSource:
                 raw = raw[:-1]
             if not raw or raw[:1] == b"#":
                 continue
+            if len(raw) > MAX_LINE_BYTES:
+                error = LogError(f"{self.path}: line {lineno}: longer than {MAX_LINE_BYTES} bytes, the longest "
+                                 "line a log may have")
+                break
             text = raw.decode("utf-8", errors="replace").replace("\x00", "\ufffd")
             try:
                 fields = next(csv.reader([text], delimiter=self.delimiter, strict=False))
@@ -902,45 +919,147 @@ def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
 
     A strict reader of MAT v5 (also v6/v7, compressed) files: every size is checked against the file, so
     that a corrupt file is a clean error (scipy.io.loadmat can crash the process on some corrupt files).
+    Bounded: the file is read element by element; of a compressed element only its header is inflated
+    until its name, class and dimensions are known; a wanted variable is inflated only when its declared
+    size fits :data:`MAT5_MAX_BYTES` (with the others wanted), and never beyond that declared size (a
+    stream that inflates further is refused). Variables not wanted are skipped without inflating them.
     """
-    with open(path, "rb") as f:
-        buf = f.read()
-    if len(buf) < 128:
-        raise _Mat5Error("shorter than the 128-byte header")
-    marker = buf[126:128]
-    if marker == b"IM":
-        bo = "<"
-    elif marker == b"MI":
-        bo = ">"
-    else:
-        raise _Mat5Error("no MAT v5 header (MATLAB v4 files are not supported)")
-    names: list[str] = []
-    found: dict[str, Any] = {}
-    pos, end = 128, len(buf)
-    while pos < end:
-        if end - pos < 8:
-            break  # trailing padding
-        typ, n, p, nxt = _mat5_tag(buf, pos, end, bo)
-        nxt = p + n if typ == 15 else nxt
-        body, bend = buf, p + n
-        if typ == 15:  # miCOMPRESSED: zlib data holding one element
-            import zlib
+    import zlib
 
-            try:
-                body = zlib.decompress(buf[p:p + n])
-            except zlib.error as exc:
-                raise _Mat5Error(f"bad compressed data at byte {pos} ({exc})") from None
-            typ, n, p, bend = *_mat5_tag(body, 0, len(body), bo)[:3], len(body)
-            if p + n > bend:
-                raise _Mat5Error("bad compressed element")
-            bend = p + n
-        if typ == 14:  # miMATRIX
-            name = _mat5_name(body, p, bend, bo)
-            names.append(name)
-            if name in wanted and name not in found:
-                found[name] = _mat5_matrix(body, p, bend, bo)[1]
-        pos = nxt
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise _Mat5Error(f"cannot open: {exc.strerror or exc}") from None
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        header = f.read(128)
+        if len(header) < 128:
+            raise _Mat5Error("shorter than the 128-byte header")
+        marker = header[126:128]
+        if marker == b"IM":
+            bo = "<"
+        elif marker == b"MI":
+            bo = ">"
+        else:
+            raise _Mat5Error("no MAT v5 header (MATLAB v4 files are not supported)")
+        names: list[str] = []
+        found: dict[str, Any] = {}
+        budget = MAT5_MAX_BYTES  # float64 bytes of the wanted variables still allowed
+        pos = 128
+        while pos < size:
+            f.seek(pos)
+            tag = f.read(8)
+            if len(tag) < 8:
+                break  # trailing padding
+            typ, n, _p, nxt = _mat5_tag(tag, 0, size - pos, bo)
+            nxt += pos
+            if typ == 15:  # miCOMPRESSED: zlib data holding one element
+                nxt = pos + 8 + n
+                d = zlib.decompressobj()
+                comp_left = n
+
+                def more(k: int, _d=d) -> bytearray:
+                    """Up to k more inflated bytes (fewer at the end of the stream)."""
+                    nonlocal comp_left
+                    out = bytearray()
+                    try:
+                        if _d.unconsumed_tail:
+                            out += _d.decompress(_d.unconsumed_tail, k)
+                        while len(out) < k and (comp_left > 0 or _d.unconsumed_tail):
+                            if _d.unconsumed_tail:
+                                out += _d.decompress(_d.unconsumed_tail, k - len(out))
+                                continue
+                            piece = f.read(min(comp_left, 1 << 20))
+                            if not piece:
+                                raise _Mat5Error(f"compressed element at byte {pos} runs past the end")
+                            comp_left -= len(piece)
+                            out += _d.decompress(piece, k - len(out))
+                    except zlib.error as exc:
+                        raise _Mat5Error(f"bad compressed data at byte {pos} ({exc})") from None
+                    return out
+
+                head = more(8)
+                if len(head) < 8:
+                    raise _Mat5Error(f"bad compressed element at byte {pos}")
+                ityp, inb = _mat5_tag_sizes(head, bo)
+                if ityp != 14:
+                    pos = nxt
+                    continue
+                # the miMATRIX header (flags, dimensions, name) is at most a few hundred bytes
+                body = head + more(min(inb, 4096))
+                name, cls, complex_, dims = _mat5_header(body, 8, len(body), bo, complete=False)
+                names.append(name)
+                if name in wanted and name not in found:
+                    if cls not in _MX_NUMERIC or complex_:
+                        found[name] = "complex" if complex_ else _MX_NAMES.get(cls, f"class {cls}")
+                    else:
+                        need = _mat5_budget(name, dims, budget)
+                        budget -= need
+                        if inb > need + 4096:  # (the data are at most 8 bytes per element, + the header)
+                            raise _Mat5Error(f"{name!r}: declared size {inb} does not match its dimensions {dims}")
+                        if 8 + inb > len(body):
+                            body += more(8 + inb - len(body))
+                        if len(body) < 8 + inb:
+                            raise _Mat5Error(f"{name!r}: the compressed data is shorter than its declared size")
+                        if len(more(16)) > 8:  # (at most padding after the element)
+                            raise _Mat5Error(f"{name!r}: the compressed data inflates beyond its declared size")
+                        found[name] = _mat5_matrix(body, 8, 8 + inb, bo)[1]
+                pos = nxt
+                continue
+            if typ == 14:  # miMATRIX, uncompressed
+                hdr = f.read(min(n, 4096))
+                name, cls, complex_, dims = _mat5_header(tag + hdr, 8, 8 + len(hdr), bo, complete=False)
+                names.append(name)
+                if name in wanted and name not in found:
+                    if cls not in _MX_NUMERIC or complex_:
+                        found[name] = "complex" if complex_ else _MX_NAMES.get(cls, f"class {cls}")
+                    else:
+                        need = _mat5_budget(name, dims, budget)
+                        budget -= need
+                        if n > need + 4096:
+                            raise _Mat5Error(f"{name!r}: declared size {n} does not match its dimensions {dims}")
+                        f.seek(pos)
+                        body = f.read(8 + n)
+                        found[name] = _mat5_matrix(body, 8, 8 + n, bo)[1]
+            pos = nxt
     return names, found
+
+
+def _mat5_tag_sizes(buf: bytes, bo: str) -> tuple[int, int]:
+    first, second = (int(v) for v in np.frombuffer(buf, dtype=bo + "u4", count=2, offset=0))
+    if first >> 16:
+        return first & 0xFFFF, first >> 16
+    return first, second
+
+
+def _mat5_header(buf: Any, start: int, end: int, bo: str, complete: bool = True) -> tuple[str, int, bool, tuple]:
+    """(name, class, complex, dims) of the miMATRIX body ``buf[start:end]`` (its first bytes suffice)."""
+    typ, n, p, pos = _mat5_tag(buf, start, end, bo)  # array flags
+    if typ != 6 or n != 8:
+        raise _Mat5Error("bad array flags")
+    flags = int(np.frombuffer(buf, dtype=bo + "u4", count=1, offset=p)[0])
+    typ, n, p, pos = _mat5_tag(buf, pos, end, bo)  # dimensions
+    if typ != 5 or n % 4 or n == 0:
+        raise _Mat5Error("bad dimensions")
+    dims = tuple(int(d) for d in np.frombuffer(buf, dtype=bo + "i4", count=n // 4, offset=p))
+    if any(d < 0 for d in dims):
+        raise _Mat5Error("negative dimension")
+    typ, n, p, pos = _mat5_tag(buf, pos, end, bo)  # name
+    if typ not in (1, 2):
+        raise _Mat5Error("bad array name")
+    return bytes(buf[p:p + n]).decode("latin1"), flags & 0xFF, bool(flags & 0x0800), dims
+
+
+def _mat5_budget(name: str, dims: tuple, budget: int) -> int:
+    """Bytes (as float64) of a wanted variable of ``dims``; _Mat5Error beyond what is left of the budget."""
+    count = 1
+    for d in dims:
+        count *= d
+    need = 8 * count
+    if need > budget:
+        raise _Mat5Error(f"variable {name!r} ({'x'.join(map(str, dims))}) is larger than a MATLAB v5 log may be "
+                         f"here ({MAT5_MAX_BYTES >> 20} MiB of samples in all); save it as v7.3 (HDF5), CSV or .npy")
+    return need
 
 
 def _mat5_name(buf: bytes, start: int, end: int, bo: str) -> str:

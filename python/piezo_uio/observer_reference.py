@@ -7,7 +7,8 @@ A plain Python loop, written to be read, not to be fast.
 
 Non-finite samples, as in the runtime: a delta[k] with a non-finite component is replaced by the
 observer's prediction of it, a g[k] with a non-finite component by the last finite g (zeros before the
-first); ``run`` returns the flags.
+first); ``run`` returns the flags. A delta[k] component beyond ``limits.INPUT_LIMIT`` (1e6 um) is no
+measurement: it is treated as a non-finite one (as the C++ step does).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .design import Observer, load_observer, observer_from_dict
+from .limits import INPUT_LIMIT
 
 __all__ = ["ReferenceObserver"]
 
@@ -81,7 +83,7 @@ class ReferenceObserver:
             g_last = gk
             beta_prev = Bw @ g_prev
             dk = delta[k]
-            if not np.all(np.isfinite(dk)):
+            if not np.all(np.abs(dk) <= INPUT_LIMIT):  # NaN, inf or beyond the input bound
                 dk = C @ (Ad @ xhat_prev + beta_prev + BF @ Fhat_prev)
                 d_rep[k] = True
             delta_dot = (dk - delta_prev) / Ts
@@ -122,7 +124,7 @@ class ReferenceObserver:
                 g_held[k] = True
             g_last = gk
             dk = delta[k]
-            if not np.all(np.isfinite(dk)):
+            if not np.all(np.abs(dk) <= INPUT_LIMIT):  # NaN, inf or beyond the input bound
                 dk = Ca @ xpred
                 d_rep[k] = True
             nu = dk - Ca @ xpred
