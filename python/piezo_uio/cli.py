@@ -47,10 +47,36 @@ def _check_paths(inputs, outputs) -> None:
         _ECHO["stream"] = sys.stderr
 
 
+class _About:
+    """``with _About(path):`` an error while using the file ``path`` names it: a PiezoUIOError that does
+    not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
+    converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
+
+    def __init__(self, path: str):
+        self.path = str(path)
+
+    def __enter__(self) -> "_About":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        import numpy as np
+
+        if exc_type is None or self.path == "paper":
+            return
+        if isinstance(exc, PiezoUIOError):
+            if self.path not in str(exc):
+                raise type(exc)(f"{self.path}: {exc}") from None
+            return
+        if isinstance(exc, (np.linalg.LinAlgError, ArithmeticError, ValueError)):
+            raise PiezoUIOError(f"{self.path}: cannot be used numerically ({type(exc).__name__}: "
+                                f"{str(exc)[:100]})") from None
+
+
 def _load_model(spec: str):
     from .model import load_model
 
-    return load_model(spec)
+    with _About(spec):
+        return load_model(spec)
 
 
 # ------------------------------------------------------------------------------------------- simulate
@@ -69,7 +95,8 @@ def cmd_simulate(args) -> int:
                          expected_ts=model.sample_time)
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
-    delta = Plant(model).simulate(U, F)
+    with _About(args.model):
+        delta = Plant(model).simulate(U, F)
     if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
         logio.write_npy(args.output, logio.LogChunk(log.t, U, delta, F, 0))
     else:
@@ -122,7 +149,8 @@ def cmd_design(args) -> int:
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    obs = design_observer(model, **_design_kwargs(args))
+    with _About(args.model):
+        obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
         _echo(format_report(obs.report))
@@ -135,17 +163,15 @@ def _load_observer_or_design(spec: str, args):
     from .design import design_observer, load_observer
 
     if spec != "paper" and os.path.isfile(spec):
-        import json
+        from .jsonfile import load_json
 
-        try:
-            with open(spec, encoding="utf-8") as f:
-                head = json.load(f)
-        except (OSError, ValueError) as exc:
-            raise PiezoUIOError(f"{spec}: cannot read as JSON: {exc}") from None
+        head = load_json(spec, PiezoUIOError, "model or observer file")
         if isinstance(head, dict) and head.get("format") == "piezo_uio.observer":
-            return load_observer(spec)
+            with _About(spec):
+                return load_observer(spec)
     model = _load_model(spec)
-    return design_observer(model, **_design_kwargs(args))
+    with _About(spec):
+        return design_observer(model, **_design_kwargs(args))
 
 
 def cmd_estimate(args) -> int:
@@ -204,7 +230,9 @@ def cmd_export_header(args) -> int:
 
     output_format(args.output, "header")
     _check_paths([("OBS", args.observer)], [("-o", args.output)])
-    export_header(load_observer(args.observer), args.output, scalar=args.scalar)
+    with _About(args.observer):
+        observer = load_observer(args.observer)
+    export_header(observer, args.output, scalar=args.scalar)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0

@@ -213,13 +213,19 @@ def _model_dict(model) -> dict:
     return d
 
 
+def _numeric(value, key, where, dtype=float) -> np.ndarray:
+    """``value`` (from a JSON file) as a numeric array; ModelError naming the key when it is not one
+    (strings, ragged nesting, integers beyond float range)."""
+    try:
+        return np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError, OverflowError):
+        raise ModelError(f"{where}: key {key!r} is not a numeric array (numbers in rows of equal length)") from None
+
+
 def _matrix(d, key, shape, where):
     if key not in d:
         raise ModelError(f"{where}: missing key {key!r}")
-    try:
-        a = np.asarray(d[key], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{where}: key {key!r} is not a numeric array") from exc
+    a = _numeric(d[key], key, where)
     if a.ndim == 1 and len(shape) == 2 and a.size == 0:
         a = a.reshape(shape[0], 0) if shape[1] == 0 else a.reshape(0, shape[1])
     if a.shape != tuple(shape):
@@ -258,13 +264,16 @@ def observer_from_dict(d: dict, where: str = "observer", allow_unstable: bool = 
     w = f"{where}: runtime"
     if "Ao" not in rt:
         raise ModelError(f"{w}: missing key 'Ao'")
-    Ao0 = np.asarray(rt["Ao"], dtype=float) if rt["Ao"] is not None else np.zeros((0,))
+    Ao0 = _numeric(rt["Ao"], "Ao", w) if rt["Ao"] is not None else np.zeros((0,))
     if Ao0.ndim != 2 or Ao0.shape[0] != Ao0.shape[1]:
         raise ModelError(f"{w}: key 'Ao' must be a square matrix, got shape {Ao0.shape}")
     nw = Ao0.shape[0]
     if "Co" not in rt:
         raise ModelError(f"{w}: missing key 'Co'")
-    nout = np.asarray(rt["Co"], dtype=float).shape[0]
+    Co0 = _numeric(rt["Co"], "Co", w)
+    if Co0.ndim != 2:
+        raise ModelError(f"{w}: key 'Co' must be a matrix, got shape {Co0.shape}")
+    nout = Co0.shape[0]
     nx = nout - 4
     if nx < 0:
         raise ModelError(f"{w}: key 'Co' must have 4 + nx rows")
@@ -293,7 +302,7 @@ def _gains_from_json(g, where):
         if isinstance(v, dict):
             out[k] = _gains_from_json(v, f"{where}: gains.{k}")
         elif isinstance(v, list):
-            a = np.asarray(v, dtype=float)
+            a = _numeric(v, f"gains.{k}", where)
             if not np.all(np.isfinite(a)):
                 raise ModelError(f"{where}: key 'gains.{k}' contains non-finite numbers")
             out[k] = a
@@ -315,35 +324,35 @@ def _check_gains(method, gains, nx, where):
                 raise ModelError(f"{where}: missing key 'gains.filter.{k}'")
         try:
             nf = int(f["order"])
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ModelError(f"{where}: key 'gains.filter.order' missing or not an integer") from exc
+        if not 0 <= nf <= 64:
+            raise ModelError(f"{where}: key 'gains.filter.order' must be 0..64, got {nf}")
         fshapes = {"Af": (nf, nf), "Bf": (nf, 1), "Cf": (1, nf), "Df": (1, 1), "Chold": (1, nf)}
         for k, shp in fshapes.items():
-            if np.asarray(f[k]).shape != shp:
-                raise ModelError(f"{where}: key 'gains.filter.{k}' has shape {np.asarray(f[k]).shape}, "
-                                 f"expected {shp}")
+            got = _numeric(f[k], f"gains.filter.{k}", where).shape
+            if got != shp:
+                raise ModelError(f"{where}: key 'gains.filter.{k}' has shape {got}, expected {shp}")
     else:
         na = None
         if "Aa" in gains:
-            na = np.asarray(gains["Aa"]).shape[0] if np.asarray(gains["Aa"]).ndim == 2 else -1
+            aa = _numeric(gains["Aa"], "gains.Aa", where)
+            na = aa.shape[0] if aa.ndim == 2 else -1
         shapes = {"Aa": (na, na), "L": (na, 2), "Ba": (na, 4), "Ca": (2, na)}
     for k, shp in shapes.items():
         if k not in gains:
             raise ModelError(f"{where}: missing key 'gains.{k}'")
-        if np.asarray(gains[k]).shape != shp:
-            raise ModelError(f"{where}: key 'gains.{k}' has shape {np.asarray(gains[k]).shape}, expected {shp}")
+        got = _numeric(gains[k], f"gains.{k}", where).shape
+        if got != shp:
+            raise ModelError(f"{where}: key 'gains.{k}' has shape {got}, expected {shp}")
 
 
 def load_observer(path, allow_unstable: bool = False) -> Observer:
     """Read and validate an observer file written by ``Observer.save``."""
+    from .jsonfile import load_json
+
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            d = json.load(fh)
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read observer file ({exc.strerror})") from exc
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON ({exc.msg})") from exc
+    d = load_json(path, ModelError, "observer file")  # (no content gives a traceback: jsonfile)
     return observer_from_dict(d, where=path, allow_unstable=allow_unstable)
 
 

@@ -542,17 +542,10 @@ class Model:
     @classmethod
     def load(cls, path) -> "Model":
         """Read and validate a model file (errors name the file, and the key or line/column)."""
+        from .jsonfile import load_json
+
         src = str(path)
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as e:
-            raise ModelError(f"{src}: cannot read: {e.strerror or e}") from None
-        except UnicodeDecodeError as e:
-            raise ModelError(f"{src}: not UTF-8 text: {e}") from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ModelError(f"{src}: line {e.lineno} column {e.colno}: invalid JSON: {e.msg}") from None
+        d = load_json(path, ModelError, "model file")  # (no content gives a traceback: jsonfile)
         return cls.from_dict(d, source=src, name=Path(path).stem)
 
     def save(self, path) -> None:

@@ -181,12 +181,19 @@ def _balanced_block(num, den):
 def realize_transfer(num, den, key="?"):
     """Well-conditioned realisation (A, b, c) of one DC-normalised strictly proper transfer."""
     num, den = normalized_transfer(num, den, key)
-    blk = _modal_block(num, den)
-    if blk is None:
+    with np.errstate(all="ignore"):  # (extreme coefficients: the checks below say what is wrong)
         try:
-            blk = _balanced_block(num, den)
-        except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
-            raise ModelError(f"dynamics.{key}: no balanced realisation (unstable or non-minimal?)") from exc
+            blk = _modal_block(num, den)
+        except (np.linalg.LinAlgError, scipy.linalg.LinAlgError, ValueError, ArithmeticError):
+            blk = None
+        if blk is None:
+            try:
+                blk = _balanced_block(num, den)
+            except (np.linalg.LinAlgError, scipy.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+                raise ModelError(f"dynamics.{key}: no balanced realisation (unstable, non-minimal, or "
+                                 "coefficients too far apart to compute with?)") from exc
+    if not all(np.all(np.isfinite(np.asarray(b, dtype=float))) for b in blk):
+        raise ModelError(f"dynamics.{key}: no finite realisation (coefficients too far apart to compute with)")
     return blk
 
 
@@ -242,8 +249,17 @@ def discretize(model, realization: ContinuousRealization | None = None) -> Discr
     r = realization if realization is not None else realize(model)
     Ad = np.zeros_like(r.A)
     Bd = np.zeros_like(r.B)
+    with np.errstate(all="ignore"):
+        for t, sl in enumerate(r.blocks):
+            try:
+                Ad[sl, sl], Bd[sl, t:t + 1] = _zoh(r.A[sl, sl], r.B[sl, t:t + 1], Ts)
+            except (np.linalg.LinAlgError, scipy.linalg.LinAlgError, ValueError, ArithmeticError):
+                Ad[sl, sl] = np.nan
     for t, sl in enumerate(r.blocks):
-        Ad[sl, sl], Bd[sl, t:t + 1] = _zoh(r.A[sl, sl], r.B[sl, t:t + 1], Ts)
+        if not (np.all(np.isfinite(Ad[sl, sl])) and np.all(np.isfinite(Bd[sl, t]))):
+            key = TRANSFERS[t] if t < len(TRANSFERS) else str(t)
+            raise ModelError(f"dynamics.{key}: not finite once discretised at sample_time {Ts:g} s (poles times "
+                             "the sample time too large to compute with)")
     E = force_input_matrix(model)
     return DiscretePlant(Ad=Ad, Bd=Bd, C=r.C.copy(), E=E, Bw=Bd, BF=Bd @ E, Ts=Ts, blocks=r.blocks)
 
