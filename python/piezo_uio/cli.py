@@ -362,6 +362,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         print("piezo-uio: error: out of memory", file=sys.stderr)
         return 1
+    except Exception as exc:  # a bug, not bad input: still one line (the traceback with -v)
+        if args.verbose:
+            raise
+        print(f"piezo-uio: error: internal error ({type(exc).__name__}: {str(exc)[:200]}); run with -v for "
+              "the traceback and please report it", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

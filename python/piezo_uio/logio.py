@@ -138,8 +138,9 @@ _LOG.addHandler(logging.NullHandler())  # silent unless the application configur
 
 # A numeric cell, as the fast parsers (the compiled one, pyarrow) accept it; the slow path uses the same
 # grammar, so that the result never depends on which parser saw a line.
-_NUM_RE = re.compile(
-    r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)"
+_NUM_RE = re.compile(  # ASCII digits only (re.ASCII: "\d" would match full-width and other Unicode digits)
+    r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)",
+    re.ASCII,
 )
 
 
@@ -262,6 +263,12 @@ def _resolve_columns(found: Sequence[str], mapping: Mapping[str, str], where: st
     if missing:
         shown = ", ".join(repr(c) for c in found[:30]) + (", ..." if len(found) > 30 else "")
         raise LogError(f"{where}: missing column(s) {', '.join(missing)}; columns found: {shown or 'none'}")
+    roles: dict[int, str] = {}
+    for canon, i in result.items():  # one file column, one role (--columns y=z would read z as y and as z)
+        if i in roles:
+            raise LogError(f"{where}: column {found[i]!r} would be read as both {roles[i]} and {canon}; map "
+                           f"{canon if canon in mapping else roles[i]} to another column")
+        roles[i] = canon
     return result
 
 
@@ -1111,6 +1118,9 @@ def _open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
         vecs = {}
         for c, i in idx.items():
             ds = h5[found[i]]
+            if ds.shape is None or ds.ndim == 0:  # an empty (null) or 0-d (scalar) dataset
+                raise LogError(f"{path}: variable {found[i]!r} is {'empty' if ds.shape is None else 'a scalar'}, "
+                               "not a vector")
             if ds.dtype.kind not in "biuf" or ds.attrs.get("MATLAB_class", b"double") in (b"char", b"cell"):
                 raise LogError(f"{path}: variable {found[i]!r} is not a real numeric vector (type {ds.dtype})")
             if ds.ndim > 2 or (ds.ndim == 2 and min(ds.shape) != 1):
@@ -1118,6 +1128,13 @@ def _open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
             vecs[c] = _H5Vector(ds)
         return _ArraySource(path, "mat-v7.3", vecs, {c: found[i] for c, i in idx.items()}, block_rows,
                             closer=h5.close)
+    except LogError:
+        h5.close()
+        raise
+    except Exception as exc:  # whatever else a hostile HDF5 file makes h5py raise: one line naming the file
+        h5.close()
+        raise LogError(f"{path}: not a readable MATLAB v7.3 (HDF5) log ({type(exc).__name__}: "
+                       f"{_shorten(str(exc), 80)})") from None
     except BaseException:
         h5.close()
         raise

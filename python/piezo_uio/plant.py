@@ -50,7 +50,15 @@ def _pick(scalar: str, fits: bool, fixed, fixed_float, dynamic, what: str):
 
 
 def _as_rows(a, name: str, n: int | None = None, copy: bool = True) -> np.ndarray:
-    arr = np.ascontiguousarray(a, dtype=float) if copy else np.asarray(a, dtype=float)
+    try:
+        raw = np.asarray(a)
+    except (TypeError, ValueError) as exc:
+        raise PiezoUIOError(f"{name}: not a numeric array ({exc})") from None
+    if raw.dtype.kind == "c":  # (a cast to float would drop the imaginary part)
+        raise PiezoUIOError(f"{name}: complex values; expected real numbers")
+    if raw.dtype.kind not in "biuf":
+        raise PiezoUIOError(f"{name}: expected real numbers, got an array of type {raw.dtype}")
+    arr = np.ascontiguousarray(raw, dtype=float) if copy else np.asarray(raw, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2 or (n is not None and arr.shape[0] != n):
         want = f"({n}, 2)" if n is not None else "(N, 2)"
         raise PiezoUIOError(f"{name}: expected an array of shape {want}, got {arr.shape}")
