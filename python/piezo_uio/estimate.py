@@ -229,8 +229,14 @@ class _Ahead:
     def __enter__(self) -> "_Ahead":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         self._stop.set()
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            # interrupted (Ctrl-C, SIGTERM, SIGHUP): the reader may be blocked in a read that never returns
+            # (a pipe, a stalled network file); give it a moment, then leave it (a daemon thread) so that
+            # the outputs are cleaned up and the process can end
+            self._thread.join(timeout=1.0)
+            return
         self._thread.join()
 
 

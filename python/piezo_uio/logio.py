@@ -392,14 +392,16 @@ class _CsvSource:
         self.path = path
         self.target_rows = target_rows  # adapt block_bytes so that a block holds about this many rows
         try:
+            # unbuffered (readinto fills the big buffer directly): closing it from another thread never waits
+            # for a read blocked on a pipe
             if path == "-":  # standard input (a duplicate of it, closed at the end like a file)
-                self.f = os.fdopen(os.dup(sys.stdin.fileno()), "rb")
+                self.f = os.fdopen(os.dup(sys.stdin.fileno()), "rb", buffering=0)
                 self.size = 0
             elif path.lower().endswith(".gz"):
                 self.f: IO[bytes] = gzip.open(path, "rb")  # type: ignore[assignment]
                 self.size = 0
             else:
-                self.f = open(path, "rb")
+                self.f = open(path, "rb", buffering=0)
                 self.size = os.fstat(self.f.fileno()).st_size
         except OSError as exc:
             raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
@@ -1585,7 +1587,10 @@ class LogReader:
         self._closed = True
         blocks = getattr(self, "_blocks", None)
         if blocks is not None:
-            blocks.close()
+            try:
+                blocks.close()
+            except ValueError:  # still running in a reader thread left blocked after an interruption
+                pass
         src = getattr(self, "_src", None)
         if src is not None:
             if isinstance(src, _CsvSource):
