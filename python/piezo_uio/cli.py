@@ -328,6 +328,11 @@ def _single_threaded_blas() -> None:
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
+def _one_line(msg) -> str:
+    """An error message on one line, whatever the file names in it hold (line breaks shown as \\n)."""
+    return str(msg).replace("\r", "\\r").replace("\n", "\\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     _single_threaded_blas()
     parser = _parser()
@@ -337,20 +342,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from .signals import exit_code, install
+    from .signals import exit_code, install, restore
 
-    install()  # SIGTERM / SIGHUP: cleaned up like SIGINT
+    _ECHO["stream"] = None
+    previous = install()  # SIGTERM / SIGHUP: cleaned up like SIGINT
     try:
         return args.func(args)
     except _Fail as exc:
-        print(f"piezo-uio: error: {exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except PiezoUIOError as exc:
-        print(f"piezo-uio: error: {exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"piezo-uio: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(f'{where}{exc.strerror or exc}')}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Interrupted)
         code = exit_code(exc)
@@ -365,9 +371,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # a bug, not bad input: still one line (the traceback with -v)
         if args.verbose:
             raise
-        print(f"piezo-uio: error: internal error ({type(exc).__name__}: {str(exc)[:200]}); run with -v for "
+        print(f"piezo-uio: error: internal error ({type(exc).__name__}: {_one_line(str(exc)[:200])}); run with -v for "
               "the traceback and please report it", file=sys.stderr)
         return 1
+    finally:
+        restore(previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,10 +10,12 @@ __all__ = ["INPUT_LIMIT", "MAX_LINE_BYTES", "MAT5_MAX_BYTES", "JSON_MAX_BYTES"]
 #: references) treat such a finite sample like a NaN one: voltage held, displacement predicted.
 INPUT_LIMIT = 1e6
 
-#: A CSV log line (header or row) longer than this many bytes is an error naming the line: a log row is
-#: under 200 bytes, so a longer "line" is a file without line breaks (a NUL-filled tail of a crashed,
-#: preallocated log, CR-only line ends, a binary file, /dev/zero). Reading stops there: time and memory
-#: stay linear in the file size whatever the content.
+#: A CSV log line (header, comment or row) longer than this many bytes (without its line break) is an
+#: error naming the line: a log row is under 200 bytes, so a longer "line" is a file without line
+#: breaks (a NUL-filled tail of a crashed, preallocated log, CR-only line ends, a binary file,
+#: /dev/zero). Reading stops there: time and memory stay linear in the file size whatever the content.
+#: (The one exception: a longer line that is nonetheless a valid data row, e.g. a number padded with a
+#: megabyte of spaces, may be accepted by the fast parsers; it costs linear time too.)
 MAX_LINE_BYTES = 1 << 20
 
 #: MATLAB v5 logs are read whole: the numeric variables wanted (t, U, y, z, F) may hold at most this

@@ -652,12 +652,12 @@ class _CsvSource:
             lineno = first_line + k
             if raw.endswith(b"\r"):
                 raw = raw[:-1]
-            if not raw or raw[:1] == b"#":
-                continue
-            if len(raw) > MAX_LINE_BYTES:
+            if len(raw) > MAX_LINE_BYTES:  # (comments included)
                 error = LogError(f"{self.path}: line {lineno}: longer than {MAX_LINE_BYTES} bytes, the longest "
                                  "line a log may have")
                 break
+            if not raw or raw[:1] == b"#":
+                continue
             text = raw.decode("utf-8", errors="replace").replace("\x00", "\ufffd")
             try:
                 fields = next(csv.reader([text], delimiter=self.delimiter, strict=False))

@@ -31,12 +31,18 @@ def _raise(signum, _frame) -> None:
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
-def install() -> None:
-    """SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread (call from the main thread)."""
+def install() -> dict:
+    """SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread (call from the main thread).
+    Returns the previous handlers, for :func:`restore`."""
     if threading.current_thread() is not threading.main_thread():
-        return
-    for s in _SIGNALS:
-        signal.signal(s, _raise)
+        return {}
+    return {s: signal.signal(s, _raise) for s in _SIGNALS}
+
+
+def restore(previous: dict) -> None:
+    """Put back the handlers that :func:`install` replaced."""
+    for s, h in previous.items():
+        signal.signal(s, h if h is not None else signal.SIG_DFL)
 
 
 def exit_code(exc: BaseException) -> int:
