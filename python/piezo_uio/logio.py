@@ -462,7 +462,7 @@ class _CsvSource:
             if off > MAX_LINE_BYTES:
                 head = bytes(self.ba[self.lo:self.lo + min(off, 1 << 16)])
                 why = ("the line ends are CR only: convert them to LF or CR LF" if b"\r" in head else
-                       "binary data or a NUL-filled tail (a log that was preallocated and not finished?)"
+                       "binary data or a NUL-filled tail: a preallocated log that was never finished?"
                        if b"\x00" in head else "no line break")
                 raise LogError(f"{self.path}: line {self.line_no}: longer than {MAX_LINE_BYTES} bytes, the "
                                f"longest line a log may have ({why})")

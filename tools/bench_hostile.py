@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""Time and memory of the tool on hostile inputs (issue 13's targets), each run as the CLI does it.
+
+    python3 tools/bench_hostile.py [--dir DIR] [--nul-gb 2] [--bomb-gb 1] [--keep]
+
+* a CSV log of 20 000 good rows followed by a NUL tail of --nul-gb GB (a crashed log of a recorder that
+  preallocated its file: written as real zero bytes, not a sparse hole, unless --sparse), run through
+  ``piezo-uio estimate`` (refused, naming the line): wall time and peak resident memory;
+* the same with CR-only line ends (20 MB) and with /dev/zero behind a .csv name;
+* a MATLAB v5 log with an extra compressed variable that inflates to --bomb-gb GB from a few MB, read
+  by ``read_log`` (the bomb is skipped without inflating it): wall time and peak resident memory.
+
+Peak memory is RUSAGE_CHILDREN's ru_maxrss: the largest resident set of any child so far (the first
+child, ``design``, included), so an upper bound of each case's own peak. Files go to --dir (default: a temporary folder next
+to the current directory), removed at the end unless --keep. Prints one line per case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+
+import numpy as np
+
+CLI = [sys.executable, "-c", "import sys; from piezo_uio.cli import main; sys.exit(main())"]
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python")
+    try:
+        import piezo_uio  # noqa: F401
+    except ImportError:  # run from a source checkout without an installed package
+        env["PYTHONPATH"] = os.path.abspath(here) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _run(args, cwd) -> tuple[int, float, int, str]:
+    """(exit code, wall seconds, peak RSS kB of the child, last stderr line)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    res = subprocess.run(args, cwd=cwd, capture_output=True, env=_env())
+    dt = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    err = res.stderr.decode(errors="replace").strip().splitlines()
+    return res.returncode, dt, max(peak, before), (err[-1] if err else "")
+
+
+def _good_rows(n: int) -> bytes:
+    t = np.arange(n) * 5e-5
+    return b"t,Uy,Uz,y,z\n" + "".join(f"{x:.6f},{np.sin(x):.6f},0.1,0.2,0.3\n" for x in t).encode()
+
+
+def _mat_element(name: str, n: int, data: bytes | None, nbytes: int | None = None) -> bytes:
+    def sub(typ, payload):
+        return struct.pack("<II", typ, len(payload)) + payload + b"\0" * (-len(payload) % 8)
+
+    head = sub(6, struct.pack("<II", 6, 0)) + sub(5, struct.pack("<2i", n, 1)) + sub(1, name.encode())
+    if data is None:  # the header only: the data tag announces nbytes that the caller streams
+        return struct.pack("<II", 14, len(head) + 8 + nbytes) + head + struct.pack("<II", 9, nbytes)
+    body = head + sub(9, data)
+    return struct.pack("<II", 14, len(body)) + body
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dir", help="where to write the files (default: a temporary folder here)")
+    ap.add_argument("--nul-gb", type=float, default=2.0, help="size of the NUL tail [GB] (default %(default)s)")
+    ap.add_argument("--bomb-gb", type=float, default=1.0, help="inflated size of the .mat bomb [GB] "
+                    "(default %(default)s)")
+    ap.add_argument("--sparse", action="store_true", help="the NUL tail as a sparse hole (fast to create)")
+    ap.add_argument("--keep", action="store_true", help="keep the files")
+    args = ap.parse_args(argv)
+    d = args.dir or tempfile.mkdtemp(prefix="bench_hostile_", dir=".")
+    os.makedirs(d, exist_ok=True)
+    try:
+        # an observer file, once
+        rc, dt, _, err = _run(CLI + ["design", "paper", "-o", "obs.json", "-q"], d)
+        if rc != 0:
+            print(f"design failed: {err}")
+            return 1
+        # 1. NUL tail
+        path = os.path.join(d, "nul.csv")
+        good = _good_rows(20_000)
+        tail = int(args.nul_gb * 1e9)
+        with open(path, "wb") as f:
+            f.write(good)
+            if args.sparse:
+                f.truncate(len(good) + tail)
+            else:
+                block = b"\0" * (64 << 20)
+                left = tail
+                while left > 0:
+                    f.write(block[:min(left, len(block))])
+                    left -= len(block)
+        size = os.path.getsize(path)
+        rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "nul.csv", "-o", "e.csv"], d)
+        print(f"NUL-tailed CSV, {size / 1e9:.2f} GB{' (sparse)' if args.sparse else ''}: exit {rc} in {dt:.2f} s, "
+              f"peak RSS <= {peak / 1024:.0f} MB: {err}")
+        os.remove(path)
+        # 2. CR-only line ends
+        path = os.path.join(d, "cr.csv")
+        with open(path, "wb") as f:
+            f.write(b"t,Uy,Uz,y,z\r" + b"0.00005,0.1,0.2,0.3,0.4\r" * 800_000)
+        size = os.path.getsize(path)
+        rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "cr.csv", "-o", "e.csv"], d)
+        print(f"CR-only CSV, {size / 1e6:.0f} MB: exit {rc} in {dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB: {err}")
+        os.remove(path)
+        # 3. /dev/zero
+        if os.path.exists("/dev/zero"):
+            os.symlink("/dev/zero", os.path.join(d, "zero.csv"))
+            rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "zero.csv", "-o", "e.csv"], d)
+            print(f"/dev/zero as zero.csv: exit {rc} in {dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB: {err}")
+        # 4. .mat v5 bomb
+        path = os.path.join(d, "bomb.mat")
+        n_bomb = int(args.bomb_gb * 1e9) // 8
+        zc = zlib.compressobj(1)
+        parts = [zc.compress(_mat_element("junk", n_bomb, None, 8 * n_bomb))]
+        block = b"\0" * (16 << 20)
+        left = 8 * n_bomb
+        while left > 0:
+            parts.append(zc.compress(block[:min(left, len(block))]))
+            left -= len(block)
+        parts.append(zc.flush())
+        z = b"".join(parts)
+        n = 20_000
+        t = np.arange(n) * 5e-5
+        with open(path, "wb") as f:
+            f.write(b"MATLAB 5.0 MAT-file, bench_hostile".ljust(116) + b"\0" * 8 + struct.pack("<H", 0x0100) + b"IM")
+            f.write(struct.pack("<II", 15, len(z)) + z)
+            for name, col in (("t", t), ("Uy", np.sin(t)), ("Uz", 0 * t), ("y", 0 * t), ("z", 0 * t)):
+                zz = zlib.compress(_mat_element(name, n, col.astype("<f8").tobytes()), 1)
+                f.write(struct.pack("<II", 15, len(zz)) + zz)
+        size = os.path.getsize(path)
+        code = "from piezo_uio.logio import read_log; print(len(read_log('bomb.mat')))"
+        rc, dt, peak, err = _run([sys.executable, "-c", code], d)
+        print(f".mat v5, {size / 1e6:.1f} MB with a variable inflating to {8 * n_bomb / 1e9:.2f} GB: exit {rc} in "
+              f"{dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB{': ' + err if rc else ''}")
+    finally:
+        if not args.keep:
+            shutil.rmtree(d, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
