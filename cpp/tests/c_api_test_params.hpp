@@ -6,6 +6,8 @@
 #define PIEZO_UIO_PARAMS_HAS_SPARSE 1
 #if defined(PIEZO_UIO_DOUBLE)
 #define PIEZO_UIO_PARAMS_SCALAR_IS_DOUBLE 1
+#else
+#define PIEZO_UIO_PARAMS_SCALAR_IS_DOUBLE 0
 #endif
 
 namespace piezo_uio_params {
