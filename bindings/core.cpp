@@ -577,6 +577,7 @@ PYBIND11_MODULE(_core, m) {
   m.attr("PAPER_STATES") = pu::kPaperStates;
   m.attr("PAPER_HYSTERONS") = pu::kPaperHysterons;
   m.attr("PAPER_OBSERVER_STATES") = pu::kPaperObserverStates;
+  m.attr("INPUT_LIMIT") = pu::kInputLimit;  // |U|, |y|, |z| beyond it: invalid like NaN (limits.INPUT_LIMIT)
 
   py::class_<PIdyn>(m, "PrandtlIshlinskii",
                     "Classical Prandtl-Ishlinskii operator (Eq. 7): Gamma(u)[k] = sum_i w_i play(u; r_i)[k],\n"

@@ -281,13 +281,16 @@ def test_unwanted_cells_are_only_counted(hdir):
 
 
 def test_column_mapping_reading_one_field_twice(hdir):
-    # parse_column_map lets a mapped column name the field of another canonical column
-    src = source(hdir, list(logio.REQUIRED), columns={"Uy": "y"})
-    assert src.col_fields[1] == src.col_fields[3] == 3
+    # issue 13: a mapping that reads one file column in two roles (Uy=y: the file's y as Uy and as y) is
+    # refused by the reader, naming the column
+    with pytest.raises(LogError, match="'y' would be read as both"):
+        source(hdir, list(logio.REQUIRED), columns={"Uy": "y"})
+    # the compiled parser itself still fills two outputs from one field with the slow path's numbers
+    src = source(hdir, list(logio.REQUIRED))
+    src.col_fields = [0, 3, 2, 3, 4, -1, -1]
     block = b"0,9,1,2.5,3\n1,9,1,-7,3\n"
     got = compiled(src, block)
-    assert_same(got, slow(src, block))
-    assert list(got[:, 1]) == [2.5, -7.0]
+    assert list(got[:, 1]) == [2.5, -7.0] and list(got[:, 3]) == [2.5, -7.0]
 
 
 def test_semicolon_and_tab_delimiters(hdir):

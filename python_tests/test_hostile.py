@@ -725,6 +725,20 @@ def test_unknown_output_extensions_are_refused(ws, capsys, args, name):
     refused(ws, args, capsys, name)
 
 
+def test_plot_format_follows_the_extension(ws, capsys):
+    rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", "e.csv", "--plot", "p.pdf", "--summary",
+                       "/dev/null", "-q"], capsys)
+    assert rc == 0, err
+    assert rd("p.pdf", "rb").startswith(b"%PDF")
+    rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", "e.csv", "--plot", "p.svg", "-q"], capsys)
+    assert rc == 0, err
+    assert b"<svg" in rd("p.svg", "rb")[:2000]
+    rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", "/dev/null", "--plot", "/dev/null", "-q"], capsys)
+    assert rc == 0, err
+    assert stat.S_ISCHR(os.lstat("/dev/null").st_mode)
+    refused(ws, ["estimate", "obs.json", "good.csv", "-o", "e.csv", "--plot", "-"], capsys, "--plot")
+
+
 def test_output_and_out_dir_together_are_refused(ws, capsys):
     refused(ws, ["estimate", "obs.json", "good.csv", "-o", "e.csv", "--out-dir", "d"], capsys, "--out-dir")
 

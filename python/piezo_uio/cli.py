@@ -6,7 +6,9 @@
     piezo-uio estimate OBS|MODEL LOG... -o OUT.csv  force and state estimates
 
 MODEL is a model file or ``paper`` (the built-in model). Errors are one line on stderr, exit code 2 for
-bad usage and 1 for bad input; nothing half-written is left behind.
+bad usage and 1 for bad input, 128 + the signal number when interrupted (SIGINT, SIGTERM, SIGHUP);
+nothing half-written is left behind, no output may be an input, and the format of every output follows
+its extension (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -255,8 +257,9 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="plant response to the U (and F) columns of a CSV")
     s.add_argument("model", help="model file, or 'paper'")
-    s.add_argument("input", help="CSV with columns t, Uy, Uz and optionally Fy, Fz")
-    s.add_argument("-o", "--output", required=True, help="output CSV: t, Uy, Uz, Fy, Fz, y, z")
+    s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz ('-': CSV on stdin)")
+    s.add_argument("-o", "--output", required=True, help="output: .csv/.txt/.dat (t, Uy, Uz, Fy, Fz, y, z) or .npy "
+                   "(the binary log: t, Uy, Uz, y, z, Fy, Fz); '-': CSV on stdout")
     s.add_argument("--columns", help="column mapping, e.g. Uy=V1,Uz=V2")
     s.add_argument("-q", "--quiet", action="store_true")
     s.set_defaults(func=cmd_simulate)
@@ -272,20 +275,22 @@ def _parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("design", help="design an observer from a model")
     g.add_argument("model", help="model file, or 'paper'")
-    g.add_argument("-o", "--output", required=True, help="observer file (JSON)")
+    g.add_argument("-o", "--output", required=True, help="observer file (.json; '-': stdout)")
     design_options(g)
     g.add_argument("-q", "--quiet", action="store_true")
     g.set_defaults(func=cmd_design)
 
     e = sub.add_parser("estimate", help="estimate forces and states from logs")
     e.add_argument("observer", help="observer file, or a model file / 'paper' (designed with the defaults)")
-    e.add_argument("logs", nargs="+", help="log files (CSV, .mat, .npy)")
-    e.add_argument("-o", "--output", help="output CSV (one log); a name ending in .npy writes binary")
-    e.add_argument("--out-dir", help="output folder (several logs): one CSV per log")
-    e.add_argument("--summary", help="summary JSON (per-axis errors when the log has Fy, Fz)")
-    e.add_argument("--plot", help="PNG of the estimates (and the reference force) and displacements")
+    e.add_argument("logs", nargs="+", help="log files (CSV, .mat, .npy; '-': CSV on stdin)")
+    e.add_argument("-o", "--output", help="output (one log): .csv/.txt/.dat, or .npy (binary); '-': CSV on stdout")
+    e.add_argument("--out-dir", help="output folder (several logs): one CSV per log; not with -o")
+    e.add_argument("--summary", help="summary (.json): per-axis errors when the log has Fy, Fz")
+    e.add_argument("--plot", help="plot (.png, .pdf, .svg) of the estimates (and the reference force) and "
+                   "displacements")
     e.add_argument("--columns", help="column mapping, e.g. y=disp_y,Uy=V1")
-    e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel")
+    e.add_argument("--jobs", type=int, default=1, help="logs processed in parallel (default %(default)s; at most "
+                   "one per log and per CPU)")
     e.add_argument("--resample", action="store_true", help="resample a log whose Ts differs from the observer's")
     e.add_argument("--no-states", action="store_true", help="leave the state columns x1..xn out of the output")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary lines")
@@ -298,7 +303,7 @@ def _parser() -> argparse.ArgumentParser:
                       ("--push-y", "static pushes in y at U = 0, with Fy, Fz"),
                       ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
-    i.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
+    i.add_argument("-o", "--output", required=True, help="model file to write (.json)")
     i.add_argument("--hysterons", type=int, default=15, help="hysterons per PI (default %(default)s)")
     i.add_argument("--order", type=int, default=3, help="order of each D_ij (default %(default)s)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
@@ -310,7 +315,8 @@ def _parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser("export-header", help="constexpr parameters of an observer for a firmware build")
     x.add_argument("observer", help="observer file (from piezo-uio design)")
-    x.add_argument("-o", "--output", required=True, help="header to write, e.g. observer_params.hpp")
+    x.add_argument("-o", "--output", required=True, help="header to write (.h, .hpp, .hh, .hxx), e.g. "
+                   "observer_params.hpp")
     x.add_argument("--scalar", default="float", choices=["float", "double"], help="(default %(default)s)")
     x.add_argument("-q", "--quiet", action="store_true")
     x.set_defaults(func=cmd_export_header)

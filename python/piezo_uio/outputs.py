@@ -39,8 +39,8 @@ def output_format(path: str | os.PathLike[str], kind: str, option: str = "-o") -
             raise PiezoUIOError(f"{option} {p}: this output cannot go to standard output")
         return _STDOUT_FORMAT[kind]
     ext = os.path.splitext(p)[1].lower()
-    if ext not in table and kind in _STDOUT_FORMAT and _special(p):
-        return _STDOUT_FORMAT[kind]  # /dev/null, a FIFO: the text format, written through
+    if ext not in table and _special(p):
+        return _STDOUT_FORMAT.get(kind, "png")  # /dev/null, a FIFO: the default format, written through
     if ext not in table:
         known = ", ".join(sorted(table))
         raise PiezoUIOError(f"{option} {p}: unknown output extension {ext or '(none)'!r} (expected {known})")

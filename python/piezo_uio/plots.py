@@ -17,10 +17,15 @@ _AXES = ("y", "z")
 
 
 def _save(fig, path: str) -> str:
+    """Write ``fig`` atomically in the format of the extension: .pdf, .svg, else PNG."""
+    import os
+
+    ext = os.path.splitext(str(path))[1].lower()
+    fmt = {".pdf": "pdf", ".svg": "svg"}.get(ext, "png")
     fig.tight_layout()
     try:
         with AtomicWriter(path, "wb") as f:
-            fig.savefig(f, format="png", dpi=110)
+            fig.savefig(f, format=fmt, dpi=110)
     finally:
         plt.close(fig)
     return path
