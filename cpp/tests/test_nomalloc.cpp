@@ -70,3 +70,36 @@ TEST_CASE("dynamic sizes allocate at configure only, never in step") {
   piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic> obs;
   run_without_heap(plant, obs);
 }
+
+namespace {
+
+template <typename ObsT>
+int overflow_without_heap(ObsT& obs) {
+  // an unstable design (Ao = 10 I): the state would overflow within a few hundred steps; the recovery
+  // (prediction, then a restart from zero) runs with the allocation switch off
+  const int n = 12, nw = 18;
+  Eigen::VectorXd r = Eigen::VectorXd::LinSpaced(15, 0, 9.3), w = Eigen::VectorXd::Constant(15, 0.2);
+  for (int t = 0; t < 4; ++t) REQUIRE(obs.hysteresis().configure(t, r, w) == ConfigStatus::Ok);
+  REQUIRE(obs.configure(10.0 * Eigen::MatrixXd::Identity(nw, nw), Eigen::MatrixXd::Ones(nw, 6),
+                        Eigen::MatrixXd::Ones(4 + n, nw), Eigen::MatrixXd::Ones(4 + n, 6),
+                        Eigen::MatrixXd::Ones(2, nw), Eigen::MatrixXd::Ones(2, 4)) == ConfigStatus::Ok);
+  int overflows = 0;
+  AllocationGuard guard;
+  for (int k = 0; k < 2000; ++k) {
+    const auto s = obs.step(1.0, 2.0, (k % 101 == 0) ? 1e300 : 0.1, 0.2);
+    overflows += piezo_uio::has(s, piezo_uio::StepStatus::Overflow) ? 1 : 0;
+    if (!std::isfinite(obs.force()(0)) || !std::isfinite(obs.state()(0))) return -1;
+  }
+  return overflows;
+}
+
+}  // namespace
+
+TEST_CASE("the overflow recovery of step allocates nothing and keeps the state finite") {
+  piezo_uio::PaperObserverd obs;
+  CHECK(overflow_without_heap(obs) > 0);
+  piezo_uio::PaperObserverf obsf;
+  CHECK(overflow_without_heap(obsf) > 0);
+  piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic> dyn;
+  CHECK(overflow_without_heap(dyn) > 0);
+}
