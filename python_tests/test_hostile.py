@@ -485,9 +485,13 @@ def test_mat_v5_with_a_1gb_bomb_variable_is_read_within_bounded_memory(ws):
         for el in good:
             zz = zlib.compress(el, 1)
             f.write(struct.pack("<II", 15, len(zz)) + zz)
-    # measured in a child process: its peak resident memory
-    code = ("import resource, sys; from piezo_uio.logio import read_log; c = read_log('bomb.mat'); "
-            "print(len(c), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    # measured in a child process: its peak resident memory (VmHWM: ru_maxrss would include this process's,
+    # which Linux carries over the fork and exec)
+    if not os.path.exists("/proc/self/status"):
+        pytest.skip("needs /proc/self/status for the peak memory")
+    code = ("from piezo_uio.logio import read_log; c = read_log('bomb.mat'); "
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
+            "print(len(c), hwm)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=300)
     assert res.returncode == 0, res.stderr
     n, maxrss_kb = (int(v) for v in res.stdout.split())

@@ -10,8 +10,7 @@
 * a MATLAB v5 log with an extra compressed variable that inflates to --bomb-gb GB from a few MB, read
   by ``read_log`` (the bomb is skipped without inflating it): wall time and peak resident memory.
 
-Peak memory is RUSAGE_CHILDREN's ru_maxrss: the largest resident set of any child so far (the first
-child, ``design``, included), so an upper bound of each case's own peak. Files go to --dir (default: a temporary folder next
+Peak memory is the child's own VmHWM (Linux /proc/self/status), printed by the child at exit. Files go to --dir (default: a temporary folder next
 to the current directory), removed at the end unless --keep. Prints one line per case.
 """
 
@@ -19,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import shutil
 import struct
 import subprocess
@@ -30,7 +28,15 @@ import zlib
 
 import numpy as np
 
-CLI = [sys.executable, "-c", "import sys; from piezo_uio.cli import main; sys.exit(main())"]
+# the CLI, printing its peak resident memory (VmHWM, Linux) on stderr at exit
+_HWM = ("import atexit, sys\n"
+        "def _hwm():\n"
+        "    try:\n"
+        "        sys.stderr.write([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n"
+        "    except OSError:\n"
+        "        pass\n"
+        "atexit.register(_hwm)\n")
+CLI = [sys.executable, "-c", _HWM + "from piezo_uio.cli import main; sys.exit(main())"]
 
 
 def _env() -> dict:
@@ -44,14 +50,17 @@ def _env() -> dict:
 
 
 def _run(args, cwd) -> tuple[int, float, int, str]:
-    """(exit code, wall seconds, peak RSS kB of the child, last stderr line)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """(exit code, wall seconds, peak RSS kB of the child (its VmHWM; 0 if unknown), its error line)."""
     t0 = time.perf_counter()
     res = subprocess.run(args, cwd=cwd, capture_output=True, env=_env())
     dt = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    err = res.stderr.decode(errors="replace").strip().splitlines()
-    return res.returncode, dt, max(peak, before), (err[-1] if err else "")
+    lines = res.stderr.decode(errors="replace").strip().splitlines()
+    peak = 0
+    for ln in lines:
+        if ln.startswith("VmHWM:"):
+            peak = int(ln.split()[1])
+    err = [ln for ln in lines if not ln.startswith("VmHWM:")]
+    return res.returncode, dt, peak, (err[-1] if err else "")
 
 
 def _good_rows(n: int) -> bytes:
@@ -104,7 +113,7 @@ def main(argv=None) -> int:
         size = os.path.getsize(path)
         rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "nul.csv", "-o", "e.csv"], d)
         print(f"NUL-tailed CSV, {size / 1e9:.2f} GB{' (sparse)' if args.sparse else ''}: exit {rc} in {dt:.2f} s, "
-              f"peak RSS <= {peak / 1024:.0f} MB: {err}")
+              f"peak RSS {peak / 1024:.0f} MB: {err}")
         os.remove(path)
         # 2. CR-only line ends
         path = os.path.join(d, "cr.csv")
@@ -112,13 +121,13 @@ def main(argv=None) -> int:
             f.write(b"t,Uy,Uz,y,z\r" + b"0.00005,0.1,0.2,0.3,0.4\r" * 800_000)
         size = os.path.getsize(path)
         rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "cr.csv", "-o", "e.csv"], d)
-        print(f"CR-only CSV, {size / 1e6:.0f} MB: exit {rc} in {dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB: {err}")
+        print(f"CR-only CSV, {size / 1e6:.0f} MB: exit {rc} in {dt:.2f} s, peak RSS {peak / 1024:.0f} MB: {err}")
         os.remove(path)
         # 3. /dev/zero
         if os.path.exists("/dev/zero"):
             os.symlink("/dev/zero", os.path.join(d, "zero.csv"))
             rc, dt, peak, err = _run(CLI + ["estimate", "obs.json", "zero.csv", "-o", "e.csv"], d)
-            print(f"/dev/zero as zero.csv: exit {rc} in {dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB: {err}")
+            print(f"/dev/zero as zero.csv: exit {rc} in {dt:.2f} s, peak RSS {peak / 1024:.0f} MB: {err}")
         # 4. .mat v5 bomb
         path = os.path.join(d, "bomb.mat")
         n_bomb = int(args.bomb_gb * 1e9) // 8
@@ -140,10 +149,10 @@ def main(argv=None) -> int:
                 zz = zlib.compress(_mat_element(name, n, col.astype("<f8").tobytes()), 1)
                 f.write(struct.pack("<II", 15, len(zz)) + zz)
         size = os.path.getsize(path)
-        code = "from piezo_uio.logio import read_log; print(len(read_log('bomb.mat')))"
+        code = _HWM + "from piezo_uio.logio import read_log; print(len(read_log('bomb.mat')))"
         rc, dt, peak, err = _run([sys.executable, "-c", code], d)
         print(f".mat v5, {size / 1e6:.1f} MB with a variable inflating to {8 * n_bomb / 1e9:.2f} GB: exit {rc} in "
-              f"{dt:.2f} s, peak RSS <= {peak / 1024:.0f} MB{': ' + err if rc else ''}")
+              f"{dt:.2f} s, peak RSS {peak / 1024:.0f} MB{': ' + err if rc else ''}")
     finally:
         if not args.keep:
             shutil.rmtree(d, ignore_errors=True)
