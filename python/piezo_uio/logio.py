@@ -58,9 +58,15 @@ from the compiled formatter ``_core.format_estimate_csv`` / ``format_estimate_ro
 or, for a ``.npy`` path, in the binary format (:meth:`EstimateWriter.write_rows` writes the rows of
 ``Estimator.run_rows`` as they are). :func:`progress` is the tqdm progress bar (quiet when stderr is not a terminal).
 
+Bounds (:mod:`piezo_uio.limits`, docs/robustness.md): a CSV line longer than ``MAX_LINE_BYTES`` (1 MiB) is
+an error naming the line (reading is linear in the file size whatever the content: NUL tails, CR-only
+line ends, /dev/zero); a MATLAB v5 log's wanted variables may hold ``MAT5_MAX_BYTES`` (512 MiB) as float64,
+checked from their headers before anything is inflated, and variables not wanted are never inflated.
+The path ``-`` reads a CSV log from standard input. One file column may take one role only.
+
 Chunks: :meth:`LogReader.iter_chunks` yields :class:`LogChunk` of at most ``chunk_size`` samples (sizes
 vary; ``first_row`` gives each chunk's position). Memory stays at a few chunks whatever the file size
-(except MATLAB v5 files, which are read whole; use v7.3, CSV or .npy for very long logs).
+(except MATLAB v5 files, whose wanted variables are read whole; use v7.3, CSV or .npy for very long logs).
 """
 
 from __future__ import annotations
@@ -960,8 +966,13 @@ def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
             tag = f.read(8)
             if len(tag) < 8:
                 break  # trailing padding
-            typ, n, _p, nxt = _mat5_tag(tag, 0, size - pos, bo)
-            nxt += pos
+            typ, n = _mat5_tag_sizes(tag, bo)
+            if tag[:4] != b"\0\0\0\0" and int(np.frombuffer(tag, dtype=bo + "u4", count=1)[0]) >> 16:
+                nxt = pos + 8  # a small data element (data in the tag)
+            else:
+                if pos + 8 + n > size:
+                    raise _Mat5Error(f"data element at byte {pos} runs past the end ({n} bytes)")
+                nxt = pos + 8 + n + (-n % 8)
             if typ == 15:  # miCOMPRESSED: zlib data holding one element
                 nxt = pos + 8 + n
                 d = zlib.decompressobj()
@@ -1069,14 +1080,6 @@ def _mat5_budget(name: str, dims: tuple, budget: int) -> int:
         raise _Mat5Error(f"variable {name!r} ({'x'.join(map(str, dims))}) is larger than a MATLAB v5 log may be "
                          f"here ({MAT5_MAX_BYTES >> 20} MiB of samples in all); save it as v7.3 (HDF5), CSV or .npy")
     return need
-
-
-def _mat5_name(buf: bytes, start: int, end: int, bo: str) -> str:
-    """The name of an miMATRIX element (without reading its data)."""
-    _t, _n, _p, pos = _mat5_tag(buf, start, end, bo)
-    _t, _n, _p, pos = _mat5_tag(buf, pos, end, bo)
-    typ, n, p, _pos = _mat5_tag(buf, pos, end, bo)
-    return bytes(buf[p:p + n]).decode("latin1")
 
 
 def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int,
