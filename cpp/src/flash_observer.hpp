@@ -236,13 +236,13 @@ class BasicFlashObserver {
       status |= StepStatus::MeasurementPredicted;
     }
     product();  // res_ = S wu_ = [w[k+1]; out[k]]
-    if (!detail::all_finite(res_)) {
+    if (!detail::sum_finite(res_)) {
       // as Observer::step: the update would overflow; redo it with the prediction, else restart from 0
       status |= StepStatus::Overflow | StepStatus::MeasurementPredicted;
       u.template head<2>().noalias() = cp() * w;
       u.template head<2>().noalias() += dp() * gamma_.output();
       product();
-      if (!detail::all_finite(res_)) {
+      if (!detail::sum_finite(res_)) {
         wu_.setZero();
         res_.setZero();
         return status;

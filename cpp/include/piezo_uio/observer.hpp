@@ -18,7 +18,7 @@ namespace piezo_uio {
 //! augmented Kalman filter) into this form and checks its stability. When delta[k] is not finite it is
 //! replaced by the prediction Cp w[k] + Dp g[k]; when U[k] is not finite the PI states are held (last g).
 //! A finite input beyond kInputLimit is treated as a non-finite one; an update that would overflow
-//! anyway (non-finite w[k+1] or output) is redone with the prediction, and resets w if that overflows
+//! anyway (w[k+1] and the outputs do not sum to a finite number) is redone with the prediction, and resets w if that overflows
 //! too (StepStatus::Overflow): the state is always finite.
 //! NW internal states, NX model states, NH hysterons per PI; smaller designs are zero-padded (exact).
 template <typename Scalar, int NW, int NX, int NH>
@@ -102,7 +102,7 @@ class Observer {
       res_.noalias() = m_ * wu_;
       w_ = res_.head(n);
     }
-    if (!detail::all_finite(res_)) status |= recover();
+    if (!detail::sum_finite(res_)) status |= recover();
     return status;
   }
 
@@ -143,14 +143,14 @@ class Observer {
       u.template head<2>().noalias() = cp_ * wu_.template head<NW>();
       u.template head<2>().noalias() += dp_ * gamma_.output();
       detail::colmajor_gemv(m_, wu_, res_);
-      ok = detail::all_finite(res_);
+      ok = detail::sum_finite(res_);
       if (ok) w_ = res_.template head<NW>();
     } else {
       const Eigen::Index n = w_.size();
       u.template head<2>().noalias() = cp_ * wu_.head(n);
       u.template head<2>().noalias() += dp_ * gamma_.output();
       res_.noalias() = m_ * wu_;
-      ok = detail::all_finite(res_);
+      ok = detail::sum_finite(res_);
       if (ok) w_ = res_.head(n);
     }
     if (ok) return StepStatus::Overflow | StepStatus::MeasurementPredicted;

@@ -70,6 +70,13 @@ inline bool usable(Scalar v) noexcept {
   return std::abs(v) <= static_cast<Scalar>(kInputLimit);
 }
 
+//! The step's overflow check, one reduction: false when an entry is NaN or inf, or when the entries
+//! are so large that their sum overflows (a state near the largest float is treated as overflowing).
+template <typename Derived>
+inline bool sum_finite(const Eigen::MatrixBase<Derived>& m) noexcept {
+  return std::isfinite(m.derived().sum());
+}
+
 template <typename Derived>
 inline bool all_finite(const Eigen::MatrixBase<Derived>& m) noexcept {
   // (m - m) is 0 for finite entries and NaN otherwise; avoids a branch per entry.
