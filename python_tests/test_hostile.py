@@ -607,13 +607,11 @@ def test_header_from_a_hostile_file_compiles_with_the_runtime(ws, capsys):
         eigen = "/usr/include/eigen3"
     if eigen is None:
         pytest.skip("no Eigen headers (pip install cmeel-eigen)")
-    import piezo_uio
-
-    repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(piezo_uio.__file__))))
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # (this file is in python_tests/)
     src = os.path.join(repo, "cpp", "src")
     inc = os.path.join(repo, "cpp", "include")
     if not os.path.isfile(os.path.join(src, "exported_observer.hpp")):
-        pytest.skip("cpp/src not found next to the package (installed elsewhere)")
+        pytest.skip("cpp/src not found next to python_tests/")
     d = json.loads(rd("obs.json"))
     d["gains"]["x\n#error boom"] = [1.0]
     wr("h.json", json.dumps(d))
