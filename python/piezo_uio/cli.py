@@ -9,7 +9,9 @@
 
 MODEL is a model file or ``paper`` (the built-in model); where an observer is expected, a model designs
 the default observer on the fly. ``-v`` / ``-q`` go before or after the command. Errors are one line on
-stderr, exit code 2 for bad usage and 1 for bad input; nothing half-written is left behind.
+stderr, exit code 2 for bad usage and 1 for bad input, 128 + the signal number when interrupted (SIGINT,
+SIGTERM, SIGHUP); nothing half-written is left behind, no output may be an input, and the format of every
+output follows its extension (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -25,19 +27,61 @@ from .errors import PiezoUIOError
 
 _LOG = logging.getLogger("piezo_uio")
 
+#: The PNGs that ``identify --report DIR`` writes (identify._figures), checked against the inputs.
+REPORT_FIGURES = ("identify_steps.png", "identify_hysteresis.png", "identify_compliance.png")
+
 
 class _Fail(Exception):
     pass
 
 
+_ECHO = {"stream": None}  # where the status lines go: stdout, or stderr when an output is stdout ("-")
+
+
 def _echo(msg: str) -> None:
-    print(msg, flush=True)
+    print(msg, flush=True, file=_ECHO["stream"] or sys.stdout)
+
+
+def _check_paths(inputs, outputs) -> None:
+    """Every output against every input and every other output (the same file, not just the same name),
+    before anything is written; status lines go to stderr when an output is standard output."""
+    from .outputs import check_paths
+
+    check_paths(inputs, outputs)
+    if any(p == "-" for _label, p in outputs):
+        _ECHO["stream"] = sys.stderr
+
+
+class _About:
+    """``with _About(path):`` an error while using the file ``path`` names it: a PiezoUIOError that does
+    not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
+    converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
+
+    def __init__(self, path: str):
+        self.path = str(path)
+
+    def __enter__(self) -> "_About":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        import numpy as np
+
+        if exc_type is None or self.path == "paper":
+            return
+        if isinstance(exc, PiezoUIOError):
+            if self.path not in str(exc):
+                raise type(exc)(f"{self.path}: {exc}") from None
+            return
+        if isinstance(exc, (np.linalg.LinAlgError, ArithmeticError, ValueError)):
+            raise PiezoUIOError(f"{self.path}: cannot be used numerically ({type(exc).__name__}: "
+                                f"{str(exc)[:100]})") from None
 
 
 def _load_model(spec: str):
     from .model import load_model
 
-    return load_model(spec)
+    with _About(spec):
+        return load_model(spec)
 
 
 # ------------------------------------------------------------------------------------------- simulate
@@ -47,14 +91,22 @@ def cmd_simulate(args) -> int:
     from . import logio
     from .plant import Plant
 
+    from .outputs import output_format
+
+    fmt = output_format(args.output, "table")
+    _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
     model = _load_model(args.model)
     log = logio.read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
                          expected_ts=model.sample_time)
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
-    delta = Plant(model).simulate(U, F)
-    cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
-    logio.write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
+    with _About(args.model):
+        delta = Plant(model).simulate(U, F)
+    if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
+        logio.write_npy(args.output, logio.LogChunk(log.t, U, delta, F, 0))
+    else:
+        cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
+        logio.write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
     if not args.quiet:
         _echo(f"simulate: {len(log.t)} samples -> {args.output}")
     return 0
@@ -63,6 +115,9 @@ def cmd_simulate(args) -> int:
 # ----------------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import run_demo
+
+    if os.path.lexists(args.out) and not os.path.isdir(args.out):
+        raise PiezoUIOError(f"--out {args.out}: exists and is not a directory")
 
     echo = (lambda msg: None) if args.quiet else _echo
     estimation = None
@@ -95,9 +150,13 @@ def _design_kwargs(args) -> dict:
 
 def cmd_design(args) -> int:
     from .design import design_observer, format_report
+    from .outputs import output_format
 
+    output_format(args.output, "json")
+    _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    obs = design_observer(model, **_design_kwargs(args))
+    with _About(args.model):
+        obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
         _echo(format_report(obs.report))
@@ -110,35 +169,41 @@ def _load_observer_or_design(spec: str, args):
     from .design import design_observer, load_observer
 
     if spec != "paper" and os.path.isfile(spec):
-        import json
+        from .jsonfile import load_json
 
-        try:
-            with open(spec, encoding="utf-8") as f:
-                head = json.load(f)
-        except (OSError, ValueError) as exc:
-            raise PiezoUIOError(f"{spec}: cannot read as JSON: {exc}") from None
+        head = load_json(spec, PiezoUIOError, "model or observer file")
         if isinstance(head, dict) and head.get("format") == "piezo_uio.observer":
-            return load_observer(spec)
+            with _About(spec):
+                return load_observer(spec)
     model = _load_model(spec)
-    return design_observer(model, **_design_kwargs(args))
+    with _About(spec):
+        return design_observer(model, **_design_kwargs(args))
 
 
 def cmd_estimate(args) -> int:
-    from .estimate import estimate_logs
+    from .estimate import estimate_logs, estimate_outputs
 
+    if args.output and args.out_dir:
+        raise _Fail("estimate: give -o OUT (one log) or --out-dir DIR, not both")
     if len(args.logs) > 1 and args.output:
         raise _Fail("estimate: several logs need --out-dir DIR, not -o")
     if not args.output and not args.out_dir:
         raise _Fail("estimate: give -o OUT.csv (one log) or --out-dir DIR")
+    if args.logs.count("-") > 1:
+        raise _Fail("estimate: standard input ('-') can be read once")
+    # every output (generated names included) against every input, before anything is read or written
+    outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
+                            plot=args.plot, suffix=".smoothed.csv" if args.smooth else ".estimate.csv")
+    _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
     if args.smooth:
+        from .estimate import _out_names
         from .smooth import smooth_log
 
         if args.jobs != 1:
             raise _Fail("estimate --smooth: one log at a time (--jobs 1)")
         for log in args.logs:
-            out = args.output or os.path.join(
-                args.out_dir, os.path.splitext(os.path.basename(log))[0] + ".smoothed.csv")
+            out = args.output or os.path.join(args.out_dir, _out_names([log])[0] + ".smoothed.csv")
             if args.out_dir:
                 os.makedirs(args.out_dir, exist_ok=True)
             smooth_log(observer, log, out, summary=args.summary if len(args.logs) == 1 else None,
@@ -154,7 +219,17 @@ def cmd_estimate(args) -> int:
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
     from .identify import format_identification_report, identify_model
+    from .outputs import output_format
 
+    output_format(args.output, "json")
+    logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),
+            ("--sine-z", args.sine_z), ("--push-y", args.push_y), ("--push-z", args.push_z)]
+    outs = [("-o", args.output)]
+    if args.report:
+        if os.path.lexists(args.report) and not os.path.isdir(args.report):
+            raise PiezoUIOError(f"--report {args.report}: exists and is not a directory")
+        outs += [("--report", os.path.join(args.report, f)) for f in REPORT_FIGURES]
+    _check_paths(logs, outs)
     model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
                                    method=args.method, columns=args.columns)
@@ -170,8 +245,12 @@ def cmd_identify(args) -> int:
 # -------------------------------------------------------------------------------------- export-header
 def cmd_export_header(args) -> int:
     from .export import export_header
+    from .outputs import output_format
 
-    export_header(_load_observer_or_design(args.observer, args), args.output, scalar=args.scalar)
+    output_format(args.output, "header")
+    _check_paths([("OBS", args.observer)], [("-o", args.output)])
+    observer = _load_observer_or_design(args.observer, args)
+    export_header(observer, args.output, scalar=args.scalar)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0
@@ -218,8 +297,9 @@ def _parser() -> argparse.ArgumentParser:
 
     s = add("simulate", help="plant response to the U (and F) columns of a log")
     s.add_argument("model", help="model file, or 'paper'")
-    s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy)")
-    s.add_argument("-o", "--output", required=True, metavar="OUT", help="output log: t, Uy, Uz, Fy, Fz, y, z")
+    s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy; '-': CSV on stdin)")
+    s.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output log t, Uy, Uz, Fy, Fz, y, z: .csv/.txt/.dat or .npy by extension; '-': CSV on stdout")
     s.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     s.set_defaults(func=cmd_simulate)
 
@@ -237,22 +317,22 @@ def _parser() -> argparse.ArgumentParser:
 
     g = add("design", help="design an observer from a model, print its report")
     g.add_argument("model", help="model file, or 'paper'")
-    g.add_argument("-o", "--output", required=True, metavar="OUT", help="observer file to write (JSON)")
+    g.add_argument("-o", "--output", required=True, metavar="OUT", help="observer file to write (.json; '-': stdout)")
     design_options(g)
     g.set_defaults(func=cmd_design)
 
     e = add("estimate", help="estimate forces and states from logs")
     e.add_argument("observer", metavar="OBS|MODEL",
                    help="observer file, or model file / 'paper' (designed now)")
-    e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy)")
-    e.add_argument("-o", "--output", metavar="OUT", help="output for one log, .csv or .npy (no default: -o or --out-dir)")
+    e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy; '-': CSV on stdin)")
+    e.add_argument("-o", "--output", metavar="OUT", help="output for one log: .csv or .npy by extension, '-': CSV on stdout (no default: -o or --out-dir)")
     e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
     e.add_argument("--summary", metavar="S.json",
                    help="JSON summary, errors if the log has Fy, Fz (default: none)")
     e.add_argument("--plot", metavar="P.png",
                    help="PNG figure; several logs: P-<log>.png (default: none)")
     e.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
-    e.add_argument("--jobs", type=int, default=1, metavar="N", help="logs processed in parallel (default %(default)s)")
+    e.add_argument("--jobs", type=int, default=1, metavar="N", help="logs processed in parallel, at most one per log and CPU (default %(default)s)")
     e.add_argument("--resample", action="store_true",
                    help="resample a log of another Ts (default: refuse it)")
     e.add_argument("--no-states", action="store_true",
@@ -269,7 +349,7 @@ def _parser() -> argparse.ArgumentParser:
                       ("--push-y", "static pushes in y at U = 0, with Fy, Fz"),
                       ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
-    i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (JSON)")
+    i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (.json)")
     i.add_argument("--hysterons", type=int, default=15, metavar="N", help="hysterons per PI (default %(default)s)")
     i.add_argument("--order", type=int, default=None, metavar="N",
                    help="order of each D_ij (default: 3 or 4, the best invertible fit)")
@@ -284,7 +364,7 @@ def _parser() -> argparse.ArgumentParser:
     x = add("export-header", help="constexpr parameters of an observer for a firmware build")
     x.add_argument("observer", metavar="OBS|MODEL",
                    help="observer file, or model file / 'paper' (designed now)")
-    x.add_argument("-o", "--output", required=True, metavar="OUT", help="header to write, e.g. observer_params.hpp")
+    x.add_argument("-o", "--output", required=True, metavar="OUT", help="header to write (.h, .hpp, .hh, .hxx), e.g. observer_params.hpp")
     x.add_argument("--scalar", default="float", choices=["float", "double"],
                    help="scalar type of the exported parameters (default %(default)s)")
     design_options(x)
@@ -303,6 +383,11 @@ def _single_threaded_blas() -> None:
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
+def _one_line(msg) -> str:
+    """An error message on one line, whatever the file names in it hold (line breaks shown as \\n)."""
+    return str(msg).replace("\r", "\\r").replace("\n", "\\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     _single_threaded_blas()
     parser = _parser()
@@ -316,21 +401,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from .signals import exit_code, install, restore
+
+    _ECHO["stream"] = None
+    previous = install()  # SIGTERM / SIGHUP: cleaned up like SIGINT
     try:
         return args.func(args)
     except _Fail as exc:
-        print(f"piezo-uio: error: {exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except PiezoUIOError as exc:
-        print(f"piezo-uio: error: {exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"piezo-uio: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"piezo-uio: error: {_one_line(f'{where}{exc.strerror or exc}')}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("piezo-uio: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Interrupted)
+        code = exit_code(exc)
+        print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
+        return code
+    except RecursionError:
+        print("piezo-uio: error: input nested too deeply", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print("piezo-uio: error: out of memory", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug, not bad input: still one line (the traceback with -v)
+        if args.verbose:
+            raise
+        print(f"piezo-uio: error: internal error ({type(exc).__name__}: {_one_line(str(exc)[:200])}); run with -v for "
+              "the traceback and please report it", file=sys.stderr)
+        return 1
+    finally:
+        restore(previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -58,9 +58,15 @@ from the compiled formatter ``_core.format_estimate_csv`` / ``format_estimate_ro
 or, for a ``.npy`` path, in the binary format (:meth:`EstimateWriter.write_rows` writes the rows of
 ``Estimator.run_rows`` as they are). :func:`progress` is the tqdm progress bar (quiet when stderr is not a terminal).
 
+Bounds (:mod:`piezo_uio.limits`, docs/robustness.md): a CSV line longer than ``MAX_LINE_BYTES`` (1 MiB) is
+an error naming the line (reading is linear in the file size whatever the content: NUL tails, CR-only
+line ends, /dev/zero); a MATLAB v5 log's wanted variables may hold ``MAT5_MAX_BYTES`` (512 MiB) as float64,
+checked from their headers before anything is inflated, and variables not wanted are never inflated.
+The path ``-`` reads a CSV log from standard input. One file column may take one role only.
+
 Chunks: :meth:`LogReader.iter_chunks` yields :class:`LogChunk` of at most ``chunk_size`` samples (sizes
 vary; ``first_row`` gives each chunk's position). Memory stays at a few chunks whatever the file size
-(except MATLAB v5 files, which are read whole; use v7.3, CSV or .npy for very long logs).
+(except MATLAB v5 files, whose wanted variables are read whole; use v7.3, CSV or .npy for very long logs).
 """
 
 from __future__ import annotations
@@ -82,6 +88,7 @@ import numpy as np
 
 from piezo_uio.atomic import AtomicWriter as _AtomicWriter
 from piezo_uio.errors import LogError
+from piezo_uio.limits import MAT5_MAX_BYTES, MAX_LINE_BYTES
 
 __all__ = [
     "REQUIRED",
@@ -137,8 +144,9 @@ _LOG.addHandler(logging.NullHandler())  # silent unless the application configur
 
 # A numeric cell, as the fast parsers (the compiled one, pyarrow) accept it; the slow path uses the same
 # grammar, so that the result never depends on which parser saw a line.
-_NUM_RE = re.compile(
-    r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)"
+_NUM_RE = re.compile(  # ASCII digits only (re.ASCII: "\d" would match full-width and other Unicode digits)
+    r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)",
+    re.ASCII,
 )
 
 
@@ -261,6 +269,12 @@ def _resolve_columns(found: Sequence[str], mapping: Mapping[str, str], where: st
     if missing:
         shown = ", ".join(repr(c) for c in found[:30]) + (", ..." if len(found) > 30 else "")
         raise LogError(f"{where}: missing column(s) {', '.join(missing)}; columns found: {shown or 'none'}")
+    roles: dict[int, str] = {}
+    for canon, i in result.items():  # one file column, one role (--columns y=z would read z as y and as z)
+        if i in roles:
+            raise LogError(f"{where}: column {found[i]!r} would be read as both {roles[i]} and {canon}; map "
+                           f"{canon if canon in mapping else roles[i]} to another column")
+        roles[i] = canon
     return result
 
 
@@ -384,11 +398,16 @@ class _CsvSource:
         self.path = path
         self.target_rows = target_rows  # adapt block_bytes so that a block holds about this many rows
         try:
-            if path.lower().endswith(".gz"):
+            # unbuffered (readinto fills the big buffer directly): closing it from another thread never waits
+            # for a read blocked on a pipe
+            if path == "-":  # standard input (a duplicate of it, closed at the end like a file)
+                self.f = os.fdopen(os.dup(sys.stdin.fileno()), "rb", buffering=0)
+                self.size = 0
+            elif path.lower().endswith(".gz"):
                 self.f: IO[bytes] = gzip.open(path, "rb")  # type: ignore[assignment]
                 self.size = 0
             else:
-                self.f = open(path, "rb")
+                self.f = open(path, "rb", buffering=0)
                 self.size = os.fstat(self.f.fileno()).st_size
         except OSError as exc:
             raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
@@ -436,14 +455,26 @@ class _CsvSource:
         self.ba, self.lo, self.n = new, 0, k
 
     def _line_end(self, start: int) -> int:
-        """Index of the newline ending the line that starts at ``start`` (-1 at the end of the file)."""
-        pos = self.ba.find(b"\n", start, self.n)
-        while pos < 0 and not self.eof:
-            off = start - self.lo
-            self._fill(self.n - self.lo + (1 << 16))
-            start = self.lo + off
-            pos = self.ba.find(b"\n", start, self.n)
-        return pos
+        """Index of the newline ending the line that starts at ``ba[lo]`` (line ``line_no``), searched from
+        ``start`` (>= lo; -1 at the end of the file). Each byte is searched once and the buffer grows
+        geometrically (linear time whatever the content); a line longer than :data:`MAX_LINE_BYTES` is a
+        LogError naming it (a file without line breaks: a NUL tail, CR-only line ends, /dev/zero)."""
+        off = start - self.lo  # where to search from, relative to lo (lo moves when the buffer is compacted)
+        while True:
+            pos = self.ba.find(b"\n", self.lo + off, self.n)
+            if pos >= 0:
+                return pos
+            off = self.n - self.lo
+            if off > MAX_LINE_BYTES:
+                head = bytes(self.ba[self.lo:self.lo + min(off, 1 << 16)])
+                why = ("the line ends are CR only: convert them to LF or CR LF" if b"\r" in head else
+                       "binary data or a NUL-filled tail: a preallocated log that was never finished?"
+                       if b"\x00" in head else "no line break")
+                raise LogError(f"{self.path}: line {self.line_no}: longer than {MAX_LINE_BYTES} bytes, the "
+                               f"longest line a log may have ({why})")
+            if self.eof:
+                return -1
+            self._fill(off + max(1 << 16, off // 2))
 
     def _read_header(self, mapping: Mapping[str, str], required: Sequence[str] = REQUIRED) -> None:
         first = True
@@ -627,6 +658,10 @@ class _CsvSource:
             lineno = first_line + k
             if raw.endswith(b"\r"):
                 raw = raw[:-1]
+            if len(raw) > MAX_LINE_BYTES:  # (comments included)
+                error = LogError(f"{self.path}: line {lineno}: longer than {MAX_LINE_BYTES} bytes, the longest "
+                                 "line a log may have")
+                break
             if not raw or raw[:1] == b"#":
                 continue
             text = raw.decode("utf-8", errors="replace").replace("\x00", "\ufffd")
@@ -899,53 +934,152 @@ def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
 
     A strict reader of MAT v5 (also v6/v7, compressed) files: every size is checked against the file, so
     that a corrupt file is a clean error (scipy.io.loadmat can crash the process on some corrupt files).
+    Bounded: the file is read element by element; of a compressed element only its header is inflated
+    until its name, class and dimensions are known; a wanted variable is inflated only when its declared
+    size fits :data:`MAT5_MAX_BYTES` (with the others wanted), and never beyond that declared size (a
+    stream that inflates further is refused). Variables not wanted are skipped without inflating them.
     """
-    with open(path, "rb") as f:
-        buf = f.read()
-    if len(buf) < 128:
-        raise _Mat5Error("shorter than the 128-byte header")
-    marker = buf[126:128]
-    if marker == b"IM":
-        bo = "<"
-    elif marker == b"MI":
-        bo = ">"
-    else:
-        raise _Mat5Error("no MAT v5 header (MATLAB v4 files are not supported)")
-    names: list[str] = []
-    found: dict[str, Any] = {}
-    pos, end = 128, len(buf)
-    while pos < end:
-        if end - pos < 8:
-            break  # trailing padding
-        typ, n, p, nxt = _mat5_tag(buf, pos, end, bo)
-        nxt = p + n if typ == 15 else nxt
-        body, bend = buf, p + n
-        if typ == 15:  # miCOMPRESSED: zlib data holding one element
-            import zlib
+    import zlib
 
-            try:
-                body = zlib.decompress(buf[p:p + n])
-            except zlib.error as exc:
-                raise _Mat5Error(f"bad compressed data at byte {pos} ({exc})") from None
-            typ, n, p, bend = *_mat5_tag(body, 0, len(body), bo)[:3], len(body)
-            if p + n > bend:
-                raise _Mat5Error("bad compressed element")
-            bend = p + n
-        if typ == 14:  # miMATRIX
-            name = _mat5_name(body, p, bend, bo)
-            names.append(name)
-            if name in wanted and name not in found:
-                found[name] = _mat5_matrix(body, p, bend, bo)[1]
-        pos = nxt
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise _Mat5Error(f"cannot open: {exc.strerror or exc}") from None
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        header = f.read(128)
+        if len(header) < 128:
+            raise _Mat5Error("shorter than the 128-byte header")
+        marker = header[126:128]
+        if marker == b"IM":
+            bo = "<"
+        elif marker == b"MI":
+            bo = ">"
+        else:
+            raise _Mat5Error("no MAT v5 header (MATLAB v4 files are not supported)")
+        names: list[str] = []
+        found: dict[str, Any] = {}
+        budget = MAT5_MAX_BYTES  # float64 bytes of the wanted variables still allowed
+        pos = 128
+        while pos < size:
+            f.seek(pos)
+            tag = f.read(8)
+            if len(tag) < 8:
+                break  # trailing padding
+            typ, n = _mat5_tag_sizes(tag, bo)
+            if tag[:4] != b"\0\0\0\0" and int(np.frombuffer(tag, dtype=bo + "u4", count=1)[0]) >> 16:
+                nxt = pos + 8  # a small data element (data in the tag)
+            else:
+                if pos + 8 + n > size:
+                    raise _Mat5Error(f"data element at byte {pos} runs past the end ({n} bytes)")
+                nxt = pos + 8 + n + (-n % 8)
+            if typ == 15:  # miCOMPRESSED: zlib data holding one element
+                nxt = pos + 8 + n
+                d = zlib.decompressobj()
+                comp_left = n
+
+                def more(k: int, _d=d) -> bytearray:
+                    """Up to k more inflated bytes (fewer at the end of the stream)."""
+                    nonlocal comp_left
+                    out = bytearray()
+                    try:
+                        if _d.unconsumed_tail:
+                            out += _d.decompress(_d.unconsumed_tail, k)
+                        while len(out) < k and (comp_left > 0 or _d.unconsumed_tail):
+                            if _d.unconsumed_tail:
+                                out += _d.decompress(_d.unconsumed_tail, k - len(out))
+                                continue
+                            piece = f.read(min(comp_left, 1 << 20))
+                            if not piece:
+                                raise _Mat5Error(f"compressed element at byte {pos} runs past the end")
+                            comp_left -= len(piece)
+                            out += _d.decompress(piece, k - len(out))
+                    except zlib.error as exc:
+                        raise _Mat5Error(f"bad compressed data at byte {pos} ({exc})") from None
+                    return out
+
+                head = more(8)
+                if len(head) < 8:
+                    raise _Mat5Error(f"bad compressed element at byte {pos}")
+                ityp, inb = _mat5_tag_sizes(head, bo)
+                if ityp != 14:
+                    pos = nxt
+                    continue
+                # the miMATRIX header (flags, dimensions, name) is at most a few hundred bytes
+                body = head + more(min(inb, 4096))
+                name, cls, complex_, dims = _mat5_header(body, 8, len(body), bo, complete=False)
+                names.append(name)
+                if name in wanted and name not in found:
+                    if cls not in _MX_NUMERIC or complex_:
+                        found[name] = "complex" if complex_ else _MX_NAMES.get(cls, f"class {cls}")
+                    else:
+                        need = _mat5_budget(name, dims, budget)
+                        budget -= need
+                        if inb > need + 4096:  # (the data are at most 8 bytes per element, + the header)
+                            raise _Mat5Error(f"{name!r}: declared size {inb} does not match its dimensions {dims}")
+                        if 8 + inb > len(body):
+                            body += more(8 + inb - len(body))
+                        if len(body) < 8 + inb:
+                            raise _Mat5Error(f"{name!r}: the compressed data is shorter than its declared size")
+                        if len(more(16)) > 8:  # (at most padding after the element)
+                            raise _Mat5Error(f"{name!r}: the compressed data inflates beyond its declared size")
+                        found[name] = _mat5_matrix(body, 8, 8 + inb, bo)[1]
+                pos = nxt
+                continue
+            if typ == 14:  # miMATRIX, uncompressed
+                hdr = f.read(min(n, 4096))
+                name, cls, complex_, dims = _mat5_header(tag + hdr, 8, 8 + len(hdr), bo, complete=False)
+                names.append(name)
+                if name in wanted and name not in found:
+                    if cls not in _MX_NUMERIC or complex_:
+                        found[name] = "complex" if complex_ else _MX_NAMES.get(cls, f"class {cls}")
+                    else:
+                        need = _mat5_budget(name, dims, budget)
+                        budget -= need
+                        if n > need + 4096:
+                            raise _Mat5Error(f"{name!r}: declared size {n} does not match its dimensions {dims}")
+                        f.seek(pos)
+                        body = f.read(8 + n)
+                        found[name] = _mat5_matrix(body, 8, 8 + n, bo)[1]
+            pos = nxt
     return names, found
 
 
-def _mat5_name(buf: bytes, start: int, end: int, bo: str) -> str:
-    """The name of an miMATRIX element (without reading its data)."""
-    _t, _n, _p, pos = _mat5_tag(buf, start, end, bo)
-    _t, _n, _p, pos = _mat5_tag(buf, pos, end, bo)
-    typ, n, p, _pos = _mat5_tag(buf, pos, end, bo)
-    return bytes(buf[p:p + n]).decode("latin1")
+def _mat5_tag_sizes(buf: bytes, bo: str) -> tuple[int, int]:
+    first, second = (int(v) for v in np.frombuffer(buf, dtype=bo + "u4", count=2, offset=0))
+    if first >> 16:
+        return first & 0xFFFF, first >> 16
+    return first, second
+
+
+def _mat5_header(buf: Any, start: int, end: int, bo: str, complete: bool = True) -> tuple[str, int, bool, tuple]:
+    """(name, class, complex, dims) of the miMATRIX body ``buf[start:end]`` (its first bytes suffice)."""
+    typ, n, p, pos = _mat5_tag(buf, start, end, bo)  # array flags
+    if typ != 6 or n != 8:
+        raise _Mat5Error("bad array flags")
+    flags = int(np.frombuffer(buf, dtype=bo + "u4", count=1, offset=p)[0])
+    typ, n, p, pos = _mat5_tag(buf, pos, end, bo)  # dimensions
+    if typ != 5 or n % 4 or n == 0:
+        raise _Mat5Error("bad dimensions")
+    dims = tuple(int(d) for d in np.frombuffer(buf, dtype=bo + "i4", count=n // 4, offset=p))
+    if any(d < 0 for d in dims):
+        raise _Mat5Error("negative dimension")
+    typ, n, p, pos = _mat5_tag(buf, pos, end, bo)  # name
+    if typ not in (1, 2):
+        raise _Mat5Error("bad array name")
+    return bytes(buf[p:p + n]).decode("latin1"), flags & 0xFF, bool(flags & 0x0800), dims
+
+
+def _mat5_budget(name: str, dims: tuple, budget: int) -> int:
+    """Bytes (as float64) of a wanted variable of ``dims``; _Mat5Error beyond what is left of the budget."""
+    count = 1
+    for d in dims:
+        count *= d
+    need = 8 * count
+    if need > budget:
+        raise _Mat5Error(f"variable {name!r} ({'x'.join(map(str, dims))}) is larger than a MATLAB v5 log may be "
+                         f"here ({MAT5_MAX_BYTES >> 20} MiB of samples in all); save it as v7.3 (HDF5), CSV or .npy")
+    return need
 
 
 def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int,
@@ -989,6 +1123,9 @@ def _open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
         vecs = {}
         for c, i in idx.items():
             ds = h5[found[i]]
+            if ds.shape is None or ds.ndim == 0:  # an empty (null) or 0-d (scalar) dataset
+                raise LogError(f"{path}: variable {found[i]!r} is {'empty' if ds.shape is None else 'a scalar'}, "
+                               "not a vector")
             if ds.dtype.kind not in "biuf" or ds.attrs.get("MATLAB_class", b"double") in (b"char", b"cell"):
                 raise LogError(f"{path}: variable {found[i]!r} is not a real numeric vector (type {ds.dtype})")
             if ds.ndim > 2 or (ds.ndim == 2 and min(ds.shape) != 1):
@@ -996,6 +1133,13 @@ def _open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
             vecs[c] = _H5Vector(ds)
         return _ArraySource(path, "mat-v7.3", vecs, {c: found[i] for c, i in idx.items()}, block_rows,
                             closer=h5.close)
+    except LogError:
+        h5.close()
+        raise
+    except Exception as exc:  # whatever else a hostile HDF5 file makes h5py raise: one line naming the file
+        h5.close()
+        raise LogError(f"{path}: not a readable MATLAB v7.3 (HDF5) log ({type(exc).__name__}: "
+                       f"{_shorten(str(exc), 80)})") from None
     except BaseException:
         h5.close()
         raise
@@ -1019,6 +1163,8 @@ class _H5Vector:
 
 
 def _detect_format(path: str) -> str:
+    if path == "-":
+        return "csv"  # standard input: CSV text
     low = path.lower()
     ext = os.path.splitext(low[:-3] if low.endswith(".gz") else low)[1]
     if low.endswith(".gz"):
@@ -1116,9 +1262,9 @@ class LogReader:
         self._raw_rows = 0
         self._resample = False
         self._ts_raw = math.nan
-        if os.path.isdir(self.path):
+        if os.path.isdir(self.path) and self.path != "-":
             raise LogError(f"{self.path}: is a directory, not a log file")
-        if not os.path.exists(self.path):
+        if not os.path.exists(self.path) and self.path != "-":
             raise LogError(f"{self.path}: cannot open: no such file")
         fmt = _detect_format(self.path)
         if fmt == "csv":
@@ -1444,7 +1590,10 @@ class LogReader:
         self._closed = True
         blocks = getattr(self, "_blocks", None)
         if blocks is not None:
-            blocks.close()
+            try:
+                blocks.close()
+            except ValueError:  # still running in a reader thread left blocked after an interruption
+                pass
         src = getattr(self, "_src", None)
         if src is not None:
             if isinstance(src, _CsvSource):
@@ -1975,7 +2124,15 @@ class EstimateWriter:
         try:
             # every byte goes through self._out: direct (uncached) I/O in its own thread where it works,
             # else the page cache with write-behind
-            self._out = _DirectWriter(self._f, self.path) if _direct_io() else _WriteBehind(self._f, self.path)
+            if self._atomic.in_place:
+                # standard output, a device or a FIFO: written through in order (no offsets, no page-cache
+                # advice); a .npy needs its header rewritten at the end, so only a seekable one takes it
+                if self.binary and not _seekable(self._f):
+                    raise LogError(f"{self.path}: cannot write a .npy here (its header is written last, the "
+                                   "output must be seekable); write CSV to a pipe or standard output")
+                self._out = _PlainWriter(self._f, self.path)
+            else:
+                self._out = _DirectWriter(self._f, self.path) if _direct_io() else _WriteBehind(self._f, self.path)
             if self.binary:
                 self._out.write(b"\0" * 128)
             else:
@@ -2103,6 +2260,36 @@ class EstimateWriter:
         else:
             self._out.abort()
         self._atomic.__exit__(*exc)
+
+
+def _seekable(f: Any) -> bool:
+    try:
+        return bool(f.seekable())
+    except (OSError, ValueError):
+        return False
+
+
+class _PlainWriter:
+    """Writes in order with ``f.write`` (standard output, devices, FIFOs: written through in place)."""
+
+    def __init__(self, f: Any, path: str):
+        self.f = f
+        self.path = path
+
+    def write(self, data: Any) -> None:
+        try:
+            self.f.write(data)
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+
+    def finish(self) -> None:
+        try:
+            self.f.flush()
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+
+    def abort(self) -> None:
+        pass
 
 
 def _fast_csv_ok(digits: int, t_digits: int) -> bool:
