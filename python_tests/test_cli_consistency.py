@@ -73,7 +73,7 @@ def test_python_dash_m(tmp_path):
     r = subprocess.run([sys.executable, "-m", "piezo_uio", "--help"], capture_output=True, text=True,
                        env={**os.environ, "COLUMNS": "80"})
     assert r.returncode == 0 and "export-header" in r.stdout and r.stdout.startswith("usage: piezo-uio")
-    r = subprocess.run([sys.executable, "-m", "piezo_uio", "design", "nonexistent.json", "-o", str(tmp_path / "o")],
+    r = subprocess.run([sys.executable, "-m", "piezo_uio", "design", "nonexistent.json", "-o", str(tmp_path / "o.json")],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "nonexistent.json" in r.stderr and "Traceback" not in r.stderr
 

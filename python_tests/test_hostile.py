@@ -160,8 +160,11 @@ def test_out_dir_names_onto_an_input_are_refused_before_anything_is_read(ws, cap
     shutil.copy("good.csv", "a.csv")
     shutil.copy("good.csv", "a.estimate.csv")
     refused(ws, ["estimate", "obs.json", "a.csv", "a.estimate.csv", "--out-dir", "."], capsys, "a.estimate.csv")
-    shutil.copy("good.csv", "b.png")
-    refused(ws, ["estimate", "obs.json", "b.png", "good.csv", "--out-dir", ".", "--plot", "x.png"], capsys, "b.png")
+    # with several logs, --plot x.png writes x-<log>.png: the figure of log b would replace the input x-b.png
+    shutil.copy("good.csv", "b.csv")
+    shutil.copy("good.csv", "x-b.png")
+    refused(ws, ["estimate", "obs.json", "b.csv", "x-b.png", "--out-dir", "out", "--plot", "x.png"], capsys,
+            "x-b.png")
 
 
 def test_simulate_design_export_onto_their_input_are_refused(ws, capsys):
