@@ -70,3 +70,56 @@ TEST_CASE("dynamic sizes allocate at configure only, never in step") {
   piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic> obs;
   run_without_heap(plant, obs);
 }
+
+namespace {
+
+//! Preisach + creep, asymmetric PI and PI transfers configured (design time, may allocate for dynamic
+//! sizes), then plant and observer stepped with the heap switched off.
+template <typename PlantT, typename ObsT>
+void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
+  const Eigen::VectorXd e = Eigen::VectorXd::LinSpaced(25, -10, 10);
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(300, 0.05);
+  Eigen::VectorXd r = Eigen::VectorXd::LinSpaced(15, 0, 9.3), w = Eigen::VectorXd::Constant(15, 0.2);
+  const Eigen::Vector2d tau(0.01, 0.2), c(0.05, 0.02), poly(0.01, -0.001);
+  for (auto* fe : {&plant.hysteresis(), &obs.hysteresis()}) {
+    REQUIRE(fe->configure_preisach(0, e, mu) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_creep(0, tau, c, 5e-5) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_pi(1, r, w) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_api(2, r, w, poly) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_preisach(3, e, mu) == ConfigStatus::Ok);
+  }
+  const int n = 12, nw = 18;
+  REQUIRE(plant.configure(0.5 * Eigen::MatrixXd::Identity(n, n), Eigen::MatrixXd::Ones(n, 4) * 0.1,
+                          Eigen::MatrixXd::Ones(2, n), Eigen::MatrixXd::Ones(4, 2)) == ConfigStatus::Ok);
+  REQUIRE(obs.configure(0.3 * Eigen::MatrixXd::Identity(nw, nw), Eigen::MatrixXd::Ones(nw, 6),
+                        Eigen::MatrixXd::Ones(4 + n, nw), Eigen::MatrixXd::Ones(4 + n, 6),
+                        Eigen::MatrixXd::Ones(2, nw), Eigen::MatrixXd::Ones(2, 4)) == ConfigStatus::Ok);
+  double acc = 0;
+  {
+    AllocationGuard guard;
+    for (int k = 0; k < 20000; ++k) {
+      const double uy = 12 * std::sin(k * 1e-3), uz = 5 * std::cos(k * 1e-3);
+      plant.step(k % 991 == 0 ? NAN : uy, uz, 0.1, 0.2);
+      obs.step(uy, (k % 1013 == 0) ? NAN : uz, plant.displacement()(0), plant.displacement()(1));
+      acc += obs.force()(0) + obs.state()(0);
+    }
+    plant.reset();
+    obs.reset();
+  }
+  CHECK(std::isfinite(acc));
+}
+
+}  // namespace
+
+TEST_CASE("general front end (Preisach, creep, asymmetric PI): steps allocate nothing, fixed and dynamic") {
+  piezo_uio::GeneralPlant<double> plant;
+  piezo_uio::GeneralObserver<double> obs;
+  run_front_end_without_heap(plant, obs);
+  piezo_uio::GeneralPlant<float> plantf;
+  piezo_uio::GeneralObserver<float> obsf;
+  run_front_end_without_heap(plantf, obsf);
+  using FE = piezo_uio::FrontEnd<double, Eigen::Dynamic, Eigen::Dynamic, 4>;
+  piezo_uio::Plant<double, Eigen::Dynamic, Eigen::Dynamic, FE> plantd;
+  piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic, FE> obsd;
+  run_front_end_without_heap(plantd, obsd);
+}

@@ -46,6 +46,9 @@ class HysteresisMatrix {
     return g_;
   }
 
+  //! A sample with U held (the last finite U used): a classical PI does not change (rate independent).
+  const Vector4& hold() noexcept { return g_; }
+
   void reset() noexcept {
     for (auto& p : pi_) p.reset();
     g_.setZero();

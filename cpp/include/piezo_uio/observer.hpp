@@ -18,11 +18,14 @@ namespace piezo_uio {
 //! augmented Kalman filter) into this form and checks its stability. When delta[k] is not finite it is
 //! replaced by the prediction Cp w[k] + Dp g[k]; when U[k] is not finite the PI states are held (last g).
 //! NW internal states, NX model states, NH hysterons per PI; smaller designs are zero-padded (exact).
-template <typename Scalar, int NW, int NX, int NH>
+//! FrontEndT computes g = Gamma(U): the classical PI matrix (default), or a FrontEnd of model-file
+//! version 2 (front_end.hpp: pi / api / preisach per transfer, optional creep); NH is then unused. It
+//! needs step(uy, uz), hold() (a sample with U held), output(), reset() and configured().
+template <typename Scalar, int NW, int NX, int NH, typename FrontEndT = HysteresisMatrix<Scalar, NH>>
 class Observer {
  public:
   static constexpr int kInputs = 6;
-  using Hysteresis = HysteresisMatrix<Scalar, NH>;
+  using Hysteresis = FrontEndT;
   using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
   using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
   using InputVector = Eigen::Matrix<Scalar, kInputs, 1>;
@@ -75,6 +78,7 @@ class Observer {
     if (detail::finite(uy) && detail::finite(uz)) {
       gamma_.step(uy, uz);
     } else {
+      gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
       status |= StepStatus::VoltageHeld;
     }
     auto u = wu_.template tail<kInputs>();

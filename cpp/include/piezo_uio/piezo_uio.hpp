@@ -2,12 +2,16 @@
 //   #include <piezo_uio/piezo_uio.hpp>
 #pragma once
 
+#include "asymmetric_pi.hpp"
+#include "creep.hpp"
 #include "detail/common.hpp"
 #include "discrete_lti.hpp"
+#include "front_end.hpp"
 #include "hysteresis_matrix.hpp"
 #include "observer.hpp"
 #include "plant.hpp"
 #include "prandtl_ishlinskii.hpp"
+#include "preisach.hpp"
 
 namespace piezo_uio {
 
@@ -26,6 +30,17 @@ template <typename Scalar>
 using PaperObserver = Observer<Scalar, kPaperObserverStates, kPaperStates, kPaperHysterons>;
 using PaperObserverd = PaperObserver<double>;
 using PaperObserverf = PaperObserver<float>;
+
+//! The general front end (model file version 2) with room for the paper's 15 hysterons, a 32-cell
+//! Preisach and 4 creep modes per transfer, and the observer / plant running it.
+constexpr int kGeneralPreisachCells = 32;
+constexpr int kMaxCreepModes = 4;
+template <typename Scalar>
+using GeneralFrontEnd = FrontEnd<Scalar, kPaperHysterons, kGeneralPreisachCells, kMaxCreepModes>;
+template <typename Scalar>
+using GeneralObserver = Observer<Scalar, kPaperObserverStates, kPaperStates, kPaperHysterons, GeneralFrontEnd<Scalar>>;
+template <typename Scalar>
+using GeneralPlant = Plant<Scalar, kPaperStates, kPaperHysterons, GeneralFrontEnd<Scalar>>;
 
 using PrandtlIshlinskii15d = PrandtlIshlinskii<double, kPaperHysterons>;
 using PrandtlIshlinskii15f = PrandtlIshlinskii<float, kPaperHysterons>;

@@ -13,12 +13,13 @@ namespace piezo_uio {
 //!   g[k] = Gamma(U[k]) [um],  v[k] = g[k] + E F[k],  E = [[-s_yy,0],[0,-s_yz],[-s_zy,0],[0,-s_zz]] [um/mN]
 //!   delta[k] = C x[k] [um],  x[k+1] = Ad x[k] + Bd v[k]
 //! with D_ij DC-normalised and realised block-diagonally (one block per transfer). NX states (a smaller
-//! realisation is padded), NH hysterons per PI.
-template <typename Scalar, int NX, int NH>
+//! realisation is padded), NH hysterons per PI. FrontEndT computes g = Gamma(U) (see Observer): the
+//! classical PI matrix by default, or a FrontEnd of model-file version 2 (front_end.hpp).
+template <typename Scalar, int NX, int NH, typename FrontEndT = HysteresisMatrix<Scalar, NH>>
 class Plant {
  public:
   using Dynamics = DiscreteStateSpace<Scalar, NX, 4, 2>;
-  using Hysteresis = HysteresisMatrix<Scalar, NH>;
+  using Hysteresis = FrontEndT;
   using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
   using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
   using Matrix42 = Eigen::Matrix<Scalar, 4, 2>;
@@ -48,6 +49,7 @@ class Plant {
     if (detail::finite(uy) && detail::finite(uz)) {
       gamma_.step(uy, uz);
     } else {
+      gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
       status |= StepStatus::VoltageHeld;
     }
     if (detail::finite(fy) && detail::finite(fz)) {

@@ -15,7 +15,11 @@ enum class ConfigStatus : std::uint8_t {
   NonFinite,           //!< a parameter holds NaN or inf
   BadThresholds,       //!< PI thresholds negative or not strictly increasing
   NotInvertible,       //!< PI cannot be inverted (needs threshold 0 first, with a nonzero weight)
-  TooManyHysterons,    //!< more hysterons than the fixed size holds
+  TooManyHysterons,    //!< more hysterons than the fixed size holds (or a build without PI storage)
+  TooManyCells,        //!< more Preisach cells than the fixed size holds (or a build without Preisach)
+  TooManyModes,        //!< more creep modes than the fixed size holds (at most 4)
+  BadEdges,            //!< Preisach edges not strictly increasing
+  BadTimeConstants,    //!< creep time constants (or sample time) not > 0, or poles not in [0, 1)
 };
 
 //! Status of one real-time step, as bit flags: Ok, or which inputs were not finite and what was done.
@@ -45,6 +49,10 @@ constexpr const char* to_string(ConfigStatus s) noexcept {
     case ConfigStatus::BadThresholds: return "thresholds must be >= 0 and strictly increasing";
     case ConfigStatus::NotInvertible: return "not invertible (needs a first threshold 0 and a strictly monotone loading curve)";
     case ConfigStatus::TooManyHysterons: return "more hysterons than the fixed size holds";
+    case ConfigStatus::TooManyCells: return "more Preisach cells than the fixed size holds";
+    case ConfigStatus::TooManyModes: return "more creep modes than the fixed size holds (at most 4)";
+    case ConfigStatus::BadEdges: return "Preisach edges must be strictly increasing";
+    case ConfigStatus::BadTimeConstants: return "creep time constants and the sample time must be > 0";
   }
   return "unknown";
 }

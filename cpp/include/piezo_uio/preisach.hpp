@@ -1,0 +1,138 @@
+// piezo_uio: the discrete Preisach hysteresis operator (relays on a triangle, docs/hysteresis.md),
+// in the O(N) prefix form: N row counters and per-row prefix sums of the weights.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <algorithm>
+
+#include "detail/common.hpp"
+
+namespace piezo_uio {
+
+//! Discrete Preisach model with up to NP cells (docs/hysteresis.md, "preisach").
+//!
+//! N cells between N + 1 strictly increasing edges e_0..e_N [V], centres c_i = (e_i + e_{i+1}) / 2.
+//! One relay per pair 0 <= j <= i < N switching up at alpha = c_i and down at beta = c_j:
+//!   R_ij[k] = 1 if u[k] >= c_i;  0 else if u[k] <= c_j;  R_ij[k-1] otherwise,
+//!   R_ij[-1] = 1 if c_i + c_j < 0 else 0 (demagnetised),
+//!   g[k] = sum_{j <= i} mu_ij (R_ij[k] - R_ij[-1])  [um]   (g = 0 at rest, like the PI).
+//! In row i the relays that are up are always a prefix j < k_i, so the state is the N counters k_i:
+//!   c_i <= u:  k_i = i + 1;   otherwise  k_i = min(k_i, #{j : c_j < u})
+//! and g = sum_i Q_i(k_i) with Q_i(m) = P_i(m) - P_i(k_i[-1]), P_i(m) the sum of the first m weights of
+//! row i (tabulated at configure time, in the wider of the parameters' and Scalar's precision). A step is two
+//! passes over the N rows: deterministic time, no branch on the history.
+//! Weights mu_ij [um] in the flat order i = 0..N-1, j = 0..i (length N (N + 1) / 2), any sign.
+//! NP may be Eigen::Dynamic (sized by configure(); step() still allocates nothing).
+template <typename Scalar, int NP>
+class Preisach {
+ public:
+  static_assert(NP == Eigen::Dynamic || NP > 0, "a Preisach operator needs at least one cell");
+  //! Entries of the prefix table: row i holds Q_i(0..i+1), i + 2 entries, at offset i (i + 3) / 2.
+  static constexpr int kTable = NP == Eigen::Dynamic ? Eigen::Dynamic : NP * (NP + 3) / 2;
+
+  Preisach() { clear(NP == Eigen::Dynamic ? 1 : NP); }
+
+  //! Validate and take the parameters (design time): edges (N + 1) [V], weights (N (N + 1) / 2) [um].
+  template <typename D1, typename D2>
+  ConfigStatus configure(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights) {
+    configured_ = false;
+    n_ = 0;  // a refused configuration leaves an operator that outputs 0
+    out_ = Scalar(0);
+    const Eigen::Index n = edges.size() - 1;
+    if (n < 1) return ConfigStatus::SizeMismatch;
+    if (NP != Eigen::Dynamic && n > NP) return ConfigStatus::TooManyCells;
+    if (weights.size() != n * (n + 1) / 2) return ConfigStatus::SizeMismatch;
+    if (!detail::all_finite(edges) || !detail::all_finite(weights)) return ConfigStatus::NonFinite;
+    for (Eigen::Index i = 1; i <= n; ++i)
+      if (!(edges(i) > edges(i - 1))) return ConfigStatus::BadEdges;
+    clear(NP == Eigen::Dynamic ? n : NP);
+    n_ = n;
+    using In = typename D1::Scalar;
+    // prefix sums in the wider of the parameters' and the operator's precision (double for double)
+    using Acc = decltype(typename D2::Scalar(0) + Scalar(0));
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const In ci = (edges(i) + edges(i + 1)) / In(2);
+      c_(i) = static_cast<Scalar>(ci);
+      // initial counter: #{j <= i : c_j < -c_i} (in the parameters' precision, as the reference)
+      int k0 = 0;
+      for (Eigen::Index j = 0; j <= i; ++j) k0 += ((edges(j) + edges(j + 1)) / In(2) < -ci) ? 1 : 0;
+      k0_(i) = k0;
+      // prefix sums of row i, relative to the initial state
+      Acc base(0);
+      const Eigen::Index row = i * (i + 1) / 2;  // first weight of row i
+      for (int m = 0; m < k0; ++m) base += static_cast<Acc>(weights(row + m));
+      Acc acc(0);
+      const Eigen::Index off = i * (i + 3) / 2;
+      q_(off) = static_cast<Scalar>(-base);
+      for (Eigen::Index m = 1; m <= i + 1; ++m) {
+        acc += static_cast<Acc>(weights(row + m - 1));
+        q_(off + m) = static_cast<Scalar>(acc - base);
+      }
+    }
+    reset();
+    configured_ = true;
+    return ConfigStatus::Ok;
+  }
+
+  //! One sample [V] -> [um]. A non-finite u is ignored: the relays are held and the previous output is
+  //! returned. Never allocates, never throws.
+  Scalar step(Scalar u) noexcept {
+    if (!detail::finite(u)) return out_;
+    return step_finite(u);
+  }
+
+  //! step() for a u the caller has already checked to be finite.
+  Scalar step_finite(Scalar u) noexcept {
+    if (n_ == 0) return out_;
+    // m_lt = #{j : c_j < u}, m_le = #{j : c_j <= u} (centres increasing: rows i < m_le are all up)
+    int m_lt = 0, m_le = 0;
+    for (Eigen::Index j = 0; j < n_; ++j) {
+      m_lt += c_(j) < u ? 1 : 0;
+      m_le += c_(j) <= u ? 1 : 0;
+    }
+    Scalar sum(0);
+    for (Eigen::Index i = 0; i < n_; ++i) {
+      const int ki = i < m_le ? static_cast<int>(i) + 1 : std::min(k_(i), m_lt);
+      k_(i) = ki;
+      sum += q_(i * (i + 3) / 2 + ki);
+    }
+    out_ = sum;
+    return out_;
+  }
+
+  //! The demagnetised initial state (g = 0).
+  void reset() noexcept {
+    k_ = k0_;
+    out_ = Scalar(0);
+  }
+
+  Eigen::Index size() const noexcept { return n_; }  //!< cells N in use
+  bool configured() const noexcept { return configured_; }
+  Scalar output() const noexcept { return out_; }
+  //! Cell centres c_i [V] (N in use).
+  auto centres() const noexcept { return c_.head(n_); }
+  //! Row counters k_i (relays j < k_i of row i are up).
+  auto counters() const noexcept { return k_.head(n_); }
+
+ private:
+  void clear(Eigen::Index size) {
+    c_.setZero(size);
+    k_.setZero(size);
+    k0_.setZero(size);
+    q_.setZero(size * (size + 3) / 2);
+    out_ = Scalar(0);
+    n_ = 0;
+    configured_ = false;
+  }
+
+  Eigen::Matrix<Scalar, NP, 1> c_;       //!< cell centres c_i [V]
+  Eigen::Matrix<int, NP, 1> k_;          //!< row counters k_i[k]
+  Eigen::Matrix<int, NP, 1> k0_;         //!< initial counters k_i[-1]
+  Eigen::Matrix<Scalar, kTable, 1> q_;   //!< Q_i(m) = P_i(m) - P_i(k_i[-1]) [um], row i at i (i + 3) / 2
+  Scalar out_{0};                        //!< last output [um]
+  Eigen::Index n_{0};                    //!< cells in use
+  bool configured_{false};
+};
+
+}  // namespace piezo_uio
