@@ -186,6 +186,95 @@ void configure_pis(Hyst& h, const PIParamsList& pis) {
 }
 
 // ------------------------------------------------------------------------------------------------
+// The general front end (model file version 2, docs/hysteresis.md): per transfer a dict
+//   {"kind": "pi" | "api" | "preisach", thresholds / weights / poly / edges, "creep": {...} or absent}
+// (a dict without "kind" is a classical PI, as in version 1). piezo_uio.frontend validates the model
+// file's entries with detailed messages first; this is the last check (sizes, values, kinds).
+using FrontEndDyn = pu::FrontEnd<double, Eigen::Dynamic, Eigen::Dynamic, pu::kMaxCreepModes>;
+
+Eigen::VectorXd dict_vector(const py::dict& d, const char* key, const std::string& where, bool required = true) {
+  if (!d.contains(key)) {
+    if (!required) return Eigen::VectorXd(0);
+    throw py::value_error(where + "." + key + ": missing");
+  }
+  try {
+    auto a = py::cast<Array>(d[key]);
+    if (a.ndim() != 1) throw py::value_error("");
+    return Eigen::Map<const Eigen::VectorXd>(a.data(), a.size());
+  } catch (const py::error_already_set&) {
+  } catch (const py::cast_error&) {
+  } catch (const py::value_error&) {
+  }
+  throw py::value_error(where + "." + key + ": expected a list of numbers");
+}
+
+template <typename FE>
+void configure_front_end(FE& fe, const py::sequence& transfers, double ts) {
+  if (py::len(transfers) != 4)
+    throw py::value_error("hysteresis: expected 4 transfer dicts (yy, yz, zy, zz), got " +
+                          std::to_string(py::len(transfers)));
+  for (int t = 0; t < 4; ++t) {
+    const std::string where = std::string("hysteresis.") + kKeys[t];
+    py::object item = transfers[static_cast<std::size_t>(t)];
+    if (!py::isinstance<py::dict>(item)) throw py::value_error(where + ": expected a dict");
+    const py::dict d = item.cast<py::dict>();
+    const std::string kind = d.contains("kind") ? py::str(d["kind"]).cast<std::string>() : std::string("pi");
+    if (kind == "pi") {
+      check(fe.configure_pi(t, dict_vector(d, "thresholds", where), dict_vector(d, "weights", where)), where + " (pi)");
+    } else if (kind == "api") {
+      check(fe.configure_api(t, dict_vector(d, "thresholds", where), dict_vector(d, "weights", where),
+                             dict_vector(d, "poly", where, false)),
+            where + " (api)");
+    } else if (kind == "preisach") {
+      check(fe.configure_preisach(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where)),
+            where + " (preisach)");
+    } else {
+      throw py::value_error(where + ".kind: expected 'pi', 'api' or 'preisach', got '" + kind + "'");
+    }
+    Eigen::VectorXd tau(0), gains(0);
+    if (d.contains("creep") && !d["creep"].is_none()) {
+      if (!py::isinstance<py::dict>(d["creep"])) throw py::value_error(where + ".creep: expected a dict");
+      const py::dict c = d["creep"].cast<py::dict>();
+      tau = dict_vector(c, "time_constants", where + ".creep");
+      gains = dict_vector(c, "gains", where + ".creep");
+    }
+    check(fe.configure_creep(t, tau, gains, ts), where + ".creep");
+  }
+  fe.reset();
+}
+
+const char* kind_name(pu::HysteresisKind k) {
+  switch (k) {
+    case pu::HysteresisKind::PI: return "pi";
+    case pu::HysteresisKind::API: return "api";
+    case pu::HysteresisKind::Preisach: return "preisach";
+    case pu::HysteresisKind::None: break;
+  }
+  return "none";
+}
+
+FrontEndDyn make_front_end(const py::sequence& transfers, double ts) {
+  FrontEndDyn fe;
+  configure_front_end(fe, transfers, ts);
+  return fe;
+}
+
+py::array_t<double> run_front_end(FrontEndDyn& fe, const Array& u) {
+  const py::ssize_t n = u.ndim() == 2 ? u.shape(0) : -1;
+  const double* U = rows_of(u, 2, "U");
+  py::array_t<double> out({n, py::ssize_t(4)});
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    for (py::ssize_t k = 0; k < n; ++k) {
+      const auto& g = fe.step(U[2 * k], U[2 * k + 1]);
+      for (int t = 0; t < 4; ++t) o[4 * k + t] = g(t);
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
 using PIdyn = pu::PrandtlIshlinskii<double, Eigen::Dynamic>;
 
 PIdyn make_pi(const Eigen::VectorXd& thresholds, const Eigen::VectorXd& weights) {
@@ -375,20 +464,33 @@ py::list format_estimate_rows(const Array& rows, int t_digits, int digits, int t
 }
 
 // ------------------------------------------------------------------------------------------------
-template <typename Scalar, int NX, int NH>
+// General = false: the classical PI matrix, hysteresis = 4 (thresholds, weights) pairs; true: the general
+// front end, hysteresis = 4 transfer dicts (configure_front_end) and Ts.
+template <typename Scalar, typename P, bool General>
 void bind_plant(py::module_& m, const char* name) {
-  using P = pu::Plant<Scalar, NX, NH>;
-  py::class_<P>(m, name, "2-DoF plant of Eq. 1 (discrete, exact ZOH): see piezo_uio.Plant")
-      .def(py::init([](const Eigen::MatrixXd& ad, const Eigen::MatrixXd& bd, const Eigen::MatrixXd& c,
-                       const Eigen::MatrixXd& e, const PIParamsList& pis) {
-             P p;
-             check(p.configure(ad, bd, c, e), "Plant(Ad, Bd, C, E)");
-             configure_pis(p.hysteresis(), pis);
-             p.reset();
-             return p;
-           }),
-           py::arg("Ad"), py::arg("Bd"), py::arg("C"), py::arg("E"), py::arg("hysteresis"))
-      .def("step",
+  py::class_<P> cls(m, name, "2-DoF plant of Eq. 1 (discrete, exact ZOH): see piezo_uio.Plant");
+  if constexpr (General) {
+    cls.def(py::init([](const Eigen::MatrixXd& ad, const Eigen::MatrixXd& bd, const Eigen::MatrixXd& c,
+                        const Eigen::MatrixXd& e, const py::sequence& transfers, double ts) {
+              P p;
+              check(p.configure(ad, bd, c, e), "Plant(Ad, Bd, C, E)");
+              configure_front_end(p.hysteresis(), transfers, ts);
+              p.reset();
+              return p;
+            }),
+            py::arg("Ad"), py::arg("Bd"), py::arg("C"), py::arg("E"), py::arg("hysteresis"), py::arg("Ts"));
+  } else {
+    cls.def(py::init([](const Eigen::MatrixXd& ad, const Eigen::MatrixXd& bd, const Eigen::MatrixXd& c,
+                        const Eigen::MatrixXd& e, const PIParamsList& pis) {
+              P p;
+              check(p.configure(ad, bd, c, e), "Plant(Ad, Bd, C, E)");
+              configure_pis(p.hysteresis(), pis);
+              p.reset();
+              return p;
+            }),
+            py::arg("Ad"), py::arg("Bd"), py::arg("C"), py::arg("E"), py::arg("hysteresis"));
+  }
+  cls.def("step",
            [](P& p, double uy, double uz, double fy, double fz) {
              const int s = static_cast<int>(p.step(static_cast<Scalar>(uy), static_cast<Scalar>(uz),
                                                    static_cast<Scalar>(fy), static_cast<Scalar>(fz)));
@@ -433,22 +535,36 @@ void bind_plant(py::module_& m, const char* name) {
 }
 
 // ------------------------------------------------------------------------------------------------
-template <typename Scalar, int NW, int NX, int NH>
+// General: as bind_plant.
+template <typename Scalar, typename O, bool General>
 void bind_observer(py::module_& m, const char* name) {
-  using O = pu::Observer<Scalar, NW, NX, NH>;
-  py::class_<O>(m, name, "Observer runtime (see piezo_uio.Estimator)")
-      .def(py::init([](const Eigen::MatrixXd& ao, const Eigen::MatrixXd& bo, const Eigen::MatrixXd& co,
-                       const Eigen::MatrixXd& d_o, const Eigen::MatrixXd& cp, const Eigen::MatrixXd& dp,
-                       const PIParamsList& pis) {
-             O o;
-             check(o.configure(ao, bo, co, d_o, cp, dp), "Observer(Ao, Bo, Co, Do, Cp, Dp)");
-             configure_pis(o.hysteresis(), pis);
-             o.reset();
-             return o;
-           }),
-           py::arg("Ao"), py::arg("Bo"), py::arg("Co"), py::arg("Do"), py::arg("Cp"), py::arg("Dp"),
-           py::arg("hysteresis"))
-      .def("step",
+  py::class_<O> cls(m, name, "Observer runtime (see piezo_uio.Estimator)");
+  if constexpr (General) {
+    cls.def(py::init([](const Eigen::MatrixXd& ao, const Eigen::MatrixXd& bo, const Eigen::MatrixXd& co,
+                        const Eigen::MatrixXd& d_o, const Eigen::MatrixXd& cp, const Eigen::MatrixXd& dp,
+                        const py::sequence& transfers, double ts) {
+              O o;
+              check(o.configure(ao, bo, co, d_o, cp, dp), "Observer(Ao, Bo, Co, Do, Cp, Dp)");
+              configure_front_end(o.hysteresis(), transfers, ts);
+              o.reset();
+              return o;
+            }),
+            py::arg("Ao"), py::arg("Bo"), py::arg("Co"), py::arg("Do"), py::arg("Cp"), py::arg("Dp"),
+            py::arg("hysteresis"), py::arg("Ts"));
+  } else {
+    cls.def(py::init([](const Eigen::MatrixXd& ao, const Eigen::MatrixXd& bo, const Eigen::MatrixXd& co,
+                        const Eigen::MatrixXd& d_o, const Eigen::MatrixXd& cp, const Eigen::MatrixXd& dp,
+                        const PIParamsList& pis) {
+              O o;
+              check(o.configure(ao, bo, co, d_o, cp, dp), "Observer(Ao, Bo, Co, Do, Cp, Dp)");
+              configure_pis(o.hysteresis(), pis);
+              o.reset();
+              return o;
+            }),
+            py::arg("Ao"), py::arg("Bo"), py::arg("Co"), py::arg("Do"), py::arg("Cp"), py::arg("Dp"),
+            py::arg("hysteresis"));
+  }
+  cls.def("step",
            [](O& o, double uy, double uz, double y, double z) {
              return static_cast<int>(o.step(static_cast<Scalar>(uy), static_cast<Scalar>(uz),
                                             static_cast<Scalar>(y), static_cast<Scalar>(z)));
@@ -572,7 +688,7 @@ void bind_observer(py::module_& m, const char* name) {
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
-  m.doc() = "piezo_uio compiled core: PI hysteresis, 2-DoF plant, observer runtime";
+  m.doc() = "piezo_uio compiled core: PI / Preisach / creep front end, 2-DoF plant, observer runtime";
   m.attr("__version__") = PIEZO_UIO_VERSION;
   m.attr("PAPER_STATES") = pu::kPaperStates;
   m.attr("PAPER_HYSTERONS") = pu::kPaperHysterons;
@@ -638,10 +754,45 @@ PYBIND11_MODULE(_core, m) {
         "instead of a new array when M >= n_rows (the result is then a view of its first rows; a new array "
         "when M is too small; after None its content is undefined).");
 
-  bind_plant<double, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaper");
-  bind_plant<float, pu::kPaperStates, pu::kPaperHysterons>(m, "PlantPaperFloat");
-  bind_plant<double, Eigen::Dynamic, Eigen::Dynamic>(m, "PlantDynamic");
-  bind_observer<double, pu::kPaperObserverStates, pu::kPaperStates, pu::kPaperHysterons>(m, "ObserverPaper");
-  bind_observer<float, pu::kPaperObserverStates, pu::kPaperStates, pu::kPaperHysterons>(m, "ObserverPaperFloat");
-  bind_observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic>(m, "ObserverDynamic");
+  bind_plant<double, pu::Plant<double, pu::kPaperStates, pu::kPaperHysterons>, false>(m, "PlantPaper");
+  bind_plant<float, pu::Plant<float, pu::kPaperStates, pu::kPaperHysterons>, false>(m, "PlantPaperFloat");
+  bind_plant<double, pu::Plant<double, Eigen::Dynamic, Eigen::Dynamic>, false>(m, "PlantDynamic");
+  bind_observer<double, pu::PaperObserver<double>, false>(m, "ObserverPaper");
+  bind_observer<float, pu::PaperObserver<float>, false>(m, "ObserverPaperFloat");
+  bind_observer<double, pu::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic>, false>(m, "ObserverDynamic");
+
+  // The general front end (model file version 2): dynamic sizes in double (any number of hysterons and
+  // Preisach cells, up to 4 creep modes), and the fixed-size float runtime of a firmware build
+  // (GeneralFrontEnd: 15 hysterons, 32 cells, 4 modes; paper observer sizes).
+  m.attr("GENERAL_PREISACH_CELLS") = pu::kGeneralPreisachCells;
+  m.attr("MAX_CREEP_MODES") = pu::kMaxCreepModes;
+  py::class_<FrontEndDyn>(m, "Hysteresis",
+                          "The front end g = Gamma(U) of model file version 2 (docs/hysteresis.md): per transfer (yy, yz,\n"
+                          "zy, zz; each driven by U_j) a pi / api / preisach operator and optional creep. Built from the\n"
+                          "four transfer dicts in that order and the sample time Ts [s] (creep poles exp(-Ts / tau)).")
+      .def(py::init(&make_front_end), py::arg("transfers"), py::arg("Ts"))
+      .def("step",
+           [](FrontEndDyn& fe, double uy, double uz) { return Eigen::Vector4d(fe.step(uy, uz)); },
+           py::arg("Uy"), py::arg("Uz"), "One sample: U [V] -> g (4,) [um] (a non-finite U_j holds its transfers).")
+      .def("run", &run_front_end, py::arg("U"),
+           "Batch: U (N, 2) [V] -> g (N, 4) [um] (yy, yz, zy, zz); state carries over between calls.")
+      .def("reset", &FrontEndDyn::reset)
+      .def_property_readonly("output", [](const FrontEndDyn& fe) { return Eigen::Vector4d(fe.output()); })
+      .def_property_readonly("kinds",
+                             [](const FrontEndDyn& fe) {
+                               py::list l;
+                               for (int t = 0; t < 4; ++t) l.append(kind_name(fe[t].kind()));
+                               return l;
+                             })
+      .def_property_readonly("creep_modes", [](const FrontEndDyn& fe) {
+        py::list l;
+        for (int t = 0; t < 4; ++t) l.append(fe[t].has_creep() ? fe[t].creep().size() : 0);
+        return l;
+      });
+  using GeneralPlantDyn = pu::Plant<double, Eigen::Dynamic, Eigen::Dynamic, FrontEndDyn>;
+  using GeneralObserverDyn = pu::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic, FrontEndDyn>;
+  bind_plant<double, GeneralPlantDyn, true>(m, "PlantGeneral");
+  bind_plant<float, pu::GeneralPlant<float>, true>(m, "PlantGeneralFloat");
+  bind_observer<double, GeneralObserverDyn, true>(m, "ObserverGeneral");
+  bind_observer<float, pu::GeneralObserver<float>, true>(m, "ObserverGeneralFloat");
 }

@@ -6,6 +6,12 @@ realisation of :mod:`piezo_uio.realization`); ``Estimator(observer)`` runs a des
 states, 15 hysterons per PI, 20 observer states) when the model fits in it, and a dynamic-size one
 otherwise; ``scalar="float"`` selects the single-precision build (fixed sizes only).
 
+A model whose hysteresis is not a classical PI on every transfer (model file version 2: ``api``,
+``preisach``, ``creep``; docs/hysteresis.md) runs on the general front end (:mod:`piezo_uio.frontend`):
+``_core.PlantGeneral`` / ``_core.ObserverGeneral`` (double, any sizes) or the fixed-size float build
+(15 hysterons, 32 Preisach cells, 4 creep modes, paper sizes). ``front_end=`` (a ``hysteresis`` section
+in that format, already DC-normalised) overrides the model's own.
+
 Arrays: U (N, 2) [V], F (N, 2) [mN], delta (N, 2) [um]; every batch call keeps the state, so a long log
 can be processed chunk by chunk.
 """
@@ -18,6 +24,7 @@ import numpy as np
 
 from . import _core
 from .errors import ModelError, PiezoUIOError
+from .frontend import core_transfers, front_end_sizes, front_end_spec, is_classical_pi, model_front_end
 from .model import TRANSFERS, Model
 from .realization import discretize
 
@@ -35,8 +42,13 @@ def _pi_list(model: Model) -> list[tuple[np.ndarray, np.ndarray]]:
     ]
 
 
-def _max_hysterons(model: Model) -> int:
-    return max(len(model.hysteresis[k].weights) for k in TRANSFERS)
+def _general_fits(spec: dict) -> bool:
+    nh, npc, nc = front_end_sizes(spec)
+    return nh <= _core.PAPER_HYSTERONS and npc <= _core.GENERAL_PREISACH_CELLS and nc <= _core.MAX_CREEP_MODES
+
+
+def _spec_pi_list(spec: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(np.asarray(spec[k]["thresholds"], float), np.asarray(spec[k]["weights"], float)) for k in TRANSFERS]
 
 
 def _pick(scalar: str, fits: bool, fixed, fixed_float, dynamic, what: str):
@@ -60,15 +72,23 @@ def _as_rows(a, name: str, n: int | None = None, copy: bool = True) -> np.ndarra
 class Plant:
     """The plant of Eq. 1 in C++: ``simulate(U, F) -> delta``, state kept between calls."""
 
-    def __init__(self, model: Model, scalar: str = "double"):
+    def __init__(self, model: Model, scalar: str = "double", front_end=None):
         if not isinstance(model, Model):
             raise ModelError("Plant(model): expected a piezo_uio.model.Model")
         self.model = model
         self.discrete = discretize(model)
-        fits = self.discrete.n <= _core.PAPER_STATES and _max_hysterons(model) <= _core.PAPER_HYSTERONS
-        cls = _pick(scalar, fits, _core.PlantPaper, _core.PlantPaperFloat, _core.PlantDynamic, "Plant")
         d = self.discrete
-        self._core = cls(d.Ad, d.Bd, d.C, d.E, _pi_list(model))
+        spec = model_front_end(model) if front_end is None else front_end_spec(front_end, "front_end")
+        self.front_end = spec
+        if is_classical_pi(spec):
+            pis = _pi_list(model) if front_end is None else _spec_pi_list(spec)
+            fits = d.n <= _core.PAPER_STATES and max(r.size for r, _ in pis) <= _core.PAPER_HYSTERONS
+            cls = _pick(scalar, fits, _core.PlantPaper, _core.PlantPaperFloat, _core.PlantDynamic, "Plant")
+            self._core = cls(d.Ad, d.Bd, d.C, d.E, pis)
+        else:
+            fits = d.n <= _core.PAPER_STATES and _general_fits(spec)
+            cls = _pick(scalar, fits, _core.PlantGeneral, _core.PlantGeneralFloat, _core.PlantGeneral, "Plant")
+            self._core = cls(d.Ad, d.Bd, d.C, d.E, core_transfers(spec), float(model.sample_time))
         self.scalar = scalar
 
     def simulate(self, U, F=None) -> np.ndarray:
@@ -107,26 +127,41 @@ class EstimateChunk:
 
 
 class Estimator:
-    """A designed observer (:class:`piezo_uio.design.Observer`) running in C++."""
+    """A designed observer (:class:`piezo_uio.design.Observer`) running in C++. ``model`` is None (the
+    observer file's), or a Model; ``front_end`` a ``hysteresis`` section (docs/hysteresis.md) that
+    replaces the model's. ``self.model`` is None for a version 2 front end given without a model."""
 
-    def __init__(self, observer, model: Model | None = None, scalar: str = "double"):
+    def __init__(self, observer, model: Model | None = None, scalar: str = "double", front_end=None):
         from .design import Observer  # local: design imports scipy's heavier parts
 
         if not isinstance(observer, Observer):
             raise PiezoUIOError("Estimator(observer): expected a piezo_uio.design.Observer")
-        if model is None:
-            model = Model.from_dict(observer.model, source="observer file: model")
+        if front_end is not None:
+            spec = front_end_spec(front_end, "front_end")
+        else:
+            spec = model_front_end(model if model is not None else observer.model, "observer file: model")
+        self.front_end = spec
+        nw, nx = observer.Ao.shape[0], observer.nx
+        o = observer
+        if is_classical_pi(spec):
+            if model is None:
+                model = Model.from_dict(observer.model, source="observer file: model")
+            pis = _pi_list(model) if front_end is None else _spec_pi_list(spec)
+            fits = (
+                nw <= _core.PAPER_OBSERVER_STATES
+                and nx <= _core.PAPER_STATES
+                and max(r.size for r, _ in pis) <= _core.PAPER_HYSTERONS
+            )
+            cls = _pick(scalar, fits, _core.ObserverPaper, _core.ObserverPaperFloat, _core.ObserverDynamic, "Estimator")
+            self._core = cls(o.Ao, o.Bo, o.Co, o.Do, o.Cp, o.Dp, pis)
+        else:
+            # (the model is not needed: the linear part is the observer's, the front end the spec)
+            fits = nw <= _core.PAPER_OBSERVER_STATES and nx <= _core.PAPER_STATES and _general_fits(spec)
+            cls = _pick(scalar, fits, _core.ObserverGeneral, _core.ObserverGeneralFloat, _core.ObserverGeneral,
+                        "Estimator")
+            self._core = cls(o.Ao, o.Bo, o.Co, o.Do, o.Cp, o.Dp, core_transfers(spec), float(o.Ts))
         self.observer = observer
         self.model = model
-        nw, nx = observer.Ao.shape[0], observer.nx
-        fits = (
-            nw <= _core.PAPER_OBSERVER_STATES
-            and nx <= _core.PAPER_STATES
-            and _max_hysterons(model) <= _core.PAPER_HYSTERONS
-        )
-        cls = _pick(scalar, fits, _core.ObserverPaper, _core.ObserverPaperFloat, _core.ObserverDynamic, "Estimator")
-        o = observer
-        self._core = cls(o.Ao, o.Bo, o.Co, o.Do, o.Cp, o.Dp, _pi_list(model))
         self.scalar = scalar
         self.nx = nx
 

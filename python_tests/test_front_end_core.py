@@ -1,0 +1,314 @@
+"""The compiled front end of model file version 2 (pi, api, preisach, creep; docs/hysteresis.md)
+against an independent plain-Python implementation of docs/hysteresis.md written here from the spec
+(relay by relay, play by play, mode by mode; no code shared with the C++ or piezo_uio): 1e-10 over 1e5
+samples of random walk + sine + steps with non-finite samples, and the general observer / plant runtime
+built on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from piezo_uio import _core
+from piezo_uio.design import design_observer
+from piezo_uio.errors import ModelError
+from piezo_uio.frontend import (core_front_end, front_end_spec, is_classical_pi, model_front_end,
+                                transfer_spec)
+from piezo_uio.model import load_model
+from piezo_uio.observer_reference import ReferenceObserver
+from piezo_uio.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
+
+N = 100_000  # issue 12: C++ against the reference within 1e-10 over 1e5 samples
+TS = 5e-5
+KEYS = ("yy", "yz", "zy", "zz")
+
+
+# ------------------------------------------------------------------------------------------------
+# The reference: docs/hysteresis.md, literally (a loop over samples; numpy only for the relay / play
+# arrays of one sample).
+# ------------------------------------------------------------------------------------------------
+def spec_transfer(entry: dict, Ts: float, u: np.ndarray) -> np.ndarray:
+    kind = entry.get("kind", "pi")
+    g = np.empty(len(u))
+    if kind in ("pi", "api"):
+        r = np.asarray(entry["thresholds"], float)
+        w = np.asarray(entry["weights"], float)
+        poly = list(entry.get("poly", [])) if kind == "api" else []
+        s = np.zeros(r.size)  # s_i[-1] = 0
+    else:
+        e = np.asarray(entry["edges"], float)
+        n = e.size - 1
+        c = (e[:-1] + e[1:]) / 2  # cell centres
+        pairs = [(i, j) for i in range(n) for j in range(i + 1)]  # weights order: i = 0..N-1, j = 0..i
+        alpha = np.array([c[i] for i, _ in pairs])
+        beta = np.array([c[j] for _, j in pairs])
+        mu = np.asarray(entry["weights"], float)
+        R0 = (alpha + beta < 0).astype(float)  # demagnetised: R_ij[-1] = 1 if c_i + c_j < 0
+        R = R0.copy()
+    creep = entry.get("creep")
+    if creep:
+        a = np.exp(-Ts / np.asarray(creep["time_constants"], float))
+        cg = np.asarray(creep["gains"], float)
+        z = np.zeros(a.size)
+    h = 0.0
+    for k in range(len(u)):
+        x = float(u[k])
+        if math.isfinite(x):  # a non-finite u holds the operator (h); creep keeps running on it
+            if kind in ("pi", "api"):
+                s = np.maximum(x - r, np.minimum(x + r, s))
+                h = float(np.dot(w, s))
+                for p, ap in enumerate(poly, start=2):
+                    h += ap * x ** p
+            else:
+                R = np.where(x >= alpha, 1.0, np.where(x <= beta, 0.0, R))
+                h = float(np.dot(mu, R - R0))
+        if creep:
+            z = a * z + (1 - a) * h
+            g[k] = h + float(np.dot(cg, z))
+        else:
+            g[k] = h
+    return g
+
+
+def spec_front_end(hyst: dict, Ts: float, U: np.ndarray) -> np.ndarray:
+    return np.column_stack([spec_transfer(hyst[k], Ts, U[:, j]) for k, j in zip(KEYS, (0, 1, 0, 1))])
+
+
+# ------------------------------------------------------------------------------------------------
+# Test models (hand-written: model file version 2 entries) and inputs
+# ------------------------------------------------------------------------------------------------
+def preisach_entry(n: int, lo: float, hi: float, seed: int, scale: float = 1.0, uniform: bool = True) -> dict:
+    rng = np.random.default_rng(seed)
+    edges = np.linspace(lo, hi, n + 1)
+    if not uniform:
+        edges[1:-1] += rng.uniform(-0.3, 0.3, n - 1) * (hi - lo) / n
+    # a Preisach density: positive, concentrated near the diagonal (narrow loops), as identified ones
+    w = []
+    for i in range(n):
+        for j in range(i + 1):
+            w.append(scale * (hi - lo) / n * (0.6 if i == j else 0.15 * math.exp(-(i - j) / 3.0)) * rng.uniform(0.5, 1.5))
+    return {"kind": "preisach", "edges": edges.tolist(), "weights": w}
+
+
+def v2_model() -> dict:
+    r = [10.0 * k / 15 for k in range(15)]
+    w = [4.0 if k == 0 else 0.6 * 0.8 ** k for k in range(15)]
+    yy = preisach_entry(20, -10, 10, 1)
+    yy["creep"] = {"time_constants": [0.01, 0.1, 1.0], "gains": [0.02, 0.03, 0.01]}
+    yz = {"kind": "pi", "thresholds": r[:8], "weights": [-0.02 * x for x in w[:8]]}
+    zy = {"kind": "api", "thresholds": r, "weights": [0.01 * x for x in w], "poly": [0.004, -3e-4, 2e-5],
+          "creep": {"time_constants": [0.05], "gains": [0.04]}}
+    zz = preisach_entry(24, -11, 9, 2, scale=0.9, uniform=False)
+    zz["creep"] = {"time_constants": [0.02, 0.5], "gains": [0.05, -0.01]}
+    return {"yy": yy, "yz": yz, "zy": zy, "zz": zz}
+
+
+def hard_input(n: int, seed: int) -> np.ndarray:
+    """Random walk + sine + steps on both inputs, beyond the grids at times, some values exactly on cell
+    centres and edges, and a few non-finite samples."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * TS
+    walk = np.cumsum(rng.normal(0, 0.05, (n, 2)), axis=0)
+    walk = 9.0 * np.tanh(walk / 9.0)
+    sine = np.column_stack([6 * np.sin(2 * np.pi * 0.7 * t) * np.exp(-t / 3), 7 * np.sin(2 * np.pi * 1.3 * t + 1)])
+    steps = np.repeat(rng.uniform(-5, 5, (n // 2500 + 1, 2)), 2500, axis=0)[:n]
+    U = np.where((np.arange(n) // 20000 % 2 == 0)[:, None], walk + 0.5 * steps, sine + steps)
+    U[::97] = np.round(U[::97])  # integers: edges / centres of the uniform grids
+    U[::89, 1] = np.round(U[::89, 1] * 2) / 2
+    U[40000:40500, 0] = 14.0  # beyond every grid
+    U[41000:41500, 1] = -13.0
+    U[rng.integers(0, n, 30), 0] = np.nan
+    U[rng.integers(0, n, 30), 1] = np.inf
+    U[rng.integers(0, n, 10), 1] = -np.inf
+    return U
+
+
+@pytest.fixture(scope="module")
+def hyst():
+    return v2_model()
+
+
+@pytest.fixture(scope="module")
+def U():
+    return hard_input(N, 12)
+
+
+@pytest.fixture(scope="module")
+def g_ref(hyst, U):
+    return spec_front_end(hyst, TS, U)
+
+
+# ------------------------------------------------------------------------------------------------
+def test_cpp_front_end_matches_spec_1e5_samples(hyst, U, g_ref):
+    fe = core_front_end(hyst, TS)
+    assert fe.kinds == ["preisach", "pi", "api", "preisach"]
+    assert fe.creep_modes == [3, 0, 1, 2]
+    g = fe.run(U)
+    assert g.shape == (N, 4) and np.all(np.isfinite(g))
+    # issue 12: within 1e-10 [um] (outputs up to ~40 um: the same sums in another order, ~1e-14)
+    assert np.max(np.abs(g - g_ref)) <= 1e-10
+    # the loops are not trivial: hysteresis, saturation and creep all show in the reference
+    assert np.ptp(g_ref[:, 0]) > 10 and np.ptp(g_ref[:, 3]) > 10
+
+
+def test_cpp_front_end_chunked_and_reset(hyst, U, g_ref):
+    fe = core_front_end(hyst, TS)
+    parts = [fe.run(U[s:min(s + 7919, 30000)]) for s in range(0, 30000, 7919)]
+    assert np.max(np.abs(np.vstack(parts) - g_ref[:30000])) <= 1e-10
+    fe.reset()
+    assert np.all(fe.output == 0)
+    g1 = np.array([fe.step(*U[k]) for k in range(200)])
+    assert np.max(np.abs(g1 - g_ref[:200])) <= 1e-10
+
+
+@pytest.mark.parametrize("kind", ["pi", "api", "preisach"])
+def test_each_kind_alone_with_and_without_creep(kind, U):
+    base = v2_model()
+    entry = {"pi": base["yz"], "api": {k: v for k, v in base["zy"].items() if k != "creep"},
+             "preisach": {k: v for k, v in base["yy"].items() if k != "creep"}}[kind]
+    for creep in (None, {"time_constants": [0.003, 0.03, 0.3, 3.0], "gains": [0.01, 0.02, -0.005, 0.03]}):
+        e = dict(entry, **({"creep": creep} if creep else {}))
+        hyst = {k: e for k in KEYS}
+        u = U[:20000]
+        assert np.max(np.abs(core_front_end(hyst, TS).run(u) - spec_front_end(hyst, TS, u))) <= 1e-10
+
+
+def test_version1_entries_and_classical_detection():
+    v1 = {k: {"thresholds": [0.0, 1.0], "weights": [1.0, 0.5]} for k in KEYS}
+    spec = front_end_spec(v1)
+    assert is_classical_pi(spec)
+    assert not is_classical_pi(front_end_spec(v2_model()))
+    withcreep = dict(v1, zz={"thresholds": [0.0], "weights": [1.0], "creep": {"time_constants": [0.1], "gains": [0.1]}})
+    assert not is_classical_pi(front_end_spec(withcreep))
+    u = np.column_stack([np.linspace(-5, 5, 300), np.linspace(3, -3, 300)])
+    assert np.max(np.abs(core_front_end(v1, TS).run(u) - spec_front_end(v1, TS, u))) <= 1e-12
+
+
+@pytest.mark.parametrize("entry, where", [
+    ({"kind": "preisach", "edges": [0, 1, 1, 2], "weights": [1] * 6}, "hysteresis.yy.edges[2]"),
+    ({"kind": "preisach", "edges": [0, 1, 2], "weights": [1] * 4}, "hysteresis.yy.weights"),
+    ({"kind": "preisach", "edges": [0, 1, 2], "weights": [1, float("nan"), 1]}, "hysteresis.yy.weights[1]"),
+    ({"kind": "pi", "thresholds": [0, 1], "weights": [1, -1]}, "hysteresis.yy.weights[1]"),
+    ({"kind": "pi", "thresholds": [-1, 1], "weights": [1, 1]}, "hysteresis.yy.thresholds[0]"),
+    ({"kind": "api", "thresholds": [0], "weights": [1], "poly": [1, 2, 3, 4]}, "hysteresis.yy.poly"),
+    ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [0.1, 0], "gains": [1, 1]}},
+     "hysteresis.yy.creep.time_constants[1]"),
+    ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [1] * 5, "gains": [1] * 5}},
+     "hysteresis.yy.creep.time_constants"),
+    ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [1], "gains": [1, 2]}},
+     "hysteresis.yy.creep.gains"),
+    ({"kind": "maxwell", "thresholds": [0], "weights": [1]}, "hysteresis.yy.kind"),
+    ({"kind": "preisach", "weights": [1]}, "hysteresis.yy.edges"),
+    ({"kind": "pi", "thresholds": "0 1", "weights": [1, 1]}, "hysteresis.yy.thresholds"),
+])
+def test_bad_entries_name_the_parameter(entry, where):
+    with pytest.raises(ModelError) as exc:
+        transfer_spec(entry, "hysteresis.yy")
+    assert str(exc.value).startswith(where + ":")
+
+
+def test_core_refuses_bad_dicts_with_the_transfer_named():
+    good = {"thresholds": [0.0], "weights": [1.0]}
+    with pytest.raises(ValueError, match=r"hysteresis\.zy \(preisach\): .*strictly increasing"):
+        _core.Hysteresis([good, good, {"kind": "preisach", "edges": [1.0, 0.0], "weights": [1.0]}, good], TS)
+    with pytest.raises(ValueError, match=r"hysteresis\.yz\.kind"):
+        _core.Hysteresis([good, {"kind": "bouc-wen"}, good, good], TS)
+    with pytest.raises(ValueError, match=r"hysteresis: expected 4"):
+        _core.Hysteresis([good], TS)
+    with pytest.raises(ValueError, match=r"hysteresis\.yy\.creep: .*> 0"):
+        _core.Hysteresis([dict(good, creep={"time_constants": [1.0], "gains": [1.0]})] + [good] * 3, 0.0)
+    with pytest.raises(ModelError, match="sample_time"):
+        core_front_end({k: good for k in KEYS}, float("nan"))
+
+
+def test_model_front_end_applies_the_dc_normalisation():
+    d = load_model("paper").to_dict()
+    d["dynamics"] = {k: dict(v) for k, v in d["dynamics"].items()}
+    d["dynamics"]["yy"]["num"] = [2.0 * x for x in d["dynamics"]["yy"]["num"]]  # D_yy(0) = 2
+    d["hysteresis"] = v2_model()
+    spec = model_front_end(d)
+    base = front_end_spec(v2_model())
+    assert np.allclose(spec["yy"]["weights"], 2.0 * base["yy"]["weights"], rtol=1e-15)
+    assert spec["yy"]["creep"]["gains"].tolist() == base["yy"]["creep"]["gains"].tolist()  # relative: unscaled
+    assert np.array_equal(spec["zz"]["weights"], base["zz"]["weights"])
+    assert np.array_equal(spec["zy"]["poly"], base["zy"]["poly"])
+
+
+# ------------------------------------------------------------------------------------------------
+# The general runtime: observer and plant on the v2 front end
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def paper():
+    return load_model("paper")
+
+
+@pytest.mark.parametrize("method", ["uio", "kalman"])
+def test_general_observer_matches_reference_observer_on_spec_g(paper, hyst, U, g_ref, method):
+    """ObserverGeneral = the spec's g (computed here) through the independent numpy observer."""
+    obs = design_observer(paper, method=method)
+    n = 30000
+    Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)  # (the observer holds both U on a non-finite one)
+    g = spec_front_end(hyst, TS, Uf)
+    rng = np.random.default_rng(5)
+    delta = 0.3 * g[:, :2] + 0.01 * rng.standard_normal((n, 2))
+    est = Estimator(obs, front_end=hyst)
+    assert est._core.__class__.__name__ == "ObserverGeneral"
+    cpp = est.run(Uf, delta)
+    ref = ReferenceObserver(obs).run(delta, g)
+    rel = np.max(np.abs(cpp.F_hat - ref["F_hat"])) / np.max(np.abs(ref["F_hat"]))
+    assert rel <= 1e-10  # as the paper runtime against the same reference (test_observer_runtime)
+    assert np.max(np.abs(cpp.delta_hat - ref["delta_hat"])) / np.max(np.abs(ref["delta_hat"])) <= 1e-10
+
+
+def test_observer_with_the_plants_front_end_recovers_the_force(paper, hyst):
+    """Plant and observer both on the Preisach + creep front end: g enters the plant and the observer
+    the same way, so it cancels and the force error is the one of the paper's PI plant and observer on
+    the same force (a function of F alone), sample for sample; with the wrong front end it is not."""
+    n = 40000
+    t = np.arange(n) * TS
+    U = np.column_stack([5 * np.sin(2 * np.pi * 2 * t) + np.where(t > 1.0, 3.0, 0.0),
+                         4 * np.sin(2 * np.pi * 1.5 * t + 1)])
+    F = np.column_stack([3 * np.clip(np.sin(2 * np.pi * 0.9 * t), 0, None), 2 * np.clip(np.cos(2 * np.pi * 0.7 * t), 0, None)])
+    plant = Plant(paper, front_end=hyst)
+    assert plant._core.__class__.__name__ == "PlantGeneral"
+    delta = plant.simulate(U, F)
+    obs = design_observer(paper, method="uio")
+    good = Estimator(obs, front_end=hyst).run(U, delta).F_hat
+    wrong = Estimator(obs).run(U, delta).F_hat  # the paper's PI instead of the plant's front end
+    paper_pi = Estimator(obs).run(U, Plant(paper).simulate(U, F)).F_hat  # PI plant, PI observer
+    # the same error sample for sample: 1e-8 mN allows the rounding of two ~40 um displacement paths
+    # through the 200 mN/um inverse dynamics (about 1e-14 um * 2e2 * 1e3 samples of memory)
+    assert np.max(np.abs(good - paper_pi)) <= 1e-8
+    sl = slice(4000, None)  # after 0.2 s (the slowest observer error modes: 30-60 ms)
+    err_good = np.max(np.abs(good[sl] - F[sl]))
+    assert err_good < 0.2  # mN (0.093: the kinks of the clipped force)
+    assert np.max(np.abs(wrong[sl] - F[sl])) > 100 * err_good  # a wrong front end is seen
+
+
+def test_general_plant_holds_voltage_and_runs_creep(paper, hyst):
+    plant = Plant(paper, front_end=hyst)
+    for _ in range(200):
+        plant.step(2.0, 1.0)
+    y0, z0, st = plant.step(float("nan"), 1.0)
+    assert st & STATUS_VOLTAGE_HELD
+    g_before = np.array(plant._core.gamma)
+    for _ in range(2000):
+        plant.step(float("nan"), 1.0)
+    g_after = np.array(plant._core.gamma)
+    # creep (tau 10 ms .. 1 s) keeps moving the held g toward (1 + sum c) h
+    assert abs(g_after[0] - g_before[0]) > 1e-4
+
+
+def test_float_general_runtime_within_embedded_tolerance(paper, hyst, U):
+    obs = design_observer(paper, method="uio")
+    n = 40000
+    Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
+    delta = Plant(paper, front_end=hyst).simulate(Uf) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
+    dbl = Estimator(obs, front_end=hyst).run(Uf, delta).F_hat
+    est_f = Estimator(obs, front_end=hyst, scalar="float")
+    assert est_f._core.__class__.__name__ == "ObserverGeneralFloat"
+    flt = est_f.run(Uf, delta).F_hat
+    # the firmware contract (tools/firmware_check.sh): float within 1e-3 mN of double
+    assert np.max(np.abs(flt - dbl)) <= 1e-3
