@@ -3,7 +3,9 @@
 // The header is chosen at compile time: -DPIEZO_UIO_PARAMS_HEADER='"my_params.hpp"' (default
 // "observer_params.hpp", found on the include path). It defines namespace piezo_uio_params (see
 // python/piezo_uio/export.py): Scalar, kNw, kNx, kNh, row-major kAo, kBo, kCo, kDo, kCp, kDp and the PI
-// parameters kPiCount, kPiThresholds, kPiWeights.
+// parameters kPiCount, kPiThresholds, kPiWeights; with PIEZO_UIO_PARAMS_HAS_FRONT_END (a model file
+// version 2 front end: api / preisach / creep) also kFeKind, kNp, kNc, kPoly*, kPreisach*, kCreep*, and
+// the front end is piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc> instead of the classical PI matrix.
 #pragma once
 
 #include <piezo_uio/piezo_uio.hpp>
@@ -21,13 +23,65 @@ using Scalar = params::Scalar;
 constexpr int kNw = params::kNw;
 constexpr int kNx = params::kNx;
 constexpr int kNh = params::kNh;
-static_assert(kNw > 0 && kNx >= 0 && kNh > 0, "exported sizes must be positive");
 static_assert(params::kNu == 6, "the runtime input is [y, z, g_yy, g_yz, g_zy, g_zz]");
+
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+constexpr int kNp = params::kNp;
+constexpr int kNc = params::kNc;
+static_assert(kNw > 0 && kNx >= 0 && kNh >= 0 && kNp >= 0 && kNc >= 0 && kNc <= 4, "exported sizes");
+//! The general front end, with storage only for the kinds the header uses (a size 0 has none).
+using ExportedFrontEnd = FrontEnd<Scalar, kNh, kNp, kNc>;
+#else
+static_assert(kNw > 0 && kNx >= 0 && kNh > 0, "exported sizes must be positive");
+//! The classical PI matrix of the paper's model.
+using ExportedFrontEnd = HysteresisMatrix<Scalar, kNh>;
+#endif
 
 //! The runtime sized exactly for the exported design. WithState = false drops the x_hat rows of Co and
 //! Do (NX = 0): what the C API uses (it returns the force only), saving (nx x (nw + 6)) scalars of RAM.
 template <bool WithState>
-using ExportedObserver = Observer<Scalar, kNw, WithState ? kNx : 0, kNh>;
+using ExportedObserver = Observer<Scalar, kNw, WithState ? kNx : 0, kNh, ExportedFrontEnd>;
+
+//! Configure a front end (ExportedFrontEnd) from the exported parameters (design time, no heap: maps
+//! over the constexpr arrays). Returns the first status that is not Ok.
+template <typename FE>
+ConfigStatus configure_exported_front_end(FE& fe) noexcept {
+  using Vec = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
+  using Map = Eigen::Map<const Vec>;
+  for (int t = 0; t < 4; ++t) {
+    ConfigStatus s = ConfigStatus::Ok;
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+    const int kind = params::kFeKind[t];
+    if (kind == static_cast<int>(HysteresisKind::Preisach)) {
+      const int n = params::kPreisachCells[t];
+      if (n < 1 || n > kNp) return ConfigStatus::SizeMismatch;
+      s = fe.configure_preisach(t, Map(params::kPreisachEdges + t * (kNp + 1), n + 1),
+                                Map(params::kPreisachWeights + t * (kNp * (kNp + 1) / 2), n * (n + 1) / 2));
+    } else if (kind == static_cast<int>(HysteresisKind::PI) || kind == static_cast<int>(HysteresisKind::API)) {
+      const int n = params::kPiCount[t];
+      const int np = kind == static_cast<int>(HysteresisKind::API) ? params::kPolyCount[t] : 0;
+      if (n < 1 || n > kNh || np < 0 || np > 3) return ConfigStatus::SizeMismatch;
+      s = fe.configure_api(t, Map(params::kPiThresholds + t * kNh, n), Map(params::kPiWeights + t * kNh, n),
+                           Map(params::kPoly + t * 3, np));
+    } else {
+      return ConfigStatus::SizeMismatch;
+    }
+    if (s != ConfigStatus::Ok) return s;
+    const int m = params::kCreepCount[t];
+    if (m < 0 || m > kNc) return ConfigStatus::TooManyModes;
+    if (m > 0) {
+      s = fe.configure_creep_rates(t, Map(params::kCreepRate + t * kNc, m), Map(params::kCreepGain + t * kNc, m));
+    }
+#else
+    const int n = params::kPiCount[t];
+    if (n < 1 || n > kNh) return ConfigStatus::SizeMismatch;
+    s = fe.configure(t, Map(params::kPiThresholds + t * kNh, n), Map(params::kPiWeights + t * kNh, n));
+#endif
+    if (s != ConfigStatus::Ok) return s;
+  }
+  fe.reset();
+  return ConfigStatus::Ok;
+}
 
 template <int R, int C>
 using RowMajorMap = Eigen::Map<const Eigen::Matrix<Scalar, R, C, (C == 1 ? Eigen::ColMajor : Eigen::RowMajor)>>;
@@ -46,14 +100,8 @@ ConfigStatus configure_exported(Obs& obs) noexcept {
   constexpr int kRows = Obs::StateVector::RowsAtCompileTime == 0 ? 4 : kNout;
   ConfigStatus s = obs.configure(ao, bo, co.template topRows<kRows>(), d_o.template topRows<kRows>(), cp, dp);
   if (s != ConfigStatus::Ok) return s;
-  for (int t = 0; t < 4; ++t) {
-    const int n = params::kPiCount[t];
-    if (n < 1 || n > kNh) return ConfigStatus::SizeMismatch;
-    const Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>> r(params::kPiThresholds + t * kNh, n);
-    const Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>> w(params::kPiWeights + t * kNh, n);
-    s = obs.hysteresis().configure(t, r, w);
-    if (s != ConfigStatus::Ok) return s;
-  }
+  s = configure_exported_front_end(obs.hysteresis());
+  if (s != ConfigStatus::Ok) return s;
   obs.reset();
   return ConfigStatus::Ok;
 }

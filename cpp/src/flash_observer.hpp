@@ -3,8 +3,9 @@
 //
 // piezo_uio::Observer owns its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars, 2.9 KB for the
 // paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with the PI states
-// and the stack. FlashObserver keeps in RAM only what changes (w, PI play states) and the PI parameters
-// (HysteresisMatrix, from the core), and performs exactly Observer::step's arithmetic and its
+// and the stack. FlashObserver keeps in RAM only what changes (w, PI play states) and the front-end
+// parameters (HysteresisMatrix, or the general FrontEnd of a model file version 2 header: Preisach
+// prefix table, creep rates; from the core), and performs exactly Observer::step's arithmetic and its
 // non-finite-input policy (docs/ARCHITECTURE.md "Observer runtime"):
 //   u[k] = [y, z, g]  (a non-finite (y, z) is replaced by Cp w[k] + Dp g[k]; a non-finite U holds g),
 //   out[k] = [Co; Do] rows 0-3 applied to (w[k], u[k]),   w[k+1] = Ao w[k] + Bo u[k].
@@ -194,20 +195,15 @@ class BasicFlashObserver {
   using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
   using InputVector = Eigen::Matrix<Scalar, 6, 1>;
   using InternalVector = Eigen::Matrix<Scalar, kNw, 1>;
-  using Hysteresis = HysteresisMatrix<Scalar, kNh>;
+  //! The classical PI matrix, or the general front end of a model file version 2 header.
+  using Hysteresis = ExportedFrontEnd;
 
-  //! Validate the exported parameters and configure the PI front end (design time). Returns Ok or why.
+  //! Validate the exported parameters and configure the front end (design time). Returns Ok or why.
   ConfigStatus configure() noexcept {
     configured_ = false;
     if (!values_finite() || !detail::all_finite(cp()) || !detail::all_finite(dp())) return ConfigStatus::NonFinite;
-    for (int t = 0; t < 4; ++t) {
-      const int n = params::kPiCount[t];
-      if (n < 1 || n > kNh) return ConfigStatus::SizeMismatch;
-      const Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>> r(params::kPiThresholds + t * kNh, n);
-      const Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>> w(params::kPiWeights + t * kNh, n);
-      const ConfigStatus s = gamma_.configure(t, r, w);
-      if (s != ConfigStatus::Ok) return s;
-    }
+    const ConfigStatus s = configure_exported_front_end(gamma_);
+    if (s != ConfigStatus::Ok) return s;
     reset();
     configured_ = true;
     return ConfigStatus::Ok;
@@ -222,6 +218,7 @@ class BasicFlashObserver {
     if (detail::finite(uy) && detail::finite(uz)) {
       gamma_.step(uy, uz);
     } else {
+      gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
       status |= StepStatus::VoltageHeld;
     }
     auto u = wu_.template tail<6>();

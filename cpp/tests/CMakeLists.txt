@@ -51,3 +51,15 @@ target_compile_options(piezo_uio_c_api_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:$
   $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
 set_target_properties(piezo_uio_c_api_tests PROPERTIES LINKER_LANGUAGE CXX)
 add_test(NAME piezo_uio_c_api_tests COMMAND piezo_uio_c_api_tests)
+
+# The same C API tests with a model file version 2 front end (Preisach, asymmetric PI, creep) in the
+# parameter header (c_api_test_params_fe.hpp, the format of export.py with PIEZO_UIO_PARAMS_HAS_FRONT_END).
+add_executable(piezo_uio_c_api_fe_tests test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
+target_link_libraries(piezo_uio_c_api_fe_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
+target_include_directories(piezo_uio_c_api_fe_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(piezo_uio_c_api_fe_tests PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
+  PIEZO_UIO_PARAMS_HEADER="c_api_test_params_fe.hpp" EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(piezo_uio_c_api_fe_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
+  $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
+set_target_properties(piezo_uio_c_api_fe_tests PROPERTIES LINKER_LANGUAGE CXX)
+add_test(NAME piezo_uio_c_api_fe_tests COMMAND piezo_uio_c_api_fe_tests)

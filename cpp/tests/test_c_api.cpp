@@ -155,3 +155,45 @@ TEST_CASE("C API: no heap in init, step, reset") {
   CHECK(std::isfinite(fy));
 }
 #endif
+
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+TEST_CASE("C API with a version 2 front end: the exported front end is the one configured by hand") {
+  namespace p = piezo_uio_params;
+  using piezo_uio::ConfigStatus;
+  // time constants of the fixture's creep rates: b = 1 - exp(-Ts / tau) for tau = 0.01, 0.1 (yy), 0.02 (zz)
+  piezo_uio::FrontEnd<double, Eigen::Dynamic, Eigen::Dynamic, 4> fe;
+  Eigen::VectorXd e_yy(5), e_zz(4), w_yy(10), w_zz(6), r_yz(2), wt_yz(2), r_zy(3), wt_zy(3);
+  e_yy << -6, -3, 0, 3, 6;
+  e_zz << -5, -1, 1, 5;
+  w_yy << 1.5, 0.3, 1.4, 0.1, 0.25, 1.6, 0.05, 0.1, 0.2, 1.2;
+  w_zz << 2.0, 0.4, 1.0, 0.1, 0.3, 2.2;
+  r_yz << 0.0, 0.5;
+  wt_yz << 0.05, 0.01;
+  r_zy << 0.0, 1.0, 2.5;
+  wt_zy << -0.04, -0.01, -0.005;
+  REQUIRE(fe.configure_preisach(0, e_yy, w_yy) == ConfigStatus::Ok);
+  REQUIRE(fe.configure_creep(0, Eigen::Vector2d(0.01, 0.1), Eigen::Vector2d(0.05, 0.02), p::kTs) == ConfigStatus::Ok);
+  REQUIRE(fe.configure_pi(1, r_yz, wt_yz) == ConfigStatus::Ok);
+  REQUIRE(fe.configure_api(2, r_zy, wt_zy, Eigen::Vector2d(0.003, -0.0004)) == ConfigStatus::Ok);
+  REQUIRE(fe.configure_preisach(3, e_zz, w_zz) == ConfigStatus::Ok);
+  Eigen::VectorXd tau_zz(1), c_zz(1);
+  tau_zz << 0.02;
+  c_zz << -0.03;
+  REQUIRE(fe.configure_creep(3, tau_zz, c_zz, p::kTs) == ConfigStatus::Ok);
+  piezo_uio::exported::ExportedObserver<true> obs;
+  REQUIRE(piezo_uio::exported::configure_exported(obs) == ConfigStatus::Ok);
+  CHECK(obs.hysteresis()[0].kind() == piezo_uio::HysteresisKind::Preisach);
+  CHECK(obs.hysteresis()[2].kind() == piezo_uio::HysteresisKind::API);
+  CHECK(obs.hysteresis()[3].has_creep());
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> volt(-8.0, 8.0);
+  for (int k = 0; k < 3000; ++k) {
+    const double uy = k % 50 == 0 ? NAN : volt(rng), uz = volt(rng);
+    obs.step(uy, uz, 0.1, 0.2);
+    if (std::isfinite(uy)) fe.step(uy, uz); else fe.hold();  // the observer holds both U on a non-finite one
+    INFO("sample " << k);
+    // rates given vs computed from tau (expm1 in both, rounded once to double): ~1e-16 relative
+    for (int t = 0; t < 4; ++t) REQUIRE(obs.hysteresis().output()(t) == doctest::Approx(fe.output()(t)).epsilon(1e-13));
+  }
+}
+#endif

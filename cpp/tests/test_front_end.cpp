@@ -204,8 +204,10 @@ TEST_CASE("creep step response is the analytic sum of first-order modes") {
   CHECK(cr.configure(bad_tau, c, ts) == ConfigStatus::BadTimeConstants);
   CHECK(cr.configure(Eigen::VectorXd::Ones(5), Eigen::VectorXd::Ones(5), ts) == ConfigStatus::TooManyModes);
   CHECK(cr.configure(tau, Eigen::Vector2d(1, 1), ts) == ConfigStatus::SizeMismatch);
-  Eigen::Vector3d poles(0.5, 1.0, 0.1);
-  CHECK(cr.configure_poles(poles, c) == ConfigStatus::BadTimeConstants);
+  Eigen::Vector3d rates(0.5, 0.0, 0.1);
+  CHECK(cr.configure_rates(rates, c) == ConfigStatus::BadTimeConstants);
+  rates(1) = 1.5;
+  CHECK(cr.configure_rates(rates, c) == ConfigStatus::BadTimeConstants);
   REQUIRE(cr.configure(Eigen::VectorXd(0), Eigen::VectorXd(0), ts) == ConfigStatus::Ok);
   CHECK(cr.step(3.0) == 3.0);  // no modes: the identity
 }

@@ -23,7 +23,21 @@ and the sparsity structure of the stacked step matrix S = [Ao Bo; Co(0:4) Do(0:4
     kSpRowStart[kSpRows + 1], kSpColIndex[kSpNnz], kSpValue[kSpNnz]
       (row i: S[i, kSpColIndex[k]] = kSpValue[k] for kSpRowStart[i] <= k < kSpRowStart[i + 1])
 
-plus the method and the named gains of the design as comments. The runtime it describes is the one of
+plus the method and the named gains of the design as comments.
+
+When the model's front end is not a classical PI on every transfer (model file version 2:
+``api``, ``preisach``, ``creep``; docs/hysteresis.md) the header also carries it (numbers and fixed
+identifiers only)::
+
+    #define PIEZO_UIO_PARAMS_HAS_FRONT_END 1
+    kFeKind[4] (1 pi, 2 api, 3 preisach: piezo_uio::HysteresisKind), kNp (most Preisach cells), kNc
+    (most creep modes), kPolyCount[4], kPoly[4][3] [um/V^p], kPreisachCells[4],
+    kPreisachEdges[4][kNp + 1] [V], kPreisachWeights[4][kNp (kNp + 1) / 2] [um],
+    kCreepCount[4], kCreepRate[4][kNc] (b_m = 1 - exp(-Ts / tau_m), computed here in double),
+    kCreepGain[4][kNc]
+
+and kPiCount[t] is 0 for a Preisach transfer (kNh may then be 0). cpp/src/exported_observer.hpp
+configures piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc> from it (no storage for a kind of size 0). The runtime it describes is the one of
 ``piezo_uio::Observer`` (u = [y, z, g_yy, g_yz, g_zy, g_zz]; out = Co w + Do u; w <- Ao w + Bo u).
 cpp/src/exported_observer.hpp configures an Observer from it; cpp/src/piezo_uio_c.h is the C API.
 
@@ -41,6 +55,7 @@ import numpy as np
 
 from .atomic import AtomicWriter
 from .errors import PiezoUIOError
+from .frontend import front_end_spec, is_classical_pi, model_front_end
 
 __all__ = ["export_header", "render_header", "SCALARS", "BASES"]
 
@@ -157,6 +172,82 @@ def _pi_params(observer):
     return pis
 
 
+_KIND_CODE = {"pi": 1, "api": 2, "preisach": 3}  # piezo_uio::HysteresisKind
+
+
+def _front_end(observer, front_end):
+    """The front end to export: ``front_end`` (a hysteresis section) or the observer's model's."""
+    if front_end is not None:
+        return front_end_spec(front_end, "front_end")
+    if not isinstance(observer.model, dict) or "hysteresis" not in observer.model:
+        raise PiezoUIOError("observer: model: hysteresis missing (the PI front end is needed)")
+    return model_front_end(observer.model, "observer: model")
+
+
+def _general_front_end_lines(spec, scalar: str, Ts: float):
+    """(kNh, kPiCount, thresholds, weights, lines of the general front end) of a version 2 front end."""
+    from .model import TRANSFERS
+
+    entries = [spec[k] for k in TRANSFERS]
+    pi_like = [e for e in entries if e["kind"] != "preisach"]
+    nh = max((e["thresholds"].size for e in pi_like), default=0)
+    counts = [e["thresholds"].size if e["kind"] != "preisach" else 0 for e in entries]
+    thr = np.zeros((4, max(nh, 1)))
+    wts = np.zeros((4, max(nh, 1)))
+    for t, e in enumerate(entries):
+        if e["kind"] != "preisach":
+            r, w = e["thresholds"], e["weights"]
+            thr[t, : r.size] = r
+            thr[t, r.size:] = r[-1]
+            wts[t, : w.size] = w
+    npc = max((e["edges"].size - 1 for e in entries if e["kind"] == "preisach"), default=0)
+    ntri = npc * (npc + 1) // 2
+    nc = max((e["creep"]["time_constants"].size for e in entries if e.get("creep")), default=0)
+    poly = np.zeros((4, 3))
+    edges = np.zeros((4, npc + 1))
+    mu = np.zeros((4, ntri))
+    rate = np.zeros((4, nc))
+    cgain = np.zeros((4, nc))
+    cells, npoly, ncreep = [0] * 4, [0] * 4, [0] * 4
+    for t, e in enumerate(entries):
+        if e["kind"] == "api":
+            npoly[t] = e["poly"].size
+            poly[t, : npoly[t]] = e["poly"]
+        if e["kind"] == "preisach":
+            n = e["edges"].size - 1
+            cells[t] = n
+            edges[t, : n + 1] = e["edges"]
+            edges[t, n + 1:] = e["edges"][-1]  # (padding, never read)
+            mu[t, : n * (n + 1) // 2] = e["weights"]
+        if e.get("creep"):
+            tau = e["creep"]["time_constants"]
+            ncreep[t] = tau.size
+            rate[t, : tau.size] = -np.expm1(-Ts / tau)  # b_m = 1 - exp(-Ts / tau_m), accurate for tau >> Ts
+            cgain[t, : tau.size] = e["creep"]["gains"]
+    L = [
+        "",
+        "//! The general front end (model file version 2, docs/hysteresis.md), per transfer yy, yz, zy, zz.",
+        "#define PIEZO_UIO_PARAMS_HAS_FRONT_END 1",
+        "inline constexpr int kFeKind[4] = {" + ", ".join(str(_KIND_CODE[e["kind"]]) for e in entries)
+        + "};  //!< 1 pi, 2 api, 3 preisach (piezo_uio::HysteresisKind)",
+        f"inline constexpr int kNp = {npc};  //!< Preisach cells of the largest Preisach transfer (0: none)",
+        f"inline constexpr int kNc = {nc};  //!< creep modes of the transfer with most (0: no creep)",
+        "inline constexpr int kPolyCount[4] = {" + ", ".join(map(str, npoly)) + "};",
+        "//! api polynomial a_2, a_3, a_4 [um/V^p] (zero past kPolyCount[t]).",
+    ]
+    L.extend(_array("kPoly", poly, scalar, "4 * 3", per_line=3))
+    L.append("inline constexpr int kPreisachCells[4] = {" + ", ".join(map(str, cells)) + "};")
+    L.append("//! Preisach edges e_0..e_N [V], one row of kNp + 1 per transfer (padding repeats the last).")
+    L.extend(_array("kPreisachEdges", edges, scalar, "kNp > 0 ? 4 * (kNp + 1) : 1"))
+    L.append("//! Preisach weights mu_ij [um], i = 0..N-1, j = 0..i; one row of kNp (kNp + 1) / 2 per transfer.")
+    L.extend(_array("kPreisachWeights", mu, scalar, "kNp > 0 ? 4 * (kNp * (kNp + 1) / 2) : 1"))
+    L.append("inline constexpr int kCreepCount[4] = {" + ", ".join(map(str, ncreep)) + "};")
+    L.append("//! Creep rates b_m = 1 - exp(-Ts / tau_m) and relative gains c_m, one row of kNc per transfer.")
+    L.extend(_array("kCreepRate", rate, scalar, "kNc > 0 ? 4 * kNc : 1"))
+    L.extend(_array("kCreepGain", cgain, scalar, "kNc > 0 ? 4 * kNc : 1"))
+    return nh, counts, thr, wts, L
+
+
 def _check_matrix(name, a, shape):
     a = np.asarray(a, dtype=float)
     if a.shape != tuple(shape):
@@ -166,8 +257,10 @@ def _check_matrix(name, a, shape):
     return a
 
 
-def render_header(observer, scalar: str = "float", basis: str = "design", source: str = "") -> str:
-    """The text of the parameter header for ``observer`` (see the module docstring)."""
+def render_header(observer, scalar: str = "float", basis: str = "design", source: str = "",
+                  front_end=None) -> str:
+    """The text of the parameter header for ``observer`` (see the module docstring). ``front_end``: a
+    ``hysteresis`` section (docs/hysteresis.md, DC-normalised) to export instead of the model's."""
     from .design import Observer
 
     if not isinstance(observer, Observer):
@@ -196,14 +289,20 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     if basis == "schur":
         T = _schur_basis(Ao)
         Ao, Bo, Co, Cp = T.T @ Ao @ T, T.T @ Bo, Co @ T, Cp @ T
-    pis = _pi_params(observer)
-    nh = max(r.size for _, r, _ in pis)
-    thr = np.zeros((4, nh))
-    wts = np.zeros((4, nh))
-    for t, (_, r, w) in enumerate(pis):
-        thr[t, : r.size] = r
-        thr[t, r.size:] = r[-1]
-        wts[t, : w.size] = w
+    spec = _front_end(observer, front_end)
+    fe_lines: list[str] = []
+    if is_classical_pi(spec) and front_end is None:
+        pis = _pi_params(observer)
+        nh = max(r.size for _, r, _ in pis)
+        counts = [r.size for _, r, _ in pis]
+        thr = np.zeros((4, nh))
+        wts = np.zeros((4, nh))
+        for t, (_, r, w) in enumerate(pis):
+            thr[t, : r.size] = r
+            thr[t, r.size:] = r[-1]
+            wts[t, : w.size] = w
+    else:
+        nh, counts, thr, wts, fe_lines = _general_front_end_lines(spec, scalar, Ts)
     rho = float(np.max(np.abs(np.linalg.eigvals(Ao))))
 
     L = []
@@ -254,17 +353,19 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     L.extend(_array("kSpValue", vals, scalar, "kSpNnz > 0 ? kSpNnz : 1"))
     L.append("")
     L.append("//! Hysterons in use per transfer (yy, yz, zy, zz); later entries of the rows below are padding.")
-    L.append("inline constexpr int kPiCount[4] = {" + ", ".join(str(r.size) for _, r, _ in pis) + "};")
+    L.append("inline constexpr int kPiCount[4] = {" + ", ".join(str(c) for c in counts) + "};")
     L.append("//! PI thresholds r_i [V] and weights w_i [um/V], one row per transfer (Eq. 7).")
-    L.extend(_array("kPiThresholds", thr, scalar, "4 * kNh", per_line=5))
-    L.extend(_array("kPiWeights", wts, scalar, "4 * kNh", per_line=5))
+    dims = "4 * kNh" if not fe_lines else "kNh > 0 ? 4 * kNh : 1"
+    L.extend(_array("kPiThresholds", thr, scalar, dims, per_line=5))
+    L.extend(_array("kPiWeights", wts, scalar, dims, per_line=5))
+    L.extend(fe_lines)
     L.append("")
     L.append(f"}}  // namespace {NAMESPACE}")
     L.append("")
     return "\n".join(L)
 
 
-def export_header(observer, path, scalar: str = "float", basis: str = "design") -> str:
+def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None) -> str:
     """Write the constexpr parameter header of ``observer`` (an Observer or an observer file path)
     to ``path`` atomically (temporary file in the same directory, then rename). Returns the path.
 
@@ -277,7 +378,7 @@ def export_header(observer, path, scalar: str = "float", basis: str = "design") 
 
         source = os.fspath(observer)
         observer = load_observer(source)
-    text = render_header(observer, scalar=scalar, basis=basis, source=source)
+    text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):

@@ -12,8 +12,11 @@ namespace piezo_uio {
 //! Creep of up to NC first-order modes (docs/hysteresis.md, "creep"), on the hysteresis output h [um]:
 //!   z_m[k] = a_m z_m[k-1] + (1 - a_m) h[k],   z_m[-1] = 0,   a_m = exp(-Ts / tau_m)
 //!   g[k]   = h[k] + sum_m c_m z_m[k]   [um]
-//! Static gain (1 + sum c_m) times that of h. Unused modes have a = 1 - a = c = 0 (they stay 0), so a
-//! step is one fixed-size multiply-add per mode. No modes (m = 0) is the identity g = h.
+//! computed as z_m += b_m (h - z_m) with the rate b_m = 1 - a_m = -expm1(-Ts / tau_m): the same
+//! recursion, but its fixed point is exactly z = h in any precision (in float, a_m = 0.99995 for
+//! tau = 1 s at 50 us would carry a 1e-3 relative error into 1 - a_m and the static gain).
+//! Static gain (1 + sum c_m) times that of h. Unused modes have b = c = 0 (they stay 0), so a step is
+//! a fixed-size multiply-add per mode. No modes (m = 0) is the identity g = h.
 template <typename Scalar, int NC>
 class Creep {
  public:
@@ -34,28 +37,26 @@ class Creep {
     if (!(ts > 0)) return ConfigStatus::BadTimeConstants;
     for (Eigen::Index i = 0; i < m; ++i)
       if (!(time_constants(i) > 0)) return ConfigStatus::BadTimeConstants;
-    Eigen::Matrix<double, NC, 1> poles = Eigen::Matrix<double, NC, 1>::Zero();
-    for (Eigen::Index i = 0; i < m; ++i) poles(i) = std::exp(-ts / static_cast<double>(time_constants(i)));
-    return configure_poles(poles.head(m), gains);
+    Eigen::Matrix<double, NC, 1> rates = Eigen::Matrix<double, NC, 1>::Zero();
+    for (Eigen::Index i = 0; i < m; ++i) rates(i) = -std::expm1(-ts / static_cast<double>(time_constants(i)));
+    return configure_rates(rates.head(m), gains);
   }
 
-  //! As configure() with the discrete poles a_m = exp(-Ts / tau_m) in [0, 1) given (e.g. computed offline
-  //! by piezo-uio export-header, so that a firmware build needs no exp()).
+  //! As configure() with the rates b_m = 1 - exp(-Ts / tau_m) in (0, 1] given (computed offline by
+  //! piezo-uio export-header, so that a firmware build needs no exp()).
   template <typename D1, typename D2>
-  ConfigStatus configure_poles(const Eigen::MatrixBase<D1>& poles, const Eigen::MatrixBase<D2>& gains) {
+  ConfigStatus configure_rates(const Eigen::MatrixBase<D1>& rates, const Eigen::MatrixBase<D2>& gains) {
     configured_ = false;
-    const Eigen::Index m = poles.size();
+    const Eigen::Index m = rates.size();
     if (gains.size() != m) return ConfigStatus::SizeMismatch;
     if (m > NC) return ConfigStatus::TooManyModes;
-    if (!detail::all_finite(poles) || !detail::all_finite(gains)) return ConfigStatus::NonFinite;
+    if (!detail::all_finite(rates) || !detail::all_finite(gains)) return ConfigStatus::NonFinite;
     for (Eigen::Index i = 0; i < m; ++i)
-      if (!(poles(i) >= 0 && poles(i) < 1)) return ConfigStatus::BadTimeConstants;
-    a_.setZero();
+      if (!(rates(i) > 0 && rates(i) <= 1)) return ConfigStatus::BadTimeConstants;
     b_.setZero();
     c_.setZero();
     for (Eigen::Index i = 0; i < m; ++i) {
-      a_(i) = static_cast<Scalar>(poles(i));
-      b_(i) = static_cast<Scalar>(1 - poles(i));  // (1 - a_m) in the parameters' precision
+      b_(i) = static_cast<Scalar>(rates(i));
       c_(i) = static_cast<Scalar>(gains(i));
     }
     m_ = m;
@@ -67,7 +68,7 @@ class Creep {
   //! One sample: hysteresis output h[k] [um] -> g[k] [um]. The caller passes a finite h (the held one
   //! when the input was not finite: the modes keep running on it).
   Scalar step(Scalar h) noexcept {
-    z_ = (a_.array() * z_.array() + b_.array() * h).matrix();
+    z_.array() += b_.array() * (h - z_.array());
     return h + c_.dot(z_);
   }
 
@@ -76,13 +77,12 @@ class Creep {
   Eigen::Index size() const noexcept { return m_; }  //!< modes in use
   bool configured() const noexcept { return configured_; }
   bool active() const noexcept { return m_ > 0; }
-  auto poles() const noexcept { return a_.head(m_); }
+  auto rates() const noexcept { return b_.head(m_); }
   auto gains() const noexcept { return c_.head(m_); }
   auto state() const noexcept { return z_.head(m_); }
 
  private:
-  Vector a_{Vector::Zero()};  //!< a_m = exp(-Ts / tau_m)
-  Vector b_{Vector::Zero()};  //!< 1 - a_m
+  Vector b_{Vector::Zero()};  //!< rates b_m = 1 - a_m = 1 - exp(-Ts / tau_m)
   Vector c_{Vector::Zero()};  //!< relative gains c_m
   Vector z_{Vector::Zero()};  //!< mode states z_m[k] [um]
   Eigen::Index m_{0};

@@ -106,15 +106,15 @@ class HysteresisOperator {
     }
   }
 
-  //! As configure_creep with the discrete poles a_m = exp(-Ts / tau_m) given (Creep::configure_poles).
+  //! As configure_creep with the rates b_m = 1 - exp(-Ts / tau_m) given (Creep::configure_rates).
   template <typename D1, typename D2>
-  ConfigStatus configure_creep_poles(const Eigen::MatrixBase<D1>& poles, const Eigen::MatrixBase<D2>& gains) {
+  ConfigStatus configure_creep_rates(const Eigen::MatrixBase<D1>& rates, const Eigen::MatrixBase<D2>& gains) {
     creep_on_ = false;
     if constexpr (!kHasCreep) {
-      if (poles.size() == 0 && gains.size() == 0) return ConfigStatus::Ok;
+      if (rates.size() == 0 && gains.size() == 0) return ConfigStatus::Ok;
       return ConfigStatus::TooManyModes;
     } else {
-      const ConfigStatus s = creep_.configure_poles(poles, gains);
+      const ConfigStatus s = creep_.configure_rates(rates, gains);
       creep_on_ = s == ConfigStatus::Ok && creep_.active();
       reset();
       return s;
@@ -220,9 +220,9 @@ class FrontEnd {
     return done(op_[t].configure_creep(time_constants, gains, ts));
   }
   template <typename D1, typename D2>
-  ConfigStatus configure_creep_poles(int t, const Eigen::MatrixBase<D1>& poles, const Eigen::MatrixBase<D2>& gains) {
+  ConfigStatus configure_creep_rates(int t, const Eigen::MatrixBase<D1>& rates, const Eigen::MatrixBase<D2>& gains) {
     if (t < 0 || t > 3) return ConfigStatus::SizeMismatch;
-    return done(op_[t].configure_creep_poles(poles, gains));
+    return done(op_[t].configure_creep_rates(rates, gains));
   }
 
   bool configured() const noexcept {
