@@ -238,7 +238,7 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     L.extend(_array("kPoly", poly, scalar, "4 * 3", per_line=3))
     L.append("inline constexpr int kPreisachCells[4] = {" + ", ".join(map(str, cells)) + "};")
     L.append("//! Preisach edges e_0..e_N [V], one row of kNp + 1 per transfer (padding repeats the last).")
-    L.extend(_array("kPreisachEdges", edges, scalar, "kNp > 0 ? 4 * (kNp + 1) : 1"))
+    L.extend(_array("kPreisachEdges", edges if npc > 0 else np.zeros(0), scalar, "kNp > 0 ? 4 * (kNp + 1) : 1"))
     L.append("//! Preisach weights mu_ij [um], i = 0..N-1, j = 0..i; one row of kNp (kNp + 1) / 2 per transfer.")
     L.extend(_array("kPreisachWeights", mu, scalar, "kNp > 0 ? 4 * (kNp * (kNp + 1) / 2) : 1"))
     L.append("inline constexpr int kCreepCount[4] = {" + ", ".join(map(str, ncreep)) + "};")

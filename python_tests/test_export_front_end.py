@@ -1,0 +1,157 @@
+"""export_header with a model file version 2 front end (Preisach, asymmetric PI, creep;
+docs/hysteresis.md): the header carries it, compiles with the host g++ into the C API replay
+(cpp/src), and reproduces piezo_uio.Estimator (general front end, double): within 1e-9 mN for the
+double export, 1e-3 mN for float (the embedded contract), over 6000 samples of voltage steps, sines and
+a push with 5 nm noise. Compile tests are skipped when g++ or the Eigen headers are missing."""
+
+from __future__ import annotations
+
+import copy
+import glob
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from piezo_uio.design import design_observer, load_observer
+from piezo_uio.errors import ModelError
+from piezo_uio.export import export_header, render_header
+from piezo_uio.model import load_model
+from piezo_uio.plant import Estimator, Plant
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_front_end_core import v2_model  # noqa: E402  (the hand-written v2 test model)
+
+TOL_DOUBLE_MN = 1e-9
+TOL_FLOAT_MN = 1e-3
+
+
+def _eigen_include():
+    cands = [os.environ.get("EIGEN_INC", ""), "/usr/include/eigen3"]
+    cands += glob.glob(os.path.join(sys.prefix, "lib", "python*", "site-packages", "cmeel.prefix", "include", "eigen3"))
+    for c in cands:
+        if c and os.path.exists(os.path.join(c, "Eigen", "Core")):
+            return c
+    return None
+
+
+GXX = shutil.which(os.environ.get("CXX", "g++"))
+EIGEN = _eigen_include()
+needs_compiler = pytest.mark.skipif(GXX is None or EIGEN is None,
+                                    reason="needs a host g++ and the Eigen 3.4 headers (libeigen3-dev or cmeel-eigen)")
+
+
+@pytest.fixture(scope="module")
+def v2_observer(tmp_path_factory):
+    """The paper's uio design with the v2 front end in its model (as a v2 model's design will carry it),
+    through an observer file (save / load)."""
+    model = load_model("paper")
+    obs = design_observer(model, method="uio")
+    obs.model = copy.deepcopy(obs.model)
+    obs.model["hysteresis"] = v2_model()
+    path = tmp_path_factory.mktemp("obs") / "observer_v2.json"
+    obs.save(path)
+    return model, load_observer(path), path
+
+
+@pytest.fixture(scope="module")
+def log(v2_observer):
+    model, obs, _ = v2_observer
+    n = 6000
+    t = np.arange(n) * model.sample_time
+    U = np.zeros((n, 2))
+    U[t >= 0.02, 0] = 5.0
+    U[t >= 0.05, 1] = -4.0
+    U[t >= 0.12, 0] = -3.0
+    U[:, 0] += 2 * np.sin(2 * np.pi * 20 * t)
+    U[:, 1] += 3 * np.sin(2 * np.pi * 13 * t)
+    F = np.c_[5 * np.clip(np.sin(2 * np.pi * 4 * t), 0, None), np.zeros(n)]
+    delta = Plant(model, front_end=v2_model()).simulate(U, F) + 0.005 * np.random.default_rng(3).standard_normal((n, 2))
+    est = Estimator(obs)  # the observer file's model: the v2 front end
+    assert est._core.__class__.__name__ == "ObserverGeneral"
+    return U, delta, est.run(U, delta, with_state=False).F_hat
+
+
+def _replay(tmp_path: Path, header: Path, scalar: str, dense: bool, U, delta) -> np.ndarray:
+    exe = tmp_path / f"replay_{scalar}{'_dense' if dense else ''}"
+    cmd = [GXX, "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", "-fno-exceptions", "-fno-rtti",
+           f'-DPIEZO_UIO_PARAMS_HEADER="{header.name}"', f"-I{header.parent}", f"-I{ROOT / 'cpp' / 'include'}",
+           f"-I{ROOT / 'cpp' / 'src'}", f"-isystem{EIGEN}",
+           str(ROOT / "cpp" / "src" / "piezo_uio_c.cpp"), str(ROOT / "cpp" / "src" / "replay.cpp"), "-o", str(exe)]
+    if scalar == "double":
+        cmd.insert(2, "-DPIEZO_UIO_DOUBLE")
+    if dense:
+        cmd.insert(2, "-DPIEZO_UIO_DENSE_STEP")
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, f"compile failed:\n{' '.join(cmd)}\n{res.stderr[-4000:]}"
+    inp = tmp_path / "log.bin"
+    np.column_stack([U, delta]).astype("<f8").tofile(inp)
+    out = tmp_path / "out.bin"
+    subprocess.run([str(exe), str(inp), str(out)], check=True, capture_output=True)
+    return np.fromfile(out, "<f8").reshape(-1, 3)
+
+
+@needs_compiler
+@pytest.mark.parametrize("dense", [False, True], ids=["sparse", "dense"])
+@pytest.mark.parametrize("scalar,tol", [("double", TOL_DOUBLE_MN), ("float", TOL_FLOAT_MN)])
+def test_v2_header_c_api_matches_estimator(tmp_path, v2_observer, log, scalar, tol, dense):
+    _, _, path = v2_observer
+    U, delta, ref = log
+    header = tmp_path / f"observer_params_{scalar}.hpp"
+    export_header(path, header, scalar=scalar)  # from the observer file, as the CLI does
+    est = _replay(tmp_path, header, scalar, dense, U, delta)
+    assert est.shape[0] == U.shape[0] and np.all(est[:, 2] == 0)
+    err = float(np.max(np.abs(est[:, :2] - ref)))
+    assert err <= tol, f"{scalar}: max |C API - Estimator| = {err:.3g} mN > {tol:g} mN"
+
+
+@needs_compiler
+def test_v2_header_with_the_wrong_front_end_is_seen(tmp_path, v2_observer, log):
+    """The comparison above can fail: the paper's PI front end exported instead gives another estimate."""
+    model, obs, _ = v2_observer
+    U, delta, ref = log
+    header = tmp_path / "observer_params.hpp"
+    export_header(obs, header, scalar="double", front_end=model.to_dict()["hysteresis"])
+    est = _replay(tmp_path, header, "double", False, U, delta)
+    assert float(np.max(np.abs(est[:, :2] - ref))) > 1.0
+
+
+def test_v2_header_content(v2_observer):
+    model, obs, _ = v2_observer
+    text = render_header(obs, scalar="double")
+    assert "#define PIEZO_UIO_PARAMS_HAS_FRONT_END 1" in text
+    assert re.search(r"kFeKind\[4\] = \{3, 1, 2, 3\}", text)
+    assert "inline constexpr int kNp = 24;" in text and "inline constexpr int kNc = 3;" in text
+    assert re.search(r"kPiCount\[4\] = \{0, 8, 15, 0\}", text)
+    assert re.search(r"kCreepCount\[4\] = \{3, 0, 1, 2\}", text)
+    # only numbers and fixed identifiers between the braces of the front-end arrays
+    fe = text[text.index("PIEZO_UIO_PARAMS_HAS_FRONT_END 1"):]
+    for body in re.findall(r"=\s*\{([^}]*)\}", fe):
+        assert re.fullmatch(r"[\s0-9eE+\-.,]*", body), body[:200]
+    # the rates are 1 - exp(-Ts / tau) in double
+    rates = re.search(r"kCreepRate\[[^\]]*\] = \{([^}]*)\}", text).group(1)
+    first = float(rates.split(",")[0])
+    assert first == pytest.approx(-np.expm1(-obs.Ts / 0.01), rel=1e-15)
+    # the paper's header is unchanged by the v2 support: no front-end section
+    paper_text = render_header(design_observer(model, method="uio"), scalar="float")
+    assert "HAS_FRONT_END" not in paper_text and "kFeKind" not in paper_text
+
+
+def test_v2_header_refuses_a_bad_front_end(v2_observer):
+    _, obs, _ = v2_observer
+    bad = v2_model()
+    bad["zz"]["weights"] = bad["zz"]["weights"][:-1]
+    with pytest.raises(ModelError, match=r"front_end\.zz\.weights"):
+        render_header(obs, front_end=bad)
+    broken = copy.deepcopy(obs)
+    broken.model["hysteresis"]["yy"]["creep"]["time_constants"][1] = -1.0
+    with pytest.raises(ModelError, match=r"observer: model\.hysteresis\.yy\.creep\.time_constants\[1\]"):
+        render_header(broken)
+    json.dumps(broken.model)  # (still a plain model dict)
