@@ -6,8 +6,16 @@
 #  2. the replay built for 32-bit ARM Linux (arm-linux-gnueabihf-g++ -static) and run under qemu-arm
 #     on a 10 s log (200k samples: voltage steps, pushes, 5 nm noise, from the paper model through
 #     piezo_uio.Plant): float estimate vs the x86 double estimate (piezo_uio.Estimator) <= 1e-3 mN.
-# Last line: "firmware: flash=N ram=N malloc=none float_vs_double_mN=X". Exit 1 when a target is
-# missed. Installs the Debian cross tools when missing (needs root, as on CI).
+# Two front ends (issue 12), each checked as above: FRONT_END=pi (the paper's classical PI observer) and
+# FRONT_END=preisach (the same observer on a model file version 2 front end: 20-cell Preisach with 2
+# creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); default both.
+# Each also reports the cost of a step: ARMv7 thumb-2 instructions per step of the 32-bit ARM Linux
+# build (-Os, counted with qemu-arm -singlestep -d exec over 1000 steps, without I/O: an estimate of
+# the Cortex-M4F step, not a hardware measurement) and that count at 168 MHz, 1 cycle per instruction.
+# One line per front end "firmware[KIND]: flash=N ram=N malloc=none float_vs_double_mN=X
+# step_insns=N step_us_at_168MHz=X"; the last line is the paper's, in the format of issue 6:
+# "firmware: flash=N ram=N malloc=none float_vs_double_mN=X". Exit 1 when a target is missed. Installs
+# the Debian cross tools when missing (needs root, as on CI).
 #   tools/firmware_check.sh [--keep DIR]       (DIR keeps the work files; default: a temporary dir)
 # The step is the sparse one (SparseFlashObserver: the product over the exported nonzeros); STEP=dense
 # in the environment builds the dense FlashObserver instead (-DPIEZO_UIO_DENSE_STEP).
@@ -25,7 +33,8 @@ if [ "${1:-}" = "--keep" ] && [ -n "${2:-}" ]; then
   mkdir -p "$WORK"
 else
   WORK=$(mktemp -d)
-  trap 'rm -rf "$WORK"' EXIT
+  TMPROOT=$WORK
+  trap 'rm -rf "$TMPROOT"' EXIT
 fi
 
 need_pkgs=()
@@ -59,8 +68,20 @@ if ! $PY -c 'import piezo_uio._core' 2>/dev/null; then
   export PYTHONPATH="$ROOT/python${PYTHONPATH:+:$PYTHONPATH}"
 fi
 
-echo "== design, export, 10 s log and the x86 double reference"
-$PY - "$WORK" <<'PYEOF'
+FRONT_END=${FRONT_END:-all}
+case "$FRONT_END" in
+  all) KINDS=(preisach pi) ;;
+  pi|preisach) KINDS=("$FRONT_END") ;;
+  *) echo "firmware_check: FRONT_END must be pi, preisach or all, got $FRONT_END" >&2; exit 1 ;;
+esac
+ROOTWORK=$WORK
+fail=0
+summary=()
+for KIND in "${KINDS[@]}"; do
+WORK=$ROOTWORK/$KIND
+mkdir -p "$WORK"
+echo "== [$KIND] design, export, 10 s log and the x86 double reference"
+$PY - "$WORK" "$KIND" <<'PYEOF'
 import sys
 import numpy as np
 from piezo_uio.model import load_model
@@ -69,9 +90,25 @@ from piezo_uio.plant import Plant, Estimator
 from piezo_uio.export import export_header
 from piezo_uio import scenarios
 
-work = sys.argv[1]
+work, kind = sys.argv[1], sys.argv[2]
 model = load_model("paper")
 obs = design_observer(model, method="uio")
+front_end = None
+if kind == "preisach":
+    # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach over -10..10 V
+    # (relays near the diagonal: narrow loops; static gains those of the paper's PIs) with two creep
+    # modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
+    hyst = model.to_dict()["hysteresis"]
+    front_end = {k: dict(hyst[k], kind="pi") for k in ("yz", "zy")}
+    n = 20
+    h = 20.0 / n
+    for k in ("yy", "zz"):
+        gain = float(np.sum(hyst[k]["weights"]))  # um/V on the outer branches
+        w = [(0.7 if i == j else 0.3 * np.exp(-(i - j) / 2.0) / 2.0) for i in range(n) for j in range(i + 1)]
+        w = np.asarray(w) * gain * h / np.sum(w) * n  # the all-up minus all-down swing: gain * 20 V
+        front_end[k] = {"kind": "preisach", "edges": list(np.linspace(-10, 10, n + 1)), "weights": list(w),
+                        "creep": {"time_constants": [0.03, 0.5], "gains": [0.03, 0.02]}}
+    obs.model = dict(obs.model, hysteresis=front_end)
 obs.save(f"{work}/observer.json")
 export_header(obs, f"{work}/observer_params_float.hpp", scalar="float")
 export_header(obs, f"{work}/observer_params_double.hpp", scalar="double")
@@ -88,11 +125,13 @@ for i, ts in enumerate(np.arange(0.2, 10.0, 0.5)):  # +-5 V voltage steps, z 0.1
 F = np.zeros((N, 2))
 F[:, 0] = scenarios._smooth_push(t, 1.0, 0.3, 0.6, 10.0) + scenarios._smooth_push(t, 6.0, 0.3, 0.6, 8.0)
 F[:, 1] = scenarios._smooth_push(t, 3.0, 0.3, 0.6, 10.0) + scenarios._smooth_push(t, 7.5, 0.3, 0.4, -6.0)
-delta = Plant(model).simulate(U, F) + 0.005 * np.random.default_rng(6).standard_normal((N, 2))
+delta = Plant(model, front_end=front_end).simulate(U, F) + 0.005 * np.random.default_rng(6).standard_normal((N, 2))
 np.column_stack([U, delta]).astype("<f8").tofile(f"{work}/log.bin")
 ref = Estimator(obs).run(U, delta, with_state=False)
 ref.F_hat.astype("<f8").tofile(f"{work}/ref_double.bin")
-print(f"observer {obs.method}, nw {obs.nw}, {N} samples, |F| max {np.abs(F).max():.3g} mN")
+est = Estimator(obs)
+print(f"observer {obs.method}, nw {obs.nw}, front end {kind} ({type(est._core).__name__}), {N} samples, "
+      f"|F| max {np.abs(F).max():.3g} mN")
 PYEOF
 
 SRC=$ROOT/cpp/src
@@ -106,7 +145,7 @@ case "$STEP" in
 esac
 echo "== step: $STEP product (STEP=sparse|dense)"
 
-echo "== Cortex-M4F build (arm-none-eabi-g++ -Os, newlib nano)"
+echo "== [$KIND] Cortex-M4F build (arm-none-eabi-g++ -Os, newlib nano)"
 M4=(-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -ffunction-sections -fdata-sections
     -fno-threadsafe-statics -fcallgraph-info=su)
 (cd "$WORK" && arm-none-eabi-g++ "${M4[@]}" "${COMMON[@]}" \
@@ -150,7 +189,7 @@ PYEOF
 stack_need=${stack_line%% *}
 echo "flash=$flash (text $text + data $data), ram=$ram (data $data + bss $bss, of which stack reserved $stack_reserved), worst stack path $stack_line, heap/io symbols: ${heap_syms:-none}"
 
-echo "== 32-bit ARM Linux replay under qemu-arm"
+echo "== [$KIND] 32-bit ARM Linux replay under qemu-arm"
 (cd "$WORK" && arm-linux-gnueabihf-g++ -Os -mfpu=vfpv4-d16 -static "${COMMON[@]}" \
   "$SRC/piezo_uio_c.cpp" "$SRC/replay.cpp" -o replay_arm)
 qemu-arm "$WORK/replay_arm" "$WORK/log.bin" "$WORK/est_float_arm.bin"
@@ -165,14 +204,35 @@ print(f"{np.max(np.abs(est[:, :2] - ref)):.3g}")
 PYEOF
 )
 
-fail=0
-[ "$flash" -le "$FLASH_MAX" ] || { echo "FAIL: flash $flash > $FLASH_MAX"; fail=1; }
-[ "$ram" -le "$RAM_MAX" ] || { echo "FAIL: ram $ram > $RAM_MAX"; fail=1; }
+echo "== [$KIND] step cost: instructions per step under qemu-arm (1000 steps, no I/O in the loop)"
+(cd "$WORK" && arm-linux-gnueabihf-g++ -Os -mfpu=vfpv4-d16 -static "${COMMON[@]}" \
+  "$SRC/piezo_uio_c.cpp" "$SRC/step_count.cpp" -o step_count_arm)
+count_insns() {  # instructions executed by step_count_arm for N steps (one translation block each)
+  qemu-arm -singlestep -d exec,nochain -D "$WORK/exec.log" "$WORK/step_count_arm" "$WORK/log.bin" "$1" >/dev/null
+  grep -c '^Trace' "$WORK/exec.log"
+  rm -f "$WORK/exec.log"
+}
+i0=$(count_insns 200)
+i1=$(count_insns 1200)
+step_insns=$(( (i1 - i0) / 1000 ))
+step_us=$($PY -c "print(f'{$step_insns / 168.0:.2f}')")
+
+kfail=0
+[ "$flash" -le "$FLASH_MAX" ] || { echo "FAIL: flash $flash > $FLASH_MAX"; kfail=1; }
+[ "$ram" -le "$RAM_MAX" ] || { echo "FAIL: ram $ram > $RAM_MAX"; kfail=1; }
 case "$stack_need" in
-  ''|*[!0-9]*) echo "FAIL: stack analysis: $stack_need"; fail=1 ;;
-  *) [ "$stack_need" -le "$stack_reserved" ] || { echo "FAIL: stack path $stack_need > reserved $stack_reserved"; fail=1; } ;;
+  ''|*[!0-9]*) echo "FAIL: stack analysis: $stack_need"; kfail=1 ;;
+  *) [ "$stack_need" -le "$stack_reserved" ] || { echo "FAIL: stack path $stack_need > reserved $stack_reserved"; kfail=1; } ;;
 esac
-[ "$malloc_state" = none ] || { echo "FAIL: heap / io symbols in the firmware link: $heap_syms"; fail=1; }
-$PY -c "import sys; sys.exit(0 if float('$diff_mn') <= $TOL_MN else 1)" || { echo "FAIL: float vs double $diff_mn mN > $TOL_MN"; fail=1; }
-echo "firmware: flash=$flash ram=$ram malloc=$malloc_state float_vs_double_mN=$diff_mn"
+[ "$malloc_state" = none ] || { echo "FAIL: heap / io symbols in the firmware link: $heap_syms"; kfail=1; }
+$PY -c "import sys; sys.exit(0 if float('$diff_mn') <= $TOL_MN else 1)" || { echo "FAIL: float vs double $diff_mn mN > $TOL_MN"; kfail=1; }
+[ $kfail -eq 0 ] || fail=1
+line="firmware[$KIND]: flash=$flash ram=$ram malloc=$malloc_state float_vs_double_mN=$diff_mn step_insns=$step_insns step_us_at_168MHz=$step_us"
+echo "$line"
+summary+=("$line")
+last="firmware: flash=$flash ram=$ram malloc=$malloc_state float_vs_double_mN=$diff_mn"
+done
+echo "== summary"
+for l in "${summary[@]}"; do echo "$l"; done
+echo "$last"
 exit $fail

@@ -26,6 +26,7 @@
 #pragma once
 
 #include <cstddef>
+#include <type_traits>
 #include <utility>
 
 #include <Eigen/Core>
@@ -188,6 +189,198 @@ inline void sparse_product(const Scalar* x, Scalar* y, std::index_sequence<R...>
 
 }  // namespace flash_detail
 
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+// ---- the general front end with its Preisach tables in flash ----------------------------------------
+constexpr int kNpT = kNp > 0 ? kNp : 1;             //!< (storage of at least one cell)
+constexpr int kTable = kNpT * (kNpT + 3) / 2;       //!< prefix-table entries of one transfer
+
+constexpr int count_preisach() {
+  int n = 0;
+  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
+  return n;
+}
+constexpr int kPreisachTransfers = count_preisach();
+constexpr int kSlots = kPreisachTransfers > 0 ? kPreisachTransfers : 1;
+//! Slot of transfer t in the tables (-1: not a Preisach transfer).
+constexpr int preisach_slot(int t) {
+  int s = 0;
+  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
+  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? s : -1;
+}
+
+constexpr bool finite_value(Scalar x) { return x == x && x - x == Scalar(0); }
+
+//! The exported Preisach parameters are valid (checked by the compiler: the arrays of edges and weights
+//! are then only read at compile time and not linked into the firmware): cell counts in 1..kNp, edges
+//! finite and strictly increasing, weights finite.
+constexpr bool preisach_params_valid() {
+  for (int t = 0; t < 4; ++t) {
+    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Preisach)) continue;
+    const int n = params::kPreisachCells[t];
+    if (n < 1 || n > kNp) return false;
+    const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
+    const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
+    for (int i = 0; i <= n; ++i)
+      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
+    for (int i = 0; i < n * (n + 1) / 2; ++i)
+      if (!finite_value(w[i])) return false;
+  }
+  return true;
+}
+static_assert(preisach_params_valid(),
+              "exported Preisach parameters: cells in 1..kNp, finite strictly increasing edges, finite weights");
+
+//! Centres, initial counters and prefix tables of the exported Preisach transfers (one slot each),
+//! computed by the compiler with exactly the arithmetic of Preisach::configure (in Scalar): they live in
+//! flash, so a Preisach transfer needs only its counters in RAM (the core's Preisach keeps its table in
+//! the object).
+struct PreisachTables {
+  Scalar c[kSlots][kNpT];
+  int k0[kSlots][kNpT];
+  Scalar q[kSlots][kTable];
+};
+constexpr PreisachTables make_preisach_tables() {
+  PreisachTables tb{};
+  for (int t = 0; t < 4; ++t) {
+    const int sl = preisach_slot(t);
+    if (sl < 0) continue;
+    const int n = params::kPreisachCells[t] < 1 ? 0 : (params::kPreisachCells[t] > kNp ? kNp : params::kPreisachCells[t]);
+    const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
+    const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
+    for (int i = 0; i < n; ++i) {
+      const Scalar ci = (e[i] + e[i + 1]) / Scalar(2);
+      tb.c[sl][i] = ci;
+      int k0 = 0;
+      for (int j = 0; j <= i; ++j) k0 += ((e[j] + e[j + 1]) / Scalar(2) < -ci) ? 1 : 0;
+      tb.k0[sl][i] = k0;
+      const int row = i * (i + 1) / 2, off = i * (i + 3) / 2;
+      Scalar base(0);
+      for (int m = 0; m < k0; ++m) base += w[row + m];
+      Scalar acc(0);
+      tb.q[sl][off] = -base;
+      for (int m = 1; m <= i + 1; ++m) {
+        acc += w[row + m - 1];
+        tb.q[sl][off + m] = acc - base;
+      }
+    }
+  }
+  return tb;
+}
+inline constexpr PreisachTables kPreisach = make_preisach_tables();
+
+//! The front end of a model file version 2 header (docs/hysteresis.md), as piezo_uio::FrontEnd (same
+//! arithmetic, same non-finite policy: FrontEnd<Scalar, kNh, kNp, kNc> configured by
+//! configure_exported_front_end is its reference in cpp/tests/test_c_api.cpp) with the Preisach tables
+//! read in place from flash. RAM per transfer: the PI plays and parameters (kNh), the Preisach counters
+//! (kNp ints), the creep states (kNc).
+class FlashFrontEnd {
+ public:
+  using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
+
+  ConfigStatus configure() noexcept {
+    configured_ = false;
+    using Map = Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, 1>>;
+    for (int t = 0; t < 4; ++t) {
+      Transfer& x = tr_[t];
+      x.kind = params::kFeKind[t];
+      ConfigStatus s = ConfigStatus::Ok;
+      if (x.kind == static_cast<int>(HysteresisKind::Preisach)) {
+        // (edges and weights validated at compile time: preisach_params_valid)
+        if constexpr (kNp == 0) return ConfigStatus::TooManyCells;
+        x.cells = params::kPreisachCells[t];
+        x.slot = preisach_slot(t);
+      } else if (x.kind == static_cast<int>(HysteresisKind::PI) || x.kind == static_cast<int>(HysteresisKind::API)) {
+        if constexpr (kNh == 0) {
+          return ConfigStatus::TooManyHysterons;
+        } else {
+          const int n = params::kPiCount[t];
+          const int np = x.kind == static_cast<int>(HysteresisKind::API) ? params::kPolyCount[t] : 0;
+          if (n < 1 || n > kNh || np < 0 || np > 3) return ConfigStatus::SizeMismatch;
+          s = x.api.configure(Map(params::kPiThresholds + t * kNh, n), Map(params::kPiWeights + t * kNh, n),
+                              Map(params::kPoly + t * 3, np));
+        }
+      } else {
+        return ConfigStatus::SizeMismatch;
+      }
+      if (s != ConfigStatus::Ok) return s;
+      const int m = params::kCreepCount[t];
+      if (m < 0 || m > kNc) return ConfigStatus::TooManyModes;
+      x.creep_on = false;
+      if constexpr (kNc > 0) {
+        if (m > 0) {
+          s = x.creep.configure_rates(Map(params::kCreepRate + t * kNc, m), Map(params::kCreepGain + t * kNc, m));
+          if (s != ConfigStatus::Ok) return s;
+          x.creep_on = true;
+        }
+      }
+    }
+    reset();
+    configured_ = true;
+    return ConfigStatus::Ok;
+  }
+
+  bool configured() const noexcept { return configured_; }
+
+  //! One sample: U = (Uy, Uz) [V] -> g [um]; a non-finite U_j holds its transfers (creep runs on).
+  const Vector4& step(Scalar uy, Scalar uz) noexcept {
+    const bool fy = detail::finite(uy), fz = detail::finite(uz);
+    g_(0) = fy ? step_finite(0, uy) : finish(0);
+    g_(1) = fz ? step_finite(1, uz) : finish(1);
+    g_(2) = fy ? step_finite(2, uy) : finish(2);
+    g_(3) = fz ? step_finite(3, uz) : finish(3);
+    return g_;
+  }
+  const Vector4& hold() noexcept {
+    for (int t = 0; t < 4; ++t) g_(t) = finish(t);
+    return g_;
+  }
+  void reset() noexcept {
+    for (int t = 0; t < 4; ++t) {
+      Transfer& x = tr_[t];
+      if constexpr (kNh > 0) x.api.reset();
+      if constexpr (kNc > 0) x.creep.reset();
+      for (int i = 0; i < kNpT; ++i) x.k[i] = x.slot >= 0 ? kPreisach.k0[x.slot][i] : 0;
+      x.h = Scalar(0);
+    }
+    g_.setZero();
+  }
+  const Vector4& output() const noexcept { return g_; }
+
+ private:
+  struct Transfer {
+    std::conditional_t<(kNh > 0), AsymmetricPI<Scalar, (kNh > 0 ? kNh : 1)>, detail::Absent> api{};
+    std::conditional_t<(kNc > 0), Creep<Scalar, (kNc > 0 ? kNc : 1)>, detail::Absent> creep{};
+    int k[kNpT] = {};  //!< Preisach row counters
+    Scalar h{0};       //!< hysteresis output before the creep [um]
+    int kind{0};
+    int cells{0};
+    int slot{-1};  //!< slot in kPreisach
+    bool creep_on{false};
+  };
+
+  Scalar step_finite(int t, Scalar u) noexcept {
+    Transfer& x = tr_[t];
+    if (x.kind == static_cast<int>(HysteresisKind::Preisach)) {
+      if constexpr (kNp > 0) x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u);
+    } else {
+      if constexpr (kNh > 0) x.h = x.api.step_finite(u);
+    }
+    return finish(t);
+  }
+  Scalar finish(int t) noexcept {
+    Transfer& x = tr_[t];
+    if constexpr (kNc > 0) {
+      if (x.creep_on) return x.creep.step(x.h);
+    }
+    return x.h;
+  }
+
+  Transfer tr_[4];
+  Vector4 g_{Vector4::Zero()};
+  bool configured_{false};
+};
+#endif
+
 //! Dense = true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.
 template <bool Dense>
 class BasicFlashObserver {
@@ -195,14 +388,23 @@ class BasicFlashObserver {
   using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
   using InputVector = Eigen::Matrix<Scalar, 6, 1>;
   using InternalVector = Eigen::Matrix<Scalar, kNw, 1>;
-  //! The classical PI matrix, or the general front end of a model file version 2 header.
+  //! The classical PI matrix, or the general front end of a model file version 2 header (with the
+  //! Preisach tables in flash).
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+  using Hysteresis = FlashFrontEnd;
+#else
   using Hysteresis = ExportedFrontEnd;
+#endif
 
   //! Validate the exported parameters and configure the front end (design time). Returns Ok or why.
   ConfigStatus configure() noexcept {
     configured_ = false;
     if (!values_finite() || !detail::all_finite(cp()) || !detail::all_finite(dp())) return ConfigStatus::NonFinite;
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+    const ConfigStatus s = gamma_.configure();
+#else
     const ConfigStatus s = configure_exported_front_end(gamma_);
+#endif
     if (s != ConfigStatus::Ok) return s;
     reset();
     configured_ = true;

@@ -9,6 +9,29 @@
 #include "detail/common.hpp"
 
 namespace piezo_uio {
+namespace detail {
+
+//! One Preisach update in the prefix form (Preisach::step_finite; also used on tables in flash by
+//! cpp/src/flash_observer.hpp): centres c[n] (increasing), table q (row i at i (i + 3) / 2, i + 2
+//! entries), counters k[n] updated in place; returns g = sum_i q_i(k_i). Two passes over the n rows.
+template <typename Scalar>
+inline Scalar preisach_update(const Scalar* c, const Scalar* q, int* k, int n, Scalar u) noexcept {
+  // m_lt = #{j : c_j < u}, m_le = #{j : c_j <= u} (centres increasing: rows i < m_le are all up)
+  int m_lt = 0, m_le = 0;
+  for (int j = 0; j < n; ++j) {
+    m_lt += c[j] < u ? 1 : 0;
+    m_le += c[j] <= u ? 1 : 0;
+  }
+  Scalar sum(0);
+  for (int i = 0; i < n; ++i) {
+    const int ki = i < m_le ? i + 1 : std::min(k[i], m_lt);
+    k[i] = ki;
+    sum += q[i * (i + 3) / 2 + ki];
+  }
+  return sum;
+}
+
+}  // namespace detail
 
 //! Discrete Preisach model with up to NP cells (docs/hysteresis.md, "preisach").
 //!
@@ -85,19 +108,7 @@ class Preisach {
   //! step() for a u the caller has already checked to be finite.
   Scalar step_finite(Scalar u) noexcept {
     if (n_ == 0) return out_;
-    // m_lt = #{j : c_j < u}, m_le = #{j : c_j <= u} (centres increasing: rows i < m_le are all up)
-    int m_lt = 0, m_le = 0;
-    for (Eigen::Index j = 0; j < n_; ++j) {
-      m_lt += c_(j) < u ? 1 : 0;
-      m_le += c_(j) <= u ? 1 : 0;
-    }
-    Scalar sum(0);
-    for (Eigen::Index i = 0; i < n_; ++i) {
-      const int ki = i < m_le ? static_cast<int>(i) + 1 : std::min(k_(i), m_lt);
-      k_(i) = ki;
-      sum += q_(i * (i + 3) / 2 + ki);
-    }
-    out_ = sum;
+    out_ = detail::preisach_update(c_.data(), q_.data(), k_.data(), static_cast<int>(n_), u);
     return out_;
   }
 
