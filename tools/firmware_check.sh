@@ -96,18 +96,9 @@ obs = design_observer(model, method="uio")
 front_end = None
 if kind == "preisach":
     # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach over -10..10 V
-    # (relays near the diagonal: narrow loops; static gains those of the paper's PIs) with two creep
-    # modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
-    hyst = model.to_dict()["hysteresis"]
-    front_end = {k: dict(hyst[k], kind="pi") for k in ("yz", "zy")}
-    n = 20
-    h = 20.0 / n
-    for k in ("yy", "zz"):
-        gain = float(np.sum(hyst[k]["weights"]))  # um/V on the outer branches
-        w = [(0.7 if i == j else 0.3 * np.exp(-(i - j) / 2.0) / 2.0) for i in range(n) for j in range(i + 1)]
-        w = np.asarray(w) * gain * h / np.sum(w) * n  # the all-up minus all-down swing: gain * 20 V
-        front_end[k] = {"kind": "preisach", "edges": list(np.linspace(-10, 10, n + 1)), "weights": list(w),
-                        "creep": {"time_constants": [0.03, 0.5], "gains": [0.03, 0.02]}}
+    # with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
+    from piezo_uio.frontend import example_front_end
+    front_end = example_front_end(model, cells=20)
     obs.model = dict(obs.model, hysteresis=front_end)
 obs.save(f"{work}/observer.json")
 export_header(obs, f"{work}/observer_params_float.hpp", scalar="float")

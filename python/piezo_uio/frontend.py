@@ -46,6 +46,7 @@ __all__ = [
     "core_transfers",
     "core_front_end",
     "front_end_sizes",
+    "example_front_end",
 ]
 
 TRANSFERS = ("yy", "yz", "zy", "zz")
@@ -243,3 +244,21 @@ def _is_spec(h) -> bool:
     return (isinstance(h, Mapping) and all(k in h for k in TRANSFERS)
             and all(isinstance(h[k], dict) and "kind" in h[k] and "creep" in h[k]
                     and isinstance(h[k].get("weights"), np.ndarray) for k in TRANSFERS))
+
+
+def example_front_end(model, cells: int = 20, creep=((0.03, 0.03), (0.5, 0.02))) -> dict:
+    """A model file version 2 front end for checks and benchmarks (tools/firmware_check.sh,
+    tools/bench_front_end.py): yy and zz a ``cells``-cell Preisach over -10..10 V (relays near the
+    diagonal: narrow loops), its total swing that of the model's PI over +-10 V, with creep modes
+    ``creep`` = ((tau [s], gain), ...); the cross transfers keep the model's classical PIs. Not an
+    identified model: a realistic size and shape."""
+    hyst = model.to_dict()["hysteresis"]
+    spec = {k: dict(hyst[k], kind="pi") for k in ("yz", "zy")}
+    h = 20.0 / cells
+    for k in ("yy", "zz"):
+        gain = float(np.sum(hyst[k]["weights"]))  # um/V on the outer branches
+        w = np.array([(0.7 if i == j else 0.15 * math.exp(-(i - j) / 2.0)) for i in range(cells) for j in range(i + 1)])
+        w = w * gain * h * cells / np.sum(w)  # all-up minus all-down: gain * 20 V
+        spec[k] = {"kind": "preisach", "edges": list(np.linspace(-10.0, 10.0, cells + 1)), "weights": list(w),
+                   "creep": {"time_constants": [float(t) for t, _ in creep], "gains": [float(c) for _, c in creep]}}
+    return spec
