@@ -23,10 +23,15 @@ inline Scalar preisach_update(const Scalar* c, const Scalar* q, int* k, int n, S
     m_le += c[j] <= u ? 1 : 0;
   }
   Scalar sum(0);
-  for (int i = 0; i < n; ++i) {
-    const int ki = i < m_le ? i + 1 : std::min(k[i], m_lt);
+  int i = 0, off = 0;  // off = i (i + 3) / 2, the start of row i
+  for (; i < m_le; off += i + 2, ++i) {  // c_i <= u: the whole row up
+    k[i] = i + 1;
+    sum += q[off + i + 1];
+  }
+  for (; i < n; off += i + 2, ++i) {  // c_i > u: relays with c_j >= u go down
+    const int ki = std::min(k[i], m_lt);
     k[i] = ki;
-    sum += q[i * (i + 3) / 2 + ki];
+    sum += q[off + ki];
   }
   return sum;
 }
