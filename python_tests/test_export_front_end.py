@@ -155,3 +155,29 @@ def test_v2_header_refuses_a_bad_front_end(v2_observer):
     with pytest.raises(ModelError, match=r"observer: model\.hysteresis\.yy\.creep\.time_constants\[1\]"):
         render_header(broken)
     json.dumps(broken.model)  # (still a plain model dict)
+
+
+@needs_compiler
+@pytest.mark.parametrize("variant", ["preisach_only", "api_only_no_creep"])
+def test_v2_header_without_some_kinds(tmp_path, v2_observer, variant):
+    """Headers where a kind has size 0 (kNh = 0: no PI storage; kNp = kNc = 0: no Preisach, no creep)
+    compile and match the Estimator (double)."""
+    model, obs, _ = v2_observer
+    base = v2_model()
+    if variant == "preisach_only":
+        fe = {k: base["yy"] if k in ("yy", "zy") else base["zz"] for k in ("yy", "yz", "zy", "zz")}
+    else:
+        api = {k: v for k, v in base["zy"].items() if k != "creep"}
+        fe = {k: api for k in ("yy", "yz", "zy", "zz")}
+    n = 3000
+    t = np.arange(n) * model.sample_time
+    U = np.c_[6 * np.sin(2 * np.pi * 15 * t), 5 * np.cos(2 * np.pi * 11 * t)]
+    delta = Plant(model, front_end=fe).simulate(U) + 0.005 * np.random.default_rng(4).standard_normal((n, 2))
+    ref = Estimator(obs, front_end=fe).run(U, delta, with_state=False).F_hat
+    header = tmp_path / "observer_params.hpp"
+    export_header(obs, header, scalar="double", front_end=fe)
+    text = header.read_text()
+    assert ("inline constexpr int kNh = 0;" in text) == (variant == "preisach_only")
+    assert ("inline constexpr int kNp = 0;" in text) == (variant != "preisach_only")
+    est = _replay(tmp_path, header, "double", False, U, delta)
+    assert float(np.max(np.abs(est[:, :2] - ref))) <= TOL_DOUBLE_MN

@@ -273,7 +273,8 @@ inline constexpr PreisachTables kPreisach = make_preisach_tables();
 //! configure_exported_front_end is its reference in cpp/tests/test_c_api.cpp) with the Preisach tables
 //! read in place from flash. RAM per transfer: the PI plays and parameters (kNh), the Preisach counters
 //! (kNp ints), the creep states (kNc).
-class FlashFrontEnd {
+template <int NH, int NP, int NC>
+class BasicFlashFrontEnd {
  public:
   using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
 
@@ -286,17 +287,17 @@ class FlashFrontEnd {
       ConfigStatus s = ConfigStatus::Ok;
       if (x.kind == static_cast<int>(HysteresisKind::Preisach)) {
         // (edges and weights validated at compile time: preisach_params_valid)
-        if constexpr (kNp == 0) return ConfigStatus::TooManyCells;
+        if constexpr (NP == 0) return ConfigStatus::TooManyCells;
         x.cells = params::kPreisachCells[t];
         x.slot = preisach_slot(t);
       } else if (x.kind == static_cast<int>(HysteresisKind::PI) || x.kind == static_cast<int>(HysteresisKind::API)) {
-        if constexpr (kNh == 0) {
+        if constexpr (NH == 0) {
           return ConfigStatus::TooManyHysterons;
         } else {
           const int n = params::kPiCount[t];
           const int np = x.kind == static_cast<int>(HysteresisKind::API) ? params::kPolyCount[t] : 0;
-          if (n < 1 || n > kNh || np < 0 || np > 3) return ConfigStatus::SizeMismatch;
-          s = x.api.configure(Map(params::kPiThresholds + t * kNh, n), Map(params::kPiWeights + t * kNh, n),
+          if (n < 1 || n > NH || np < 0 || np > 3) return ConfigStatus::SizeMismatch;
+          s = x.api.configure(Map(params::kPiThresholds + t * NH, n), Map(params::kPiWeights + t * NH, n),
                               Map(params::kPoly + t * 3, np));
         }
       } else {
@@ -304,11 +305,11 @@ class FlashFrontEnd {
       }
       if (s != ConfigStatus::Ok) return s;
       const int m = params::kCreepCount[t];
-      if (m < 0 || m > kNc) return ConfigStatus::TooManyModes;
+      if (m < 0 || m > NC) return ConfigStatus::TooManyModes;
       x.creep_on = false;
-      if constexpr (kNc > 0) {
+      if constexpr (NC > 0) {
         if (m > 0) {
-          s = x.creep.configure_rates(Map(params::kCreepRate + t * kNc, m), Map(params::kCreepGain + t * kNc, m));
+          s = x.creep.configure_rates(Map(params::kCreepRate + t * NC, m), Map(params::kCreepGain + t * NC, m));
           if (s != ConfigStatus::Ok) return s;
           x.creep_on = true;
         }
@@ -337,8 +338,8 @@ class FlashFrontEnd {
   void reset() noexcept {
     for (int t = 0; t < 4; ++t) {
       Transfer& x = tr_[t];
-      if constexpr (kNh > 0) x.api.reset();
-      if constexpr (kNc > 0) x.creep.reset();
+      if constexpr (NH > 0) x.api.reset();
+      if constexpr (NC > 0) x.creep.reset();
       for (int i = 0; i < kNpT; ++i) x.k[i] = x.slot >= 0 ? kPreisach.k0[x.slot][i] : 0;
       x.h = Scalar(0);
     }
@@ -348,8 +349,8 @@ class FlashFrontEnd {
 
  private:
   struct Transfer {
-    std::conditional_t<(kNh > 0), AsymmetricPI<Scalar, (kNh > 0 ? kNh : 1)>, detail::Absent> api{};
-    std::conditional_t<(kNc > 0), Creep<Scalar, (kNc > 0 ? kNc : 1)>, detail::Absent> creep{};
+    std::conditional_t<(NH > 0), AsymmetricPI<Scalar, (NH > 0 ? NH : 1)>, detail::Absent> api{};
+    std::conditional_t<(NC > 0), Creep<Scalar, (NC > 0 ? NC : 1)>, detail::Absent> creep{};
     int k[kNpT] = {};  //!< Preisach row counters
     Scalar h{0};       //!< hysteresis output before the creep [um]
     int kind{0};
@@ -361,15 +362,15 @@ class FlashFrontEnd {
   Scalar step_finite(int t, Scalar u) noexcept {
     Transfer& x = tr_[t];
     if (x.kind == static_cast<int>(HysteresisKind::Preisach)) {
-      if constexpr (kNp > 0) x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u);
+      if constexpr (NP > 0) x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u);
     } else {
-      if constexpr (kNh > 0) x.h = x.api.step_finite(u);
+      if constexpr (NH > 0) x.h = x.api.step_finite(u);
     }
     return finish(t);
   }
   Scalar finish(int t) noexcept {
     Transfer& x = tr_[t];
-    if constexpr (kNc > 0) {
+    if constexpr (NC > 0) {
       if (x.creep_on) return x.creep.step(x.h);
     }
     return x.h;
@@ -379,6 +380,10 @@ class FlashFrontEnd {
   Vector4 g_{Vector4::Zero()};
   bool configured_{false};
 };
+
+//! The front end of the exported header (sizes kNh, kNp, kNc; a template so that the kinds of size 0
+//! are discarded by if constexpr).
+using FlashFrontEnd = BasicFlashFrontEnd<kNh, kNp, kNc>;
 #endif
 
 //! Dense = true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.

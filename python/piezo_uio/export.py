@@ -356,6 +356,8 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     L.append("inline constexpr int kPiCount[4] = {" + ", ".join(str(c) for c in counts) + "};")
     L.append("//! PI thresholds r_i [V] and weights w_i [um/V], one row per transfer (Eq. 7).")
     dims = "4 * kNh" if not fe_lines else "kNh > 0 ? 4 * kNh : 1"
+    if nh == 0:  # (a v2 front end without pi / api transfers: one padding entry)
+        thr = wts = np.zeros(0)
     L.extend(_array("kPiThresholds", thr, scalar, dims, per_line=5))
     L.extend(_array("kPiWeights", wts, scalar, dims, per_line=5))
     L.extend(fe_lines)
