@@ -138,6 +138,7 @@ TEST_CASE("the overflow recovery of step allocates nothing and keeps the state f
   CHECK(overflow_without_heap(obsf) > 0);
   piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::Dynamic> dyn;
   CHECK(overflow_without_heap(dyn) > 0);
+}
 
 TEST_CASE("general front end (Preisach, creep, asymmetric PI): steps allocate nothing, fixed and dynamic") {
   piezo_uio::GeneralPlant<double> plant;
