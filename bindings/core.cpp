@@ -226,7 +226,8 @@ void configure_front_end(FE& fe, const py::sequence& transfers, double ts) {
                              dict_vector(d, "poly", where, false)),
             where + " (api)");
     } else if (kind == "preisach") {
-      check(fe.configure_preisach(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where)),
+      const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
+      check(fe.configure_preisach(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
             where + " (preisach)");
     } else {
       throw py::value_error(where + ".kind: expected 'pi', 'api' or 'preisach', got '" + kind + "'");

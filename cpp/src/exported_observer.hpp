@@ -56,7 +56,8 @@ ConfigStatus configure_exported_front_end(FE& fe) noexcept {
       const int n = params::kPreisachCells[t];
       if (n < 1 || n > kNp) return ConfigStatus::SizeMismatch;
       s = fe.configure_preisach(t, Map(params::kPreisachEdges + t * (kNp + 1), n + 1),
-                                Map(params::kPreisachWeights + t * (kNp * (kNp + 1) / 2), n * (n + 1) / 2));
+                                Map(params::kPreisachWeights + t * (kNp * (kNp + 1) / 2), n * (n + 1) / 2),
+                                params::kPreisachLinear[t]);
     } else if (kind == static_cast<int>(HysteresisKind::PI) || kind == static_cast<int>(HysteresisKind::API)) {
       const int n = params::kPiCount[t];
       const int np = kind == static_cast<int>(HysteresisKind::API) ? params::kPolyCount[t] : 0;

@@ -362,7 +362,9 @@ class BasicFlashFrontEnd {
   Scalar step_finite(int t, Scalar u) noexcept {
     Transfer& x = tr_[t];
     if (x.kind == static_cast<int>(HysteresisKind::Preisach)) {
-      if constexpr (NP > 0) x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u);
+      if constexpr (NP > 0)
+        x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u) +
+              params::kPreisachLinear[t] * u;
     } else {
       if constexpr (NH > 0) x.h = x.api.step_finite(u);
     }

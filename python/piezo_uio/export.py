@@ -227,6 +227,7 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     rate = np.zeros((4, nc))
     cgain = np.zeros((4, nc))
     cells, npoly, ncreep = [0] * 4, [0] * 4, [0] * 4
+    linear = np.zeros(4)
     for t, e in enumerate(entries):
         if e["kind"] == "api":
             npoly[t] = e["poly"].size
@@ -237,6 +238,7 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
             edges[t, : n + 1] = e["edges"]
             edges[t, n + 1:] = e["edges"][-1]  # (padding, never read)
             mu[t, : n * (n + 1) // 2] = e["weights"]
+            linear[t] = e.get("linear", 0.0)
         if e.get("creep"):
             tau = e["creep"]["time_constants"]
             ncreep[t] = tau.size
@@ -259,6 +261,8 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     L.extend(_array("kPreisachEdges", edges if npc > 0 else np.zeros(0), scalar, "kNp > 0 ? 4 * (kNp + 1) : 1"))
     L.append("//! Preisach weights mu_ij [um], i = 0..N-1, j = 0..i; one row of kNp (kNp + 1) / 2 per transfer.")
     L.extend(_array("kPreisachWeights", mu, scalar, "kNp > 0 ? 4 * (kNp * (kNp + 1) / 2) : 1"))
+    L.append("//! Preisach linear (reversible) coefficient a_1 [um/V] per transfer (0 for the other kinds).")
+    L.extend(_array("kPreisachLinear", linear, scalar, "4"))
     L.append("inline constexpr int kCreepCount[4] = {" + ", ".join(map(str, ncreep)) + "};")
     L.append("//! Creep rates b_m = 1 - exp(-Ts / tau_m) and relative gains c_m, one row of kNc per transfer.")
     L.extend(_array("kCreepRate", rate, scalar, "kNc > 0 ? 4 * kNc : 1"))

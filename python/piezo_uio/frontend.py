@@ -130,6 +130,11 @@ def transfer_spec(entry, where: str = "hysteresis.yy") -> dict:
         if mu.size != n * (n + 1) // 2:
             raise _err(f"{where}.weights", f"{n} cells need N (N + 1) / 2 = {n * (n + 1) // 2} weights, got {mu.size}")
         out["edges"], out["weights"] = e, mu
+        lin = entry.get("linear", 0.0)
+        if isinstance(lin, bool) or not isinstance(lin, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(float(lin)):
+            raise _err(f"{where}.linear", f"expected a finite number, got {lin!r}"[:200])
+        out["linear"] = float(lin)
     creep = entry.get("creep")
     if creep is None:
         out["creep"] = None
@@ -167,6 +172,8 @@ def scale_transfer(spec: dict, gain: float) -> dict:
     out["weights"] = spec["weights"] * gain
     if "poly" in spec:
         out["poly"] = spec["poly"] * gain
+    if "linear" in spec:
+        out["linear"] = spec["linear"] * gain
     return out
 
 

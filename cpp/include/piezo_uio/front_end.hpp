@@ -72,15 +72,17 @@ class HysteresisOperator {
     }
   }
 
-  //! Discrete Preisach: edges (N + 1) [V], weights (N (N + 1) / 2) [um] (Preisach::configure).
+  //! Discrete Preisach: edges (N + 1) [V], weights (N (N + 1) / 2) [um], linear a_1 [um/V]
+  //! (Preisach::configure).
   template <typename D1, typename D2>
-  ConfigStatus configure_preisach(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights) {
+  ConfigStatus configure_preisach(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                                  double linear = 0.0) {
     kind_ = HysteresisKind::None;
     if constexpr (!kHasPreisach) {
-      (void)edges, (void)weights;
+      (void)edges, (void)weights, (void)linear;
       return ConfigStatus::TooManyCells;
     } else {
-      const ConfigStatus s = preisach_.configure(edges, weights);
+      const ConfigStatus s = preisach_.configure(edges, weights, linear);
       if (s != ConfigStatus::Ok) return s;
       kind_ = HysteresisKind::Preisach;
       reset();
@@ -209,9 +211,10 @@ class FrontEnd {
     return done(op_[t].configure_api(thresholds, weights, poly));
   }
   template <typename D1, typename D2>
-  ConfigStatus configure_preisach(int t, const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights) {
+  ConfigStatus configure_preisach(int t, const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                                  double linear = 0.0) {
     if (t < 0 || t > 3) return ConfigStatus::SizeMismatch;
-    return done(op_[t].configure_preisach(edges, weights));
+    return done(op_[t].configure_preisach(edges, weights, linear));
   }
   template <typename D1, typename D2>
   ConfigStatus configure_creep(int t, const Eigen::MatrixBase<D1>& time_constants, const Eigen::MatrixBase<D2>& gains,

@@ -44,7 +44,8 @@ inline Scalar preisach_update(const Scalar* c, const Scalar* q, int* k, int n, S
 //! One relay per pair 0 <= j <= i < N switching up at alpha = c_i and down at beta = c_j:
 //!   R_ij[k] = 1 if u[k] >= c_i;  0 else if u[k] <= c_j;  R_ij[k-1] otherwise,
 //!   R_ij[-1] = 1 if c_i + c_j < 0 else 0 (demagnetised),
-//!   g[k] = sum_{j <= i} mu_ij (R_ij[k] - R_ij[-1])  [um]   (g = 0 at rest, like the PI).
+//!   g[k] = a_1 u[k] + sum_{j <= i} mu_ij (R_ij[k] - R_ij[-1])  [um]   (g = 0 at rest, like the PI),
+//! a_1 ("linear", optional) the reversible part.
 //! In row i the relays that are up are always a prefix j < k_i, so the state is the N counters k_i:
 //!   c_i <= u:  k_i = i + 1;   otherwise  k_i = min(k_i, #{j : c_j < u})
 //! and g = sum_i Q_i(k_i) with Q_i(m) = P_i(m) - P_i(k_i[-1]), P_i(m) the sum of the first m weights of
@@ -61,9 +62,11 @@ class Preisach {
 
   Preisach() { clear(NP == Eigen::Dynamic ? 1 : NP); }
 
-  //! Validate and take the parameters (design time): edges (N + 1) [V], weights (N (N + 1) / 2) [um].
+  //! Validate and take the parameters (design time): edges (N + 1) [V], weights (N (N + 1) / 2) [um],
+  //! the linear (reversible) coefficient a_1 [um/V].
   template <typename D1, typename D2>
-  ConfigStatus configure(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights) {
+  ConfigStatus configure(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                         double linear = 0.0) {
     configured_ = false;
     n_ = 0;  // a refused configuration leaves an operator that outputs 0
     out_ = Scalar(0);
@@ -71,11 +74,13 @@ class Preisach {
     if (n < 1) return ConfigStatus::SizeMismatch;
     if (NP != Eigen::Dynamic && n > NP) return ConfigStatus::TooManyCells;
     if (weights.size() != n * (n + 1) / 2) return ConfigStatus::SizeMismatch;
-    if (!detail::all_finite(edges) || !detail::all_finite(weights)) return ConfigStatus::NonFinite;
+    if (!detail::all_finite(edges) || !detail::all_finite(weights) || !detail::finite(linear))
+      return ConfigStatus::NonFinite;
     for (Eigen::Index i = 1; i <= n; ++i)
       if (!(edges(i) > edges(i - 1))) return ConfigStatus::BadEdges;
     clear(NP == Eigen::Dynamic ? n : NP);
     n_ = n;
+    linear_ = static_cast<Scalar>(linear);
     using In = typename D1::Scalar;
     // prefix sums in the wider of the parameters' and the operator's precision (double for double)
     using Acc = decltype(typename D2::Scalar(0) + Scalar(0));
@@ -113,7 +118,7 @@ class Preisach {
   //! step() for a u the caller has already checked to be finite.
   Scalar step_finite(Scalar u) noexcept {
     if (n_ == 0) return out_;
-    out_ = detail::preisach_update(c_.data(), q_.data(), k_.data(), static_cast<int>(n_), u);
+    out_ = detail::preisach_update(c_.data(), q_.data(), k_.data(), static_cast<int>(n_), u) + linear_ * u;
     return out_;
   }
 
@@ -126,6 +131,7 @@ class Preisach {
   Eigen::Index size() const noexcept { return n_; }  //!< cells N in use
   bool configured() const noexcept { return configured_; }
   Scalar output() const noexcept { return out_; }
+  Scalar linear() const noexcept { return linear_; }  //!< a_1 [um/V]
   //! Cell centres c_i [V] (N in use).
   auto centres() const noexcept { return c_.head(n_); }
   //! Row counters k_i (relays j < k_i of row i are up).
@@ -138,6 +144,7 @@ class Preisach {
     k0_.setZero(size);
     q_.setZero(size * (size + 3) / 2);
     out_ = Scalar(0);
+    linear_ = Scalar(0);
     n_ = 0;
     configured_ = false;
   }
@@ -147,6 +154,7 @@ class Preisach {
   Eigen::Matrix<int, NP, 1> k0_;         //!< initial counters k_i[-1]
   Eigen::Matrix<Scalar, kTable, 1> q_;   //!< Q_i(m) = P_i(m) - P_i(k_i[-1]) [um], row i at i (i + 3) / 2
   Scalar out_{0};                        //!< last output [um]
+  Scalar linear_{0};                     //!< a_1 [um/V]
   Eigen::Index n_{0};                    //!< cells in use
   bool configured_{false};
 };
