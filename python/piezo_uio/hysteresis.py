@@ -1,0 +1,735 @@
+"""Reference (numpy) implementation of the front-end operators of model-file version 2.
+
+The exact definitions are in ``docs/hysteresis.md``; this module follows them sample for sample and is
+the source of truth the C++ core is compared with (1e-10 over 1e5 samples). Units: u in V, outputs in
+um.
+
+Parameters (frozen dataclasses, float64, read-only arrays), one per kind:
+
+* :class:`PIParams`        ``kind = "pi"``: thresholds r_i >= 0 strictly increasing, weights of one sign
+* :class:`APIParams`       ``kind = "api"``: a PI plus ``poly`` = [a_2, .., a_P] (P <= 4) of u
+* :class:`PreisachParams`  ``kind = "preisach"``: N + 1 strictly increasing edges, N (N + 1) / 2 weights
+* :class:`CreepParams`     optional on any kind: time constants tau_m > 0 [s] (<= 4), relative gains c_m
+
+Operators (state kept between :meth:`run` calls, :meth:`reset` back to rest):
+
+* :class:`PIOperator`, :class:`APIOperator`, :class:`PreisachOperator` and :class:`CreepOperator`
+  (a hysteresis operator followed by the creep modes); :func:`build_operator` makes the right one from
+  a parameter object or a model-file dictionary, ``operator.to_dict()`` gives the dictionary back.
+* :class:`FrontEnd`: the four operators of a model, ``run(U (N, 2)) -> g (N, 4)`` in TRANSFERS order.
+  :func:`front_end` is the one place where the estimate / plant paths get their Gamma(U) for the kinds
+  the compiled core does not run yet (see ``piezo_uio.plant``).
+
+How each is computed (all vectorised over the samples, exact, not approximations):
+
+* the play operator by a parallel prefix scan: s[k] = clip(s[k-1], u[k] - r, u[k] + r) is the
+  composition of clip maps, and clip(clip(x, l1, h1), l2, h2) = clip(x, clip(l1, l2, h2),
+  clip(h1, l2, h2)) holds exactly in floating point (min / max only select), so log2(N) doubling
+  steps give bit-for-bit the sequential recursion;
+* a Preisach relay by a forward fill of its last switching event (u >= alpha sets 1, else u <= beta
+  sets 0, otherwise it holds), one relay row at a time;
+* the creep modes by scipy.signal.lfilter (first-order sections).
+
+A non-finite u[k] holds every operator (plays, relays, the polynomial's last value); the creep modes
+keep running on the held h (docs/hysteresis.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import scipy.signal
+
+from .errors import ModelError
+
+__all__ = [
+    "KINDS",
+    "MAX_POLY",
+    "MAX_CREEP_MODES",
+    "CreepParams",
+    "PIParams",
+    "APIParams",
+    "PreisachParams",
+    "parse_hysteresis",
+    "hysteresis_to_dict",
+    "scaled",
+    "play_outputs",
+    "relay_outputs",
+    "preisach_rows",
+    "preisach_centres",
+    "preisach_initial",
+    "PIOperator",
+    "APIOperator",
+    "PreisachOperator",
+    "CreepOperator",
+    "build_operator",
+    "FrontEnd",
+    "front_end",
+    "is_classical_pi",
+]
+
+KINDS = ("pi", "api", "preisach")
+MAX_POLY = 3  #: a_2..a_4
+MAX_CREEP_MODES = 4
+_SCAN_BLOCK = 32  #: samples per block of the play scan (log2 of it doubling steps, then one clip per block)
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _err(src: str, path: str, msg: str) -> ModelError:
+    return ModelError(f"{src}: {path}: {msg}" if path else f"{src}: {msg}")
+
+
+# ==================================================================================================
+# Parameters
+# ==================================================================================================
+
+
+@dataclass(frozen=True, eq=False)
+class CreepParams:
+    """Creep modes after the hysteresis: z_m = a_m z_m + (1 - a_m) h, g = h + sum c_m z_m,
+    a_m = exp(-Ts / tau_m). time_constants tau_m [s] (> 0, at most 4), gains c_m (relative, any sign)."""
+
+    time_constants: np.ndarray
+    gains: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "time_constants", _frozen(np.atleast_1d(self.time_constants)))
+        object.__setattr__(self, "gains", _frozen(np.atleast_1d(self.gains)))
+
+    def __len__(self) -> int:
+        return int(self.time_constants.size)
+
+    def __eq__(self, other):
+        if not isinstance(other, CreepParams):
+            return NotImplemented
+        return np.array_equal(self.time_constants, other.time_constants) and np.array_equal(
+            self.gains, other.gains)
+
+    __hash__ = None
+
+    def to_dict(self) -> dict:
+        return {"time_constants": self.time_constants.tolist(), "gains": self.gains.tolist()}
+
+    @property
+    def static_factor(self) -> float:
+        """1 + sum c_m: the static gain of the transfer relative to that of h."""
+        return 1.0 + float(np.sum(self.gains))
+
+
+def _creep_eq(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a == b
+
+
+@dataclass(frozen=True, eq=False)
+class PIParams:
+    """A classical Prandtl-Ishlinskii operator: thresholds r_k [V] and weights w_k (float64); optional
+    creep. ``kind`` is "pi"."""
+
+    thresholds: np.ndarray
+    weights: np.ndarray
+    creep: CreepParams | None = None
+
+    kind = "pi"
+
+    def __post_init__(self):
+        object.__setattr__(self, "thresholds", _frozen(np.atleast_1d(self.thresholds)))
+        object.__setattr__(self, "weights", _frozen(np.atleast_1d(self.weights)))
+
+    def __len__(self) -> int:
+        return int(self.thresholds.size)
+
+    def __eq__(self, other):
+        if not isinstance(other, PIParams) or isinstance(other, APIParams) != isinstance(self, APIParams):
+            return NotImplemented
+        return (np.array_equal(self.thresholds, other.thresholds)
+                and np.array_equal(self.weights, other.weights) and _creep_eq(self.creep, other.creep))
+
+    __hash__ = None
+
+    @property
+    def size(self) -> int:
+        """Number of parameters of the hysteresis part (hysterons)."""
+        return len(self)
+
+
+@dataclass(frozen=True, eq=False)
+class APIParams:
+    """Asymmetric PI: a classical PI plus sum_{p=2..P} a_p u^p (``poly`` = [a_2, .., a_P], P <= 4)."""
+
+    thresholds: np.ndarray
+    weights: np.ndarray
+    poly: np.ndarray
+    creep: CreepParams | None = None
+
+    kind = "api"
+
+    def __post_init__(self):
+        object.__setattr__(self, "thresholds", _frozen(np.atleast_1d(self.thresholds)))
+        object.__setattr__(self, "weights", _frozen(np.atleast_1d(self.weights)))
+        object.__setattr__(self, "poly", _frozen(np.atleast_1d(self.poly)))
+
+    def __len__(self) -> int:
+        return int(self.thresholds.size)
+
+    def __eq__(self, other):
+        if not isinstance(other, APIParams):
+            return NotImplemented
+        return (np.array_equal(self.thresholds, other.thresholds)
+                and np.array_equal(self.weights, other.weights) and np.array_equal(self.poly, other.poly)
+                and _creep_eq(self.creep, other.creep))
+
+    __hash__ = None
+
+    @property
+    def size(self) -> int:
+        return len(self) + int(self.poly.size)
+
+
+@dataclass(frozen=True, eq=False)
+class PreisachParams:
+    """Discrete Preisach model: N + 1 strictly increasing edges [V], weights mu_ij in the order
+    i = 0..N-1, j = 0..i (length N (N + 1) / 2, any sign) [um]."""
+
+    edges: np.ndarray
+    weights: np.ndarray
+    creep: CreepParams | None = None
+
+    kind = "preisach"
+
+    def __post_init__(self):
+        object.__setattr__(self, "edges", _frozen(np.atleast_1d(self.edges)))
+        object.__setattr__(self, "weights", _frozen(np.atleast_1d(self.weights)))
+
+    @property
+    def cells(self) -> int:
+        return int(self.edges.size - 1)
+
+    def __len__(self) -> int:
+        return self.cells
+
+    def __eq__(self, other):
+        if not isinstance(other, PreisachParams):
+            return NotImplemented
+        return (np.array_equal(self.edges, other.edges) and np.array_equal(self.weights, other.weights)
+                and _creep_eq(self.creep, other.creep))
+
+    __hash__ = None
+
+    @property
+    def size(self) -> int:
+        return int(self.weights.size)
+
+
+def is_classical_pi(p) -> bool:
+    """True for a classical PI without creep (what the compiled core of version 1 runs)."""
+    return type(p) is PIParams and p.creep is None
+
+
+# ==================================================================================================
+# Validation and (de)serialisation (errors name the source and the key path)
+# ==================================================================================================
+
+
+def _number(x, src, path) -> float:
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        raise _err(src, path, f"expected a number, got {x!r}")
+    v = float(x)
+    if not math.isfinite(v):
+        raise _err(src, path, f"non-finite number ({v!r})")
+    return v
+
+
+def _vector(x, src, path) -> np.ndarray:
+    if isinstance(x, np.ndarray):
+        if x.ndim != 1:
+            raise _err(src, path, f"wrong shape: expected a list of numbers, got shape {x.shape}")
+        x = x.tolist()
+    if not isinstance(x, (list, tuple)):
+        raise _err(src, path, f"wrong shape: expected a list of numbers, got {type(x).__name__}")
+    out = []
+    for i, e in enumerate(x):
+        if isinstance(e, (list, tuple, dict, np.ndarray)):
+            raise _err(src, f"{path}[{i}]", "wrong shape: expected a number, got a nested value")
+        out.append(_number(e, src, f"{path}[{i}]"))
+    return np.array(out, dtype=np.float64)
+
+
+def _get(d, key, src, path):
+    if not isinstance(d, Mapping):
+        raise _err(src, path, f"expected a JSON object, got {type(d).__name__}")
+    if key not in d:
+        raise _err(src, f"{path}.{key}", "missing key")
+    return d[key]
+
+
+def _finite(a, src, path):
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise _err(src, f"{path}[{bad[0]}]", f"non-finite number ({float(a[bad[0]])!r})")
+
+
+def _check_thresholds_weights(r, w, src, path):
+    if r.ndim != 1 or w.ndim != 1:
+        raise _err(src, path, "wrong shape: thresholds and weights must be 1-D")
+    if r.size == 0:
+        raise _err(src, f"{path}.thresholds", "empty PI (at least one hysteron is needed)")
+    if w.size == 0:
+        raise _err(src, f"{path}.weights", "empty PI (at least one hysteron is needed)")
+    if r.size != w.size:
+        raise _err(src, path, f"thresholds ({r.size}) and weights ({w.size}) differ in length")
+    _finite(r, src, f"{path}.thresholds")
+    _finite(w, src, f"{path}.weights")
+    neg = np.flatnonzero(r < 0.0)
+    if neg.size:
+        raise _err(src, f"{path}.thresholds[{neg[0]}]", f"negative threshold {float(r[neg[0]])!r}")
+    dec = np.flatnonzero(np.diff(r) <= 0.0)
+    if dec.size:
+        i = int(dec[0]) + 1
+        raise _err(src, f"{path}.thresholds[{i}]",
+                   f"thresholds must be strictly increasing ({float(r[i - 1])!r} then {float(r[i])!r})")
+    if np.any(w > 0.0) and np.any(w < 0.0):
+        i = int(np.flatnonzero(np.sign(w) == -np.sign(w[np.flatnonzero(w)[0]]))[0])
+        raise _err(src, f"{path}.weights[{i}]",
+                   f"weight {float(w[i])!r} has the opposite sign to the first non-zero weight (mixed signs): "
+                   "weights must be all >= 0, or all <= 0 for a transfer with a negative static gain")
+
+
+def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None:
+    """Validate a parameter object (raises ModelError naming ``src: path``)."""
+    if isinstance(p, (PIParams, APIParams)):
+        _check_thresholds_weights(p.thresholds, p.weights, src, path)
+        if isinstance(p, APIParams):
+            if p.poly.ndim != 1 or p.poly.size > MAX_POLY:
+                raise _err(src, f"{path}.poly", f"at most {MAX_POLY} coefficients (a_2..a_4), got {p.poly.size}")
+            _finite(p.poly, src, f"{path}.poly")
+    elif isinstance(p, PreisachParams):
+        e, w = p.edges, p.weights
+        if e.ndim != 1 or e.size < 2:
+            raise _err(src, f"{path}.edges", "at least 2 edges (1 cell) are needed")
+        _finite(e, src, f"{path}.edges")
+        dec = np.flatnonzero(np.diff(e) <= 0.0)
+        if dec.size:
+            i = int(dec[0]) + 1
+            raise _err(src, f"{path}.edges[{i}]",
+                       f"edges must be strictly increasing ({float(e[i - 1])!r} then {float(e[i])!r})")
+        n = e.size - 1
+        if w.ndim != 1 or w.size != n * (n + 1) // 2:
+            raise _err(src, f"{path}.weights", f"{n} cells need N (N + 1) / 2 = {n * (n + 1) // 2} weights "
+                       f"(rows i = 0..N-1, j = 0..i), got {w.size}")
+        _finite(w, src, f"{path}.weights")
+    else:
+        raise _err(src, path, f"expected hysteresis parameters, got {type(p).__name__}")
+    c = p.creep
+    if c is not None:
+        if not isinstance(c, CreepParams):
+            raise _err(src, f"{path}.creep", f"expected CreepParams, got {type(c).__name__}")
+        tau, g = c.time_constants, c.gains
+        if tau.ndim != 1 or tau.size == 0 or tau.size > MAX_CREEP_MODES:
+            raise _err(src, f"{path}.creep.time_constants",
+                       f"1 to {MAX_CREEP_MODES} time constants, got {tau.size}")
+        if g.ndim != 1 or g.size != tau.size:
+            raise _err(src, f"{path}.creep", f"time_constants ({tau.size}) and gains ({g.size}) differ in length")
+        _finite(tau, src, f"{path}.creep.time_constants")
+        _finite(g, src, f"{path}.creep.gains")
+        bad = np.flatnonzero(tau <= 0.0)
+        if bad.size:
+            raise _err(src, f"{path}.creep.time_constants[{bad[0]}]", f"must be > 0, got {float(tau[bad[0]])!r}")
+        if not c.static_factor != 0.0:
+            raise _err(src, f"{path}.creep.gains", "1 + sum(gains) is 0: the transfer would have no static gain")
+
+
+_KEYS = {"pi": ("thresholds", "weights"), "api": ("thresholds", "weights", "poly"),
+         "preisach": ("edges", "weights")}
+
+
+def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hysteresis",
+                     version: int = 2):
+    """Parameter object from a model-file dictionary (version 1: {"thresholds", "weights"} = pi)."""
+    if not isinstance(d, Mapping):
+        raise _err(src, path, f"expected a JSON object, got {type(d).__name__}")
+    if version == 1 or "kind" not in d:
+        if version >= 2 and "kind" not in d:
+            raise _err(src, f"{path}.kind", f"missing key (version 2: one of {', '.join(KINDS)})")
+        kind = "pi"
+        allowed = ("thresholds", "weights")
+    else:
+        kind = d["kind"]
+        if kind not in KINDS:
+            raise _err(src, f"{path}.kind", f"unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
+        allowed = ("kind", "creep") + _KEYS[kind]
+    for k in d:
+        if k not in allowed:
+            raise _err(src, f"{path}.{k}", f"unexpected key for kind {kind!r} (expected {', '.join(allowed)})")
+    creep = None
+    if "creep" in d:
+        c = d["creep"]
+        tau = _vector(_get(c, "time_constants", src, f"{path}.creep"), src, f"{path}.creep.time_constants")
+        gains = _vector(_get(c, "gains", src, f"{path}.creep"), src, f"{path}.creep.gains")
+        for k in c:
+            if k not in ("time_constants", "gains"):
+                raise _err(src, f"{path}.creep.{k}", "unexpected key (expected time_constants, gains)")
+        creep = CreepParams(tau, gains)
+    vals = {k: _vector(_get(d, k, src, path), src, f"{path}.{k}") for k in _KEYS[kind]}
+    cls = {"pi": PIParams, "api": APIParams, "preisach": PreisachParams}[kind]
+    p = cls(**vals, creep=creep)
+    check_params(p, src, path)
+    return p
+
+
+def hysteresis_to_dict(p, version: int = 2) -> dict:
+    """The model-file dictionary of a parameter object (version 1: a classical PI without "kind")."""
+    if version == 1:
+        if not is_classical_pi(p):
+            raise ModelError(f"a {p.kind} operator{' with creep' if p.creep is not None else ''} needs a "
+                             "version 2 model file")
+        return {"thresholds": p.thresholds.tolist(), "weights": p.weights.tolist()}
+    d: dict[str, Any] = {"kind": p.kind}
+    for k in _KEYS[p.kind]:
+        d[k] = getattr(p, k).tolist()
+    if p.creep is not None:
+        d["creep"] = p.creep.to_dict()
+    return d
+
+
+def scaled(p, gain: float):
+    """The operator with its output multiplied by ``gain`` (DC normalisation: weights, poly and Preisach
+    weights scaled; creep gains are relative and stay)."""
+    if isinstance(p, APIParams):
+        return APIParams(p.thresholds, p.weights * gain, p.poly * gain, p.creep)
+    if isinstance(p, PIParams):
+        return PIParams(p.thresholds, p.weights * gain, p.creep)
+    if isinstance(p, PreisachParams):
+        return PreisachParams(p.edges, p.weights * gain, p.creep)
+    raise ModelError(f"scaled: expected hysteresis parameters, got {type(p).__name__}")
+
+
+# ==================================================================================================
+# Vectorised primitives
+# ==================================================================================================
+
+
+def _as_input(u, what="u") -> np.ndarray:
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim != 1:
+        raise ModelError(f"{what}: expected a 1-D array of voltages, got shape {u.shape}")
+    return u
+
+
+def play_outputs(u, thresholds, initial=None) -> np.ndarray:
+    """Play outputs s (N, n) of Eq. 6 for u (N,) and thresholds (n,), from s[-1] = ``initial`` (n,)
+    (default 0). A non-finite u[k] holds every play. Bit-for-bit the sequential recursion (parallel
+    prefix scan of clip maps, see the module doc)."""
+    u = _as_input(u)
+    r = np.asarray(thresholds, dtype=np.float64).reshape(-1)
+    s0 = np.zeros(r.size) if initial is None else np.asarray(initial, dtype=np.float64).reshape(-1)
+    if s0.shape != r.shape:
+        raise ModelError(f"play_outputs: initial has {s0.size} states for {r.size} thresholds")
+    n, m = u.size, r.size
+    if n == 0:
+        return np.zeros((0, m))
+    B = _SCAN_BLOCK
+    nb = -(-n // B)
+    uu = np.full(nb * B, np.nan)
+    uu[:n] = u
+    fin = np.isfinite(uu)[:, None]
+    lo = np.where(fin, uu[:, None] - r[None, :], -np.inf).reshape(nb, B, m)
+    hi = np.where(fin, uu[:, None] + r[None, :], np.inf).reshape(nb, B, m)
+    # Hillis-Steele inclusive scan inside each block of B samples: map[k] <- map[k] o map[k - d]
+    d = 1
+    while d < B:
+        lc, hc = lo[:, d:], hi[:, d:]
+        new_lo = np.minimum(np.maximum(lo[:, :-d], lc), hc)
+        new_hi = np.minimum(np.maximum(hi[:, :-d], lc), hc)
+        lo[:, d:] = new_lo
+        hi[:, d:] = new_hi
+        d *= 2
+    # the state entering each block, block by block (exact: one clip per block)
+    start = np.empty((nb, m))
+    s = s0.copy()
+    lo_end, hi_end = lo[:, -1], hi[:, -1]
+    for b in range(nb):
+        start[b] = s
+        s = np.minimum(np.maximum(s, lo_end[b]), hi_end[b])
+    out = np.minimum(np.maximum(start[:, None, :], lo), hi).reshape(nb * B, m)
+    return out[:n]
+
+
+def preisach_centres(edges) -> np.ndarray:
+    e = np.asarray(edges, dtype=np.float64)
+    return 0.5 * (e[:-1] + e[1:])
+
+
+def preisach_initial(edges) -> np.ndarray:
+    """Demagnetised relay states R_ij[-1] (flat, rows i, j <= i): 1 where c_i + c_j < 0."""
+    c = preisach_centres(edges)
+    i, j = np.tril_indices(c.size)
+    return (c[i] + c[j] < 0.0).astype(np.float64)
+
+
+def preisach_rows(u, edges, initial_counts=None) -> np.ndarray:
+    """Relay-row counts k (N, N_cells) (int): in row i the relays j < k_i are up (docs/hysteresis.md,
+    the O(N) form), for u (N,), from ``initial_counts`` (default: demagnetised, k_i = #{j <= i :
+    c_j < -c_i}). Vectorised per row: between two samples with u >= c_i (which set k_i = i + 1) k_i is
+    the running minimum of #{j <= i : c_j < u} (a segmented cumulative minimum)."""
+    u = _as_input(u)
+    c = preisach_centres(edges)
+    N = c.size
+    k0 = (_initial_counts(c) if initial_counts is None
+          else np.asarray(initial_counts, dtype=np.int64).reshape(-1))
+    fin = np.isfinite(u)
+    cnt = np.searchsorted(c, np.where(fin, u, 0.0), side="left")  # #{j : c_j < u}
+    out = np.empty((u.size, N), dtype=np.int64)
+    big = N + 2
+    for i in range(N):
+        full = fin & (u >= c[i])
+        m = np.where(fin, np.minimum(cnt, i + 1), i + 1)
+        m[full] = i + 1
+        seg = np.cumsum(full)  # segment 0 starts from the initial count, segment s at the s-th reset
+        v = np.r_[k0[i], m] - np.r_[0, seg] * big
+        out[:, i] = (np.minimum.accumulate(v) + np.r_[0, seg] * big)[1:]
+    return out
+
+
+def _initial_counts(c) -> np.ndarray:
+    i, j = np.tril_indices(c.size)
+    up = (c[i] + c[j] < 0.0)
+    return np.bincount(i, weights=up, minlength=c.size).astype(np.int64)
+
+
+def relay_outputs(u, edges, initial=None) -> np.ndarray:
+    """Relay states R (N, N (N + 1) / 2) (float 0/1) of the Preisach triangle for u (N,), in the flat
+    order of ``weights`` (i = 0..N-1, j = 0..i), from the relay states ``initial`` (default:
+    demagnetised): the regressors of a Preisach fit."""
+    c = preisach_centres(edges)
+    ii, jj = np.tril_indices(c.size)
+    k0 = None
+    if initial is not None:
+        R = np.asarray(initial, dtype=np.float64).reshape(-1)
+        k0 = np.bincount(ii, weights=R, minlength=c.size).astype(np.int64)
+    k = preisach_rows(u, edges, k0)
+    return (jj[None, :] < k[:, ii]).astype(np.float64)
+
+
+# ==================================================================================================
+# Operators
+# ==================================================================================================
+
+
+class _Base:
+    params: Any
+
+    def to_dict(self) -> dict:
+        return hysteresis_to_dict(self.params)
+
+    def __call__(self, u) -> np.ndarray:
+        return self.run(u)
+
+
+class PIOperator(_Base):
+    """g[k] = sum_i w_i s_i[k] (Eq. 6-7), plays from 0."""
+
+    def __init__(self, params: PIParams):
+        check_params(params, "<operator>", "pi")
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = np.zeros(len(self.params.thresholds))
+
+    def _h(self, u):
+        s = play_outputs(u, self.params.thresholds, self.state)
+        if s.shape[0]:
+            self.state = s[-1].copy()
+        return s @ self.params.weights
+
+    def run(self, u) -> np.ndarray:
+        """g (N,) for u (N,); state carries over."""
+        return self._h(_as_input(u))
+
+
+class APIOperator(PIOperator):
+    """g[k] = sum_i w_i s_i[k] + sum_p a_p u[k]^p (a non-finite u holds the polynomial's last value)."""
+
+    def __init__(self, params: APIParams):
+        check_params(params, "<operator>", "api")
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        self.last_u = 0.0
+
+    def _h(self, u):
+        g = super()._h(u)
+        fin = np.isfinite(u)
+        # the last finite u (the initial 0 before the first): poly(0) = 0 is the rest value
+        idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
+        uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
+        if uf.size:
+            self.last_u = float(uf[-1])
+        for p, a in enumerate(self.params.poly, start=2):
+            g = g + a * uf ** p
+        return g
+
+
+class PreisachOperator(_Base):
+    """g[k] = sum_{j <= i} mu_ij (R_ij[k] - R_ij[-1]), relays on the triangle (docs/hysteresis.md),
+    computed in the row form g = sum_i P_i(k_i) - P_i(k_i[-1]) (P_i the prefix sums of row i)."""
+
+    def __init__(self, params: PreisachParams):
+        check_params(params, "<operator>", "preisach")
+        self.params = params
+        c = preisach_centres(params.edges)
+        self.k0 = _initial_counts(c)
+        N = c.size
+        # prefix sums P_i(m), m = 0..i+1, padded to N + 1 columns
+        self.P = np.zeros((N, N + 1))
+        w = params.weights
+        for i in range(N):
+            row = w[i * (i + 1) // 2: i * (i + 1) // 2 + i + 1]
+            self.P[i, 1:i + 2] = np.cumsum(row)
+            self.P[i, i + 2:] = self.P[i, i + 1]
+        self.g0 = float(np.sum(self.P[np.arange(N), self.k0]))
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = self.k0.copy()
+
+    def _h(self, u):
+        if u.size == 0:
+            return np.zeros(0)
+        k = preisach_rows(u, self.params.edges, self.state)
+        self.state = k[-1].copy()
+        return self.P[np.arange(k.shape[1])[None, :], k].sum(axis=1) - self.g0
+
+    def run(self, u) -> np.ndarray:
+        return self._h(_as_input(u))
+
+
+class CreepOperator(_Base):
+    """h = hysteresis(u); z_m[k] = a_m z_m[k-1] + (1 - a_m) h[k]; g = h + sum c_m z_m."""
+
+    def __init__(self, inner: _Base, creep: CreepParams, sample_time: float):
+        ts = float(sample_time)
+        if not (ts > 0 and math.isfinite(ts)):
+            raise ModelError(f"creep: sample_time must be > 0, got {sample_time!r}")
+        self.inner = inner
+        self.creep = creep
+        self.sample_time = ts
+        self.a = np.exp(-ts / creep.time_constants)
+        self.reset()
+
+    @property
+    def params(self):
+        return self.inner.params
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.z = np.zeros(self.a.size)
+
+    def run(self, u) -> np.ndarray:
+        h = self.inner.run(u)
+        g = h.copy()
+        for m, (a, c) in enumerate(zip(self.a, self.creep.gains)):
+            zm, zf = scipy.signal.lfilter([1.0 - a], [1.0, -a], h, zi=[a * self.z[m]])
+            if zm.size:
+                self.z[m] = zm[-1]
+            g += c * zm
+        return g
+
+
+def build_operator(spec, sample_time: float | None = None, source: str = "<operator>"):
+    """An operator from a parameter object or a model-file dictionary ({"kind": ...}); creep needs the
+    model's ``sample_time`` [s]."""
+    p = parse_hysteresis(spec, source, "hysteresis") if isinstance(spec, Mapping) else spec
+    check_params(p, source, "hysteresis")
+    if isinstance(p, APIParams):
+        op = APIOperator(p)
+    elif isinstance(p, PIParams):
+        op = PIOperator(p)
+    else:
+        op = PreisachOperator(p)
+    if p.creep is not None:
+        if sample_time is None:
+            raise ModelError(f"{source}: creep needs the model's sample time")
+        return CreepOperator(op, p.creep, sample_time)
+    return op
+
+
+class FrontEnd:
+    """The four operators of a model: ``run(U (N, 2)) -> g (N, 4)`` = [Gamma_yy(Uy), Gamma_yz(Uz),
+    Gamma_zy(Uy), Gamma_zz(Uz)]; state carries over between calls, ``reset()`` to rest."""
+
+    KEYS = ("yy", "yz", "zy", "zz")
+
+    def __init__(self, hysteresis: Mapping[str, Any], sample_time: float):
+        self.ops = [build_operator(hysteresis[k], sample_time, f"hysteresis.{k}") for k in self.KEYS]
+
+    def reset(self) -> None:
+        for op in self.ops:
+            op.reset()
+
+    def run(self, U) -> np.ndarray:
+        U = np.asarray(U, dtype=np.float64)
+        if U.ndim != 2 or U.shape[1] != 2:
+            raise ModelError(f"U: expected shape (N, 2), got {U.shape}")
+        g = np.empty((U.shape[0], 4))
+        for t, (k, op) in enumerate(zip(self.KEYS, self.ops)):
+            g[:, t] = op.run(U[:, 0 if k[1] == "y" else 1])
+        return g
+
+
+def front_end(model) -> FrontEnd:
+    """The Python front end g = Gamma(U) of a model (every kind, with creep)."""
+    return FrontEnd(model.hysteresis, model.sample_time)
+
+
+def sequential_reference(params, u: Sequence[float], sample_time: float | None = None) -> np.ndarray:
+    """A plain per-sample loop of the definitions (slow; for tests of the vectorised forms)."""
+    u = [float(x) for x in u]
+    out = []
+    if isinstance(params, PreisachParams):
+        c = preisach_centres(params.edges)
+        ii, jj = np.tril_indices(c.size)
+        R0 = (c[ii] + c[jj] < 0).astype(float)
+        R = R0.copy()
+        for x in u:
+            if math.isfinite(x):
+                for q in range(R.size):
+                    if x >= c[ii[q]]:
+                        R[q] = 1.0
+                    elif x <= c[jj[q]]:
+                        R[q] = 0.0
+            out.append(float(np.dot(params.weights, R - R0)))
+    else:
+        r, w = params.thresholds, params.weights
+        s = np.zeros(r.size)
+        last = 0.0
+        for x in u:
+            if math.isfinite(x):
+                s = np.maximum(x - r, np.minimum(x + r, s))
+                last = x
+            g = float(np.dot(w, s))
+            if isinstance(params, APIParams):
+                g += sum(a * last ** p for p, a in enumerate(params.poly, start=2))
+            out.append(g)
+    h = np.array(out)
+    if params.creep is None:
+        return h
+    a = np.exp(-float(sample_time) / params.creep.time_constants)
+    z = np.zeros(a.size)
+    g = np.empty_like(h)
+    for k, hk in enumerate(h):
+        z = a * z + (1 - a) * hk
+        g[k] = hk + float(np.dot(params.creep.gains, z))
+    return g
