@@ -196,7 +196,7 @@ def test_dict_round_trip_and_scaling():
 
 @pytest.mark.parametrize("d, msg", [
     ({"kind": "bouc"}, r"hysteresis.yz.kind: unknown kind 'bouc'"),
-    ({"thresholds": [0], "weights": [1]}, r"hysteresis.yz.kind: missing key"),
+    ({"thresholds": [0], "weights": [1], "poly": [1]}, r"hysteresis.yz.poly: unexpected key for kind 'pi'"),
     ({"kind": "pi", "thresholds": [0, 0], "weights": [1, 1]}, r"thresholds\[1\]: .*strictly increasing"),
     ({"kind": "pi", "thresholds": [0, 1], "weights": [1, -1]}, r"weights\[1\]: .*mixed signs"),
     ({"kind": "api", "thresholds": [0], "weights": [1], "poly": [1, 2, 3, 4]}, r"poly: at most 3"),

@@ -262,7 +262,7 @@ BAD = [
     ("missing-unit", _del("units.force"), r"units\.force: missing key"),
     # format / version / units
     ("wrong-format", _set("format", "piezo_uio.observer"), r"format: expected 'piezo_uio.model'"),
-    ("wrong-version", _set("version", 2), r"version: unsupported version 2"),
+    ("wrong-version", _set("version", 3), r"version: unsupported version 3"),
     ("version-string", _set("version", "1"), r"version: unsupported version '1'"),
     ("version-bool", _set("version", True), r"version: unsupported version True"),
     ("wrong-unit", _set("units.force", "N"), r"units\.force: expected 'mN', got 'N'"),

@@ -357,11 +357,12 @@ def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hys
     """Parameter object from a model-file dictionary (version 1: {"thresholds", "weights"} = pi)."""
     if not isinstance(d, Mapping):
         raise _err(src, path, f"expected a JSON object, got {type(d).__name__}")
-    if version == 1 or "kind" not in d:
-        if version >= 2 and "kind" not in d:
-            raise _err(src, f"{path}.kind", f"missing key (version 2: one of {', '.join(KINDS)})")
+    if version == 1:
         kind = "pi"
         allowed = ("thresholds", "weights")
+    elif "kind" not in d:  # version 2 without a kind: the version 1 object (a classical PI), creep allowed
+        kind = "pi"
+        allowed = ("thresholds", "weights", "creep")
     else:
         kind = d["kind"]
         if kind not in KINDS:

@@ -10,6 +10,13 @@ Model file, version 1 (units fixed: s, V, um, mN, um/mN)::
      "hysteresis": {"yy": {"thresholds": [...], "weights": [...]}, "yz": ..., "zy": ..., "zz": ...},
      ... any other key (metadata, reports): kept verbatim ...}
 
+Version 2 (``docs/hysteresis.md``): every ``hysteresis.ij`` carries a ``"kind"`` ("pi", "api",
+"preisach") and optionally ``"creep"``; the file may carry ``"voltage_range": {"Uy": [min, max],
+"Uz": [min, max]}`` (V, the range the model was calibrated on). Version 1 files load as classical PI
+without creep. :meth:`Model.save` writes version 1 when a version 1 file can hold the model (every
+Gamma a classical PI without creep, no voltage range) and version 2 otherwise, so that files of the
+old form stay readable by older tools.
+
 Key ``ij`` is output i (y, z) driven by input j (Uy / Fy, Uz / Fz); num/den are continuous-time,
 descending powers of s. Every error is a :class:`~piezo_uio.errors.ModelError` whose message names the
 file and the key path, e.g. ``model.json: dynamics.zy.den: unstable: ...``.
@@ -26,7 +33,8 @@ Rules checked on load:
 
 Normalisation (paper, Sec. 2: D_ij(0) = 1, the static gain lives in Gamma). A D_ij whose DC gain g
 differs from 1 by more than 1e-9 (relative) is divided by g, and g is multiplied into the weights of
-the PI of the same transfer, so that the voltage-to-displacement behaviour is unchanged. The compliance
+the operator of the same transfer (every weight, every ``poly`` coefficient and every Preisach weight;
+creep gains are relative and are not scaled), so that the voltage-to-displacement behaviour is unchanged. The compliance
 is not rescaled: s_p is a physical compliance in um/mN (the static deflection per unit tip force), which
 is only meaningful with D_ij(0) = 1, so the force path -s_ij D_ij F always uses the normalised D_ij
 (as in the paper, where D(0) = 1 and the static gains are in Gamma). The gains folded
@@ -53,6 +61,8 @@ import numpy as np
 
 from .atomic import AtomicWriter
 from .errors import ModelError
+from .hysteresis import (APIParams, CreepParams, PIParams, PreisachParams, check_params, hysteresis_to_dict,
+                         is_classical_pi, parse_hysteresis, scaled)
 
 __all__ = [
     "TRANSFERS",
@@ -61,6 +71,10 @@ __all__ = [
     "VERSION",
     "Transfer",
     "PIParams",
+    "APIParams",
+    "PreisachParams",
+    "CreepParams",
+    "HYSTERESIS_TYPES",
     "Model",
     "input_index",
     "output_index",
@@ -71,9 +85,12 @@ log = logging.getLogger(__name__)
 
 TRANSFERS = ("yy", "yz", "zy", "zz")
 FORMAT = "piezo_uio.model"
-VERSION = 1
+VERSION = 2  #: the newest version read and written; version 1 files still load
+VERSIONS = (1, 2)
+HYSTERESIS_TYPES = (PIParams, APIParams, PreisachParams)
 UNITS = {"time": "s", "voltage": "V", "displacement": "um", "force": "mN", "compliance": "um/mN"}
-_RESERVED = ("format", "version", "sample_time", "units", "dynamics", "compliance", "hysteresis")
+_RESERVED = ("format", "version", "sample_time", "units", "dynamics", "compliance", "hysteresis",
+             "voltage_range")
 _NOTE = "normalisation"
 _DC_TOL = 1e-9  # relative DC-gain tolerance of "already normalised"
 _STABILITY_MARGIN = 1e-9  # Re(p) must be < -1e-9 |p|: np.roots is accurate far beyond that
@@ -133,30 +150,6 @@ class Transfer:
         if not isinstance(other, Transfer):
             return NotImplemented
         return np.array_equal(self.num, other.num) and np.array_equal(self.den, other.den)
-
-    __hash__ = None
-
-
-@dataclass(frozen=True, eq=False)
-class PIParams:
-    """A classical Prandtl-Ishlinskii operator: thresholds r_k [V] and weights w_k (float64)."""
-
-    thresholds: np.ndarray
-    weights: np.ndarray
-
-    def __post_init__(self):
-        object.__setattr__(self, "thresholds", _frozen(np.atleast_1d(self.thresholds)))
-        object.__setattr__(self, "weights", _frozen(np.atleast_1d(self.weights)))
-
-    def __len__(self) -> int:
-        return int(self.thresholds.size)
-
-    def __eq__(self, other):
-        if not isinstance(other, PIParams):
-            return NotImplemented
-        return np.array_equal(self.thresholds, other.thresholds) and np.array_equal(
-            self.weights, other.weights
-        )
 
     __hash__ = None
 
@@ -270,39 +263,25 @@ def _check_transfer(tr: Transfer, src: str, path: str) -> Transfer:
     return Transfer(num, den)
 
 
-def _check_pi(pi: PIParams, src: str, path: str) -> None:
-    r, w = pi.thresholds, pi.weights
-    if r.ndim != 1 or w.ndim != 1:
-        raise _err(src, path, "wrong shape: thresholds and weights must be 1-D")
-    if r.size == 0:
-        raise _err(src, f"{path}.thresholds", "empty PI (at least one hysteron is needed)")
-    if w.size == 0:
-        raise _err(src, f"{path}.weights", "empty PI (at least one hysteron is needed)")
-    if r.size != w.size:
-        raise _err(src, path, f"thresholds ({r.size}) and weights ({w.size}) differ in length")
-    for name, a in (("thresholds", r), ("weights", w)):
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise _err(src, f"{path}.{name}[{bad[0]}]", f"non-finite number ({float(a[bad[0]])!r})")
-    neg = np.flatnonzero(r < 0.0)
-    if neg.size:
-        raise _err(src, f"{path}.thresholds[{neg[0]}]", f"negative threshold {float(r[neg[0]])!r}")
-    dec = np.flatnonzero(np.diff(r) <= 0.0)
-    if dec.size:
-        i = int(dec[0]) + 1
-        raise _err(
-            src,
-            f"{path}.thresholds[{i}]",
-            f"thresholds must be strictly increasing ({float(r[i - 1])!r} then {float(r[i])!r})",
-        )
-    if np.any(w > 0.0) and np.any(w < 0.0):
-        i = int(np.flatnonzero(np.sign(w) == -np.sign(w[np.flatnonzero(w)[0]]))[0])
-        raise _err(
-            src,
-            f"{path}.weights[{i}]",
-            f"weight {float(w[i])!r} has the opposite sign to the first non-zero weight (mixed signs): "
-            "weights must be all >= 0, or all <= 0 for a transfer with a negative static gain",
-        )
+def _check_pi(pi, src: str, path: str) -> None:
+    """Any hysteresis kind (see :mod:`piezo_uio.hysteresis`)."""
+    check_params(pi, src, path)
+
+
+def _voltage_range(x, src, path) -> dict:
+    d = _obj(x, src, path)
+    out = {}
+    for k in d:
+        if k not in ("Uy", "Uz"):
+            raise _err(src, _join(path, str(k)), "unexpected key (expected Uy, Uz)")
+    for k in ("Uy", "Uz"):
+        v = _vector(_get(d, k, src, path), src, f"{path}.{k}")
+        if v.size != 2:
+            raise _err(src, f"{path}.{k}", f"wrong shape: expected [min, max] (V), got {v.size} numbers")
+        if not v[0] <= v[1]:
+            raise _err(src, f"{path}.{k}", f"min {float(v[0])!r} > max {float(v[1])!r}")
+        out[k] = (float(v[0]), float(v[1]))
+    return out
 
 
 def _is_normalised(tr: Transfer) -> bool:
@@ -321,7 +300,8 @@ class Model:
     sample_time  [s]
     dynamics     {key: Transfer} for key in TRANSFERS, each with unit DC gain
     compliance   (2, 2) [um/mN]  [[s_yy, s_yz], [s_zy, s_zz]]
-    hysteresis   {key: PIParams} for key in TRANSFERS (Gamma_ij, static gain included) [um per V]
+    hysteresis   {key: PIParams | APIParams | PreisachParams} for key in TRANSFERS (Gamma_ij, static
+                 gain included, optional creep) [um per V]; see :mod:`piezo_uio.hysteresis`
     metadata     every other top-level key of the file, kept verbatim (plus the "normalisation" note)
     name         display label (not stored, not compared)
 
@@ -335,6 +315,7 @@ class Model:
     hysteresis: dict
     metadata: dict = field(default_factory=dict)
     name: str = ""
+    voltage_range: dict | None = None  #: {"Uy": (min, max), "Uz": (min, max)} [V] calibrated on, or None
 
     def __post_init__(self):
         src = self.name or "<model>"
@@ -343,14 +324,14 @@ class Model:
             raise _err(src, "sample_time", f"must be > 0, got {ts!r}")
         object.__setattr__(self, "sample_time", ts)
         dyn, hyst = {}, {}
-        for part, store, cls in (("dynamics", dyn, Transfer), ("hysteresis", hyst, PIParams)):
+        for part, store, cls in (("dynamics", dyn, (Transfer,)), ("hysteresis", hyst, HYSTERESIS_TYPES)):
             given = _obj(getattr(self, part), src, part)
             _keys_exact(given, src, part)
             for key in TRANSFERS:
                 if key not in given:
                     raise _err(src, f"{part}.{key}", "missing key")
                 if not isinstance(given[key], cls):
-                    raise _err(src, f"{part}.{key}", f"expected a {cls.__name__}")
+                    raise _err(src, f"{part}.{key}", f"expected a {' or '.join(c.__name__ for c in cls)}")
                 store[key] = given[key]
         for key in TRANSFERS:
             dyn[key] = _check_transfer(dyn[key], src, f"dynamics.{key}")
@@ -372,6 +353,25 @@ class Model:
             if k in _RESERVED:
                 raise _err(src, f"metadata.{k}", "reserved key (a model-file field)")
         object.__setattr__(self, "metadata", meta)
+        if self.voltage_range is not None:
+            object.__setattr__(self, "voltage_range",
+                               _voltage_range(self.voltage_range, src, "voltage_range"))
+
+    @property
+    def is_classical_pi(self) -> bool:
+        """Every Gamma_ij a classical PI without creep (what a version 1 file holds)."""
+        return all(is_classical_pi(self.hysteresis[k]) for k in TRANSFERS)
+
+    @property
+    def file_version(self) -> int:
+        """The version :meth:`to_dict` writes: 1 when a version 1 file can hold the model (classical PI,
+        no creep, no voltage range), else 2."""
+        return 1 if self.is_classical_pi and self.voltage_range is None else 2
+
+    def hysteresis_kinds(self) -> dict:
+        """{key: "pi" | "api" | "preisach" (+ "+creep")}."""
+        return {k: self.hysteresis[k].kind + ("+creep" if self.hysteresis[k].creep is not None else "")
+                for k in TRANSFERS}
 
     # ---------------------------------------------------------------------------------------------
     @property
@@ -408,8 +408,9 @@ class Model:
         if fmt != FORMAT:
             raise _err(src, "format", f"expected {FORMAT!r}, got {fmt!r} (not a piezo_uio model file)")
         ver = _get(d, "version", src, "")
-        if isinstance(ver, bool) or not isinstance(ver, int) or ver != VERSION:
-            raise _err(src, "version", f"unsupported version {ver!r} (this piezo_uio reads {VERSION})")
+        if isinstance(ver, bool) or not isinstance(ver, int) or ver not in VERSIONS:
+            raise _err(src, "version", f"unsupported version {ver!r} (this piezo_uio reads "
+                       f"{', '.join(map(str, VERSIONS))})")
         ts = _number(_get(d, "sample_time", src, ""), src, "sample_time")
         if ts <= 0.0:
             raise _err(src, "sample_time", f"must be > 0, got {ts!r}")
@@ -441,11 +442,12 @@ class Model:
         hysteresis = {}
         for key in TRANSFERS:
             path = f"hysteresis.{key}"
-            pi = _get(hyst_d, key, src, "hysteresis")
-            r = _vector(_get(pi, "thresholds", src, path), src, f"{path}.thresholds")
-            w = _vector(_get(pi, "weights", src, path), src, f"{path}.weights")
-            hysteresis[key] = PIParams(r, w)
-            _check_pi(hysteresis[key], src, path)
+            hysteresis[key] = parse_hysteresis(_get(hyst_d, key, src, "hysteresis"), src, path, version=ver)
+        vrange = None
+        if "voltage_range" in d:
+            if ver < 2:
+                raise _err(src, "voltage_range", "needs a version 2 model file")
+            vrange = _voltage_range(d["voltage_range"], src, "voltage_range")
 
         # normalisation: D_ij / g, Gamma_ij * g
         note = {}
@@ -455,11 +457,10 @@ class Model:
                 g = tr.dc_gain
                 note[key] = g
                 dynamics[key] = Transfer(tr.num / g, tr.den)
-                pi = hysteresis[key]
-                hysteresis[key] = PIParams(pi.thresholds, pi.weights * g)
+                hysteresis[key] = scaled(hysteresis[key], g)
                 log.info(
                     "%s: dynamics.%s: DC gain %.6g normalised to 1 and folded into "
-                    "hysteresis.%s.weights",
+                    "hysteresis.%s (weights, poly; creep gains are relative)",
                     src,
                     key,
                     g,
@@ -478,6 +479,7 @@ class Model:
             hysteresis=hysteresis,
             metadata=metadata,
             name=name,
+            voltage_range=vrange,
         )
 
     @classmethod
@@ -489,28 +491,39 @@ class Model:
         hysteresis: Mapping[str, tuple],
         metadata: Mapping[str, Any] | None = None,
         name: str = "",
+        voltage_range: Mapping[str, Any] | None = None,
     ) -> "Model":
         """Model from python values: dynamics {key: (num, den)}, hysteresis {key: (thresholds,
-        weights)}; validated and normalised exactly like a file."""
+        weights)} (a classical PI) or {key: a parameter object of piezo_uio.hysteresis, or its
+        model-file dict}; validated and normalised exactly like a file."""
+
+        def hyst(v):
+            if isinstance(v, HYSTERESIS_TYPES):
+                return hysteresis_to_dict(v)
+            if isinstance(v, Mapping):
+                return dict(v) if "kind" in v else {"kind": "pi", **v}
+            return {"kind": "pi", "thresholds": list(v[0]), "weights": list(v[1])}
+
         d = {
             "format": FORMAT,
-            "version": VERSION,
+            "version": 2,
             "sample_time": sample_time,
             "units": dict(UNITS),
             "dynamics": {k: {"num": list(v[0]), "den": list(v[1])} for k, v in dynamics.items()},
             "compliance": np.asarray(compliance, dtype=float).tolist(),
-            "hysteresis": {
-                k: {"thresholds": list(v[0]), "weights": list(v[1])} for k, v in hysteresis.items()
-            },
+            "hysteresis": {k: hyst(v) for k, v in hysteresis.items()},
         }
+        if voltage_range is not None:
+            d["voltage_range"] = {k: list(v) for k, v in voltage_range.items()}
         d.update(metadata or {})
         return cls.from_dict(d, source=name or "<model>", name=name)
 
     def to_dict(self) -> dict:
         """The model-file dictionary (JSON-ready; the "normalisation" note is not included)."""
+        ver = self.file_version
         d = {
             "format": FORMAT,
-            "version": VERSION,
+            "version": ver,
             "sample_time": self.sample_time,
             "units": dict(UNITS),
             "dynamics": {
@@ -518,14 +531,10 @@ class Model:
                 for k in TRANSFERS
             },
             "compliance": self.compliance.tolist(),
-            "hysteresis": {
-                k: {
-                    "thresholds": self.hysteresis[k].thresholds.tolist(),
-                    "weights": self.hysteresis[k].weights.tolist(),
-                }
-                for k in TRANSFERS
-            },
+            "hysteresis": {k: hysteresis_to_dict(self.hysteresis[k], ver) for k in TRANSFERS},
         }
+        if self.voltage_range is not None:
+            d["voltage_range"] = {k: list(v) for k, v in self.voltage_range.items()}
         for k, v in self.metadata.items():
             if k != _NOTE:
                 d[k] = copy.deepcopy(v)

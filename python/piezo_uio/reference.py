@@ -309,9 +309,13 @@ class ReferencePlant:
         self.reset()
 
     def _new_pis(self):
+        from .hysteresis import build_operator, is_classical_pi
+
+        # a classical PI through ReferencePI; every other kind (and creep) through piezo_uio.hysteresis
         return {
-            key: ReferencePI(model_pi.thresholds, model_pi.weights)
-            for key, model_pi in self.model.hysteresis.items()
+            key: (ReferencePI(p.thresholds, p.weights) if is_classical_pi(p)
+                  else build_operator(p, self.sample_time, f"hysteresis.{key}"))
+            for key, p in self.model.hysteresis.items()
         }
 
     def reset(self) -> None:

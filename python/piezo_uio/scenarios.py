@@ -128,6 +128,8 @@ def _gamma(model, U):
     from .reference import ReferencePlant
 
     U = np.asarray(U, dtype=float)
+    if any(model.hysteresis[k].creep is not None for k in model.hysteresis):
+        return ReferencePlant(model).gamma(U)  # creep moves under a held U: every sample
     change = np.ones(U.shape[0], dtype=bool)
     change[1:] = np.any(U[1:] != U[:-1], axis=1)
     idx = np.nonzero(change)[0]
