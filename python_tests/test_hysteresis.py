@@ -43,7 +43,7 @@ def _all_kinds(seed=0, creep=True):
     return [
         PIParams([0.0, 0.7, 1.5, 3.0], [1.2, 0.4, 0.2, 0.1], cr),
         APIParams([0.0, 0.7, 1.5, 3.0], [-1.2, -0.4, -0.2, -0.1], [0.02, -0.003, 1e-4], cr),
-        PreisachParams(e, rng.standard_normal(13 * 14 // 2), cr),
+        PreisachParams(e, rng.standard_normal(13 * 14 // 2), cr, linear=0.9),
     ]
 
 
@@ -207,6 +207,8 @@ def test_dict_round_trip_and_scaling():
     ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [1, 2], "gains": [1]}},
      r"creep: time_constants \(2\) and gains \(1\) differ"),
     ({"kind": "pi", "thresholds": [0], "weights": [1], "edges": [1]}, r"hysteresis.yz.edges: unexpected key"),
+    ({"kind": "pi", "thresholds": [0], "weights": [1], "linear": 1}, r"hysteresis.yz.linear: unexpected key"),
+    ({"kind": "preisach", "edges": [0, 1], "weights": [1], "linear": "a"}, r"hysteresis.yz.linear: expected a number"),
     ({"kind": "pi", "thresholds": [0], "weights": ["x"]}, r"weights\[0\]: expected a number"),
 ])
 def test_bad_parameters_name_the_key(d, msg):

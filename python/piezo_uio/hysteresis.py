@@ -198,17 +198,20 @@ class APIParams:
 @dataclass(frozen=True, eq=False)
 class PreisachParams:
     """Discrete Preisach model: N + 1 strictly increasing edges [V], weights mu_ij in the order
-    i = 0..N-1, j = 0..i (length N (N + 1) / 2, any sign) [um]."""
+    i = 0..N-1, j = 0..i (length N (N + 1) / 2, any sign) [um], and the reversible part
+    ``linear`` a_1 [um/V] (g += a_1 u; 0 by default)."""
 
     edges: np.ndarray
     weights: np.ndarray
     creep: CreepParams | None = None
+    linear: float = 0.0
 
     kind = "preisach"
 
     def __post_init__(self):
         object.__setattr__(self, "edges", _frozen(np.atleast_1d(self.edges)))
         object.__setattr__(self, "weights", _frozen(np.atleast_1d(self.weights)))
+        object.__setattr__(self, "linear", float(self.linear))
 
     @property
     def cells(self) -> int:
@@ -221,13 +224,13 @@ class PreisachParams:
         if not isinstance(other, PreisachParams):
             return NotImplemented
         return (np.array_equal(self.edges, other.edges) and np.array_equal(self.weights, other.weights)
-                and _creep_eq(self.creep, other.creep))
+                and self.linear == other.linear and _creep_eq(self.creep, other.creep))
 
     __hash__ = None
 
     @property
     def size(self) -> int:
-        return int(self.weights.size)
+        return int(self.weights.size) + (self.linear != 0.0)
 
 
 def is_classical_pi(p) -> bool:
@@ -327,6 +330,8 @@ def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None
             raise _err(src, f"{path}.weights", f"{n} cells need N (N + 1) / 2 = {n * (n + 1) // 2} weights "
                        f"(rows i = 0..N-1, j = 0..i), got {w.size}")
         _finite(w, src, f"{path}.weights")
+        if not math.isfinite(p.linear):
+            raise _err(src, f"{path}.linear", f"non-finite number ({p.linear!r})")
     else:
         raise _err(src, path, f"expected hysteresis parameters, got {type(p).__name__}")
     c = p.creep
@@ -350,6 +355,7 @@ def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None
 
 _KEYS = {"pi": ("thresholds", "weights"), "api": ("thresholds", "weights", "poly"),
          "preisach": ("edges", "weights")}
+_OPTIONAL = {"pi": (), "api": (), "preisach": ("linear",)}
 
 
 def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hysteresis",
@@ -367,7 +373,7 @@ def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hys
         kind = d["kind"]
         if kind not in KINDS:
             raise _err(src, f"{path}.kind", f"unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
-        allowed = ("kind", "creep") + _KEYS[kind]
+        allowed = ("kind", "creep") + _KEYS[kind] + _OPTIONAL[kind]
     for k in d:
         if k not in allowed:
             raise _err(src, f"{path}.{k}", f"unexpected key for kind {kind!r} (expected {', '.join(allowed)})")
@@ -381,6 +387,9 @@ def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hys
                 raise _err(src, f"{path}.creep.{k}", "unexpected key (expected time_constants, gains)")
         creep = CreepParams(tau, gains)
     vals = {k: _vector(_get(d, k, src, path), src, f"{path}.{k}") for k in _KEYS[kind]}
+    for k in _OPTIONAL[kind]:
+        if k in d:
+            vals[k] = _number(d[k], src, f"{path}.{k}")
     cls = {"pi": PIParams, "api": APIParams, "preisach": PreisachParams}[kind]
     p = cls(**vals, creep=creep)
     check_params(p, src, path)
@@ -397,6 +406,8 @@ def hysteresis_to_dict(p, version: int = 2) -> dict:
     d: dict[str, Any] = {"kind": p.kind}
     for k in _KEYS[p.kind]:
         d[k] = getattr(p, k).tolist()
+    if isinstance(p, PreisachParams) and p.linear != 0.0:
+        d["linear"] = p.linear
     if p.creep is not None:
         d["creep"] = p.creep.to_dict()
     return d
@@ -410,7 +421,7 @@ def scaled(p, gain: float):
     if isinstance(p, PIParams):
         return PIParams(p.thresholds, p.weights * gain, p.creep)
     if isinstance(p, PreisachParams):
-        return PreisachParams(p.edges, p.weights * gain, p.creep)
+        return PreisachParams(p.edges, p.weights * gain, p.creep, p.linear * gain)
     raise ModelError(f"scaled: expected hysteresis parameters, got {type(p).__name__}")
 
 
@@ -605,13 +616,22 @@ class PreisachOperator(_Base):
 
     def reset(self) -> None:
         self.state = self.k0.copy()
+        self.last_u = 0.0
 
     def _h(self, u):
         if u.size == 0:
             return np.zeros(0)
         k = preisach_rows(u, self.params.edges, self.state)
         self.state = k[-1].copy()
-        return self.P[np.arange(k.shape[1])[None, :], k].sum(axis=1) - self.g0
+        g = self.P[np.arange(k.shape[1])[None, :], k].sum(axis=1) - self.g0
+        a1 = self.params.linear
+        if a1 != 0.0:
+            fin = np.isfinite(u)
+            idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
+            uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
+            self.last_u = float(uf[-1])
+            g = g + a1 * uf
+        return g
 
     def run(self, u) -> np.ndarray:
         return self._h(_as_input(u))
@@ -704,14 +724,16 @@ def sequential_reference(params, u: Sequence[float], sample_time: float | None =
         ii, jj = np.tril_indices(c.size)
         R0 = (c[ii] + c[jj] < 0).astype(float)
         R = R0.copy()
+        last = 0.0
         for x in u:
             if math.isfinite(x):
+                last = x
                 for q in range(R.size):
                     if x >= c[ii[q]]:
                         R[q] = 1.0
                     elif x <= c[jj[q]]:
                         R[q] = 0.0
-            out.append(float(np.dot(params.weights, R - R0)))
+            out.append(float(np.dot(params.weights, R - R0)) + params.linear * last)
     else:
         r, w = params.thresholds, params.weights
         s = np.zeros(r.size)
