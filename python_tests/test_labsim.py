@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.labsim import LOG_NAMES, VALIDATION_NAMES, LabPlant, bouc_wen, end_to_end
+from piezo_uio.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
 from piezo_uio.logio import read_log
 
 
@@ -18,6 +18,65 @@ def test_bouc_wen_is_rate_independent():
     # a held input holds h
     h3 = bouc_wen(np.r_[0.0, 2.0, 2.0, 2.0], 0.3, 0.01, 0.01)
     assert h3[1] == h3[2] == h3[3] and h3[1] > 0
+
+
+def _density(r, c):
+    return np.exp(-r / 1.0) * np.exp(-((c - 0.3 - 0.15 * r) ** 2) / (2 * (1.2 + 0.35 * r) ** 2))
+
+
+def test_lab_preisach_has_return_point_memory_and_wiping_out():
+    op = EverettPreisach(_density)
+    path = np.r_[np.linspace(0, 6, 61), np.linspace(6, -4, 101), np.linspace(-4, 3, 71)]
+    minor = np.r_[np.linspace(3, -1, 41), np.linspace(-1, 3, 41)]
+    g = op.run(np.r_[path, minor])
+    assert abs(g[-1] - g[len(path) - 1]) < 1e-12 and np.ptp(g[len(path):]) > 0.1
+    op.reset()
+    a = op.run(np.r_[path, minor, np.linspace(3, 8, 51), np.linspace(8, 1, 71)])
+    op.reset()
+    b = op.run(np.r_[np.linspace(0, 8, 81), np.linspace(8, 1, 71)])
+    assert abs(a[-1] - b[-1]) < 1e-12
+    op.reset()
+    assert abs(op.run(np.zeros(2))[-1]) < 1e-12  # demagnetised: 0 at rest
+    # rate independent: the same turning points sampled 5x as finely
+    turns = [0.0, 5.0, -3.0, 2.0, -1.0]
+    coarse = np.concatenate([np.linspace(x, z, 21)[:-1] for x, z in zip(turns[:-1], turns[1:])])
+    fine = np.concatenate([np.linspace(x, z, 101)[:-1] for x, z in zip(turns[:-1], turns[1:])])
+    op.reset()
+    gc = op.run(coarse)
+    op.reset()
+    np.testing.assert_allclose(op.run(fine)[::5], gc, atol=1e-12)
+
+
+def test_lab_hysteresis_is_not_a_classical_pi():
+    # the best 20-hysteron PI (bounded least squares on the thresholds A k / n) misses the lab's
+    # direct hysteresis on a 6 V decaying sine by far more than the sensor noise (5 nm)
+    from piezo_uio.identify import fit_prandtl_ishlinskii
+
+    pl = LabPlant({"creep": (0.0, 1.0, 1.0, 1)})
+    t = np.arange(40000) * 1e-3
+    u = 6 * (1 - t / t[-1]) * np.sin(2 * np.pi * 0.2 * t)
+    v = pl.hysteresis(np.column_stack([u, u]))
+    for col in (0, 3):
+        fit = fit_prandtl_ishlinskii(u[::4], v[::4, col], n_hysterons=20)
+        assert fit.rms > 0.3, fit.rms  # um
+
+
+def test_lab_creep_is_logarithmic_like():
+    # a unit step creeps by about the same amount per decade of time (16 modes from 3 ms to 30 s)
+    Ts = 1e-3
+    v = np.ones(200000)
+    g = log_creep(v, Ts, 0.025, 0.003, 30.0, 16)
+    per_decade = [g[int(10 ** (e + 1) / Ts)] - g[int(10 ** e / Ts)] for e in (-2, -1, 0)]
+    assert all(0.004 < d < 0.009 for d in per_decade), per_decade
+    # and not the model's creep operator: its three modes (identify's log grid) fitted by least squares
+    # to the step response leave a residual far above the fit's rounding
+    from piezo_uio.identify_hysteresis import CREEP_TAUS
+
+    k = np.unique(np.geomspace(1, v.size - 1, 400).astype(int))
+    t = (k + 1) * Ts
+    X = np.column_stack([1 - np.exp(-t / tau) for tau in CREEP_TAUS])
+    c, *_ = np.linalg.lstsq(X, g[k] - 1.0, rcond=None)
+    assert np.max(np.abs(X @ c - (g[k] - 1.0))) > 5e-4
 
 
 def test_lab_plant_is_outside_the_model_class_and_quantised():
@@ -36,8 +95,9 @@ def test_lab_plant_is_outside_the_model_class_and_quantised():
 def e2e(tmp_path_factory):
     out = tmp_path_factory.mktemp("e2e")
     lines = []
-    # 0.5 Hz sines (1.25 periods) keep the logs small; the check accepts quasi-static sines <= 2 Hz
-    files = end_to_end(str(out), echo=lines.append, sine_frequency=0.5)
+    # a 0.5 Hz decaying sine (4 periods) and 0.5 s holds keep the logs small (the recommended protocol is
+    # 0.1 Hz, 5 periods, 1.5 s holds); the check accepts quasi-static excitations <= 2 Hz
+    files = end_to_end(str(out), echo=lines.append, sine_frequency=0.5, sine_periods=4, hold=0.5)
     return out, files, lines, end_to_end.last_result
 
 
@@ -93,9 +153,9 @@ def test_clipping_is_reported_and_was_the_y_tail(tmp_path):
     sim100 = LabPlant().simulate(*_twelve_volt_step(pl.sample_time), seed=3)
     assert not sim100["saturated"].any()
     assert np.max(np.abs(sim100["delta"][:, 0])) > 60.0  # the swing the old range could not hold
-    paths = write_lab_logs(str(tmp_path), plant=pl, sine_frequency=2.0)
+    paths = write_lab_logs(str(tmp_path), plant=pl, sine_frequency=2.0, sine_periods=2, hold=0.1)
     sat = write_lab_logs.last_saturated
-    assert sat["null_force"][0] > 100 and sat["step_y"] == [0, 0]
+    assert sat["null_force"][0] > 100 and sat["push_y"] == [0, 0]
     ch = read_log(paths["null_force"])
     assert len(ch.t) > 1000
 

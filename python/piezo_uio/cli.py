@@ -4,6 +4,7 @@
     piezo-uio simulate MODEL IN.csv -o OUT.csv      plant response (y, z) to the U and F columns of IN
     piezo-uio design MODEL -o OBS.json [...]        observer gains and the design report
     piezo-uio estimate OBS|MODEL LOG... -o OUT.csv  force and state estimates
+    piezo-uio excitation -o DIR|FILE                the recommended calibration voltage profiles (CSV)
 
 MODEL is a model file or ``paper`` (the built-in model). Errors are one line on stderr, exit code 2 for
 bad usage and 1 for bad input; nothing half-written is left behind.
@@ -139,11 +140,23 @@ def cmd_identify(args) -> int:
 
     model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
-                                   method=args.method, columns=args.columns)
+                                   method=args.method, columns=args.columns, hysteresis=args.hysteresis)
     model.save(args.output)
     if not args.quiet:
         _echo(format_identification_report(report))
         _echo(f"identify: model -> {args.output}" + (f", plots in {args.report}" if args.report else ""))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- excitation
+def cmd_excitation(args) -> int:
+    from .excitation import write_profiles
+
+    paths = write_profiles(args.output, profile=args.profile, sample_time=args.sample_time,
+                           amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
+                           hold=args.hold, step=args.step)
+    if not args.quiet:
+        _echo("excitation: " + ", ".join(paths))
     return 0
 
 
@@ -219,7 +232,12 @@ def _parser() -> argparse.ArgumentParser:
                       ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
     i.add_argument("-o", "--output", required=True, help="model file to write (JSON)")
-    i.add_argument("--hysterons", type=int, default=15, help="hysterons per PI (default %(default)s)")
+    i.add_argument("--hysterons", type=int, default=None,
+                   help="hysterons per PI / asymmetric PI (default: chosen by held-out error among 10, 15, 20)")
+    i.add_argument("--hysteresis", default="auto", metavar="CLASSES",
+                   help="Gamma classes to fit and choose from by held-out error in mN: 'auto' (all) or a comma "
+                        "list of pi, api, preisach, each optionally +creep (KIND+* for both) "
+                        "(default %(default)s)")
     i.add_argument("--order", type=int, default=3, help="order of each D_ij (default %(default)s)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
                    help="step-response fit: ARMAX, output-error, or the better of both (default %(default)s)")
@@ -227,6 +245,22 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--columns", help="column mapping, e.g. y=disp_y,Uy=V1")
     i.add_argument("-q", "--quiet", action="store_true")
     i.set_defaults(func=cmd_identify)
+
+    c = sub.add_parser("excitation", help="write the recommended calibration voltage profiles as CSV "
+                       "(docs/calibration.md)")
+    c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
+                   help="a folder (every profile, NAME.csv) or a file ending in .csv (one profile)")
+    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z"],
+                   help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
+    c.add_argument("--sample-time", type=float, default=5e-5, help="[s] (default %(default)s)")
+    c.add_argument("--amplitude", type=float, default=7.0,
+                   help="[V] largest voltage: cover the range the controller will use (default %(default)s)")
+    c.add_argument("--frequency", type=float, default=0.1, help="[Hz] of the decaying sine (default %(default)s)")
+    c.add_argument("--periods", type=float, default=5.0, help="periods of the decaying sine (default %(default)s)")
+    c.add_argument("--hold", type=float, default=1.5, help="[s] each held step (creep) (default %(default)s)")
+    c.add_argument("--step", type=float, default=5.0, help="[V] the step of the step logs (default %(default)s)")
+    c.add_argument("-q", "--quiet", action="store_true")
+    c.set_defaults(func=cmd_excitation)
 
     x = sub.add_parser("export-header", help="constexpr parameters of an observer for a firmware build")
     x.add_argument("observer", help="observer file (from piezo-uio design)")

@@ -20,7 +20,7 @@ import numpy as np
 from . import logio
 from .errors import LogError, PiezoUIOError
 
-__all__ = ["estimate_log", "estimate_logs", "ErrorAccumulator"]
+__all__ = ["estimate_log", "estimate_logs", "ErrorAccumulator", "VoltageRange"]
 
 PLOT_POINTS = 20_000  #: at most this many points per curve in --plot (min/max decimation beyond)
 
@@ -56,6 +56,38 @@ class ErrorAccumulator:
                 out[ax] = {"max_error_mN": float(self.max[i]), "rms_error_mN": float(math.sqrt(self.sq[i] / self.n[i])),
                            "samples": int(self.n[i])}
         return out
+
+
+class VoltageRange:
+    """Running min / max of the finite U of a log against the model's calibrated voltage range
+    (model-file version 2 ``voltage_range``); :meth:`warnings` gives one line per axis that left it."""
+
+    def __init__(self, calibrated):
+        self.calibrated = calibrated
+        self.lo = np.full(2, np.inf)
+        self.hi = np.full(2, -np.inf)
+
+    def add(self, U) -> None:
+        if self.calibrated is None or len(U) == 0:
+            return
+        U = np.asarray(U, float)
+        ok = np.isfinite(U)
+        self.lo = np.minimum(self.lo, np.min(U, axis=0, initial=np.inf, where=ok))
+        self.hi = np.maximum(self.hi, np.max(U, axis=0, initial=-np.inf, where=ok))
+
+    def warnings(self) -> list[str]:
+        if self.calibrated is None:
+            return []
+        out = []
+        for i, ax in enumerate(("Uy", "Uz")):
+            lo, hi = self.calibrated[ax]
+            tol = 1e-6 * max(1.0, hi - lo)
+            if self.lo[i] < lo - tol or self.hi[i] > hi + tol:
+                out.append(f"{ax} spans [{self.lo[i]:.4g}, {self.hi[i]:.4g}] V, outside [{lo:.4g}, {hi:.4g}] V")
+        if not out:
+            return []
+        return ["the voltages leave the range the model was calibrated on (" + "; ".join(out)
+                + "): the hysteresis model extrapolates there"]
 
 
 class _PlotBuffer:
@@ -107,8 +139,10 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             status_pool = logio.BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
             in_place = writer.in_place
+            vrange = VoltageRange(getattr(est.model, "voltage_range", None))
             for chunk in chunks:
                 n = len(chunk)
+                vrange.add(chunk.U)
                 if not in_place:
                     rows, _ = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
                                            out=row_pool.get(n, chunk_size), status=status_pool.get(n, chunk_size),
@@ -138,7 +172,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         if acc is not None:
             acc.absorb(err_sums)
         stats = reader.stats
-        warnings = list(reader.warnings)
+        warnings = list(reader.warnings) + vrange.warnings()
     result = {
         "log": os.path.basename(log_path),
         "output": os.path.basename(output),

@@ -52,6 +52,7 @@ import scipy.optimize
 import scipy.signal
 
 from .errors import LogError, PiezoUIOError
+from .hysteresis import hysteresis_to_dict
 from .model import TRANSFERS, Model
 
 __all__ = [
@@ -750,7 +751,11 @@ def check_step_log(chunk, axis: str, where: str) -> dict:
 
 
 def check_sine_log(chunk, axis: str, where: str) -> dict:
-    """A quasi-static sine on ``axis``; returns {amplitude, frequency_hz, periods, Ts}."""
+    """A quasi-static excitation on ``axis`` (a single sine, a decaying-amplitude sine, reversal curves,
+    held steps: anything slow with turning points); returns {amplitude_V, frequency_hz (dominant),
+    reversals, periods (reversals / 2), rest_samples, kind, Ts, samples}."""
+    from .identify_hysteresis import MIN_REST_SAMPLES, rest_samples
+
     j = _AXIS[axis]
     Ts = _sample_time(chunk, where)
     _complete(chunk, where)
@@ -766,30 +771,49 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
     t = chunk.t - chunk.t[0]
     act = np.flatnonzero(np.abs(u) > 1e-3 * amp)
     ua, ta = u[act[0]:], t[act[0]:]
-    # frequency from the spectrum (zero-padded), refined by a sine fit
+    # dominant frequency from the spectrum (zero-padded)
     nfft = 1 << int(math.ceil(math.log2(8 * ua.size)))
     spec = np.abs(np.fft.rfft(ua - ua.mean(), nfft))
-    f0 = np.fft.rfftfreq(nfft, Ts)[int(np.argmax(spec[1:]) + 1)]
+    f0 = float(np.fft.rfftfreq(nfft, Ts)[int(np.argmax(spec[1:]) + 1)])
+    if f0 > _MAX_SINE_HZ:
+        raise LogError(f"{where}: the excitation on {_UNAME[j]} is dominated by {f0:.3g} Hz; a quasi-static "
+                       f"excitation (<= {_MAX_SINE_HZ:g} Hz; 0.1 Hz in the paper) is needed for Gamma")
+    # turning points of the voltage, ignoring wiggles below 2 % of the amplitude
+    rev = _reversals(ua, 0.02 * amp)
+    if rev < 2:
+        raise LogError(f"{where}: {_UNAME[j]} has {rev} turning point(s); at least 2 are needed (up and back "
+                       "down: one period of a sine)")
+    # a single sine? (the fit is only informative)
+    kind = "quasi-static excitation"
+    try:
+        def resid(p):
+            return p[0] * np.sin(2 * math.pi * p[1] * ta + p[2]) + p[3] - ua
 
-    def resid(p):
-        return p[0] * np.sin(2 * math.pi * p[1] * ta + p[2]) + p[3] - ua
+        sol = scipy.optimize.least_squares(resid, [amp, f0, 0.0, 0.0], x_scale=[amp, max(f0, 1e-3), 1.0, amp],
+                                           max_nfev=50)
+        if float(np.sqrt(np.mean(sol.fun ** 2))) <= 0.05 * abs(sol.x[0]):
+            kind = "sine"
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    nrest = rest_samples(u)
+    return {"amplitude_V": amp, "frequency_hz": f0, "periods": rev / 2.0, "reversals": int(rev),
+            "rest_samples": int(nrest), "starts_at_rest": bool(nrest >= MIN_REST_SAMPLES), "kind": kind,
+            "Ts": Ts, "samples": int(u.size)}
 
-    sol = scipy.optimize.least_squares(resid, [amp, f0, 0.0, 0.0], x_scale=[amp, f0, 1.0, amp])
-    A, f, _, off = sol.x
-    err = float(np.sqrt(np.mean(sol.fun ** 2)))
-    if err > 0.05 * abs(A):
-        raise LogError(f"{where}: {_UNAME[j]} is not a sine (RMS deviation {err:.3g} V from the best sine of "
-                       f"{abs(A):.3g} V)")
-    if abs(f) > _MAX_SINE_HZ:
-        raise LogError(f"{where}: the sine on {_UNAME[j]} is {abs(f):.3g} Hz; a quasi-static sine "
-                       f"(<= {_MAX_SINE_HZ:g} Hz, 0.1 Hz in the paper) is needed for Gamma")
-    if abs(off) > 0.05 * abs(A):
-        raise LogError(f"{where}: the sine on {_UNAME[j]} is not centred on 0 V (offset {off:.3g} V)")
-    periods = abs(f) * (ta[-1] - ta[0])
-    if periods < 1.0:
-        raise LogError(f"{where}: only {periods:.2f} period(s) of the sine (at least 1 needed)")
-    return {"amplitude_V": abs(float(A)), "frequency_hz": abs(float(f)), "periods": float(periods), "Ts": Ts,
-            "samples": int(u.size)}
+
+def _reversals(u, tol: float) -> int:
+    """Turning points of u, ignoring wiggles smaller than ``tol`` (a zig-zag filter)."""
+    ext, direction, n = float(u[0]), 0, 0
+    for x in u[:: max(1, u.size // 200_000)].tolist():
+        if direction == 0:
+            if abs(x - ext) > tol:
+                direction, ext = (1 if x > ext else -1), x
+        elif (x - ext) * direction > 0:
+            ext = x
+        elif (ext - x) * direction > tol:
+            n += 1
+            direction, ext = -direction, x
+    return n
 
 
 def check_push_log(chunk, axis: str, where: str) -> dict:
@@ -836,17 +860,21 @@ def _dyn_filter(num, den, Ts):
 
 
 def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | None = None,
-                         n_hysterons: int = DEFAULT_HYSTERONS, order: int = DEFAULT_ORDER,
-                         method: str = "auto", report_dir=None) -> tuple[Model, dict]:
+                         n_hysterons: int | None = None, order: int = DEFAULT_ORDER,
+                         method: str = "auto", report_dir=None, hysteresis="auto") -> tuple[Model, dict]:
     """:func:`identify_model` on LogChunks already read ({"step_y": chunk, ...}); ``names`` label them."""
+    from .identify_hysteresis import parse_classes
+
+    classes = parse_classes(hysteresis)
     names = {k: (names or {}).get(k, k.replace("_", "-") + " log") for k in _LOG_NAMES}
     missing = [k for k in _LOG_NAMES if k not in chunks]
     if missing:
         raise PiezoUIOError(f"identify: missing log(s) {', '.join(missing)}")
-    n_hysterons = int(n_hysterons)
+    if n_hysterons is not None:
+        n_hysterons = int(n_hysterons)
+        if not 1 <= n_hysterons <= 200:
+            raise PiezoUIOError(f"--hysterons must be in 1..200, got {n_hysterons}")
     order = int(order)
-    if not 1 <= n_hysterons <= 200:
-        raise PiezoUIOError(f"--hysterons must be in 1..200, got {n_hysterons}")
     if not 1 <= order <= 8:
         raise PiezoUIOError(f"--order must be in 1..8, got {order}")
     checks = {}
@@ -861,6 +889,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
                            f"{names['step_y']}'s {Ts:.6g} s (all calibration logs must share one)")
 
     report: dict[str, Any] = {"sample_time": Ts, "order": order, "n_hysterons": n_hysterons,
+                              "hysteresis_classes": list(classes),
                               "method": method, "logs": {}, "dynamics": {}, "hysteresis": {},
                               "compliance": {}, "figures": []}
     for k in _LOG_NAMES:
@@ -918,28 +947,48 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
                 "step_static_gain_um_per_V": tf.gain / amp,
             }
 
-    # ---- Gamma from the sines (play columns through the identified D)
+    # ---- Gamma from the quasi-static logs: every class, chosen by held-out error in mN
+    # (piezo_uio.identify_hysteresis; the columns pass through the identified D)
+    from .identify_hysteresis import fit_hysteresis
+
     hyst, pifits = {}, {}
+    S_direct = comp["compliance"]
+    sizes = None if n_hysterons is None else {"pi": (n_hysterons,), "api": (n_hysterons,)}
+    report["hysteresis_selection"] = {}
     for j, ax in enumerate("yz"):
         ch = chunks[f"sine_{ax}"]
         u = ch.U[:, j]
         for i, out in enumerate("yz"):
             key = out + ax
-            filt = _dyn_filter(*dyn[key], Ts)
             y = ch.delta[:, i]
-            pf = fit_prandtl_ishlinskii(u, y, n_hysterons=n_hysterons, filter=filt)
+            s_ii = float(S_direct[i, i])
+            if not s_ii > 0:
+                raise PiezoUIOError(f"identify: the direct compliance s_{out}{out} = {s_ii:.4g} um/mN is not "
+                                    "positive: check the sign convention of the force sensor in the push logs")
+            pf = fit_hysteresis(u, y, *dyn[key], Ts, s_ii, classes=classes, sizes=sizes,
+                                where=f"{names[f'sine_{ax}']}: {key}")
+            filt = _dyn_filter(*dyn[key], Ts)
             pifits[key] = (pf, u, y, filt)
-            hyst[key] = (pf.thresholds.tolist(), pf.weights.tolist())
-            # consistency: the PI's static value after the step against the step's static gain
+            hyst[key] = pf.params
             amp = checks[f"step_{ax}"]["amplitude_V"]
             g_pi = float(pf.predict(np.array([amp]), include_offset=False)[0]) / amp
+            report["hysteresis_selection"][key] = pf.table
             report["hysteresis"][key] = {
+                "class": pf.name, "size": pf.size,
                 "rms_um": pf.rms, "range_um": pf.range, "rms_pct_range": pf.rms_pct, "offset_um": pf.offset,
-                "sign": pf.sign, "n_hysterons": len(pf.weights), "amplitude_V": float(np.max(np.abs(u))),
-                "thresholds": pf.thresholds.tolist(), "weights": pf.weights.tolist(),
+                "baseline_um": pf.baseline, "started_at_rest": pf.at_rest,
+                "sign": pf.sign, "n_hysterons": pf.size, "amplitude_V": float(np.max(np.abs(u))),
+                "parameters": hysteresis_to_dict(pf.params),
                 "step_gain_from_pi_um_per_V": g_pi,
                 "step_gain_measured_um_per_V": report["dynamics"][key]["step_static_gain_um_per_V"],
             }
+    # the voltage range the model is calibrated on (every calibration log)
+    vrange = {}
+    for j, name in enumerate(("Uy", "Uz")):
+        lo = min(float(np.min(chunks[k].U[:, j])) for k in _LOG_NAMES)
+        hi = max(float(np.max(chunks[k].U[:, j])) for k in _LOG_NAMES)
+        vrange[name] = (lo, hi)
+    report["voltage_range"] = {k: list(v) for k, v in vrange.items()}
 
     # ---- s_p from the pushes (fitted above)
     S = comp["compliance"]
@@ -953,18 +1002,18 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
                                 "positive: check the sign convention of the force sensor in the push logs")
 
     meta = {"identification": _jsonable(report)}
-    model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified")
+    model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     # figures
     if report_dir is not None:
         report["figures"] = _figures(report_dir, chunks, checks, fits, pifits, comp, Ts)
         meta["identification"]["figures"] = [os.path.basename(f) for f in report["figures"]]
-        model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified")
+        model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     return model, report
 
 
-def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: int = DEFAULT_HYSTERONS,
+def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: int | None = None,
                    order: int = DEFAULT_ORDER, report_dir=None, method: str = "auto",
-                   columns=None) -> tuple[Model, dict]:
+                   columns=None, hysteresis="auto") -> tuple[Model, dict]:
     """The model from the six calibration logs (paths). Returns (Model, report).
 
     The report (also stored, JSON-ready, in ``model.metadata["identification"]``) holds per transfer the
@@ -982,7 +1031,8 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
             raise PiezoUIOError(f"identify: no {k.replace('_', '-')} log given")
         chunks[k] = read_log(p, columns=columns) if columns is not None else read_log(p)
     return identify_from_chunks(chunks, names={k: str(p) for k, p in paths.items()},
-                                n_hysterons=n_hysterons, order=order, method=method, report_dir=report_dir)
+                                n_hysterons=n_hysterons, order=order, method=method, report_dir=report_dir,
+                                hysteresis=hysteresis)
 
 
 def _jsonable(x):
@@ -1033,7 +1083,7 @@ def _figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
         for i, out in enumerate("yz"):
             pf, u, y, filt = pifits[out + ax]
             m[:, i] = y
-            d[:, i] = filt(pf.predict(u, include_offset=False)) + pf.offset
+            d[:, i] = filt(pf.predict(u, include_offset=False)) + pf.offset + getattr(pf, "baseline", 0.0)
         meas["U" + ax], mod["U" + ax] = m, d
     files.append(plots.save_hysteresis_loops(os.path.join(report_dir, "identify_hysteresis.png"), U, mod,
                                              measured=meas, title="Hysteresis: measured and identified PI"))
@@ -1059,8 +1109,10 @@ def _figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
 
 def format_identification_report(report: Mapping[str, Any]) -> str:
     """The printed summary of :func:`identify_model`'s report."""
+    nh = report.get("n_hysterons")
     L = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}, "
-         f"{report['n_hysterons']} hysterons, D estimator {report.get('method', 'auto')}"]
+         f"Gamma classes {', '.join(report.get('hysteresis_classes', ['pi']))}"
+         + (f" ({nh} hysterons)" if nh else "") + f", D estimator {report.get('method', 'auto')}"]
     L.append("logs:")
     for k, info in report["logs"].items():
         extra = []
@@ -1088,13 +1140,23 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
                  f"(force path {'minimum phase' if mp['strongly_detectable'] else 'NOT minimum phase'}; "
                  + "; ".join(f"{','.join(a['minimum_phase']) or 'free'}: max |zero| {a['max_invariant_zero_abs']:.4f}"
                              for a in mp["attempts"]) + ")")
-    L.append("Gamma (PI) from the sines:")
-    L.append("  key   RMS [um]   range [um]   RMS % of range   offset [um]   sign   gain at step [um/V] PI / step")
+    if report.get("hysteresis_selection"):
+        from .identify_hysteresis import format_class_table
+
+        L += format_class_table(report["hysteresis_selection"])
+    L.append("Gamma from the quasi-static logs (chosen class, all samples):")
+    L.append("  key   class            RMS [um]   range [um]   RMS % of range   offset [um]   sign   "
+             "gain at step [um/V] Gamma / step")
     for key in TRANSFERS:
         h = report["hysteresis"][key]
-        L.append(f"  {key}  {h['rms_um']:9.4f}   {h['range_um']:10.3f}   {h['rms_pct_range']:14.3f}   "
+        cls = f"{h.get('class', 'pi')} {h.get('size', h.get('n_hysterons', ''))}"
+        L.append(f"  {key}  {cls:15s} {h['rms_um']:9.4f}   {h['range_um']:10.3f}   {h['rms_pct_range']:14.3f}   "
                  f"{h['offset_um']:11.4f}   {'+' if h['sign'] > 0 else '-':>4s}   "
                  f"{h['step_gain_from_pi_um_per_V']:.4f} / {h['step_gain_measured_um_per_V']:.4f}")
+    if report.get("voltage_range"):
+        vr = report["voltage_range"]
+        L.append("calibrated voltage range: " + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}] V" for k, v in vr.items())
+                 + " (estimate warns when a log leaves it)")
     c = report["compliance"]
     L.append("compliance s_p [um/mN] (+- standard error) from the pushes:")
     for i, out in enumerate("yz"):

@@ -7,13 +7,20 @@ that ``piezo-uio identify`` needs and three validation logs with a reference for
 The plant (:class:`LabPlant`, defaults in :data:`LAB_DEFAULTS`), what differs from the model class:
 
 * **hysteresis**, per transfer, instead of a 15-hysteron Prandtl-Ishlinskii: ``v_ij = k_ij [(1 - l)
-  P_ij(U_j) + l (U_j - h_ij)] + c2_ij U_j^2`` with P a continuous-density PI (121 thresholds 0..12 V,
-  density c exp(-r / rho)), h a Bouc-Wen variable ``dh = alpha dU - beta |dU| h - gamma dU |h|`` (n = 1,
-  rate independent, integrated in U along each monotone run of the voltage with scipy's solve_ivp),
-  l = 25 % of Bouc-Wen, and a quadratic asymmetry no classical PI has. k_ij makes the slope of the
-  +-10 V loop the paper model's static gain; about 12 % (direct) and 2.4 % (cross) hysteresis. (A pure
-  Bouc-Wen of 15 % hysteresis was tried first: a 15-hysteron PI misses its minor loops by up to 4 um,
-  i.e. ~5 mN, so no PI-based estimator could meet the null-force target on it);
+  P_ij(U_j) + l Pr_ij(U_j)] + c2_ij U_j^2``, then creep. P is a continuous-density PI (121 thresholds
+  0..12 V, density c exp(-r / rho)); Pr a continuous Preisach operator (:class:`EverettPreisach`,
+  memory curve of dominant extrema, Everett function tabulated on 500 x 500 cells of +-12.5 V) with a
+  non-separable, asymmetric density ``exp(-r / r0) exp(-(c - c0 - c1 r)^2 / (2 (s0 + s1 r)^2))`` in
+  half-width r and centre c of the relays (loops shifted and skewed differently for every width), so
+  the hysteresis has return-point memory and wiping-out (every Preisach operator has) but no classical
+  PI can represent it; l = 10 %; a quadratic asymmetry c2 no classical PI has either. k_ij makes the
+  slope of the +-10 V loop the paper model's static gain; about 17 % (direct) and 8 % (cross) loop
+  width at 0 V on a 7 V loop. A 15-hysteron PI fitted to a 7 V decaying sine misses it by ~1.0-1.2 um
+  RMS, ~2-3 um max. (Earlier versions used a Bouc-Wen share, which has no exact return-point
+  memory; :func:`bouc_wen` is kept for reference.)
+* **creep** (:func:`log_creep`): after the hysteresis, 16 first-order modes with time constants
+  log-spaced from 3 ms to 30 s and equal gains, 2.5 % in all: a logarithmic-like creep of ~0.6 % of
+  a step per decade of time (not the model's creep operator: other and many more time constants);
 * **dynamics**: the paper model's D_ij with every resonance 1.5 % higher, its damping 25 % higher and
   every real pole 8 % lower (unit DC gain kept); compliance ``[[0.84, 0.035], [0.024, 1.06]]`` um/mN
   (the paper model's is [[0.80, 0.03], [0.02, 1.00]]);
@@ -45,7 +52,7 @@ import scipy.signal
 
 from .model import TRANSFERS, input_index, output_index
 
-__all__ = ["LAB_DEFAULTS", "LabPlant", "bouc_wen", "calibration_signals", "validation_signals",
+__all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "bouc_wen", "calibration_signals", "validation_signals",
            "write_lab_logs", "end_to_end", "LOG_NAMES", "VALIDATION_NAMES"]
 
 #: The plant's parameters (see the module doc).
@@ -55,14 +62,18 @@ LAB_DEFAULTS = {
     "damping_scale": 1.25,
     "real_pole_scale": 0.92,
     "compliance": [[0.84, 0.035], [0.024, 1.06]],
-    # hysteresis per transfer: a continuous-density PI (c, rho) [1, V] mixed with a Bouc-Wen operator
-    # (alpha, beta, gamma) [1, 1/V, 1/V] in the proportion bw_share, plus a quadratic asymmetry
-    # c2 [um/V^2]
-    "density": {"yy": (0.32, 4.0), "yz": (0.04, 4.0), "zy": (0.04, 4.0), "zz": (0.32, 4.0)},
-    "bouc_wen": {"yy": (0.3, 0.01, 0.01), "yz": (0.1, 0.01, 0.01),
-                 "zy": (0.1, 0.01, 0.01), "zz": (0.3, 0.01, 0.01)},
-    "bw_share": 0.25,
+    # hysteresis per transfer: a continuous-density PI (c, rho) [1, V] mixed with a continuous
+    # Preisach operator of non-separable, asymmetric density (r0, c0, c1, s0, s1) [V, V, 1, V, 1]
+    # (EverettPreisach: mu = exp(-r / r0) exp(-(c - c0 - c1 r)^2 / (2 (s0 + s1 r)^2))) in the
+    # proportion preisach_share, plus a quadratic asymmetry c2 [um/V^2]
+    "density": {"yy": (0.22, 4.0), "yz": (0.04, 4.0), "zy": (0.04, 4.0), "zz": (0.22, 4.0)},
+    "preisach": {"yy": (1.0, 0.3, 0.15, 1.2, 0.35), "yz": (1.0, -0.3, 0.1, 1.5, 0.3),
+                 "zy": (1.0, 0.3, -0.1, 1.5, 0.3), "zz": (1.2, -0.4, 0.2, 1.0, 0.4)},
+    "preisach_share": {"yy": 0.1, "yz": 0.1, "zy": 0.1, "zz": 0.1},
     "quadratic": {"yy": 0.003, "yz": 0.0, "zy": 0.0, "zz": 0.002},
+    # creep after voltage changes: log-spaced first-order modes (log_creep) over the hysteresis output,
+    # (relative gain, tau_min [s], tau_max [s], modes): about gain / 4 per decade of time
+    "creep": (0.025, 0.003, 30.0, 16),
     "sensor_cutoff_hz": 1500.0,
     "sensor_order": 2,
     "noise_rms": 0.005,  # [um]
@@ -116,6 +127,106 @@ def bouc_wen(u, alpha: float, beta: float, gamma: float, h0: float = 0.0, u0: fl
     idx = np.where(filled, np.arange(u.size), -1)
     idx = np.maximum.accumulate(idx)
     out = np.where(idx >= 0, h[np.maximum(idx, 0)], h0)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# A continuous Preisach operator (memory curve of dominant extrema, tabulated Everett function)
+# --------------------------------------------------------------------------------------------------
+
+
+class EverettPreisach:
+    """A continuous Preisach operator with the density mu(alpha, beta) tabulated on a fine grid and its
+    Everett function E(a, b) = integral of mu over {b <= beta <= alpha <= a} interpolated bilinearly
+    (so the operator has a continuous, non-separable density: not a discrete model of N cells).
+
+    Evaluated with the memory curve (Mayergoyz): the alternating dominant extrema e_0 = lower bound,
+    e_1 (max), e_2 (min), ... ; the output is sum_k (+E(e_k, e_k-1) for a maximum, -E(e_k-1, e_k) for a
+    minimum), the last entry being the current input; an input beyond an older extremum wipes that
+    pair out (return-point memory, wiping-out). Starts demagnetised: the memory of a decaying sine of
+    ``demag_steps`` turns from the bound to 0 (a staircase along alpha = -beta), output 0 there.
+    ``density(r, c)`` takes the half-width r = (alpha - beta) / 2 >= 0 and centre c = (alpha + beta) / 2.
+    """
+
+    def __init__(self, density: Callable, bound: float = 12.5, cells: int = 500, demag_steps: int = 400):
+        self.bound = float(bound)
+        x = np.linspace(-bound, bound, cells + 1)
+        h = x[1] - x[0]
+        xc = 0.5 * (x[:-1] + x[1:])
+        A, Bt = np.meshgrid(xc, xc, indexing="ij")  # alpha index i, beta index j
+        mu = np.where(A >= Bt, density(np.maximum(0.5 * (A - Bt), 0.0), 0.5 * (A + Bt)), 0.0) * h * h
+        # Q[i, j] = sum over cells alpha < x[i], beta >= x[j] (alpha >= beta): E at grid nodes
+        Q = np.zeros((cells + 1, cells + 1))
+        Q[1:, :-1] = np.cumsum(np.cumsum(mu[:, ::-1], axis=1)[:, ::-1], axis=0)
+        self.x, self.h, self.Q = x, h, Q
+        self.demag_steps = int(demag_steps)
+        self.reset()
+
+    def everett(self, a, b) -> np.ndarray:
+        """E(a, b) for a >= b (bilinear in the node table; clipped to the bound)."""
+        a = np.clip(np.asarray(a, float), -self.bound, self.bound)
+        b = np.clip(np.asarray(b, float), -self.bound, self.bound)
+        fa = (a + self.bound) / self.h
+        fb = (b + self.bound) / self.h
+        n = self.x.size - 1
+        ia = np.clip(np.floor(fa).astype(int), 0, n - 1)
+        ib = np.clip(np.floor(fb).astype(int), 0, n - 1)
+        ta, tb = fa - ia, fb - ib
+        Q = self.Q
+        return ((1 - ta) * (1 - tb) * Q[ia, ib] + ta * (1 - tb) * Q[ia + 1, ib]
+                + (1 - ta) * tb * Q[ia, ib + 1] + ta * tb * Q[ia + 1, ib + 1])
+
+    def _term(self, ext, k) -> float:
+        return float(self.everett(ext[k], ext[k - 1]) if k % 2 else -self.everett(ext[k - 1], ext[k]))
+
+    def reset(self) -> None:
+        B, K = self.bound, self.demag_steps
+        ext = [-B]
+        for k in range(K):
+            a = B * (1 - k / K)
+            ext += [a, -a + 0.5 * B / K]
+        ext.append(0.0)  # rising to 0 from the last minimum
+        self.ext = ext
+        # cum[k] = sum of the terms of the frozen entries 1..k
+        terms = [self._term(ext, k) for k in range(1, len(ext))]
+        self.cum = [0.0] + np.cumsum(terms[:-1]).tolist()
+        self.f0 = float(np.sum(terms))
+
+    def run(self, u) -> np.ndarray:
+        """Output (N,) for u (N,) (state kept between calls), relative to the demagnetised state."""
+        u = np.clip(np.asarray(u, float), -self.bound, self.bound)
+        ext, cum = self.ext, self.cum
+        C = np.empty(u.size)
+        P = np.empty(u.size)
+        S = np.empty(u.size)
+        for k, x in enumerate(u.tolist()):
+            n = len(ext) - 1
+            rising = n % 2 == 1
+            if (rising and x < ext[n]) or (not rising and x > ext[n]):
+                cum.append(cum[n - 1] + self._term(ext, n))  # a reversal freezes the extremum ext[n]
+                ext.append(x)
+                rising = not rising
+            else:
+                ext[n] = x
+                # wiping-out: beyond an older extremum of the same kind, that pair is forgotten
+                while n >= 3 and ((rising and x >= ext[n - 2]) or (not rising and x <= ext[n - 2])):
+                    del ext[n - 2:n]
+                    del cum[n - 2:]
+                    n -= 2
+            C[k], P[k], S[k] = cum[len(ext) - 2], ext[-2], 1.0 if rising else -1.0
+        last = np.where(S > 0, self.everett(u, P), -self.everett(P, u))
+        return C + last - self.f0
+
+
+def log_creep(v, Ts: float, gain: float, tau_min: float, tau_max: float, modes: int = 12) -> np.ndarray:
+    """Logarithmic-like creep: v + gain * mean_m z_m, z_m first-order lags of v with ``modes`` time
+    constants log-spaced in [tau_min, tau_max] (a step creeps by about gain / modes per mode, i.e.
+    evenly per decade of time). Not the model's creep operator: other time constants and many more."""
+    taus = np.geomspace(tau_min, tau_max, modes)
+    out = np.array(v, float)
+    for tau in taus:
+        a = math.exp(-Ts / tau)
+        out += gain / modes * scipy.signal.lfilter([1 - a], [1, -a], v, axis=0)
     return out
 
 
@@ -197,6 +308,24 @@ class LabPlant:
             x = self._unit_hysteresis(key, uu)
             self.k[key] = self.gains[key] / ((x[-1] - x[6000]) / 20.0)
 
+    def _preisach(self, key) -> "EverettPreisach":
+        cache = self.__dict__.setdefault("_pr", {})
+        if key not in cache:
+            r0, c0, c1, s0, s1 = self.params["preisach"][key]
+
+            def dens(r, c):
+                return np.exp(-r / r0) * np.exp(-((c - c0 - c1 * r) ** 2) / (2 * (s0 + s1 * r) ** 2))
+
+            op = EverettPreisach(dens)
+            # unit slope over the +-10 V loop (turning points)
+            uu = np.r_[np.linspace(0, 10, 401), np.linspace(10, -10, 801)[1:], np.linspace(-10, 10, 801)[1:]]
+            x = op.run(uu)
+            op.scale = 20.0 / (x[-1] - x[1200])
+            cache[key] = op
+        op = cache[key]
+        op.reset()
+        return op
+
     def _unit_hysteresis(self, key, u):
         from . import _core
 
@@ -204,11 +333,12 @@ class LabPlant:
         c, rho = p["density"][key]
         r = np.linspace(0.0, 12.0, 121)
         w = np.r_[1.0, c * np.exp(-r[1:] / rho) * (r[1] - r[0])]
-        pi = _core.PrandtlIshlinskii(r, w).run(np.ascontiguousarray(u, float))
-        a, b, g = p["bouc_wen"][key]
-        bw = u - bouc_wen(u, a, b, g)
-        lam = p["bw_share"]
-        return self.k[key] * ((1 - lam) * pi / np.sum(w) * 1.0 + lam * bw)
+        u = np.ascontiguousarray(u, float)
+        pi = _core.PrandtlIshlinskii(r, w).run(u)
+        op = self._preisach(key)
+        pr = op.scale * op.run(u)
+        lam = p["preisach_share"][key]
+        return self.k[key] * ((1 - lam) * pi / np.sum(w) + lam * pr)
 
     def hysteresis(self, U) -> np.ndarray:
         """v0 (N, 4): the hysteretic (voltage) inputs of the four D_ij, TRANSFERS order [um]."""
@@ -217,6 +347,9 @@ class LabPlant:
         for t, key in enumerate(TRANSFERS):
             u = U[:, input_index(key)]
             out[:, t] = self._unit_hysteresis(key, u) + self.params["quadratic"][key] * u ** 2
+        gain, tmin, tmax, modes = self.params["creep"]
+        if gain:
+            out = log_creep(out, self.sample_time, gain, tmin, tmax, int(modes))
         return out
 
     def simulate(self, U, F=None, seed: int = 0) -> dict:
@@ -258,23 +391,27 @@ def _staircase(t, levels, start=0.05, rise=0.1, hold=0.15):
     return f
 
 
-def calibration_signals(Ts: float, step_amplitude=5.0, sine_amplitude=7.0, sine_frequency=0.1,
-                        sine_periods=1.25, push_levels=(5.0, 10.0, 15.0, 7.5, 0.0)) -> dict:
-    """{name: (U (N, 2), F (N, 2) or None)} of the six calibration experiments."""
+def calibration_signals(Ts: float, step_amplitude=5.0, sine_amplitude=7.0, sine_frequency=0.2,
+                        sine_periods=5.0, hold=1.0, push_levels=(5.0, 10.0, 15.0, 7.5, 0.0)) -> dict:
+    """{name: (U (N, 2), F (N, 2) or None)} of the six calibration experiments, following the
+    recommended protocol of :mod:`piezo_uio.excitation` (docs/calibration.md): the "sine" logs are the
+    quasi-static excitation (held steps for creep, then a decaying-amplitude sine of ``sine_periods``
+    periods at ``sine_frequency`` Hz from ``sine_amplitude`` V to rest)."""
+    from .excitation import push_profile, quasistatic_profile, step_profile
+
     out = {}
-    n = int(round(0.15 / Ts))
     for j, ax in enumerate("yz"):
-        U = np.zeros((n, 2))
-        U[int(round(0.02 / Ts)):, j] = step_amplitude
+        s = step_profile(Ts, step_amplitude)
+        U = np.zeros((s.size, 2))
+        U[:, j] = s
         out[f"step_{ax}"] = (U, None)
-        ns = int(round(sine_periods / sine_frequency / Ts))
-        t = np.arange(ns) * Ts
-        U = np.zeros((ns, 2))
-        U[:, j] = sine_amplitude * np.sin(2 * math.pi * sine_frequency * t)
+        u = quasistatic_profile(Ts, sine_amplitude, sine_frequency, sine_periods, hold)
+        U = np.zeros((u.size, 2))
+        U[:, j] = u
         out[f"sine_{ax}"] = (U, None)
-        tp = np.arange(int(round((0.05 + len(push_levels) * 0.25 + 0.1) / Ts))) * Ts
-        F = np.zeros((tp.size, 2))
-        F[:, j] = _staircase(tp, push_levels)
+        _, f = push_profile(Ts, push_levels)
+        F = np.zeros((f.size, 2))
+        F[:, j] = f
         out[f"push_{ax}"] = (np.zeros_like(F), F)
     return out
 
@@ -325,7 +462,7 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
         if F is not None:
             cols += [sim["F_meas"][:, 0], sim["F_meas"][:, 1]]
             header += ["Fy", "Fz"]
-        comments = ["piezo_uio.labsim: lab-like plant (Bouc-Wen hysteresis, perturbed D, 1.5 kHz sensor, "
+        comments = ["piezo_uio.labsim: lab-like plant (Preisach-type hysteresis, creep, perturbed D, 1.5 kHz sensor, "
                     f"16-bit, {plant.params['noise_rms'] * 1e3:g} nm noise), seed {seed}", f"log: {name}"]
         if steps is not None:
             comments.append("step_times: " + " ".join(f"{s:.6g}" for s in steps))
@@ -365,7 +502,7 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
     saturated = dict(write_lab_logs.last_saturated)
     model, report = identify_model(*(logs[k] for k in LOG_NAMES), report_dir=out_dir)
     model.save(os.path.join(out_dir, "identified_model.json"))
-    echo("end-to-end on the lab-like plant (Bouc-Wen hysteresis, perturbed dynamics, 1.5 kHz sensor, "
+    echo("end-to-end on the lab-like plant (Preisach-type hysteresis, creep, perturbed dynamics, 1.5 kHz sensor, "
          "16-bit, 5 nm noise):")
     echo(format_identification_report(report))
     S_true = plant.compliance
