@@ -530,12 +530,15 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
                                                 {"identified model + UIO": est.F_hat},
                                                 title=f"lab-like plant: {name}", marks=steps or None))
     echo("estimation on the validation logs (mN, y / z):")
-    echo("  log          max               max excl. 30 ms after steps   RMS            target")
-    targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.3", "combined": "RMS <= 0.5"}
+    echo("  log          max               max excl. 30 ms after steps   RMS            target (issue 12)")
+    targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.05 (tracking)",
+               "combined": "RMS <= 0.4 (sines + pushes)"}
     for name, m in table.items():
         echo(f"  {name:11s}  {m['max'][0]:6.3f} / {m['max'][1]:6.3f}   {m['max_excluding'][0]:6.3f} / "
              f"{m['max_excluding'][1]:6.3f}               {m['rms'][0]:6.3f} / {m['rms'][1]:6.3f}   "
              f"{targets[name]}")
+    echo(f"  direct compliance error {sp_err[0, 0]:+.2f} / {sp_err[1, 1]:+.2f} %   target within 2 %; Gamma classes "
+         "chosen: " + ", ".join(f"{k} {v}" for k, v in model.hysteresis_kinds().items()))
     end_to_end.last_result = {"model": model, "report": report, "observer": obs, "metrics": table,
                               "compliance_error_pct": sp_err.tolist(), "logs": logs,
                               "saturated_samples": saturated}
