@@ -118,7 +118,7 @@ def test_recovers_known_parameters_inside_the_model_class(model_class_fit):
     np.testing.assert_allclose(ident.compliance, true.compliance, rtol=0.01)
     # the model file carries the report
     meta = ident.metadata["identification"]
-    assert meta["order"] == 3 and meta["n_hysterons"] == 15
+    assert meta["order"] == 3 and meta["hysteresis"]["yy"]["n_hysterons"] == 15  # PI 15: a single period (no selection)
     assert set(meta["dynamics"]) == set(TRANSFERS)
 
 

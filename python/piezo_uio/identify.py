@@ -974,7 +974,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
             g_pi = float(pf.predict(np.array([amp]), include_offset=False)[0]) / amp
             report["hysteresis_selection"][key] = pf.table
             report["hysteresis"][key] = {
-                "class": pf.name, "size": pf.size,
+                "class": pf.name, "size": pf.size, "selection": pf.info["selection"],
                 "rms_um": pf.rms, "range_um": pf.range, "rms_pct_range": pf.rms_pct, "offset_um": pf.offset,
                 "baseline_um": pf.baseline, "started_at_rest": pf.at_rest,
                 "sign": pf.sign, "n_hysterons": pf.size, "amplitude_V": float(np.max(np.abs(u))),
@@ -1144,6 +1144,9 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
         from .identify_hysteresis import format_class_table
 
         L += format_class_table(report["hysteresis_selection"])
+        for key, h in report["hysteresis"].items():
+            if str(h.get("selection", "")).startswith("none"):
+                L.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
     L.append("Gamma from the quasi-static logs (chosen class, all samples):")
     L.append("  key   class            RMS [um]   range [um]   RMS % of range   offset [um]   sign   "
              "gain at step [um/V] Gamma / step")

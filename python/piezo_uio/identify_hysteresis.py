@@ -57,6 +57,8 @@ STEP_EXCLUDE_S = 0.03  #: [s] after a voltage step: left out of fit and validati
 API_POWERS = (2, 3, 4)
 MAX_FIT_ROWS = 25_000
 MIN_REST_SAMPLES = 20
+MIN_RUNS_SELECT = 6  #: monotone runs of the voltage needed for a held-out selection
+DEFAULT_PI_SIZE = 15
 _PREFER_SMALLER = 0.02
 _CREEP_ITERATIONS = 3
 
@@ -341,6 +343,7 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
         raise PiezoUIOError(f"{where}: hysteresis fit needs u and y of one length >= 100")
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
         raise PiezoUIOError(f"{where}: non-finite samples in the quasi-static log")
+    sizes_given = sizes
     if not compliance > 0:
         raise PiezoUIOError(f"{where}: the direct compliance {compliance!r} must be > 0 (the error scale)")
     classes = parse_classes(classes)
@@ -354,15 +357,31 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     yr = (y - baseline)[cols.rows]
     offset_col = None if at_rest else np.ones(cols.rows.size)
     quiet = ~_after_steps(u, sample_time)[cols.rows]
-    held = heldout_mask(u)[cols.rows] & quiet
-    fit_rows = ~heldout_mask(u)[cols.rows] & quiet
-    if _runs(u)[-1] < 3 or held.sum() < 10 or fit_rows.sum() < 50:
-        raise PiezoUIOError(f"{where}: too few turning points to hold part of the log out (need at least 3 "
-                            "monotone runs of the voltage)")
+    nruns = int(_runs(u)[-1]) + 1
+    sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach")}, **(sizes or {})}
+    selection = f"held-out: every 4th of {nruns} monotone runs of the voltage"
+    if nruns < MIN_RUNS_SELECT:
+        # a single period of a sine: nothing can be held out without losing a branch of the loop; the
+        # version 1 choice (a classical PI of 15 hysterons, or the first class / size asked for)
+        if nruns < 2:
+            raise PiezoUIOError(f"{where}: the voltage has no turning point (at least one up and one down "
+                                "run are needed)")
+        first = classes[0] if tuple(classes) != CLASSES else "pi"
+        kind = first.split("+")[0]
+        size = (sizes[kind][0] if kind != "pi" or "pi" in (sizes_given or {}) else DEFAULT_PI_SIZE)
+        classes, sizes = (first,), {**sizes, kind: (size,)}
+        selection = (f"none: {nruns} monotone runs of the voltage (< {MIN_RUNS_SELECT}: nothing can be held out); "
+                     f"{first} {size}, fitted on every sample (use a decaying sine to choose the class)")
+        held = quiet.copy()
+        fit_rows = quiet.copy()
+    else:
+        held = heldout_mask(u)[cols.rows] & quiet
+        fit_rows = ~heldout_mask(u)[cols.rows] & quiet
+    if held.sum() < 10 or fit_rows.sum() < 50:
+        raise PiezoUIOError(f"{where}: too few samples away from the voltage steps to fit Gamma")
     # the transfer's sign: least-squares gain of y on D[u]
     du = cols.filt(u)
     sign = 1 if float(du @ yr) >= 0 else -1
-    sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach")}, **(sizes or {})}
     table = []
     best = None
     for name in classes:
@@ -391,6 +410,7 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
                          sign=sign, rms=float(np.sqrt(np.mean(e ** 2))), range=float(np.ptp(yr)), table=table,
                          at_rest=at_rest,
                          info={"sample_time": sample_time, "rest_samples": nrest, "decimation": cols.step,
+                               "selection": selection,
                                "heldout_fraction": float(held.mean()), "compliance": compliance})
 
 
