@@ -28,6 +28,8 @@ from .errors import PiezoUIOError
 __all__ = ["PROFILES", "quasistatic_profile", "step_profile", "push_profile", "profiles", "write_profiles",
            "DEFAULTS"]
 
+STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
+
 PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z")
 
 #: the recommended protocol (docs/calibration.md)
@@ -59,8 +61,15 @@ def quasistatic_profile(Ts: float, amplitude: float = 7.0, frequency: float = 0.
     parts = [np.zeros(nrest)]
     if hold > 0:
         nh = int(round(hold / Ts))
+        nr = max(int(round(STEP_RISE_S / Ts)), 1)
+        ramp = 0.5 * (1 - np.cos(np.pi * np.arange(1, nr + 1) / nr))
+        prev = 0.0
         for lv in (1.0, -1.0, 0.5, 0.0):
-            parts.append(np.full(nh, lv * A))
+            # a raised-cosine ramp of STEP_RISE_S: no ringing of the ~0.5 kHz resonance (a raw 2 A step
+            # rings for ~0.1 s and can overrange the sensor), still a step for the creep
+            parts.append(prev + (lv * A - prev) * ramp)
+            parts.append(np.full(max(nh - nr, 1), lv * A))
+            prev = lv * A
     T = P / f
     t = np.arange(int(round(T / Ts)) + 1) * Ts
     parts.append(A * (1.0 - t / T) * np.sin(2 * math.pi * f * t))

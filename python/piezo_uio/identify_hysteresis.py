@@ -48,6 +48,7 @@ __all__ = ["CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "
 
 CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep")
 CREEP_TAUS = (0.01, 0.1, 1.0)  #: [s] fixed creep time constants (log grid)
+CREEP_MAX_GAIN = 0.25  #: bound of every creep gain
 PI_SIZES = (10, 15, 20)
 API_SIZES = (10, 15)
 PREISACH_SIZES = (16, 24)
@@ -290,8 +291,10 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
 
     def solve(Xc, extra_free):
         Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
-        lba = np.r_[lb, np.full(extra_free + (offset_col is not None), -np.inf)]
-        uba = np.r_[ub, np.full(extra_free + (offset_col is not None), np.inf)]
+        # creep gains bounded to +-CREEP_MAX_GAIN each (a creep of a few % is physical; the bound stops
+        # the modes from fitting what is not creep), the offset free
+        lba = np.r_[lb, np.full(extra_free, -CREEP_MAX_GAIN), np.full(int(offset_col is not None), -np.inf)]
+        uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
         th = _lsq(Xa[fit_rows], y_rows[fit_rows], lba, uba, penalty)
         return th, Xa @ th
 
