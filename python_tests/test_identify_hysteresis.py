@@ -91,7 +91,7 @@ def test_bad_input():
     assert parse_classes("preisach+*") == ("preisach", "preisach+creep")
     u = np.zeros(500)
     u[50:] = 1.0
-    with pytest.raises(PiezoUIOError, match="too few turning points"):
+    with pytest.raises(PiezoUIOError, match="no turning point"):
         fit_hysteresis(u, u.copy(), NUM, DEN, TS, 1.0, classes="pi")
     with pytest.raises(PiezoUIOError, match="compliance"):
         fit_hysteresis(_log(), _log(), NUM, DEN, TS, 0.0)

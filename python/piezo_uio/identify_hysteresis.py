@@ -15,7 +15,8 @@ input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct c
   of the least-squares gain of y on u), polynomial and linear terms free; the Preisach weights with a
   ridge penalty (:data:`PREISACH_RIDGE` times the mean squared column norm, on scaled columns), which
   keeps the relays that the log barely switches near 0. Creep (bilinear: g = h + sum c_m Z_m[h]) by
-  alternating: the creep columns D[Z_m[h]] of the previous h, then (weights, c) jointly, three times.
+  alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the previous h (on the decimated rows),
+  then (weights, c) jointly, three times; creep gains bounded to +-CREEP_MAX_GAIN.
 * **held-out selection**: the log is cut at its turning points (monotone runs of u; held steps belong
   to the run they end); every 4th run, from the 2nd, is held out of the fit. The candidate with the
   smallest held-out RMS error, expressed in mN (error in um / s_ii: at null force that is the force
@@ -302,11 +303,14 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
     gains = None
     if creep:
         for _ in range(_CREEP_ITERATIONS):
-            h = build_operator(make(theta, None)).run(u)
+            # the creep columns D[Z_m[h]] = Z_m[D[h]] (LTI operators commute), with D[h] the current
+            # prediction on the fitted rows and Z_m run at the rows' spacing (its time constants,
+            # >= 10 ms, are long against it)
+            dh = X @ theta[:ncore]
             Z = []
             for tau in CREEP_TAUS:
-                am = math.exp(-sample_time / tau)
-                Z.append(cols.filt(scipy.signal.lfilter([1 - am], [1, -am], h)))
+                am = math.exp(-sample_time * cols.step / tau)
+                Z.append(scipy.signal.lfilter([1 - am], [1, -am], dh))
             th, pred = solve(np.column_stack([X, np.column_stack(Z)]), len(CREEP_TAUS))
             theta, gains = th[:ncore], th[ncore:ncore + len(CREEP_TAUS)]
             if offset_col is not None:
@@ -366,7 +370,9 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     if nruns < MIN_RUNS_SELECT:
         # a single period of a sine: nothing can be held out without losing a branch of the loop; the
         # version 1 choice (a classical PI of 15 hysterons, or the first class / size asked for)
-        if nruns < 2:
+        nz = np.sign(np.diff(u))
+        nz = nz[nz != 0]
+        if nz.size == 0 or np.all(nz == nz[0]):
             raise PiezoUIOError(f"{where}: the voltage has no turning point (at least one up and one down "
                                 "run are needed)")
         first = classes[0] if tuple(classes) != CLASSES else "pi"
