@@ -129,3 +129,31 @@ def test_python_front_end_seam_equals_the_compiled_core():
     assert rows.shape[1] == 6 + obs.nx
     with pytest.raises(PiezoUIOError, match="front end runs in Python"):
         Estimator(obs, api, scalar="float")
+
+
+def test_estimate_cli_runs_a_preisach_creep_model_through_the_python_front_end(tmp_path, capsys):
+    """The whole estimate path (CLI, streaming writer, error sums) on a version 2 model: the log is
+    simulated with the same model, so the force estimate stays near the true force (the observer's
+    transient and 5 nm of noise: 0.5 mN after the first 50 ms)."""
+    from piezo_uio.cli import main
+    from piezo_uio.logio import write_csv_atomic
+    from piezo_uio.plant import Plant
+
+    m = _v2_model("preisach")
+    mp = tmp_path / "m.json"
+    m.save(mp)
+    n = 6000
+    t = np.arange(n) * m.sample_time
+    U = np.column_stack([4 * np.sin(2 * np.pi * 3 * t), 3 * np.sin(2 * np.pi * 2 * t)])
+    F = np.column_stack([2 * (t > 0.1), np.zeros(n)])
+    delta = Plant(Model.load(mp)).simulate(U, F) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
+    log = tmp_path / "log.csv"
+    write_csv_atomic(str(log), ["t", "Uy", "Uz", "y", "z", "Fy", "Fz"], [np.column_stack([t, U, delta, F])])
+    out = tmp_path / "est.csv"
+    assert main(["estimate", str(mp), str(log), "-o", str(out), "--summary", str(tmp_path / "s.json"), "-q"]) == 0
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert rows.shape[0] == n
+    late = t > 0.15
+    assert np.max(np.abs(rows[late, 1] - F[late, 0])) < 0.5
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["errors"]["Fy"]["samples"] == n
