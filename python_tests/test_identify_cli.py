@@ -13,8 +13,10 @@ from piezo_uio.model import Model
 
 @pytest.fixture(scope="module")
 def lab_logs(tmp_path_factory):
-    # 0.5 Hz sines keep the test short; the log checks accept quasi-static sines up to 2 Hz.
-    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=0.5)
+    # a 0.5 Hz decaying sine (4 periods, 0.5 s holds) keeps the test short; the log checks accept
+    # quasi-static excitations up to 2 Hz.
+    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=0.5, sine_periods=4,
+                          hold=0.5)
 
 
 def _identify_args(logs, out, *extra):
@@ -30,8 +32,17 @@ def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, c
     model = Model.load(out)
     assert "identification" in model.metadata
     assert sorted(p.suffix for p in (tmp_path / "report").iterdir()) == [".png"] * len(list((tmp_path / "report").iterdir()))
-    # The identified model designs and exports (the whole calibration -> firmware path).
+    # The identified model designs and exports (the whole calibration -> firmware path). The default
+    # choice on the lab logs is not a classical PI; until the header export holds the version 2 front
+    # ends (C++ side of issue 12) it refuses them by name, and a classical PI (--hysteresis pi) exports.
     assert main(["design", str(out), "-o", str(tmp_path / "obs.json"), "-q"]) == 0
+    kinds = set(model.hysteresis_kinds().values())
+    if kinds != {"pi"}:
+        assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "p.hpp"), "-q"]) == 1
+        assert "classical PI front ends only" in capsys.readouterr().err and not (tmp_path / "p.hpp").exists()
+        pi = tmp_path / "pi.json"
+        assert main(_identify_args(lab_logs, pi, "--hysteresis", "pi", "-q")) == 0
+        assert main(["design", str(pi), "-o", str(tmp_path / "obs.json"), "-q"]) == 0
     assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "p.hpp"), "-q"]) == 0
     assert "constexpr" in (tmp_path / "p.hpp").read_text()
 
