@@ -33,6 +33,7 @@ inline constexpr Scalar kPreisachWeights[kNp > 0 ? 4 * (kNp * (kNp + 1) / 2) : 1
     0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
     2.0, 0.4, 1.0, 0.1, 0.3, 2.2, 0.0, 0.0, 0.0, 0.0,
 };
+inline constexpr Scalar kPreisachLinear[4] = {Scalar(0.5), Scalar(0), Scalar(0), Scalar(0)};
 inline constexpr int kCreepCount[4] = {2, 0, 0, 1};
 inline constexpr Scalar kCreepRate[kNc > 0 ? 4 * kNc : 1] = {
     0.004987520807317687, 0.0004998750208307294,

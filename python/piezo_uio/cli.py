@@ -6,6 +6,7 @@
     piezo-uio design MODEL -o OBS.json [...]        observer gains and the design report
     piezo-uio estimate OBS|MODEL LOG... -o OUT      force and state estimates
     piezo-uio export-header OBS|MODEL -o H.hpp      constexpr parameters for a firmware build
+    piezo-uio excitation -o DIR|FILE                the recommended calibration voltage profiles (CSV)
 
 MODEL is a model file or ``paper`` (the built-in model); where an observer is expected, a model designs
 the default observer on the fly. ``-v`` / ``-q`` go before or after the command. Errors are one line on
@@ -232,13 +233,25 @@ def cmd_identify(args) -> int:
     _check_paths(logs, outs)
     model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
                                    n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
-                                   method=args.method, columns=args.columns)
+                                   method=args.method, columns=args.columns, hysteresis=args.hysteresis)
     model.save(args.output)
     for w in report.get("warnings") or ():
         print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:
         _echo(format_identification_report(report))
         _echo(f"identify: model -> {args.output}" + (f", plots in {args.report}" if args.report else ""))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- excitation
+def cmd_excitation(args) -> int:
+    from .excitation import write_profiles
+
+    paths = write_profiles(args.output, profile=args.profile, sample_time=args.sample_time,
+                           amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
+                           hold=args.hold, step=args.step)
+    if not args.quiet:
+        _echo("excitation: " + ", ".join(paths))
     return 0
 
 
@@ -350,7 +363,11 @@ def _parser() -> argparse.ArgumentParser:
                       ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
         i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
     i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (.json)")
-    i.add_argument("--hysterons", type=int, default=15, metavar="N", help="hysterons per PI (default %(default)s)")
+    i.add_argument("--hysterons", type=int, default=None, metavar="N",
+                   help="hysterons per PI / asymmetric PI (default: chosen by held-out error)")
+    i.add_argument("--hysteresis", default="auto", metavar="CLASSES",
+                   help="Gamma classes to choose from by held-out error in mN: 'auto' or a list of pi, api, "
+                        "preisach, each optionally +creep (default %(default)s)")
     i.add_argument("--order", type=int, default=None, metavar="N",
                    help="order of each D_ij (default: 3 or 4, the best invertible fit)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
@@ -360,6 +377,21 @@ def _parser() -> argparse.ArgumentParser:
                    help="write Fig. 2- and Fig. 3-style plots, measured vs model (default: none)")
     i.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     i.set_defaults(func=cmd_identify)
+
+    c = add("excitation", help="write the recommended calibration voltage profiles as CSV "
+                       "(docs/calibration.md)")
+    c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
+                   help="a folder (every profile, NAME.csv) or a file ending in .csv (one profile)")
+    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z"],
+                   help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
+    c.add_argument("--sample-time", type=float, default=5e-5, help="sample time [s] (default %(default)s)")
+    c.add_argument("--amplitude", type=float, default=7.0,
+                   help="[V] largest voltage: cover the range the controller will use (default %(default)s)")
+    c.add_argument("--frequency", type=float, default=0.1, help="[Hz] of the decaying sine (default %(default)s)")
+    c.add_argument("--periods", type=float, default=5.0, help="periods of the decaying sine (default %(default)s)")
+    c.add_argument("--hold", type=float, default=1.5, help="[s] each held step (creep) (default %(default)s)")
+    c.add_argument("--step", type=float, default=5.0, help="[V] the step of the step logs (default %(default)s)")
+    c.set_defaults(func=cmd_excitation)
 
     x = add("export-header", help="constexpr parameters of an observer for a firmware build")
     x.add_argument("observer", metavar="OBS|MODEL",
