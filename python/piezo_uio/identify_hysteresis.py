@@ -258,9 +258,33 @@ def _lsq(X, y, lb, ub, penalty=None):
     # BVLS then works on a p x p system instead of the rows
     R = np.linalg.qr(np.column_stack([Xs, y]), mode="r")
     p = Xs.shape[1]
-    res = scipy.optimize.lsq_linear(R[:p, :p], R[:p, p], bounds=(lb * scale, ub * scale), method="bvls",
-                                    tol=1e-12)
-    return res.x / scale
+    A, b = R[:p, :p], R[:p, p]
+    lo, hi = lb * scale, ub * scale
+    x = _sign_nnls(A, b, lo, hi)
+    if x is None:  # a finite box bound is active (creep gains): the general bounded solver
+        x = scipy.optimize.lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-12).x
+    return x / scale
+
+
+def _sign_nnls(A, b, lo, hi):
+    """min ||A x - b|| with each x_i >= 0, <= 0 or free (bounds 0 / +-inf), by NNLS (compiled
+    Lawson-Hanson: the same optimum as BVLS, ~40x faster on the Preisach's 300 columns): columns with
+    x_i <= 0 are negated, a free x_i is split into two non-negative parts. Finite non-zero bounds are
+    treated as free and checked on the solution: None when one is violated (the caller then solves the
+    box problem)."""
+    pos = (lo == 0) & np.isposinf(hi)
+    neg = np.isneginf(lo) & (hi == 0)
+    free = ~(pos | neg)
+    cols = [A[:, pos | free], -A[:, neg], -A[:, free]]
+    x_all, _ = scipy.optimize.nnls(np.column_stack(cols), b, maxiter=50 * A.shape[1])
+    n1, n2 = int(np.sum(pos | free)), int(np.sum(neg))
+    x = np.zeros(A.shape[1])
+    x[pos | free] = x_all[:n1]
+    x[neg] = -x_all[n1:n1 + n2]
+    x[free] -= x_all[n1 + n2:]
+    if np.any(x < lo) or np.any(x > hi):
+        return None
+    return x
 
 
 def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time):
