@@ -32,18 +32,13 @@ def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, c
     model = Model.load(out)
     assert "identification" in model.metadata
     assert sorted(p.suffix for p in (tmp_path / "report").iterdir()) == [".png"] * len(list((tmp_path / "report").iterdir()))
-    # The identified model designs and exports (the whole calibration -> firmware path). The default
-    # choice on the lab logs is not a classical PI; until the header export holds the version 2 front
-    # ends (C++ side of issue 12) it refuses them by name, and a classical PI (--hysteresis pi) exports.
+    # The identified model designs and exports (the whole calibration -> firmware path), whatever
+    # hysteresis classes identify chose: a version 2 front end goes into the header too.
     assert main(["design", str(out), "-o", str(tmp_path / "obs.json"), "-q"]) == 0
-    kinds = set(model.hysteresis_kinds().values())
-    if kinds != {"pi"}:
-        assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "p.hpp"), "-q"]) == 1
-        assert "classical PI front ends only" in capsys.readouterr().err and not (tmp_path / "p.hpp").exists()
-        pi = tmp_path / "pi.json"
-        assert main(_identify_args(lab_logs, pi, "--hysteresis", "pi", "-q")) == 0
-        assert main(["design", str(pi), "-o", str(tmp_path / "obs.json"), "-q"]) == 0
     assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "p.hpp"), "-q"]) == 0
+    if set(model.hysteresis_kinds().values()) != {"pi"} or any(
+            getattr(p, "creep", None) for p in model.hysteresis.values()):
+        assert "PIEZO_UIO_PARAMS_HAS_FRONT_END" in (tmp_path / "p.hpp").read_text()
     assert "constexpr" in (tmp_path / "p.hpp").read_text()
 
 

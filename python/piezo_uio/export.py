@@ -177,10 +177,6 @@ def _pi_params(observer):
         raise PiezoUIOError("observer: model: hysteresis missing (the PI front end is needed)")
     # the same reading as piezo_uio.plant.Estimator (normalisation included)
     model = Model.from_dict(observer.model, source="observer: model")
-    if not model.is_classical_pi:
-        kinds = ", ".join(f"{k} {v}" for k, v in model.hysteresis_kinds().items())
-        raise PiezoUIOError(f"observer: model: the header export holds classical PI front ends only; this model "
-                            f"has {kinds}")
     pis = []
     for key in TRANSFERS:
         pi = model.hysteresis.get(key) if isinstance(model.hysteresis, dict) else None

@@ -61,6 +61,7 @@ import numpy as np
 
 from .atomic import AtomicWriter
 from .errors import ModelError
+from .hysteresis import _err, _number, _vector  # (the shared validation helpers)
 from .hysteresis import (APIParams, CreepParams, PIParams, PreisachParams, check_params, hysteresis_to_dict,
                          is_classical_pi, parse_hysteresis, scaled)
 
@@ -159,10 +160,6 @@ class Transfer:
 # --------------------------------------------------------------------------------------------------
 
 
-def _err(src: str, path: str, msg: str) -> ModelError:
-    return ModelError(f"{src}: {path}: {msg}" if path else f"{src}: {msg}")
-
-
 def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
@@ -178,30 +175,6 @@ def _get(d, key, src, path):
     if key not in d:
         raise _err(src, _join(path, key), "missing key")
     return d[key]
-
-
-def _number(x, src, path) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
-        raise _err(src, path, f"expected a number, got {x!r}")
-    v = float(x)
-    if not math.isfinite(v):
-        raise _err(src, path, f"non-finite number ({v!r})")
-    return v
-
-
-def _vector(x, src, path) -> np.ndarray:
-    if isinstance(x, np.ndarray):
-        if x.ndim != 1:
-            raise _err(src, path, f"wrong shape: expected a list of numbers, got shape {x.shape}")
-        x = x.tolist()
-    if not isinstance(x, (list, tuple)):
-        raise _err(src, path, f"wrong shape: expected a list of numbers, got {type(x).__name__}")
-    out = []
-    for i, e in enumerate(x):
-        if isinstance(e, (list, tuple, dict, np.ndarray)):
-            raise _err(src, f"{path}[{i}]", "wrong shape: expected a number, got a nested value")
-        out.append(_number(e, src, f"{path}[{i}]"))
-    return np.array(out, dtype=np.float64)
 
 
 def _matrix22(x, src, path) -> np.ndarray:
