@@ -171,7 +171,7 @@ TEST_CASE("C API with a version 2 front end: the exported front end is the one c
   wt_yz << 0.05, 0.01;
   r_zy << 0.0, 1.0, 2.5;
   wt_zy << -0.04, -0.01, -0.005;
-  REQUIRE(fe.configure_preisach(0, e_yy, w_yy) == ConfigStatus::Ok);
+  REQUIRE(fe.configure_preisach(0, e_yy, w_yy, 0.5) == ConfigStatus::Ok);  // kPreisachLinear[0]
   REQUIRE(fe.configure_creep(0, Eigen::Vector2d(0.01, 0.1), Eigen::Vector2d(0.05, 0.02), p::kTs) == ConfigStatus::Ok);
   REQUIRE(fe.configure_pi(1, r_yz, wt_yz) == ConfigStatus::Ok);
   REQUIRE(fe.configure_api(2, r_zy, wt_zy, Eigen::Vector2d(0.003, -0.0004)) == ConfigStatus::Ok);
