@@ -219,10 +219,12 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
     return result
 
 
-def summary_line(result: dict, output: str | None = None) -> str:
+def summary_line(result: dict, output: str | None = None, note: str = "") -> str:
     """The console line of one estimated log (the same for one log and for many, whatever --jobs):
-    ``LOG: N samples, K invalid[; Fy error max A mN, RMS B mN; Fz ...] -> OUTPUT``."""
+    ``LOG: N samples, K invalid[, NOTE][; Fy error max A mN, RMS B mN; Fz ...] -> OUTPUT``."""
     line = f"{result['log']}: {result['samples']} samples, {result['invalid_samples']} invalid"
+    if note:
+        line += f", {note}"
     for ax, e in result.get("errors", {}).items():
         line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
     return line + f" -> {output if output is not None else result['output']}"

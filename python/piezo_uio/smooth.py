@@ -285,11 +285,9 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     if echo is not None and not quiet:
         for w in warnings:
             echo(f"warning: {log_path}: {w}")
-        line = (f"{os.path.basename(log_path)}: {result['samples']} samples, {result['invalid_samples']} invalid, "
-                "smoothed")
-        for ax, e in result.get("errors", {}).items():
-            line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
-        echo(line + f" -> {output}")
+        from .estimate import summary_line
+
+        echo(summary_line(result, output, note="smoothed"))
     return result
 
 
