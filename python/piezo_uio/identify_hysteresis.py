@@ -50,6 +50,7 @@ __all__ = ["CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "
 CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep")
 CREEP_TAUS = (0.01, 0.1, 1.0)  #: [s] fixed creep time constants (log grid)
 CREEP_MAX_GAIN = 0.25  #: bound of every creep gain
+CREEP_MIN_GAIN = 0.0
 PI_SIZES = (10, 15, 20)
 API_SIZES = (10, 15)
 PREISACH_SIZES = (16, 24)
@@ -272,8 +273,8 @@ def _sign_nnls(A, b, lo, hi):
     x_i <= 0 are negated, a free x_i is split into two non-negative parts. Finite non-zero bounds are
     treated as free and checked on the solution: None when one is violated (the caller then solves the
     box problem)."""
-    pos = (lo == 0) & np.isposinf(hi)
-    neg = np.isneginf(lo) & (hi == 0)
+    pos = (lo == 0) & (hi > 0)
+    neg = (lo < 0) & (hi == 0)
     free = ~(pos | neg)
     cols = [A[:, pos | free], -A[:, neg], -A[:, free]]
     x_all, _ = scipy.optimize.nnls(np.column_stack(cols), b, maxiter=50 * A.shape[1])
@@ -318,7 +319,7 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
         Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
         # creep gains bounded to +-CREEP_MAX_GAIN each (a creep of a few % is physical; the bound stops
         # the modes from fitting what is not creep), the offset free
-        lba = np.r_[lb, np.full(extra_free, -CREEP_MAX_GAIN), np.full(int(offset_col is not None), -np.inf)]
+        lba = np.r_[lb, np.full(extra_free, CREEP_MIN_GAIN), np.full(int(offset_col is not None), -np.inf)]
         uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
         th = _lsq(Xa[fit_rows], y_rows[fit_rows], lba, uba, penalty)
         return th, Xa @ th
