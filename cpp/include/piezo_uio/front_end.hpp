@@ -1,5 +1,5 @@
 // piezo_uio: the general hysteresis front end g = Gamma(U) of model-file version 2 (docs/hysteresis.md):
-// per transfer ij one operator of a kind chosen at configure time (pi, api, preisach), optionally
+// per transfer ij one operator of a kind chosen at configure time (pi, api, preisach, everett), optionally
 // followed by a creep filter; and the 2x2 front end of the four transfers.
 #pragma once
 
@@ -11,6 +11,7 @@
 #include "asymmetric_pi.hpp"
 #include "creep.hpp"
 #include "detail/common.hpp"
+#include "everett.hpp"
 #include "hysteresis_matrix.hpp"
 #include "preisach.hpp"
 #include "prandtl_ishlinskii.hpp"
@@ -23,6 +24,7 @@ enum class HysteresisKind : std::uint8_t {
   PI = 1,        //!< classical Prandtl-Ishlinskii ("pi")
   API = 2,       //!< asymmetric PI: PI + polynomial ("api")
   Preisach = 3,  //!< discrete Preisach ("preisach")
+  Everett = 4,   //!< continuous Preisach through its Everett function ("everett")
 };
 
 namespace detail {
@@ -32,21 +34,25 @@ struct Absent {};
 
 //! One transfer's operator: h = H(u) of the configured kind, then g = creep(h) when creep is configured.
 //! Fixed storage for every kind the sizes allow: NH hysterons (pi, api), NP Preisach cells, NC creep
-//! modes; a size 0 leaves that kind out (no storage; configuring it fails with TooMany*). Any size may
-//! be Eigen::Dynamic except NC (0..4). A non-finite u holds the hysteresis state and its output h; the
+//! modes, NE everett cells (default NP: the same cell budget; its own parameter so that a build can
+//! leave either Preisach kind out); a size 0 leaves that kind out (no storage; configuring it fails with
+//! TooMany*). Any size may be Eigen::Dynamic except NC (0..4). A non-finite u holds the hysteresis state and its output h; the
 //! creep filter keeps running on the held h (docs/hysteresis.md). step() never allocates or throws.
-template <typename Scalar, int NH, int NP, int NC>
+template <typename Scalar, int NH, int NP, int NC, int NE = NP>
 class HysteresisOperator {
   static_assert(NH == Eigen::Dynamic || NH >= 0, "NH: hysterons >= 0 or Eigen::Dynamic");
   static_assert(NP == Eigen::Dynamic || NP >= 0, "NP: Preisach cells >= 0 or Eigen::Dynamic");
   static_assert(NC >= 0 && NC <= 4, "NC: 0..4 creep modes");
+  static_assert(NE == Eigen::Dynamic || NE >= 0, "NE: everett cells >= 0 or Eigen::Dynamic");
   static constexpr bool kHasPI = NH != 0;
   static constexpr bool kHasPreisach = NP != 0;
+  static constexpr bool kHasEverett = NE != 0;
   static constexpr bool kHasCreep = NC != 0;
 
  public:
   using API = std::conditional_t<kHasPI, AsymmetricPI<Scalar, (NH == 0 ? 1 : NH)>, detail::Absent>;
   using PreisachType = std::conditional_t<kHasPreisach, Preisach<Scalar, (NP == 0 ? 1 : NP)>, detail::Absent>;
+  using EverettType = std::conditional_t<kHasEverett, EverettPreisach<Scalar, (NE == 0 ? 1 : NE)>, detail::Absent>;
   using CreepType = std::conditional_t<kHasCreep, Creep<Scalar, (NC == 0 ? 1 : NC)>, detail::Absent>;
 
   //! Classical PI: thresholds [V], weights [um/V] (PrandtlIshlinskii::configure). Creep is kept.
@@ -85,6 +91,24 @@ class HysteresisOperator {
       const ConfigStatus s = preisach_.configure(edges, weights, linear);
       if (s != ConfigStatus::Ok) return s;
       kind_ = HysteresisKind::Preisach;
+      reset();
+      return ConfigStatus::Ok;
+    }
+  }
+
+  //! Continuous Preisach ("everett"): edges (N + 1) [V], weights (N (N + 1) / 2) [um], linear a_1
+  //! [um/V] (EverettPreisach::configure).
+  template <typename D1, typename D2>
+  ConfigStatus configure_everett(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                                 double linear = 0.0) {
+    kind_ = HysteresisKind::None;
+    if constexpr (!kHasEverett) {
+      (void)edges, (void)weights, (void)linear;
+      return ConfigStatus::TooManyCells;
+    } else {
+      const ConfigStatus s = everett_.configure(edges, weights, linear);
+      if (s != ConfigStatus::Ok) return s;
+      kind_ = HysteresisKind::Everett;
       reset();
       return ConfigStatus::Ok;
     }
@@ -139,6 +163,9 @@ class HysteresisOperator {
       case HysteresisKind::Preisach:
         if constexpr (kHasPreisach) h_ = preisach_.step_finite(u);
         break;
+      case HysteresisKind::Everett:
+        if constexpr (kHasEverett) h_ = everett_.step_finite(u);
+        break;
       case HysteresisKind::None:
         break;
     }
@@ -152,6 +179,7 @@ class HysteresisOperator {
   void reset() noexcept {
     if constexpr (kHasPI) api_.reset();
     if constexpr (kHasPreisach) preisach_.reset();
+    if constexpr (kHasEverett) everett_.reset();
     if constexpr (kHasCreep) creep_.reset();
     h_ = g_ = Scalar(0);
   }
@@ -163,6 +191,7 @@ class HysteresisOperator {
   Scalar hysteresis_output() const noexcept { return h_; }  //!< h[k] before the creep [um]
   const API& api() const noexcept { return api_; }
   const PreisachType& preisach() const noexcept { return preisach_; }
+  const EverettType& everett() const noexcept { return everett_; }
   const CreepType& creep() const noexcept { return creep_; }
 
  private:
@@ -177,6 +206,7 @@ class HysteresisOperator {
 
   API api_{};
   PreisachType preisach_{};
+  EverettType everett_{};
   CreepType creep_{};
   Scalar h_{0};  //!< hysteresis output h[k] [um]
   Scalar g_{0};  //!< output after the creep g[k] [um]
@@ -188,10 +218,10 @@ class HysteresisOperator {
 //! each driven by U_j, see Transfer / input_of), g = 4 values [um]. A drop-in for HysteresisMatrix as
 //! the FrontEnd of Observer and Plant; configure(t, thresholds, weights) is the classical PI as there.
 //! A non-finite U_j holds the transfers it drives (their creep keeps running), the others step.
-template <typename Scalar, int NH, int NP, int NC>
+template <typename Scalar, int NH, int NP, int NC, int NE = NP>
 class FrontEnd {
  public:
-  using Operator = HysteresisOperator<Scalar, NH, NP, NC>;
+  using Operator = HysteresisOperator<Scalar, NH, NP, NC, NE>;
   using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
 
   //! Transfer t (kYY..kZZ) as a classical PI (HysteresisMatrix::configure).
@@ -215,6 +245,12 @@ class FrontEnd {
                                   double linear = 0.0) {
     if (t < 0 || t > 3) return ConfigStatus::SizeMismatch;
     return done(op_[t].configure_preisach(edges, weights, linear));
+  }
+  template <typename D1, typename D2>
+  ConfigStatus configure_everett(int t, const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                                 double linear = 0.0) {
+    if (t < 0 || t > 3) return ConfigStatus::SizeMismatch;
+    return done(op_[t].configure_everett(edges, weights, linear));
   }
   template <typename D1, typename D2>
   ConfigStatus configure_creep(int t, const Eigen::MatrixBase<D1>& time_constants, const Eigen::MatrixBase<D2>& gains,

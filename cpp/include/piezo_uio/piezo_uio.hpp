@@ -6,6 +6,7 @@
 #include "creep.hpp"
 #include "detail/common.hpp"
 #include "discrete_lti.hpp"
+#include "everett.hpp"
 #include "front_end.hpp"
 #include "hysteresis_matrix.hpp"
 #include "observer.hpp"
@@ -32,7 +33,7 @@ using PaperObserverd = PaperObserver<double>;
 using PaperObserverf = PaperObserver<float>;
 
 //! The general front end (model file version 2) with room for the paper's 15 hysterons, a 32-cell
-//! Preisach and 4 creep modes per transfer, and the observer / plant running it.
+//! Preisach or everett operator and 4 creep modes per transfer, and the observer / plant running it.
 constexpr int kGeneralPreisachCells = 32;
 constexpr int kMaxCreepModes = 4;
 template <typename Scalar>
