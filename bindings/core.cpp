@@ -187,7 +187,7 @@ void configure_pis(Hyst& h, const PIParamsList& pis) {
 
 // ------------------------------------------------------------------------------------------------
 // The general front end (model file version 2, docs/hysteresis.md): per transfer a dict
-//   {"kind": "pi" | "api" | "preisach", thresholds / weights / poly / edges, "creep": {...} or absent}
+//   {"kind": "pi" | "api" | "preisach" | "everett", thresholds / weights / poly / edges, "creep": {...} or absent}
 // (a dict without "kind" is a classical PI, as in version 1). piezo_uio.frontend validates the model
 // file's entries with detailed messages first; this is the last check (sizes, values, kinds).
 using FrontEndDyn = pu::FrontEnd<double, Eigen::Dynamic, Eigen::Dynamic, pu::kMaxCreepModes>;
@@ -229,8 +229,12 @@ void configure_front_end(FE& fe, const py::sequence& transfers, double ts) {
       const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
       check(fe.configure_preisach(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
             where + " (preisach)");
+    } else if (kind == "everett") {
+      const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
+      check(fe.configure_everett(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
+            where + " (everett)");
     } else {
-      throw py::value_error(where + ".kind: expected 'pi', 'api' or 'preisach', got '" + kind + "'");
+      throw py::value_error(where + ".kind: expected 'pi', 'api', 'preisach' or 'everett', got '" + kind + "'");
     }
     Eigen::VectorXd tau(0), gains(0);
     if (d.contains("creep") && !d["creep"].is_none()) {
@@ -249,6 +253,7 @@ const char* kind_name(pu::HysteresisKind k) {
     case pu::HysteresisKind::PI: return "pi";
     case pu::HysteresisKind::API: return "api";
     case pu::HysteresisKind::Preisach: return "preisach";
+    case pu::HysteresisKind::Everett: return "everett";
     case pu::HysteresisKind::None: break;
   }
   return "none";
@@ -689,7 +694,7 @@ void bind_observer(py::module_& m, const char* name) {
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
-  m.doc() = "piezo_uio compiled core: PI / Preisach / creep front end, 2-DoF plant, observer runtime";
+  m.doc() = "piezo_uio compiled core: PI / Preisach / everett / creep front end, 2-DoF plant, observer runtime";
   m.attr("__version__") = PIEZO_UIO_VERSION;
   m.attr("PAPER_STATES") = pu::kPaperStates;
   m.attr("PAPER_HYSTERONS") = pu::kPaperHysterons;
@@ -767,10 +772,11 @@ PYBIND11_MODULE(_core, m) {
   // Preisach cells, up to 4 creep modes), and the fixed-size float runtime of a firmware build
   // (GeneralFrontEnd: 15 hysterons, 32 cells, 4 modes; paper observer sizes).
   m.attr("GENERAL_PREISACH_CELLS") = pu::kGeneralPreisachCells;
+  m.attr("GENERAL_EVERETT_CELLS") = pu::kGeneralPreisachCells;  // GeneralFrontEnd: NE = NP
   m.attr("MAX_CREEP_MODES") = pu::kMaxCreepModes;
   py::class_<FrontEndDyn>(m, "Hysteresis",
                           "The front end g = Gamma(U) of model file version 2 (docs/hysteresis.md): per transfer (yy, yz,\n"
-                          "zy, zz; each driven by U_j) a pi / api / preisach operator and optional creep. Built from the\n"
+                          "zy, zz; each driven by U_j) a pi / api / preisach / everett operator and optional creep. Built from the\n"
                           "four transfer dicts in that order and the sample time Ts [s] (creep poles exp(-Ts / tau)).")
       .def(py::init(&make_front_end), py::arg("transfers"), py::arg("Ts"))
       .def("step",

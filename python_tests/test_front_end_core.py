@@ -1,4 +1,4 @@
-"""The compiled front end of model file version 2 (pi, api, preisach, creep; docs/hysteresis.md)
+"""The compiled front end of model file version 2 (pi, api, preisach, everett, creep; docs/hysteresis.md)
 against an independent plain-Python implementation of docs/hysteresis.md written here from the spec
 (relay by relay, play by play, mode by mode; no code shared with the C++ or piezo_uio): 1e-10 over 1e5
 samples of random walk + sine + steps with non-finite samples, and the general observer / plant runtime
@@ -29,10 +29,82 @@ KEYS = ("yy", "yz", "zy", "zz")
 # The reference: docs/hysteresis.md, literally (a loop over samples; numpy only for the relay / play
 # arrays of one sample).
 # ------------------------------------------------------------------------------------------------
+class SpecEverett:
+    """docs/hysteresis.md, "everett", literally: E(a, b) from its defining sums over the cells, the
+    turning points m_0..m_n and partial sums C_k as Python lists, rules 1-4, capacity M = N + 34, the
+    demagnetising staircase. Returns F (g = a_1 u + F - F_0 is formed by the caller)."""
+
+    def __init__(self, edges):
+        self.e = np.asarray(edges, float)
+        self.h = np.diff(self.e)
+        self.n = self.e.size - 1
+        self.M = self.n + 34
+
+    def set_weights(self, weights):
+        n = self.n
+        mu = np.zeros((n, n))
+        k = 0
+        for i in range(n):
+            for j in range(i + 1):
+                mu[i, j] = weights[k]
+                k += 1
+        self.off = np.tril(mu, -1)  # i > j
+        self.diag = np.diag(mu).copy()
+
+    def E(self, a, b):
+        s = np.clip((a - self.e[:-1]) / self.h, 0.0, 1.0)
+        r = np.clip((self.e[1:] - b) / self.h, 0.0, 1.0)
+        return float(s @ self.off @ r) + float(np.sum(self.diag * np.maximum(s - (1.0 - r), 0.0) ** 2))
+
+    def T(self, q):
+        m = self.m
+        return self.E(m[q], m[q - 1]) if q % 2 == 1 else -self.E(m[q - 1], m[q])
+
+    def F(self):
+        n = len(self.m) - 1
+        return 0.0 if n == 0 else self.C[n - 1] + self.T(n)
+
+    def update(self, x):
+        x = min(max(x, self.e[0]), self.e[-1])
+        m, C = self.m, self.C
+        n = len(m) - 1
+        rising = n % 2 == 1
+        if x == m[n]:
+            return
+        if (rising and x < m[n]) or (not rising and x > m[n]):  # reversal
+            C.append(self.F())  # C_n (C has entries C_0..C_{n-1})
+            if n + 2 > self.M:  # full: remove the last two frozen points m_{n-1}, m_n
+                del m[n - 1:], C[n - 1:]
+            m.append(x)
+            rising = not rising
+        else:
+            m[n] = x
+        while len(m) - 1 >= 3 and (x >= m[-3] if rising else x <= m[-3]):
+            del m[-3:-1], C[-2:]  # m_{n-2}, m_{n-1} and their C_{n-2}, C_{n-1}
+
+    def reset(self):
+        self.m, self.C = [self.e[0]], []  # C[k] = C_k for the frozen points k < n
+        n, e = self.n, self.e
+        for k in range(n):
+            if not e[n - k] > 0:
+                break
+            self.update(e[n - k])
+            if not e[k + 1] < 0:
+                break
+            self.update(e[k + 1])
+        self.update(0.0)
+        return self.F()
+
+
 def spec_transfer(entry: dict, Ts: float, u: np.ndarray) -> np.ndarray:
     kind = entry.get("kind", "pi")
     g = np.empty(len(u))
-    if kind in ("pi", "api"):
+    if kind == "everett":
+        ev = SpecEverett(entry["edges"])
+        ev.set_weights(entry["weights"])
+        F0 = ev.reset()
+        a1 = float(entry.get("linear", 0.0))
+    elif kind in ("pi", "api"):
         r = np.asarray(entry["thresholds"], float)
         w = np.asarray(entry["weights"], float)
         poly = list(entry.get("poly", [])) if kind == "api" else []
@@ -56,7 +128,10 @@ def spec_transfer(entry: dict, Ts: float, u: np.ndarray) -> np.ndarray:
     for k in range(len(u)):
         x = float(u[k])
         if math.isfinite(x):  # a non-finite u holds the operator (h); creep keeps running on it
-            if kind in ("pi", "api"):
+            if kind == "everett":
+                ev.update(x)
+                h = a1 * x + ev.F() - F0
+            elif kind in ("pi", "api"):
                 s = np.maximum(x - r, np.minimum(x + r, s))
                 h = float(np.dot(w, s))
                 for p, ap in enumerate(poly, start=2):
@@ -163,11 +238,12 @@ def test_cpp_front_end_chunked_and_reset(hyst, U, g_ref):
     assert np.max(np.abs(g1 - g_ref[:200])) <= 1e-10
 
 
-@pytest.mark.parametrize("kind", ["pi", "api", "preisach"])
+@pytest.mark.parametrize("kind", ["pi", "api", "preisach", "everett"])
 def test_each_kind_alone_with_and_without_creep(kind, U):
     base = v2_model()
     entry = {"pi": base["yz"], "api": {k: v for k, v in base["zy"].items() if k != "creep"},
-             "preisach": {k: v for k, v in base["yy"].items() if k != "creep"}}[kind]
+             "preisach": {k: v for k, v in base["yy"].items() if k != "creep"},
+             "everett": dict({k: v for k, v in base["yy"].items() if k != "creep"}, kind="everett", linear=2.5)}[kind]
     for creep in (None, {"time_constants": [0.003, 0.03, 0.3, 3.0], "gains": [0.01, 0.02, -0.005, 0.03]}):
         e = dict(entry, **({"creep": creep} if creep else {}))
         hyst = {k: e for k in KEYS}
@@ -201,6 +277,9 @@ def test_version1_entries_and_classical_detection():
      "hysteresis.yy.creep.gains"),
     ({"kind": "maxwell", "thresholds": [0], "weights": [1]}, "hysteresis.yy.kind"),
     ({"kind": "preisach", "weights": [1]}, "hysteresis.yy.edges"),
+    ({"kind": "everett", "edges": [0, 1, 2], "weights": [1] * 4}, "hysteresis.yy.weights"),
+    ({"kind": "everett", "edges": [0, 2, 1], "weights": [1] * 3}, "hysteresis.yy.edges[2]"),
+    ({"kind": "everett", "edges": [0, 1], "weights": [1], "linear": float("inf")}, "hysteresis.yy.linear"),
     ({"kind": "pi", "thresholds": "0 1", "weights": [1, 1]}, "hysteresis.yy.thresholds"),
 ])
 def test_bad_entries_name_the_parameter(entry, where):
@@ -213,6 +292,8 @@ def test_core_refuses_bad_dicts_with_the_transfer_named():
     good = {"thresholds": [0.0], "weights": [1.0]}
     with pytest.raises(ValueError, match=r"hysteresis\.zy \(preisach\): .*strictly increasing"):
         _core.Hysteresis([good, good, {"kind": "preisach", "edges": [1.0, 0.0], "weights": [1.0]}, good], TS)
+    with pytest.raises(ValueError, match=r"hysteresis\.yz \(everett\): .*strictly increasing"):
+        _core.Hysteresis([good, {"kind": "everett", "edges": [0.0, 0.0], "weights": [1.0]}, good, good], TS)
     with pytest.raises(ValueError, match=r"hysteresis\.yz\.kind"):
         _core.Hysteresis([good, {"kind": "bouc-wen"}, good, good], TS)
     with pytest.raises(ValueError, match=r"hysteresis: expected 4"):
@@ -312,3 +393,151 @@ def test_float_general_runtime_within_embedded_tolerance(paper, hyst, U):
     flt = est_f.run(Uf, delta).F_hat
     # the firmware contract (tools/firmware_check.sh): float within 1e-3 mN of double
     assert np.max(np.abs(flt - dbl)) <= 1e-3
+
+
+# ------------------------------------------------------------------------------------------------
+# everett (continuous Preisach, docs/hysteresis.md) against SpecEverett above
+# ------------------------------------------------------------------------------------------------
+def everett_entry(n: int, lo: float, hi: float, seed: int, scale: float = 1.0, uniform: bool = True,
+                  linear: float = 0.0) -> dict:
+    return dict(preisach_entry(n, lo, hi, seed, scale, uniform), kind="everett", linear=linear)
+
+
+def everett_model() -> dict:
+    base = v2_model()
+    yy = everett_entry(20, -10, 10, 1, linear=3.0)
+    yy["creep"] = {"time_constants": [0.01, 0.1, 1.0], "gains": [0.02, 0.03, 0.01]}
+    zz = everett_entry(24, -11, 9, 2, scale=0.9, uniform=False)  # non-uniform edges
+    zz["creep"] = {"time_constants": [0.02, 0.5], "gains": [0.05, -0.01]}
+    return {"yy": yy, "yz": base["yz"], "zy": base["zy"], "zz": zz}
+
+
+@pytest.fixture(scope="module")
+def hyst_ev():
+    return everett_model()
+
+
+@pytest.fixture(scope="module")
+def g_ref_ev(hyst_ev, U):
+    return spec_front_end(hyst_ev, TS, U)
+
+
+def test_cpp_everett_matches_spec_1e5_samples(hyst_ev, U, g_ref_ev):
+    """1e5 samples of random walk, sines, held voltage steps that jump past older turning points (every
+    2500 samples), values on edges and beyond the grids, NaN / +-inf samples."""
+    fe = core_front_end(hyst_ev, TS)
+    assert fe.kinds == ["everett", "pi", "api", "everett"]
+    g = fe.run(U)
+    assert g.shape == (N, 4) and np.all(np.isfinite(g))
+    # issue 12: within 1e-10 [um] (outputs up to ~40 um; the C++ E is the bilinear form of prefix sums,
+    # the reference the defining sums: the same numbers to ~1e-14)
+    assert np.max(np.abs(g - g_ref_ev)) <= 1e-10
+    assert np.ptp(g_ref_ev[:, 0]) > 10 and np.ptp(g_ref_ev[:, 3]) > 10
+    # continuous in u, unlike preisach: a 1 mV step moves g by ~ the local slope only (< 0.1 um)
+    u = np.column_stack([np.arange(0, 2000) * 1e-3, np.zeros(2000)])
+    assert np.max(np.abs(np.diff(core_front_end(hyst_ev, TS).run(u)[:, 0]))) < 0.1
+
+
+def test_everett_spec_can_fail(hyst_ev, U, g_ref_ev):
+    """The comparison sees a wrong memory rule: the reference without wiping-out right after a reversal
+    (a voltage step past older turning points) departs from the compiled operator."""
+    class NoWipeAfterReversal(SpecEverett):
+        def update(self, x):
+            x = min(max(x, self.e[0]), self.e[-1])
+            n = len(self.m) - 1
+            rising = n % 2 == 1
+            if x != self.m[n] and ((rising and x < self.m[n]) or (not rising and x > self.m[n])):
+                self.C.append(self.F())
+                self.m.append(x)  # no wiping-out here
+            else:
+                super().update(x)
+
+    entry = {k: v for k, v in hyst_ev["yy"].items() if k != "creep"}
+    u = np.array([0.0, 6.0, -3.0, 2.0, -1.0, 8.0, 7.0])  # 8 V jumps past the maxima 2 and 6
+    ev = NoWipeAfterReversal(entry["edges"])
+    ev.set_weights(entry["weights"])
+    F0 = ev.reset()
+    bad = []
+    for x in u:
+        ev.update(x)
+        bad.append(entry["linear"] * x + ev.F() - F0)
+    g = core_front_end({k: entry for k in KEYS}, TS).run(np.column_stack([u, u]))[:, 0]
+    assert np.max(np.abs(g - spec_transfer(entry, TS, u))) <= 1e-12
+    assert abs(g[-1] - bad[-1]) > 0.1
+
+
+def test_everett_memory_overflow_matches_spec():
+    """A slowly decaying alternation nests 150 loops, far beyond the 16 the memory keeps beyond the
+    staircase (M = N + 34): both forget the innermost loop the same way, then a large swing wipes all."""
+    entry = everett_entry(12, -6, 6, 4, linear=0.8)
+    k = np.arange(300)
+    u = (5.5 - 5.0 * k / 300) * np.where(k % 2 == 0, 1.0, -1.0)
+    u = np.concatenate([u, [7.0, -7.0, 1.5, np.nan, -0.5, np.inf, 0.25]])
+    ev = SpecEverett(entry["edges"])
+    ev.set_weights(entry["weights"])
+    ev.reset()
+    most = 0
+    for x in u[:300]:
+        ev.update(x)
+        most = max(most, len(ev.m))
+    assert most == ev.M == 12 + 34  # the memory was full
+    hyst = {key: entry for key in KEYS}
+    g = core_front_end(hyst, TS).run(np.column_stack([u, -u]))
+    ref = spec_front_end(hyst, TS, np.column_stack([u, -u]))
+    assert np.max(np.abs(g - ref)) <= 1e-10  # ~1e-14: the same rules, sums in another order
+    assert np.ptp(ref[:, 0]) > 5
+
+
+def test_everett_unipolar_grid_starts_at_negative_saturation():
+    """Every edge >= 0 (a unipolar drive): the staircase stops after e_N, 0 clips to e_0; inputs below
+    the grid (and below 0) saturate."""
+    entry = everett_entry(10, 0.0, 10.0, 5, uniform=False, linear=0.5)
+    rng = np.random.default_rng(6)
+    n = 20000
+    u = np.clip(np.cumsum(rng.normal(0, 0.08, n)), -2, 12)
+    u[::500] = rng.uniform(-2, 12, n // 500)  # steps
+    hyst = {key: entry for key in KEYS}
+    U2 = np.column_stack([u, 10 - u])
+    g = core_front_end(hyst, TS).run(U2)
+    ref = spec_front_end(hyst, TS, U2)
+    assert np.max(np.abs(g - ref)) <= 1e-10
+    # at rest in negative saturation: inputs at or below e_0 = 0 change only the linear term
+    assert core_front_end(hyst, TS).run(np.array([[-2.0, 0.0], [0.0, -1.0]]))[:, 0].tolist() == [-1.0, 0.0]
+    ev = SpecEverett(entry["edges"])
+    ev.set_weights(entry["weights"])
+    assert ev.reset() == 0.0 and ev.m == [0.0, 10.0, 0.0]  # m_0 = e_0, the maximum e_N, then 0 = e_0
+    assert np.ptp(ref[:, 0]) > 5
+
+
+def test_general_observer_with_everett_matches_reference_observer(paper, hyst_ev, U):
+    """ObserverGeneral on an everett front end = the spec's g (SpecEverett) through the numpy observer."""
+    obs = design_observer(paper, method="uio")
+    n = 20000
+    Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
+    g = spec_front_end(hyst_ev, TS, Uf)
+    delta = 0.3 * g[:, :2] + 0.01 * np.random.default_rng(8).standard_normal((n, 2))
+    est = Estimator(obs, front_end=hyst_ev)
+    assert est._core.__class__.__name__ == "ObserverGeneral"
+    cpp = est.run(Uf, delta)
+    ref = ReferenceObserver(obs).run(delta, g)
+    assert np.max(np.abs(cpp.F_hat - ref["F_hat"])) / np.max(np.abs(ref["F_hat"])) <= 1e-10
+    # and the plant: Plant on the everett front end, the observer recovers the force as with the PI
+    t = np.arange(n) * TS
+    F = np.column_stack([3 * np.clip(np.sin(2 * np.pi * 0.9 * t), 0, None), np.zeros(n)])
+    Ud = np.column_stack([5 * np.sin(2 * np.pi * 2 * t), 4 * np.sin(2 * np.pi * 1.5 * t + 1)])
+    plant = Plant(paper, front_end=hyst_ev)
+    assert plant._core.__class__.__name__ == "PlantGeneral"
+    good = Estimator(obs, front_end=hyst_ev).run(Ud, plant.simulate(Ud, F)).F_hat
+    paper_pi = Estimator(obs).run(Ud, Plant(paper).simulate(Ud, F)).F_hat
+    assert np.max(np.abs(good - paper_pi)) <= 1e-8  # g cancels: as for preisach above
+
+
+def test_float_general_runtime_with_everett(paper, hyst_ev, U):
+    obs = design_observer(paper, method="uio")
+    n = 20000
+    Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
+    delta = Plant(paper, front_end=hyst_ev).simulate(Uf) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
+    dbl = Estimator(obs, front_end=hyst_ev).run(Uf, delta).F_hat
+    est_f = Estimator(obs, front_end=hyst_ev, scalar="float")
+    assert est_f._core.__class__.__name__ == "ObserverGeneralFloat"
+    assert np.max(np.abs(est_f.run(Uf, delta).F_hat - dbl)) <= 1e-3  # the firmware contract, mN

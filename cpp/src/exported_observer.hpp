@@ -4,8 +4,9 @@
 // "observer_params.hpp", found on the include path). It defines namespace piezo_uio_params (see
 // python/piezo_uio/export.py): Scalar, kNw, kNx, kNh, row-major kAo, kBo, kCo, kDo, kCp, kDp and the PI
 // parameters kPiCount, kPiThresholds, kPiWeights; with PIEZO_UIO_PARAMS_HAS_FRONT_END (a model file
-// version 2 front end: api / preisach / creep) also kFeKind, kNp, kNc, kPoly*, kPreisach*, kCreep*, and
-// the front end is piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc> instead of the classical PI matrix.
+// version 2 front end: api / preisach / everett / creep) also kFeKind, kNp, kNc, kPoly*, kPreisach*,
+// kCreep* (and with PIEZO_UIO_PARAMS_HAS_EVERETT kNe, kEverett*), and the front end is
+// piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc, kNe> instead of the classical PI matrix.
 #pragma once
 
 #include <piezo_uio/piezo_uio.hpp>
@@ -28,9 +29,14 @@ static_assert(params::kNu == 6, "the runtime input is [y, z, g_yy, g_yz, g_zy, g
 #if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
 constexpr int kNp = params::kNp;
 constexpr int kNc = params::kNc;
-static_assert(kNw > 0 && kNx >= 0 && kNh >= 0 && kNp >= 0 && kNc >= 0 && kNc <= 4, "exported sizes");
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+constexpr int kNe = params::kNe;
+#else
+constexpr int kNe = 0;  //!< (a header without everett transfers: no storage for the kind)
+#endif
+static_assert(kNw > 0 && kNx >= 0 && kNh >= 0 && kNp >= 0 && kNc >= 0 && kNc <= 4 && kNe >= 0, "exported sizes");
 //! The general front end, with storage only for the kinds the header uses (a size 0 has none).
-using ExportedFrontEnd = FrontEnd<Scalar, kNh, kNp, kNc>;
+using ExportedFrontEnd = FrontEnd<Scalar, kNh, kNp, kNc, kNe>;
 #else
 static_assert(kNw > 0 && kNx >= 0 && kNh > 0, "exported sizes must be positive");
 //! The classical PI matrix of the paper's model.
@@ -58,6 +64,14 @@ ConfigStatus configure_exported_front_end(FE& fe) noexcept {
       s = fe.configure_preisach(t, Map(params::kPreisachEdges + t * (kNp + 1), n + 1),
                                 Map(params::kPreisachWeights + t * (kNp * (kNp + 1) / 2), n * (n + 1) / 2),
                                 params::kPreisachLinear[t]);
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+    } else if (kind == static_cast<int>(HysteresisKind::Everett)) {
+      const int n = params::kEverettCells[t];
+      if (n < 1 || n > kNe) return ConfigStatus::SizeMismatch;
+      s = fe.configure_everett(t, Map(params::kEverettEdges + t * (kNe + 1), n + 1),
+                               Map(params::kEverettWeights + t * (kNe * (kNe + 1) / 2), n * (n + 1) / 2),
+                               params::kEverettLinear[t]);
+#endif
     } else if (kind == static_cast<int>(HysteresisKind::PI) || kind == static_cast<int>(HysteresisKind::API)) {
       const int n = params::kPiCount[t];
       const int np = kind == static_cast<int>(HysteresisKind::API) ? params::kPolyCount[t] : 0;

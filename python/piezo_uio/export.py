@@ -26,18 +26,24 @@ and the sparsity structure of the stacked step matrix S = [Ao Bo; Co(0:4) Do(0:4
 plus the method and the named gains of the design as comments.
 
 When the model's front end is not a classical PI on every transfer (model file version 2:
-``api``, ``preisach``, ``creep``; docs/hysteresis.md) the header also carries it (numbers and fixed
-identifiers only)::
+``api``, ``preisach``, ``everett``, ``creep``; docs/hysteresis.md) the header also carries it (numbers
+and fixed identifiers only)::
 
     #define PIEZO_UIO_PARAMS_HAS_FRONT_END 1
-    kFeKind[4] (1 pi, 2 api, 3 preisach: piezo_uio::HysteresisKind), kNp (most Preisach cells), kNc
+    kFeKind[4] (1 pi, 2 api, 3 preisach, 4 everett: piezo_uio::HysteresisKind), kNp (most Preisach cells), kNc
     (most creep modes), kPolyCount[4], kPoly[4][3] [um/V^p], kPreisachCells[4],
     kPreisachEdges[4][kNp + 1] [V], kPreisachWeights[4][kNp (kNp + 1) / 2] [um],
     kCreepCount[4], kCreepRate[4][kNc] (b_m = 1 - exp(-Ts / tau_m), computed here in double),
     kCreepGain[4][kNc]
 
-and kPiCount[t] is 0 for a Preisach transfer (kNh may then be 0). cpp/src/exported_observer.hpp
-configures piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc> from it (no storage for a kind of size 0). The runtime it describes is the one of
+and, only when a transfer is of kind everett (so that other headers are unchanged)::
+
+    #define PIEZO_UIO_PARAMS_HAS_EVERETT 1
+    kNe (most everett cells), kEverettCells[4], kEverettEdges[4][kNe + 1] [V],
+    kEverettWeights[4][kNe (kNe + 1) / 2] [um], kEverettLinear[4] [um/V]
+
+and kPiCount[t] is 0 for a Preisach or everett transfer (kNh may then be 0). cpp/src/exported_observer.hpp
+configures piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc, kNe> from it (no storage for a kind of size 0). The runtime it describes is the one of
 ``piezo_uio::Observer`` (u = [y, z, g_yy, g_yz, g_zy, g_zz]; out = Co w + Do u; w <- Ao w + Bo u).
 cpp/src/exported_observer.hpp configures an Observer from it; cpp/src/piezo_uio_c.h is the C API.
 
@@ -190,7 +196,8 @@ def _pi_params(observer):
     return pis
 
 
-_KIND_CODE = {"pi": 1, "api": 2, "preisach": 3}  # piezo_uio::HysteresisKind
+_KIND_CODE = {"pi": 1, "api": 2, "preisach": 3, "everett": 4}  # piezo_uio::HysteresisKind
+_CELL_KINDS = ("preisach", "everett")
 
 
 def _front_end(observer, front_end):
@@ -207,13 +214,13 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     from .model import TRANSFERS
 
     entries = [spec[k] for k in TRANSFERS]
-    pi_like = [e for e in entries if e["kind"] != "preisach"]
+    pi_like = [e for e in entries if e["kind"] not in _CELL_KINDS]
     nh = max((e["thresholds"].size for e in pi_like), default=0)
-    counts = [e["thresholds"].size if e["kind"] != "preisach" else 0 for e in entries]
+    counts = [e["thresholds"].size if e["kind"] not in _CELL_KINDS else 0 for e in entries]
     thr = np.zeros((4, max(nh, 1)))
     wts = np.zeros((4, max(nh, 1)))
     for t, e in enumerate(entries):
-        if e["kind"] != "preisach":
+        if e["kind"] not in _CELL_KINDS:
             r, w = e["thresholds"], e["weights"]
             thr[t, : r.size] = r
             thr[t, r.size:] = r[-1]
@@ -249,7 +256,7 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
         "//! The general front end (model file version 2, docs/hysteresis.md), per transfer yy, yz, zy, zz.",
         "#define PIEZO_UIO_PARAMS_HAS_FRONT_END 1",
         "inline constexpr int kFeKind[4] = {" + ", ".join(str(_KIND_CODE[e["kind"]]) for e in entries)
-        + "};  //!< 1 pi, 2 api, 3 preisach (piezo_uio::HysteresisKind)",
+        + "};  //!< 1 pi, 2 api, 3 preisach, 4 everett (piezo_uio::HysteresisKind)",
         f"inline constexpr int kNp = {npc};  //!< Preisach cells of the largest Preisach transfer (0: none)",
         f"inline constexpr int kNc = {nc};  //!< creep modes of the transfer with most (0: no creep)",
         "inline constexpr int kPolyCount[4] = {" + ", ".join(map(str, npoly)) + "};",
@@ -267,7 +274,41 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     L.append("//! Creep rates b_m = 1 - exp(-Ts / tau_m) and relative gains c_m, one row of kNc per transfer.")
     L.extend(_array("kCreepRate", rate, scalar, "kNc > 0 ? 4 * kNc : 1"))
     L.extend(_array("kCreepGain", cgain, scalar, "kNc > 0 ? 4 * kNc : 1"))
+    L.extend(_everett_lines(entries, scalar))
     return nh, counts, thr, wts, L
+
+
+def _everett_lines(entries, scalar: str) -> list:
+    """The everett arrays of the header (none when no transfer is of kind everett)."""
+    ev = [e for e in entries if e["kind"] == "everett"]
+    if not ev:
+        return []
+    ne = max(e["edges"].size - 1 for e in ev)
+    edges = np.zeros((4, ne + 1))
+    mu = np.zeros((4, ne * (ne + 1) // 2))
+    linear = np.zeros(4)
+    cells = [0] * 4
+    for t, e in enumerate(entries):
+        if e["kind"] == "everett":
+            n = e["edges"].size - 1
+            cells[t] = n
+            edges[t, : n + 1] = e["edges"]
+            edges[t, n + 1:] = e["edges"][-1]  # (padding, never read)
+            mu[t, : n * (n + 1) // 2] = e["weights"]
+            linear[t] = e.get("linear", 0.0)
+    L = [
+        "//! everett (continuous Preisach) transfers: cells, edges, weights, linear term as for preisach.",
+        "#define PIEZO_UIO_PARAMS_HAS_EVERETT 1",
+        f"inline constexpr int kNe = {ne};  //!< cells of the largest everett transfer",
+        "inline constexpr int kEverettCells[4] = {" + ", ".join(map(str, cells)) + "};",
+        "//! everett edges e_0..e_N [V], one row of kNe + 1 per transfer (padding repeats the last).",
+    ]
+    L.extend(_array("kEverettEdges", edges, scalar, "4 * (kNe + 1)"))
+    L.append("//! everett weights mu_ij [um], i = 0..N-1, j = 0..i; one row of kNe (kNe + 1) / 2 per transfer.")
+    L.extend(_array("kEverettWeights", mu, scalar, "4 * (kNe * (kNe + 1) / 2)"))
+    L.append("//! everett linear (reversible) coefficient a_1 [um/V] per transfer (0 for the other kinds).")
+    L.extend(_array("kEverettLinear", linear, scalar, "4"))
+    return L
 
 
 def _check_matrix(name, a, shape):

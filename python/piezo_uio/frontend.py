@@ -1,7 +1,7 @@
 """The hysteresis front end g = Gamma(U) of model file version 2, run by the C++ core.
 
-docs/hysteresis.md defines the operators (``pi``, ``api``, ``preisach``, each optionally followed by
-``creep``); this module is the interface between a model file's ``hysteresis`` section (plain dicts in
+docs/hysteresis.md defines the operators (``pi``, ``api``, ``preisach``, ``everett``, each optionally
+followed by ``creep``); this module is the interface between a model file's ``hysteresis`` section (plain dicts in
 that format, version 1 entries ``{"thresholds", "weights"}`` included) and the compiled front end
 ``piezo_uio._core.Hysteresis`` (and the general observer / plant of :mod:`piezo_uio.plant`)::
 
@@ -15,8 +15,8 @@ Functions:
   returns the canonical form {key: entry} (numpy arrays; ``kind`` always set; ``creep`` None or a dict),
   raising :class:`piezo_uio.errors.ModelError` with the parameter's path (``hysteresis.yy.edges[3]``).
 * :func:`model_front_end` takes it from a model (a :class:`piezo_uio.model.Model` or a model-file dict)
-  with the DC normalisation of D applied as the spec says (weights, poly and Preisach weights times the
-  DC gain of D_ij; creep gains unchanged).
+  with the DC normalisation of D applied as the spec says (weights, poly, Preisach / everett weights and
+  linear terms times the DC gain of D_ij; creep gains unchanged).
 * :func:`is_classical_pi` says whether every transfer is a classical PI without creep (the fixed-size
   paper runtime handles those; the general front end everything else).
 * :func:`core_front_end` builds the compiled front end; :func:`core_transfers` the argument list that
@@ -46,11 +46,13 @@ __all__ = [
     "core_transfers",
     "core_front_end",
     "front_end_sizes",
+    "front_end_cells",
     "example_front_end",
 ]
 
 TRANSFERS = ("yy", "yz", "zy", "zz")
-KINDS = ("pi", "api", "preisach")
+KINDS = ("pi", "api", "preisach", "everett")
+CELL_KINDS = ("preisach", "everett")  #: kinds on a grid of cells (edges, weights mu_ij, linear)
 MAX_CREEP_MODES = 4  #: docs/hysteresis.md: at most 4 creep modes
 MAX_POLY = 3  #: api: a_2 .. a_4
 _DC_TOL = 1e-9  # relative DC-gain tolerance of "already normalised" (as piezo_uio.model)
@@ -215,11 +217,18 @@ def is_classical_pi(spec: dict) -> bool:
 
 
 def front_end_sizes(spec: dict) -> tuple[int, int, int]:
-    """(most hysterons of a pi / api transfer, most Preisach cells, most creep modes) of a spec."""
-    nh = max((e["thresholds"].size for e in spec.values() if e["kind"] != "preisach"), default=0)
-    npc = max((e["edges"].size - 1 for e in spec.values() if e["kind"] == "preisach"), default=0)
+    """(most hysterons of a pi / api transfer, most cells of a preisach or everett transfer, most creep
+    modes) of a spec. (The general runtime has one cell budget for both kinds, GENERAL_PREISACH_CELLS.)"""
+    nh = max((e["thresholds"].size for e in spec.values() if e["kind"] not in CELL_KINDS), default=0)
+    npc = max(front_end_cells(spec))
     nc = max((e["creep"]["time_constants"].size for e in spec.values() if e.get("creep")), default=0)
     return nh, npc, nc
+
+
+def front_end_cells(spec: dict) -> tuple[int, int]:
+    """(most cells of a preisach transfer, most cells of an everett transfer) of a spec (0: none)."""
+    return tuple(max((e["edges"].size - 1 for e in spec.values() if e["kind"] == kind), default=0)
+                 for kind in CELL_KINDS)
 
 
 def core_transfers(spec: dict) -> list[dict]:
@@ -253,12 +262,14 @@ def _is_spec(h) -> bool:
                     and isinstance(h[k].get("weights"), np.ndarray) for k in TRANSFERS))
 
 
-def example_front_end(model, cells: int = 20, creep=((0.03, 0.03), (0.5, 0.02))) -> dict:
+def example_front_end(model, cells: int = 20, creep=((0.03, 0.03), (0.5, 0.02)), kind: str = "preisach") -> dict:
     """A model file version 2 front end for checks and benchmarks (tools/firmware_check.sh,
-    tools/bench_front_end.py): yy and zz a ``cells``-cell Preisach over -10..10 V (relays near the
-    diagonal: narrow loops), its total swing that of the model's PI over +-10 V, with creep modes
-    ``creep`` = ((tau [s], gain), ...); the cross transfers keep the model's classical PIs. Not an
-    identified model: a realistic size and shape."""
+    tools/bench_front_end.py): yy and zz a ``cells``-cell Preisach (``kind`` "preisach" or "everett")
+    over -10..10 V (relays near the diagonal: narrow loops), its total swing that of the model's PI over
+    +-10 V, with creep modes ``creep`` = ((tau [s], gain), ...); the cross transfers keep the model's
+    classical PIs. Not an identified model: a realistic size and shape."""
+    if kind not in CELL_KINDS:
+        raise ValueError(f"example_front_end: kind must be one of {', '.join(CELL_KINDS)}, got {kind!r}")
     hyst = model.to_dict()["hysteresis"]
     spec = {k: dict(hyst[k], kind="pi") for k in ("yz", "zy")}
     h = 20.0 / cells
@@ -266,6 +277,6 @@ def example_front_end(model, cells: int = 20, creep=((0.03, 0.03), (0.5, 0.02)))
         gain = float(np.sum(hyst[k]["weights"]))  # um/V on the outer branches
         w = np.array([(0.7 if i == j else 0.15 * math.exp(-(i - j) / 2.0)) for i in range(cells) for j in range(i + 1)])
         w = w * gain * h * cells / np.sum(w)  # all-up minus all-down: gain * 20 V
-        spec[k] = {"kind": "preisach", "edges": list(np.linspace(-10.0, 10.0, cells + 1)), "weights": list(w),
+        spec[k] = {"kind": kind, "edges": list(np.linspace(-10.0, 10.0, cells + 1)), "weights": list(w),
                    "creep": {"time_constants": [float(t) for t, _ in creep], "gains": [float(c) for _, c in creep]}}
     return spec

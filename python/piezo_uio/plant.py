@@ -7,9 +7,9 @@ states, 15 hysterons per PI, 20 observer states) when the model fits in it, and 
 otherwise; ``scalar="float"`` selects the single-precision build (fixed sizes only).
 
 A model whose hysteresis is not a classical PI on every transfer (model file version 2: ``api``,
-``preisach``, ``creep``; docs/hysteresis.md) runs on the general front end (:mod:`piezo_uio.frontend`):
-``_core.PlantGeneral`` / ``_core.ObserverGeneral`` (double, any sizes) or the fixed-size float build
-(15 hysterons, 32 Preisach cells, 4 creep modes, paper sizes). ``front_end=`` (a ``hysteresis`` section
+``preisach``, ``everett``, ``creep``; docs/hysteresis.md) runs on the general front end
+(:mod:`piezo_uio.frontend`): ``_core.PlantGeneral`` / ``_core.ObserverGeneral`` (double, any sizes) or
+the fixed-size float build (15 hysterons, 32 preisach or everett cells, 4 creep modes, paper sizes). ``front_end=`` (a ``hysteresis`` section
 in that format, already DC-normalised) overrides the model's own.
 
 Arrays: U (N, 2) [V], F (N, 2) [mN], delta (N, 2) [um]; every batch call keeps the state, so a long log
@@ -24,7 +24,8 @@ import numpy as np
 
 from . import _core
 from .errors import ModelError, PiezoUIOError
-from .frontend import core_transfers, front_end_sizes, front_end_spec, is_classical_pi, model_front_end
+from .frontend import (core_transfers, front_end_cells, front_end_sizes, front_end_spec, is_classical_pi,
+                       model_front_end)
 from .model import TRANSFERS, Model
 from .realization import discretize
 
@@ -44,7 +45,9 @@ def _pi_list(model: Model) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _general_fits(spec: dict) -> bool:
     nh, npc, nc = front_end_sizes(spec)
-    return nh <= _core.PAPER_HYSTERONS and npc <= _core.GENERAL_PREISACH_CELLS and nc <= _core.MAX_CREEP_MODES
+    npre, nev = front_end_cells(spec)
+    return (nh <= _core.PAPER_HYSTERONS and npre <= _core.GENERAL_PREISACH_CELLS
+            and nev <= _core.GENERAL_EVERETT_CELLS and nc <= _core.MAX_CREEP_MODES)
 
 
 def _spec_pi_list(spec: dict) -> list[tuple[np.ndarray, np.ndarray]]:
