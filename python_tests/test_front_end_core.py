@@ -52,17 +52,21 @@ class SpecEverett:
         self.diag = np.diag(mu).copy()
 
     def E(self, a, b):
-        s = np.clip((a - self.e[:-1]) / self.h, 0.0, 1.0)
-        r = np.clip((self.e[1:] - b) / self.h, 0.0, 1.0)
-        return float(s @ self.off @ r) + float(np.sum(self.diag * np.maximum(s - (1.0 - r), 0.0) ** 2))
+        s = np.minimum(np.maximum((a - self.e[:-1]) / self.h, 0.0), 1.0)  # s_i(a)
+        r = np.minimum(np.maximum((self.e[1:] - b) / self.h, 0.0), 1.0)  # r_j(b)
+        t = np.maximum(s - (1.0 - r), 0.0)
+        return float(s @ self.off @ r + self.diag @ (t * t))
 
     def T(self, q):
         m = self.m
         return self.E(m[q], m[q - 1]) if q % 2 == 1 else -self.E(m[q - 1], m[q])
 
-    def F(self):
+    def state(self):
         n = len(self.m) - 1
         return 0.0 if n == 0 else self.C[n - 1] + self.T(n)
+
+    def F(self):
+        return self.Fk  # the state after the last update (computed once per update)
 
     def update(self, x):
         x = min(max(x, self.e[0]), self.e[-1])
@@ -71,6 +75,9 @@ class SpecEverett:
         rising = n % 2 == 1
         if x == m[n]:
             return
+        self.Fk = self._update(x, m, C, n, rising)
+
+    def _update(self, x, m, C, n, rising):
         if (rising and x < m[n]) or (not rising and x > m[n]):  # reversal
             C.append(self.F())  # C_n (C has entries C_0..C_{n-1})
             if n + 2 > self.M:  # full: remove the last two frozen points m_{n-1}, m_n
@@ -81,9 +88,11 @@ class SpecEverett:
             m[n] = x
         while len(m) - 1 >= 3 and (x >= m[-3] if rising else x <= m[-3]):
             del m[-3:-1], C[-2:]  # m_{n-2}, m_{n-1} and their C_{n-2}, C_{n-1}
+        return self.state()
 
     def reset(self):
         self.m, self.C = [self.e[0]], []  # C[k] = C_k for the frozen points k < n
+        self.Fk = 0.0
         n, e = self.n, self.e
         for k in range(n):
             if not e[n - k] > 0:
@@ -247,7 +256,7 @@ def test_each_kind_alone_with_and_without_creep(kind, U):
     for creep in (None, {"time_constants": [0.003, 0.03, 0.3, 3.0], "gains": [0.01, 0.02, -0.005, 0.03]}):
         e = dict(entry, **({"creep": creep} if creep else {}))
         hyst = {k: e for k in KEYS}
-        u = U[:20000]
+        u = U[:20000] if kind != "everett" else U[:6000]  # (the everett reference loop is the slow one)
         assert np.max(np.abs(core_front_end(hyst, TS).run(u) - spec_front_end(hyst, TS, u))) <= 1e-10
 
 
@@ -449,6 +458,7 @@ def test_everett_spec_can_fail(hyst_ev, U, g_ref_ev):
             if x != self.m[n] and ((rising and x < self.m[n]) or (not rising and x > self.m[n])):
                 self.C.append(self.F())
                 self.m.append(x)  # no wiping-out here
+                self.Fk = self.state()
             else:
                 super().update(x)
 
@@ -493,9 +503,9 @@ def test_everett_unipolar_grid_starts_at_negative_saturation():
     the grid (and below 0) saturate."""
     entry = everett_entry(10, 0.0, 10.0, 5, uniform=False, linear=0.5)
     rng = np.random.default_rng(6)
-    n = 20000
-    u = np.clip(np.cumsum(rng.normal(0, 0.08, n)), -2, 12)
-    u[::500] = rng.uniform(-2, 12, n // 500)  # steps
+    n = 6000
+    u = np.clip(np.cumsum(rng.normal(0, 0.15, n)), -2, 12)
+    u[::300] = rng.uniform(-2, 12, n // 300)  # steps
     hyst = {key: entry for key in KEYS}
     U2 = np.column_stack([u, 10 - u])
     g = core_front_end(hyst, TS).run(U2)
@@ -512,7 +522,7 @@ def test_everett_unipolar_grid_starts_at_negative_saturation():
 def test_general_observer_with_everett_matches_reference_observer(paper, hyst_ev, U):
     """ObserverGeneral on an everett front end = the spec's g (SpecEverett) through the numpy observer."""
     obs = design_observer(paper, method="uio")
-    n = 20000
+    n = 10000
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
     g = spec_front_end(hyst_ev, TS, Uf)
     delta = 0.3 * g[:, :2] + 0.01 * np.random.default_rng(8).standard_normal((n, 2))
