@@ -366,8 +366,9 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--hysterons", type=int, default=None, metavar="N",
                    help="hysterons per PI / asymmetric PI (default: chosen by held-out error)")
     i.add_argument("--hysteresis", default="auto", metavar="CLASSES",
-                   help="Gamma classes to choose from by held-out error in mN: 'auto' or a list of pi, api, "
-                        "preisach, each optionally +creep (default %(default)s)")
+                   help="Gamma classes to choose from by held-out error in mN: 'auto' (pi, api, everett, "
+                        "each with and without creep) or a list of pi, api, preisach, everett, each "
+                        "optionally +creep (default %(default)s)")
     i.add_argument("--order", type=int, default=None, metavar="N",
                    help="order of each D_ij (default: 3 or 4, the best invertible fit)")
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],

@@ -9,11 +9,14 @@ Parameters (frozen dataclasses, float64, read-only arrays), one per kind:
 * :class:`PIParams`        ``kind = "pi"``: thresholds r_i >= 0 strictly increasing, weights of one sign
 * :class:`APIParams`       ``kind = "api"``: a PI plus ``poly`` = [a_2, .., a_P] (P <= 4) of u
 * :class:`PreisachParams`  ``kind = "preisach"``: N + 1 strictly increasing edges, N (N + 1) / 2 weights
+* :class:`EverettParams`   ``kind = "everett"``: the same fields, a continuous Preisach model (uniform
+  density per cell, evaluated through its Everett function; output continuous in u)
 * :class:`CreepParams`     optional on any kind: time constants tau_m > 0 [s] (<= 4), relative gains c_m
 
 Operators (state kept between :meth:`run` calls, :meth:`reset` back to rest):
 
-* :class:`PIOperator`, :class:`APIOperator`, :class:`PreisachOperator` and :class:`CreepOperator`
+* :class:`PIOperator`, :class:`APIOperator`, :class:`PreisachOperator`, :class:`EverettOperator` and
+  :class:`CreepOperator`
   (a hysteresis operator followed by the creep modes); :func:`build_operator` makes the right one from
   a parameter object or a model-file dictionary, ``operator.to_dict()`` gives the dictionary back.
 * :class:`FrontEnd`: the four operators of a model, ``run(U (N, 2)) -> g (N, 4)`` in TRANSFERS order.
@@ -28,6 +31,9 @@ How each is computed (all vectorised over the samples, exact, not approximations
   steps give bit-for-bit the sequential recursion;
 * a Preisach relay by a forward fill of its last switching event (u >= alpha sets 1, else u <= beta
   sets 0, otherwise it holds), one relay row at a time;
+* the everett memory (turning points, wiping-out) by one pass over the samples that records, per
+  sample, the frozen part of the output and the start of the moving branch; the moving term E(x, P)
+  is then evaluated for all samples at once (:func:`everett_trace`);
 * the creep modes by scipy.signal.lfilter (first-order sections).
 
 A non-finite u[k] holds every operator (plays, relays, the polynomial's last value); the creep modes
@@ -53,6 +59,10 @@ __all__ = [
     "PIParams",
     "APIParams",
     "PreisachParams",
+    "EverettParams",
+    "EVERETT_EXTRA_MEMORY",
+    "everett_trace",
+    "everett_cell_columns",
     "parse_hysteresis",
     "hysteresis_to_dict",
     "scaled",
@@ -64,6 +74,7 @@ __all__ = [
     "PIOperator",
     "APIOperator",
     "PreisachOperator",
+    "EverettOperator",
     "CreepOperator",
     "build_operator",
     "FrontEnd",
@@ -71,7 +82,8 @@ __all__ = [
     "is_classical_pi",
 ]
 
-KINDS = ("pi", "api", "preisach")
+KINDS = ("pi", "api", "preisach", "everett")
+EVERETT_EXTRA_MEMORY = 34  #: everett memory capacity M = N + 34 turning points (docs/hysteresis.md)
 MAX_POLY = 3  #: a_2..a_4
 MAX_CREEP_MODES = 4
 _SCAN_BLOCK = 32  #: samples per block of the play scan (log2 of it doubling steps, then one clip per block)
@@ -223,6 +235,8 @@ class PreisachParams:
     def __eq__(self, other):
         if not isinstance(other, PreisachParams):
             return NotImplemented
+        if type(self) is not type(other):
+            return False
         return (np.array_equal(self.edges, other.edges) and np.array_equal(self.weights, other.weights)
                 and self.linear == other.linear and _creep_eq(self.creep, other.creep))
 
@@ -231,6 +245,15 @@ class PreisachParams:
     @property
     def size(self) -> int:
         return int(self.weights.size) + (self.linear != 0.0)
+
+
+@dataclass(frozen=True, eq=False)
+class EverettParams(PreisachParams):
+    """Continuous Preisach model (docs/hysteresis.md, "everett"): the fields of :class:`PreisachParams`
+    (edges [V], weights mu_ij = the mass of cell (i, j) [um], linear a_1 [um/V], creep), each cell's
+    mass spread uniformly over its area, so that the output is continuous in u."""
+
+    kind = "everett"
 
 
 def is_classical_pi(p) -> bool:
@@ -354,8 +377,8 @@ def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None
 
 
 _KEYS = {"pi": ("thresholds", "weights"), "api": ("thresholds", "weights", "poly"),
-         "preisach": ("edges", "weights")}
-_OPTIONAL = {"pi": (), "api": (), "preisach": ("linear",)}
+         "preisach": ("edges", "weights"), "everett": ("edges", "weights")}
+_OPTIONAL = {"pi": (), "api": (), "preisach": ("linear",), "everett": ("linear",)}
 
 
 def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hysteresis",
@@ -390,7 +413,7 @@ def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hys
     for k in _OPTIONAL[kind]:
         if k in d:
             vals[k] = _number(d[k], src, f"{path}.{k}")
-    cls = {"pi": PIParams, "api": APIParams, "preisach": PreisachParams}[kind]
+    cls = {"pi": PIParams, "api": APIParams, "preisach": PreisachParams, "everett": EverettParams}[kind]
     p = cls(**vals, creep=creep)
     check_params(p, src, path)
     return p
@@ -421,7 +444,7 @@ def scaled(p, gain: float):
     if isinstance(p, PIParams):
         return PIParams(p.thresholds, p.weights * gain, p.creep)
     if isinstance(p, PreisachParams):
-        return PreisachParams(p.edges, p.weights * gain, p.creep, p.linear * gain)
+        return type(p)(p.edges, p.weights * gain, p.creep, p.linear * gain)
     raise ModelError(f"scaled: expected hysteresis parameters, got {type(p).__name__}")
 
 
@@ -637,6 +660,306 @@ class PreisachOperator(_Base):
         return self._h(_as_input(u))
 
 
+class _EverettTables:
+    """What E(a, b) needs (docs/hysteresis.md, "everett"): the edges, the off-diagonal prefix table
+    C[p, q] = sum_{q <= j < i < p} mu_ij ((N+1) x (N+1); E's off-diagonal part is its bilinear
+    interpolation at the fractional cell indices of a and b) and the diagonal masses with their prefix
+    sums."""
+
+    def __init__(self, edges, weights):
+        e = np.asarray(edges, dtype=np.float64)
+        w = np.asarray(weights, dtype=np.float64)
+        N = e.size - 1
+        M = np.zeros((N, N))
+        ii, jj = np.tril_indices(N)
+        M[ii, jj] = w
+        self.diag = np.diag(M).copy()
+        off = np.tril(M, -1)
+        S = np.zeros((N, N + 1))
+        S[:, :N] = np.cumsum(off[:, ::-1], axis=1)[:, ::-1]  # S[i, q] = sum_{j >= q} M[i, j], j < i
+        C = np.zeros((N + 1, N + 1))
+        C[1:, :] = np.cumsum(S, axis=0)
+        self.C = C
+        self.dcum = np.r_[0.0, np.cumsum(self.diag)]
+        self.e = e
+        self.h = np.diff(e)
+        self.N = N
+        self.elist = e.tolist()
+        self.capacity = N + EVERETT_EXTRA_MEMORY
+        self.tril = np.tril_indices(N)
+        self.diag_flat = np.flatnonzero(self.tril[0] == self.tril[1])
+
+    def locate(self, x):
+        """(cell index, position in the cell in [0, 1]) of clipped values x (array)."""
+        i = np.clip(np.searchsorted(self.e, x, side="right") - 1, 0, self.N - 1)
+        return i, np.clip((x - self.e[i]) / self.h[i], 0.0, 1.0)
+
+    def E(self, a, b) -> np.ndarray:
+        """E(a, b) for arrays a >= b (clipped to the edges)."""
+        a = np.clip(np.asarray(a, dtype=np.float64), self.e[0], self.e[-1])
+        b = np.clip(np.asarray(b, dtype=np.float64), self.e[0], self.e[-1])
+        ia, s = self.locate(a)
+        ib, t = self.locate(b)
+        C = self.C
+        off = ((1 - s) * (1 - t) * C[ia, ib] + s * (1 - t) * C[ia + 1, ib] + (1 - s) * t * C[ia, ib + 1]
+               + s * t * C[ia + 1, ib + 1])
+        same = ia == ib
+        d_same = self.diag[ia] * np.maximum(s - t, 0.0) ** 2
+        d_apart = (self.dcum[ia] - self.dcum[np.minimum(ib + 1, ia)] + self.diag[ia] * s * s
+                   + self.diag[ib] * (1 - t) ** 2)
+        return off + np.where(same, d_same, d_apart)
+
+    def E1(self, a: float, b: float) -> float:
+        return float(self.E(np.array([a]), np.array([b]))[0])
+
+
+class _EverettMemory:
+    """The turning-point memory of docs/hysteresis.md ("everett"), one sample at a time: m (turning
+    points m_0..m_n, m_n the moving end) and C (partial sums C_0..C_{n-1}; [0] at n = 0)."""
+
+    def __init__(self, tables: _EverettTables):
+        self.t = tables
+        e = tables.elist
+        N = tables.N
+        self.m = [e[0]]
+        self.C = [0.0]
+        seq = []
+        k = 0
+        while True:
+            if not e[N - k] > 0.0:
+                break
+            seq.append(e[N - k])
+            if not e[k + 1] < 0.0:
+                break
+            seq.append(e[k + 1])
+            k += 1
+        seq.append(0.0)
+        for x in seq:
+            self.step(x)
+
+    def term(self, q: int, lo_hi=None) -> float:
+        m = self.m
+        if q % 2:
+            return self.t.E1(m[q], m[q - 1])
+        return -self.t.E1(m[q - 1], m[q])
+
+    def step(self, x: float) -> None:
+        e = self.t.elist
+        x = min(max(x, e[0]), e[-1])
+        m, C = self.m, self.C
+        n = len(m) - 1
+        if x == m[n]:
+            return
+        rising = n % 2 == 1
+        if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
+            if n == 0:
+                m.append(x)
+            else:
+                if n + 2 > self.t.capacity:
+                    del m[n - 1:n + 1]
+                    del C[n - 1]
+                else:
+                    C.append(C[n - 1] + self.term(n))
+                m.append(x)
+        else:
+            m[n] = x
+        n = len(m) - 1
+        rising = n % 2 == 1
+        while n >= 3 and ((rising and x >= m[n - 2]) or (not rising and x <= m[n - 2])):
+            del m[n - 2:n]
+            del C[n - 2:n]
+            n -= 2
+
+    def output(self) -> float:
+        n = len(self.m) - 1
+        return 0.0 if n == 0 else self.C[n - 1] + self.term(n)
+
+    def snapshot(self):
+        return list(self.m), list(self.C)
+
+    def restore(self, snap) -> None:
+        self.m, self.C = list(snap[0]), list(snap[1])
+
+
+def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
+    """One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
+    (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
+    F[k] = frozen[k] + sign[k] E(a[k], b[k]) (a rise from the minimum P = m_{n-1}: a = x, b = P,
+    sign +1; a fall from the maximum P: a = P, b = x, sign -1; n = 0: sign 0).
+
+    With ``events=True`` it also returns (event_level, event_parent, event_a, event_b, event_sign,
+    level_at_sample): every frozen partial sum C as an event (parent event + sign E(a, b)) and, per
+    sample, the event whose C is the sample's frozen part, for the regressor columns of a fit
+    (:func:`everett_cell_columns`)."""
+    lo, hi = tables.elist[0], tables.elist[-1]
+    cap = tables.capacity
+    m, C = memory.m, memory.C
+    n_s = len(u)
+    frozen = np.empty(n_s)
+    A = np.empty(n_s)
+    B = np.empty(n_s)
+    sgn = np.empty(n_s)
+    # event bookkeeping: Cid[k] is the event id of C[k]; event 0 = the memory's existing partial sums
+    # are expanded into events first (their (a, b, sign) from the turning points)
+    ev_parent, ev_a, ev_b, ev_s = [], [], [], []
+    Cid = []
+    if events:
+        for k in range(len(C)):
+            if k == 0:
+                ev_parent.append(-1); ev_a.append(0.0); ev_b.append(0.0); ev_s.append(0.0)
+            else:
+                q = k
+                a, b, sg = (m[q], m[q - 1], 1.0) if q % 2 else (m[q - 1], m[q], -1.0)
+                ev_parent.append(Cid[k - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
+            Cid.append(len(ev_a) - 1)
+    level = np.empty(n_s, dtype=np.int64) if events else None
+    E1 = tables.E1
+    uu = np.asarray(u, dtype=np.float64).tolist()
+    for k, x in enumerate(uu):
+        if x == x and x not in (math.inf, -math.inf):
+            x = lo if x < lo else (hi if x > hi else x)
+            n = len(m) - 1
+            if x != m[n]:
+                rising = n % 2 == 1
+                if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
+                    if n == 0:
+                        m.append(x)
+                    elif n + 2 > cap:
+                        del m[n - 1:n + 1]
+                        del C[n - 1]
+                        if events:
+                            del Cid[n - 1]
+                        m.append(x)
+                    else:
+                        if n % 2:
+                            a, b, sg = m[n], m[n - 1], 1.0
+                        else:
+                            a, b, sg = m[n - 1], m[n], -1.0
+                        C.append(C[n - 1] + sg * E1(a, b))
+                        if events:
+                            ev_parent.append(Cid[n - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
+                            Cid.append(len(ev_a) - 1)
+                        m.append(x)
+                else:
+                    m[n] = x
+                n = len(m) - 1
+                rising = n % 2 == 1
+                while n >= 3 and ((rising and x >= m[n - 2]) or (not rising and x <= m[n - 2])):
+                    del m[n - 2:n]
+                    del C[n - 2:n]
+                    if events:
+                        del Cid[n - 2:n]
+                    n -= 2
+        n = len(m) - 1
+        if n == 0:
+            frozen[k], A[k], B[k], sgn[k] = 0.0, lo, lo, 0.0
+            if events:
+                level[k] = Cid[0]
+        else:
+            frozen[k] = C[n - 1]
+            if n % 2:
+                A[k], B[k], sgn[k] = m[n], m[n - 1], 1.0
+            else:
+                A[k], B[k], sgn[k] = m[n - 1], m[n], -1.0
+            if events:
+                level[k] = Cid[n - 1]
+    if not events:
+        return frozen, A, B, sgn
+    ev = (np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b), np.array(ev_s))
+    return frozen, A, B, sgn, ev, level
+
+
+def _cell_fractions(tables: _EverettTables, a, b) -> np.ndarray:
+    """(len(a), N (N + 1) / 2): each cell's share of E(a, b) per unit mass (the regressors of E):
+    s_i(a) r_j(b) off the diagonal, max(s_i(a) - (1 - r_i(b)), 0)^2 on it."""
+    e, h = tables.e, tables.h
+    a = np.clip(np.asarray(a, dtype=np.float64), e[0], e[-1])
+    b = np.clip(np.asarray(b, dtype=np.float64), e[0], e[-1])
+    S = np.clip((a[:, None] - e[None, :-1]) / h[None, :], 0.0, 1.0)
+    R = np.clip((e[None, 1:] - b[:, None]) / h[None, :], 0.0, 1.0)
+    ii, jj = tables.tril
+    out = S[:, ii]
+    out *= R[:, jj]
+    out[:, tables.diag_flat] = np.maximum(S + R - 1.0, 0.0) ** 2
+    return out
+
+
+def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> np.ndarray:
+    """The regressor columns of an everett fit: phi (len(rows), N (N + 1) / 2) with
+    F - F_0 = phi @ mu for u from the demagnetised state (docs/hysteresis.md), so that the operator's
+    output is ``phi @ weights + linear * u``. ``filt = (b, a)``: every column passed through that
+    linear filter (scipy.signal.lfilter, from rest) before ``rows`` (default: every sample) are taken;
+    computed in chunks of samples, so memory stays at chunk x cells."""
+    u = _as_input(u)
+    e = np.asarray(edges, dtype=np.float64)
+    N = e.size - 1
+    ncell = N * (N + 1) // 2
+    tab = _EverettTables(e, np.zeros(ncell))
+    mem = _EverettMemory(tab)
+    n0 = len(mem.m) - 1
+    m_init = list(mem.m)
+    n_c0 = len(mem.C)
+    _, A, B, sg, ev, level = everett_trace(u, tab, mem, events=True)
+    parent, ea, eb, es = ev
+    # the cell fractions of every frozen partial sum (an event = its parent + sign E(a, b))
+    V = np.zeros((parent.size, ncell))
+    if parent.size > 1:
+        Fr = _cell_fractions(tab, ea[1:], eb[1:]) * es[1:, None]
+        for q in range(1, parent.size):
+            V[q] = V[parent[q]] + Fr[q - 1]
+    # F_0 per cell: the initial memory's frozen part (its last partial sum, event n_c0 - 1) + its moving term
+    init = np.zeros(ncell)
+    if n0 >= 1:
+        a0, b0, s0 = ((m_init[n0], m_init[n0 - 1], 1.0) if n0 % 2 else (m_init[n0 - 1], m_init[n0], -1.0))
+        init = V[n_c0 - 1] + s0 * _cell_fractions(tab, np.array([a0]), np.array([b0]))[0]
+    rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
+    out = np.empty((rows.size, ncell))
+    zi = None
+    if filt is not None:
+        fb, fa = (np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
+        zi = np.zeros((max(fa.size, fb.size) - 1, ncell))
+    for c0 in range(0, u.size, chunk):
+        c1 = min(u.size, c0 + chunk)
+        part = _cell_fractions(tab, A[c0:c1], B[c0:c1]) * sg[c0:c1, None] + V[level[c0:c1]] - init[None, :]
+        if filt is not None:
+            part, zi = scipy.signal.lfilter(fb, fa, part, axis=0, zi=zi)
+        sel = (rows >= c0) & (rows < c1)
+        out[sel] = part[rows[sel] - c0]
+    return out
+
+
+class EverettOperator(_Base):
+    """g[k] = a_1 u[k] + F[k] - F_0: the continuous Preisach model of docs/hysteresis.md ("everett"),
+    turning-point memory of capacity N + 34, from the demagnetised state."""
+
+    def __init__(self, params: EverettParams):
+        check_params(params, "<operator>", "everett")
+        self.params = params
+        self.tables = _EverettTables(params.edges, params.weights)
+        self.reset()
+
+    def reset(self) -> None:
+        self.memory = _EverettMemory(self.tables)
+        self.F0 = self.memory.output()
+        self.last_u = 0.0
+
+    def run(self, u) -> np.ndarray:
+        u = _as_input(u)
+        if u.size == 0:
+            return np.zeros(0)
+        frozen, A, B, sg = everett_trace(u, self.tables, self.memory)
+        F = frozen + sg * self.tables.E(A, B)
+        g = F - self.F0
+        a1 = self.params.linear
+        if a1 != 0.0:
+            fin = np.isfinite(u)
+            idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
+            uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
+            self.last_u = float(uf[-1])
+            g = g + a1 * uf
+        return g
+
+
 class CreepOperator(_Base):
     """h = hysteresis(u); z_m[k] = a_m z_m[k-1] + (1 - a_m) h[k]; g = h + sum c_m z_m."""
 
@@ -678,6 +1001,8 @@ def build_operator(spec, sample_time: float | None = None, source: str = "<opera
         op = APIOperator(p)
     elif isinstance(p, PIParams):
         op = PIOperator(p)
+    elif isinstance(p, EverettParams):
+        op = EverettOperator(p)
     else:
         op = PreisachOperator(p)
     if p.creep is not None:
@@ -719,7 +1044,17 @@ def sequential_reference(params, u: Sequence[float], sample_time: float | None =
     """A plain per-sample loop of the definitions (slow; for tests of the vectorised forms)."""
     u = [float(x) for x in u]
     out = []
-    if isinstance(params, PreisachParams):
+    if isinstance(params, EverettParams):
+        ev = _EverettTables(params.edges, params.weights)
+        mem = _EverettMemory(ev)
+        F0 = mem.output()
+        last = 0.0
+        for x in u:
+            if math.isfinite(x):
+                last = x
+                mem.step(x)
+            out.append(mem.output() - F0 + params.linear * last)
+    elif isinstance(params, PreisachParams):
         c = preisach_centres(params.edges)
         ii, jj = np.tril_indices(c.size)
         R0 = (c[ii] + c[jj] < 0).astype(float)

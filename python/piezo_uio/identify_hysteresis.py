@@ -4,19 +4,23 @@ Called by :func:`piezo_uio.identify.identify_from_chunks` for each transfer ij o
 input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct compliance s_ii:
 
 * **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A k / n, A the
-  largest |u|), ``api`` (the PI plus a_2 u^2 + a_3 u^3 + a_4 u^4), ``preisach`` (N cells spanning the
-  calibrated voltage range, N (N + 1) / 2 relay weights plus the linear term a_1 u), each without and
-  with ``creep`` (three modes, time constants fixed on the log grid :data:`CREEP_TAUS`, gains fitted).
-  Sizes: :data:`PI_SIZES`, :data:`API_SIZES`, :data:`PREISACH_SIZES`.
+  largest |u|), ``api`` (the PI plus a_2 u^2 + a_3 u^3 + a_4 u^4), ``everett`` (continuous Preisach:
+  N x N cells of uniform density on the calibrated voltage range, N (N + 1) / 2 cell masses plus the
+  linear term a_1 u), ``preisach`` (the discrete relays on the same kind of grid; not in the default
+  search: its output is a staircase, everett's is not), each without and with ``creep`` (three modes,
+  time constants fixed on the log grid :data:`CREEP_TAUS`, gains fitted in [0, CREEP_MAX_GAIN]).
+  Default search :data:`DEFAULT_CLASSES`; sizes :data:`PI_SIZES`, :data:`API_SIZES`,
+  :data:`EVERETT_SIZES`, :data:`PREISACH_SIZES`.
 * **fit**: every regressor column (play outputs, polynomial terms, relay states minus their initial
   state) is computed from rest over the whole log, passed through D_ij (exact ZOH, as the plant does)
   and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear least squares
-  (scipy.optimize.lsq_linear, BVLS): PI weights and Preisach weights of the transfer's sign (the sign
+  (NNLS with sign splitting on the Cholesky factor of the Gram matrix; BVLS when a finite bound is
+  active): PI weights and Preisach / everett cell weights of the transfer's sign (the sign
   of the least-squares gain of y on u), polynomial and linear terms free; the Preisach weights with a
   ridge penalty (:data:`PREISACH_RIDGE` times the mean squared column norm, on scaled columns), which
   keeps the relays that the log barely switches near 0. Creep (bilinear: g = h + sum c_m Z_m[h]) by
   alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the previous h (on the decimated rows),
-  then (weights, c) jointly, three times; creep gains bounded to +-CREEP_MAX_GAIN.
+  then (weights, c) jointly, three times; creep gains in [0, CREEP_MAX_GAIN] (creep follows the step).
 * **held-out selection**: the log is cut at its turning points (monotone runs of u; held steps belong
   to the run they end); every 4th run, from the 2nd, is held out of the fit. The candidate with the
   smallest held-out RMS error, expressed in mN (error in um / s_ii: at null force that is the force
@@ -37,23 +41,28 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
 from .errors import PiezoUIOError
-from .hysteresis import (APIParams, CreepParams, PIParams, PreisachParams, build_operator, play_outputs,
-                         preisach_centres, preisach_rows)
+from .hysteresis import (APIParams, CreepParams, EverettParams, PIParams, PreisachParams, build_operator,
+                         everett_cell_columns, play_outputs, preisach_centres, preisach_rows)
 
-__all__ = ["CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "HysteresisFit",
+__all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES", "HysteresisFit",
            "fit_hysteresis", "parse_classes", "rest_samples", "heldout_mask", "format_class_table"]
 
-CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep")
+CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep", "everett", "everett+creep")
+#: what identify tries by default: the discrete Preisach is left out (the everett cells are the same
+#: grid without its staircase, and cost the same); --hysteresis preisach+* asks for it
+DEFAULT_CLASSES = ("pi", "pi+creep", "api", "api+creep", "everett", "everett+creep")
 CREEP_TAUS = (0.01, 0.1, 1.0)  #: [s] fixed creep time constants (log grid)
 CREEP_MAX_GAIN = 0.25  #: bound of every creep gain
 CREEP_MIN_GAIN = 0.0
 PI_SIZES = (10, 15, 20)
 API_SIZES = (10, 15)
 PREISACH_SIZES = (16, 24)
+EVERETT_SIZES = (16, 24)
 PREISACH_RIDGE = 1e-5  #: ridge on the relay weights (times the mean squared scaled column norm)
 PREISACH_SMOOTH = 1e-3  #: penalty on differences of neighbouring cells (same scale)
 STEP_EXCLUDE_S = 0.03  #: [s] after a voltage step: left out of fit and validation (dynamics, not Gamma)
@@ -67,10 +76,10 @@ _CREEP_ITERATIONS = 3
 
 
 def parse_classes(spec) -> tuple[str, ...]:
-    """'auto' / None -> every class; else a comma list of CLASSES names ('pi', 'preisach+creep', ...),
+    """'auto' / None -> DEFAULT_CLASSES; else a comma list of CLASSES names ('pi', 'preisach+creep', ...),
     or 'KIND+*' for both variants."""
     if spec is None or spec == "auto":
-        return CLASSES
+        return DEFAULT_CLASSES
     items = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     out = []
     for s in items:
@@ -195,6 +204,17 @@ class _Columns:
             self._cache[key] = np.column_stack([self.filt(self.u ** p) for p in API_POWERS])
         return self._cache[key]
 
+    def everett(self, N):
+        key = ("everett", N)
+        if key not in self._cache:
+            # the calibrated range exactly (the relays saturate outside it; no centre rule for everett)
+            edges = np.linspace(float(np.min(self.u)), float(np.max(self.u)), N + 1)
+            cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
+            cols[:, :-1] = everett_cell_columns(self.u, edges, filt=(self.b, self.a), rows=self.rows)
+            cols[:, -1] = self.filt(self.u)
+            self._cache[key] = (edges, cols)
+        return self._cache[key]
+
     def preisach(self, N):
         key = ("preisach", N)
         if key not in self._cache:
@@ -257,14 +277,30 @@ def _lsq(X, y, lb, ub, penalty=None):
         y = np.r_[y, np.zeros(P.shape[0])]
     # the same objective on the triangular factor of [X y] (||X t - y||^2 = ||R t - q||^2 + const):
     # BVLS then works on a p x p system instead of the rows
-    R = np.linalg.qr(np.column_stack([Xs, y]), mode="r")
-    p = Xs.shape[1]
-    A, b = R[:p, :p], R[:p, p]
+    A, b = _triangular(Xs, y)
     lo, hi = lb * scale, ub * scale
     x = _sign_nnls(A, b, lo, hi)
     if x is None:  # a finite box bound is active (creep gains): the general bounded solver
         x = scipy.optimize.lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-12).x
     return x / scale
+
+
+def _triangular(X, y):
+    """(R, q) with ||X t - y||^2 = ||R t - q||^2 + const (R upper triangular, p x p): from the Cholesky
+    factor of the Gram matrix [X y]' [X y] (one BLAS pass over the rows, ~10x faster than a QR of
+    25k x 300); a QR when the Gram matrix is not numerically positive definite."""
+    Z = np.column_stack([X, y])
+    p = X.shape[1]
+    G = Z.T @ Z
+    try:
+        L = np.linalg.cholesky(G[:p, :p])
+        if np.min(np.abs(np.diag(L))) > 1e-7 * np.max(np.abs(np.diag(L))):
+            q = scipy.linalg.solve_triangular(L, G[:p, p], lower=True)
+            return L.T, q
+    except np.linalg.LinAlgError:
+        pass
+    R = np.linalg.qr(Z, mode="r")
+    return R[:p, :p], R[:p, p]
 
 
 def _sign_nnls(A, b, lo, hi):
@@ -296,7 +332,7 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
         X = P if kind == "pi" else np.column_stack([P, cols.poly()])
         nb = size  # sign-bounded columns
     else:
-        edges, X = cols.preisach(size)
+        edges, X = cols.everett(size) if kind == "everett" else cols.preisach(size)
         nb = X.shape[1] - 1
     ncore = X.shape[1]
     lb = np.full(ncore, -np.inf)
@@ -305,7 +341,7 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
         lb[:nb] = 0.0
     else:
         ub[:nb] = 0.0
-    penalty = (size, PREISACH_RIDGE, PREISACH_SMOOTH) if kind == "preisach" else None
+    penalty = (size, PREISACH_RIDGE, PREISACH_SMOOTH) if kind in ("preisach", "everett") else None
 
     def make(theta, gains):
         cr = CreepParams(list(CREEP_TAUS), gains) if gains is not None else None
@@ -313,7 +349,8 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
             return PIParams(r, _clean(theta[:size], sign), cr)
         if kind == "api":
             return APIParams(r, _clean(theta[:size], sign), theta[size:ncore], cr)
-        return PreisachParams(edges, _clean(theta[:nb], sign), cr, linear=float(theta[nb]))
+        cls = EverettParams if kind == "everett" else PreisachParams
+        return cls(edges, _clean(theta[:nb], sign), cr, linear=float(theta[nb]))
 
     def solve(Xc, extra_free):
         Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
@@ -357,10 +394,10 @@ def _clean(w, sign):
 
 
 def _sizes(kind):
-    return {"pi": PI_SIZES, "api": API_SIZES, "preisach": PREISACH_SIZES}[kind]
+    return {"pi": PI_SIZES, "api": API_SIZES, "preisach": PREISACH_SIZES, "everett": EVERETT_SIZES}[kind]
 
 
-def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classes: Sequence[str] = CLASSES,
+def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classes: Sequence[str] = DEFAULT_CLASSES,
                    sizes: dict | None = None, where: str = "") -> HysteresisFit:
     """Fit every class of ``classes`` (and size) to y ~ D[Gamma(u)], pick by held-out error in mN.
 
@@ -390,7 +427,7 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     offset_col = None if at_rest else np.ones(cols.rows.size)
     quiet = ~_after_steps(u, sample_time)[cols.rows]
     nruns = int(_runs(u)[-1]) + 1
-    sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach")}, **(sizes or {})}
+    sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach", "everett")}, **(sizes or {})}
     selection = f"held-out: every 4th of {nruns} monotone runs of the voltage"
     if nruns < MIN_RUNS_SELECT:
         # a single period of a sine: nothing can be held out without losing a branch of the loop; the
@@ -400,7 +437,7 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
         if nz.size == 0 or np.all(nz == nz[0]):
             raise PiezoUIOError(f"{where}: the voltage has no turning point (at least one up and one down "
                                 "run are needed)")
-        first = classes[0] if tuple(classes) != CLASSES else "pi"
+        first = classes[0] if tuple(classes) not in (CLASSES, DEFAULT_CLASSES) else "pi"
         kind = first.split("+")[0]
         size = (sizes[kind][0] if kind != "pi" or "pi" in (sizes_given or {}) else DEFAULT_PI_SIZE)
         classes, sizes = (first,), {**sizes, kind: (size,)}

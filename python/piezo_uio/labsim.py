@@ -206,13 +206,15 @@ class EverettPreisach:
                 cum.append(cum[n - 1] + self._term(ext, n))  # a reversal freezes the extremum ext[n]
                 ext.append(x)
                 rising = not rising
+                n += 1
             else:
                 ext[n] = x
-                # wiping-out: beyond an older extremum of the same kind, that pair is forgotten
-                while n >= 3 and ((rising and x >= ext[n - 2]) or (not rising and x <= ext[n - 2])):
-                    del ext[n - 2:n]
-                    del cum[n - 2:]
-                    n -= 2
+            # wiping-out: beyond an older extremum of the same kind, that pair is forgotten (also right
+            # after a reversal: one sample of a voltage step may jump past older extrema)
+            while n >= 3 and ((rising and x >= ext[n - 2]) or (not rising and x <= ext[n - 2])):
+                del ext[n - 2:n]
+                del cum[n - 2:]
+                n -= 2
             C[k], P[k], S[k] = cum[len(ext) - 2], ext[-2], 1.0 if rising else -1.0
         last = np.where(S > 0, self.everett(u, P), -self.everett(P, u))
         return C + last - self.f0
