@@ -1,4 +1,4 @@
-"""export_header with a model file version 2 front end (Preisach, asymmetric PI, creep;
+"""export_header with a model file version 2 front end (Preisach, everett, asymmetric PI, creep;
 docs/hysteresis.md): the header carries it, compiles with the host g++ into the C API replay
 (cpp/src), and reproduces piezo_uio.Estimator (general front end, double): within 1e-9 mN for the
 double export, 1e-3 mN for float (the embedded contract), over 6000 samples of voltage steps, sines and
@@ -27,7 +27,7 @@ from piezo_uio.plant import Estimator, Plant
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_front_end_core import v2_model  # noqa: E402  (the hand-written v2 test model)
+from test_front_end_core import everett_model, v2_model  # noqa: E402  (the hand-written v2 test models)
 
 TOL_DOUBLE_MN = 1e-9
 TOL_FLOAT_MN = 1e-3
@@ -181,3 +181,66 @@ def test_v2_header_without_some_kinds(tmp_path, v2_observer, variant):
     assert ("inline constexpr int kNp = 0;" in text) == (variant != "preisach_only")
     est = _replay(tmp_path, header, "double", False, U, delta)
     assert float(np.max(np.abs(est[:, :2] - ref))) <= TOL_DOUBLE_MN
+
+
+# ------------------------------------------------------------------------------------------------
+# everett (continuous Preisach): Everett-function tables built by the compiler into flash
+# ------------------------------------------------------------------------------------------------
+def _mixed_everett_front_end() -> dict:
+    """yy everett 20 cells + creep + linear, yz pi, zy api + creep, zz preisach 24 cells + creep: both
+    cell kinds in one header (kNp and kNe, their tables in separate slots)."""
+    return dict(everett_model(), zz=v2_model()["zz"])
+
+
+def _everett_log(model, fe, n=6000):
+    t = np.arange(n) * model.sample_time
+    U = np.zeros((n, 2))
+    U[t >= 0.02, 0] = 5.0  # steps past older turning points
+    U[t >= 0.05, 1] = -4.0
+    U[t >= 0.12, 0] = -3.0
+    U[:, 0] += 2 * np.sin(2 * np.pi * 20 * t)
+    U[:, 1] += 3 * np.sin(2 * np.pi * 13 * t)
+    U[::997, 0] = np.nan  # held voltage
+    F = np.c_[5 * np.clip(np.sin(2 * np.pi * 4 * t), 0, None), np.zeros(n)]
+    delta = Plant(model, front_end=fe).simulate(np.nan_to_num(U), F)
+    return U, delta + 0.005 * np.random.default_rng(5).standard_normal((n, 2))
+
+
+@needs_compiler
+@pytest.mark.parametrize("variant,scalar,tol", [("mixed", "double", TOL_DOUBLE_MN), ("everett_only", "float", TOL_FLOAT_MN)])
+def test_everett_header_c_api_matches_estimator(tmp_path, v2_observer, variant, scalar, tol):
+    model, obs, _ = v2_observer
+    fe = _mixed_everett_front_end() if variant == "mixed" else everett_model()
+    U, delta = _everett_log(model, fe)
+    ref = Estimator(obs, front_end=fe).run(U, delta, with_state=False).F_hat
+    header = tmp_path / f"observer_params_{variant}.hpp"
+    export_header(obs, header, scalar=scalar, front_end=fe)
+    text = header.read_text()
+    assert "#define PIEZO_UIO_PARAMS_HAS_EVERETT 1" in text
+    assert f"inline constexpr int kNe = {24 if variant == 'everett_only' else 20};" in text
+    assert ("inline constexpr int kNp = 0;" in text) == (variant == "everett_only")
+    est = _replay(tmp_path, header, scalar, False, U, delta)
+    assert est.shape[0] == U.shape[0]
+    err = float(np.max(np.abs(est[:, :2] - ref)))
+    assert err <= tol, f"{variant} {scalar}: max |C API - Estimator| = {err:.3g} mN > {tol:g} mN"
+    # and the comparison can fail: the same weights as preisach give another estimate
+    if variant == "mixed":
+        wrong = Estimator(obs, front_end=dict(fe, yy=dict(fe["yy"], kind="preisach"))).run(U, delta, with_state=False).F_hat
+        assert float(np.max(np.abs(est[:, :2] - wrong))) > 100 * tol
+
+
+def test_everett_header_content(v2_observer):
+    _, obs, _ = v2_observer
+    text = render_header(obs, scalar="double", front_end=_mixed_everett_front_end())
+    assert re.search(r"kFeKind\[4\] = \{4, 1, 2, 3\}", text)
+    assert "inline constexpr int kNp = 24;" in text and "inline constexpr int kNe = 20;" in text
+    assert re.search(r"kEverettCells\[4\] = \{20, 0, 0, 0\}", text)
+    assert re.search(r"kPreisachCells\[4\] = \{0, 0, 0, 24\}", text)
+    assert re.search(r"kPiCount\[4\] = \{0, 8, 15, 0\}", text)
+    lin = re.search(r"kEverettLinear\[4\] = \{([^}]*)\}", text).group(1)
+    assert float(lin.split(",")[0]) == 3.0
+    fe = text[text.index("PIEZO_UIO_PARAMS_HAS_EVERETT 1"):]
+    for body in re.findall(r"=\s*\{([^}]*)\}", fe):
+        assert re.fullmatch(r"[\s0-9eE+\-.,]*", body), body[:200]
+    # a header without everett transfers has no everett section (earlier headers are unchanged)
+    assert "EVERETT" not in render_header(obs, scalar="double") and "kNe" not in render_header(obs, scalar="double")

@@ -268,12 +268,76 @@ constexpr PreisachTables make_preisach_tables() {
 }
 inline constexpr PreisachTables kPreisach = make_preisach_tables();
 
+// ---- everett transfers: the Everett-function tables in flash, only the turning points in RAM ----------
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+constexpr int kNeT = kNe > 0 ? kNe : 1;
+constexpr int count_everett() {
+  int n = 0;
+  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
+  return n;
+}
+constexpr int kEverettTransfers = count_everett();
+constexpr int kEvSlots = kEverettTransfers > 0 ? kEverettTransfers : 1;
+//! Slot of transfer t in the everett tables (-1: not an everett transfer).
+constexpr int everett_slot(int t) {
+  int s = 0;
+  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
+  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? s : -1;
+}
+constexpr bool everett_params_valid() {
+  for (int t = 0; t < 4; ++t) {
+    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Everett)) continue;
+    const int n = params::kEverettCells[t];
+    if (n < 1 || n > kNe) return false;
+    const Scalar* e = params::kEverettEdges + t * (kNe + 1);
+    const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
+    for (int i = 0; i <= n; ++i)
+      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
+    for (int i = 0; i < n * (n + 1) / 2; ++i)
+      if (!finite_value(w[i])) return false;
+    if (!finite_value(params::kEverettLinear[t])) return false;
+  }
+  return true;
+}
+static_assert(everett_params_valid(),
+              "exported everett parameters: cells in 1..kNe, finite strictly increasing edges, finite weights");
+
+//! Edges, widths, the off-diagonal prefix table C(p, q), the diagonal prefix sums and masses of the
+//! exported everett transfers (one slot each), computed by the compiler with exactly the arithmetic of
+//! EverettPreisach::configure (detail::everett_tables in Scalar): flash, not RAM.
+struct EverettFlashTables {
+  Scalar e[kEvSlots][kNeT + 1];
+  Scalar h[kEvSlots][kNeT];
+  Scalar c[kEvSlots][(kNeT + 1) * (kNeT + 4) / 2];
+  Scalar d[kEvSlots][kNeT + 1];
+  Scalar md[kEvSlots][kNeT];
+};
+constexpr EverettFlashTables make_everett_tables() {
+  EverettFlashTables tb{};
+  for (int t = 0; t < 4; ++t) {
+    const int sl = everett_slot(t);
+    if (sl < 0) continue;
+    const int n = params::kEverettCells[t] < 1 ? 0 : (params::kEverettCells[t] > kNe ? kNe : params::kEverettCells[t]);
+    const Scalar* e = params::kEverettEdges + t * (kNe + 1);
+    const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
+    for (int i = 0; i <= n; ++i) tb.e[sl][i] = e[i];
+    detail::everett_tables<Scalar>(e, w, n, tb.h[sl], tb.c[sl], tb.d[sl], tb.md[sl]);
+  }
+  return tb;
+}
+inline constexpr EverettFlashTables kEverett = make_everett_tables();
+#else
+constexpr int kNeT = 1;
+constexpr int everett_slot(int) { return -1; }
+#endif
+
 //! The front end of a model file version 2 header (docs/hysteresis.md), as piezo_uio::FrontEnd (same
 //! arithmetic, same non-finite policy: FrontEnd<Scalar, kNh, kNp, kNc> configured by
 //! configure_exported_front_end is its reference in cpp/tests/test_c_api.cpp) with the Preisach tables
 //! read in place from flash. RAM per transfer: the PI plays and parameters (kNh), the Preisach counters
-//! (kNp ints), the creep states (kNc).
-template <int NH, int NP, int NC>
+//! (kNp ints), the everett turning points and partial sums (2 (kNe + 34) scalars; its Everett-function
+//! tables are in flash), the creep states (kNc).
+template <int NH, int NP, int NC, int NE = 0>
 class BasicFlashFrontEnd {
  public:
   using Vector4 = Eigen::Matrix<Scalar, 4, 1>;
@@ -290,6 +354,14 @@ class BasicFlashFrontEnd {
         if constexpr (NP == 0) return ConfigStatus::TooManyCells;
         x.cells = params::kPreisachCells[t];
         x.slot = preisach_slot(t);
+      } else if (x.kind == static_cast<int>(HysteresisKind::Everett)) {
+        // (edges and weights validated at compile time: everett_params_valid)
+        if constexpr (NE == 0) {
+          return ConfigStatus::TooManyCells;
+        } else {
+          x.cells = params::kEverettCells[t];
+          x.slot = everett_slot(t);
+        }
       } else if (x.kind == static_cast<int>(HysteresisKind::PI) || x.kind == static_cast<int>(HysteresisKind::API)) {
         if constexpr (NH == 0) {
           return ConfigStatus::TooManyHysterons;
@@ -340,7 +412,17 @@ class BasicFlashFrontEnd {
       Transfer& x = tr_[t];
       if constexpr (NH > 0) x.api.reset();
       if constexpr (NC > 0) x.creep.reset();
-      for (int i = 0; i < kNpT; ++i) x.k[i] = x.slot >= 0 ? kPreisach.k0[x.slot][i] : 0;
+      if (x.kind != static_cast<int>(HysteresisKind::Everett))
+        for (int i = 0; i < kNpT; ++i) x.k[i] = x.slot >= 0 ? kPreisach.k0[x.slot][i] : 0;
+      if constexpr (NE > 0) {
+        if (x.kind == static_cast<int>(HysteresisKind::Everett) && x.slot >= 0) {
+          const detail::EverettTables<Scalar> tb = everett_tables(x.slot, x.cells);
+          detail::EverettMemory<Scalar> mem{x.ev.m, x.ev.cs, 0, x.cells + kEverettExtra, Scalar(0)};
+          x.ev.F0 = detail::everett_demagnetise(tb, mem);
+          x.ev.n = mem.n;
+          x.ev.F = mem.F;
+        }
+      }
       x.h = Scalar(0);
     }
     g_.setZero();
@@ -348,14 +430,22 @@ class BasicFlashFrontEnd {
   const Vector4& output() const noexcept { return g_; }
 
  private:
+  //! The turning-point memory of an everett transfer (RAM): points m_k [V], partial sums C_k [um].
+  struct EverettState {
+    Scalar m[(NE > 0 ? NE : 1) + kEverettExtra] = {};
+    Scalar cs[(NE > 0 ? NE : 1) + kEverettExtra] = {};
+    int n{0};
+    Scalar F{0}, F0{0};
+  };
   struct Transfer {
     std::conditional_t<(NH > 0), AsymmetricPI<Scalar, (NH > 0 ? NH : 1)>, detail::Absent> api{};
+    std::conditional_t<(NE > 0), EverettState, detail::Absent> ev{};
     std::conditional_t<(NC > 0), Creep<Scalar, (NC > 0 ? NC : 1)>, detail::Absent> creep{};
     int k[kNpT] = {};  //!< Preisach row counters
     Scalar h{0};       //!< hysteresis output before the creep [um]
     int kind{0};
     int cells{0};
-    int slot{-1};  //!< slot in kPreisach
+    int slot{-1};  //!< slot in kPreisach (kEverett for an everett transfer)
     bool creep_on{false};
   };
 
@@ -365,10 +455,30 @@ class BasicFlashFrontEnd {
       if constexpr (NP > 0)
         x.h = detail::preisach_update(kPreisach.c[x.slot], kPreisach.q[x.slot], x.k, x.cells, u) +
               params::kPreisachLinear[t] * u;
+    } else if (x.kind == static_cast<int>(HysteresisKind::Everett)) {
+      if constexpr (NE > 0) {
+        // as EverettPreisach::step_finite
+        const detail::EverettTables<Scalar> tb = everett_tables(x.slot, x.cells);
+        detail::EverettMemory<Scalar> mem{x.ev.m, x.ev.cs, x.ev.n, x.cells + kEverettExtra, x.ev.F};
+        detail::everett_update(tb, mem, detail::everett_clip(tb, u));
+        x.ev.n = mem.n;
+        x.ev.F = mem.F;
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+        x.h = (x.ev.F - x.ev.F0) + params::kEverettLinear[t] * u;
+#endif
+      }
     } else {
       if constexpr (NH > 0) x.h = x.api.step_finite(u);
     }
     return finish(t);
+  }
+  static detail::EverettTables<Scalar> everett_tables(int slot, int cells) noexcept {
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+    return {kEverett.e[slot], kEverett.h[slot], kEverett.c[slot], kEverett.d[slot], kEverett.md[slot], cells};
+#else
+    (void)slot;
+    return {nullptr, nullptr, nullptr, nullptr, nullptr, cells};
+#endif
   }
   Scalar finish(int t) noexcept {
     Transfer& x = tr_[t];
@@ -383,9 +493,9 @@ class BasicFlashFrontEnd {
   bool configured_{false};
 };
 
-//! The front end of the exported header (sizes kNh, kNp, kNc; a template so that the kinds of size 0
-//! are discarded by if constexpr).
-using FlashFrontEnd = BasicFlashFrontEnd<kNh, kNp, kNc>;
+//! The front end of the exported header (sizes kNh, kNp, kNc, kNe; a template so that the kinds of size
+//! 0 are discarded by if constexpr).
+using FlashFrontEnd = BasicFlashFrontEnd<kNh, kNp, kNc, kNe>;
 #endif
 
 //! Dense = true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.

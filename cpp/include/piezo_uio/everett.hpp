@@ -155,7 +155,8 @@ constexpr void everett_tables(const E& e, const W& mu, int n, Scalar* h, Scalar*
     Acc acc(0);
     for (int p = 0; p <= n; ++p) {
       if (q <= p + 1) c[p * (p + 3) / 2 + q] = static_cast<Scalar>(acc);
-      for (int j = q; j < p; ++j) acc += static_cast<Acc>(mu[p * (p + 1) / 2 + j]);
+      if (p < n)  // (row p = n does not exist)
+        for (int j = q; j < p; ++j) acc += static_cast<Acc>(mu[p * (p + 1) / 2 + j]);
     }
   }
 }
