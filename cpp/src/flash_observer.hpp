@@ -359,7 +359,9 @@ class BasicFlashFrontEnd {
         if constexpr (NE == 0) {
           return ConfigStatus::TooManyCells;
         } else {
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
           x.cells = params::kEverettCells[t];
+#endif
           x.slot = everett_slot(t);
         }
       } else if (x.kind == static_cast<int>(HysteresisKind::PI) || x.kind == static_cast<int>(HysteresisKind::API)) {

@@ -74,3 +74,15 @@ target_compile_options(piezo_uio_c_api_fe_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX
   $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
 set_target_properties(piezo_uio_c_api_fe_tests PROPERTIES LINKER_LANGUAGE CXX)
 add_test(NAME piezo_uio_c_api_fe_tests COMMAND piezo_uio_c_api_fe_tests)
+
+# The same C API tests with an everett transfer (yy) beside a Preisach one (zz): c_api_test_params_ev.hpp
+# (PIEZO_UIO_PARAMS_HAS_EVERETT: the Everett-function tables built by the compiler into flash).
+add_executable(piezo_uio_c_api_ev_tests test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
+target_link_libraries(piezo_uio_c_api_ev_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
+target_include_directories(piezo_uio_c_api_ev_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(piezo_uio_c_api_ev_tests PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
+  PIEZO_UIO_PARAMS_HEADER="c_api_test_params_ev.hpp" EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(piezo_uio_c_api_ev_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
+  $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
+set_target_properties(piezo_uio_c_api_ev_tests PROPERTIES LINKER_LANGUAGE CXX)
+add_test(NAME piezo_uio_c_api_ev_tests COMMAND piezo_uio_c_api_ev_tests)

@@ -171,7 +171,11 @@ TEST_CASE("C API with a version 2 front end: the exported front end is the one c
   wt_yz << 0.05, 0.01;
   r_zy << 0.0, 1.0, 2.5;
   wt_zy << -0.04, -0.01, -0.005;
+  #if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+  REQUIRE(fe.configure_everett(0, e_yy, w_yy, 0.5) == ConfigStatus::Ok);  // kEverettLinear[0]
+#else
   REQUIRE(fe.configure_preisach(0, e_yy, w_yy, 0.5) == ConfigStatus::Ok);  // kPreisachLinear[0]
+#endif
   REQUIRE(fe.configure_creep(0, Eigen::Vector2d(0.01, 0.1), Eigen::Vector2d(0.05, 0.02), p::kTs) == ConfigStatus::Ok);
   REQUIRE(fe.configure_pi(1, r_yz, wt_yz) == ConfigStatus::Ok);
   REQUIRE(fe.configure_api(2, r_zy, wt_zy, Eigen::Vector2d(0.003, -0.0004)) == ConfigStatus::Ok);
@@ -182,7 +186,12 @@ TEST_CASE("C API with a version 2 front end: the exported front end is the one c
   REQUIRE(fe.configure_creep(3, tau_zz, c_zz, p::kTs) == ConfigStatus::Ok);
   piezo_uio::exported::ExportedObserver<true> obs;
   REQUIRE(piezo_uio::exported::configure_exported(obs) == ConfigStatus::Ok);
+#if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
+  CHECK(obs.hysteresis()[0].kind() == piezo_uio::HysteresisKind::Everett);
+  CHECK(obs.hysteresis()[3].kind() == piezo_uio::HysteresisKind::Preisach);
+#else
   CHECK(obs.hysteresis()[0].kind() == piezo_uio::HysteresisKind::Preisach);
+#endif
   CHECK(obs.hysteresis()[2].kind() == piezo_uio::HysteresisKind::API);
   CHECK(obs.hysteresis()[3].has_creep());
   std::mt19937 rng(3);

@@ -25,7 +25,7 @@ int main() {
     std::printf("noexcept build: y = %g um, expected %g\n", static_cast<double>(y), static_cast<double>(2.4f * g));
     return 1;
   }
-  // The general front end (Preisach + creep, asymmetric PI) in the same build.
+  // The general front end (Preisach + creep, asymmetric PI, everett) in the same build.
   piezo_uio::GeneralPlant<float> gplant;
   if (gplant.configure(ad, bd, c, e) != piezo_uio::ConfigStatus::Ok) return 1;
   const Eigen::Matrix<float, 21, 1> edges = Eigen::Matrix<float, 21, 1>::LinSpaced(21, -10.f, 10.f);
@@ -36,6 +36,7 @@ int main() {
     if (gplant.hysteresis().configure_creep(t, tau, cg, 5e-5) != piezo_uio::ConfigStatus::Ok) return 1;
   }
   if (gplant.hysteresis().configure_api(1, r, w, poly) != piezo_uio::ConfigStatus::Ok) return 1;
+  if (gplant.hysteresis().configure_everett(2, edges, mu, 0.1) != piezo_uio::ConfigStatus::Ok) return 1;
   for (int k = 0; k < 1000; ++k) gplant.step(5.f * std::sin(0.01f * k), 1.f, 0.f, 0.f);
   if (!std::isfinite(gplant.displacement()(0))) return 1;
   std::printf("noexcept build ok: y = %g um (paper PI), %g um (general front end)\n",

@@ -93,7 +93,7 @@ int overflow_without_heap(ObsT& obs) {
   return overflows;
 }
 
-//! Preisach + creep, asymmetric PI and PI transfers configured (design time, may allocate for dynamic
+//! Preisach + creep, asymmetric PI, PI and everett transfers configured (design time, may allocate for dynamic
 //! sizes), then plant and observer stepped with the heap switched off.
 template <typename PlantT, typename ObsT>
 void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
@@ -106,7 +106,8 @@ void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
     REQUIRE(fe->configure_creep(0, tau, c, 5e-5) == ConfigStatus::Ok);
     REQUIRE(fe->configure_pi(1, r, w) == ConfigStatus::Ok);
     REQUIRE(fe->configure_api(2, r, w, poly) == ConfigStatus::Ok);
-    REQUIRE(fe->configure_preisach(3, e, mu) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_everett(3, e, mu, 0.3) == ConfigStatus::Ok);
+    REQUIRE(fe->configure_creep(3, tau, c, 5e-5) == ConfigStatus::Ok);
   }
   const int n = 12, nw = 18;
   REQUIRE(plant.configure(0.5 * Eigen::MatrixXd::Identity(n, n), Eigen::MatrixXd::Ones(n, 4) * 0.1,
@@ -118,7 +119,8 @@ void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
   {
     AllocationGuard guard;
     for (int k = 0; k < 20000; ++k) {
-      const double uy = 12 * std::sin(k * 1e-3), uz = 5 * std::cos(k * 1e-3);
+      // uz: nested reversals (fills the everett memory) and steps
+      const double uy = 12 * std::sin(k * 1e-3), uz = 5 * std::cos(k * 1e-3) * (k % 2 ? 1 : -0.9) + (k % 500 == 0 ? 6 : 0);
       plant.step(k % 991 == 0 ? NAN : uy, uz, 0.1, 0.2);
       obs.step(uy, (k % 1013 == 0) ? NAN : uz, plant.displacement()(0), plant.displacement()(1));
       acc += obs.force()(0) + obs.state()(0);
@@ -140,7 +142,7 @@ TEST_CASE("the overflow recovery of step allocates nothing and keeps the state f
   CHECK(overflow_without_heap(dyn) > 0);
 }
 
-TEST_CASE("general front end (Preisach, creep, asymmetric PI): steps allocate nothing, fixed and dynamic") {
+TEST_CASE("general front end (Preisach, everett, creep, asymmetric PI): steps allocate nothing, fixed and dynamic") {
   piezo_uio::GeneralPlant<double> plant;
   piezo_uio::GeneralObserver<double> obs;
   run_front_end_without_heap(plant, obs);
