@@ -8,7 +8,9 @@
 #     piezo_uio.Plant): float estimate vs the x86 double estimate (piezo_uio.Estimator) <= 1e-3 mN.
 # Two front ends (issue 12), each checked as above: FRONT_END=pi (the paper's classical PI observer) and
 # FRONT_END=preisach (the same observer on a model file version 2 front end: 20-cell Preisach with 2
-# creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); default both.
+# creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); FRONT_END=everett
+# (the same with 20 everett cells: continuous Preisach, its Everett-function tables in flash); default all
+# three.
 # Each also reports the cost of a step: ARMv7 thumb-2 instructions per step of the 32-bit ARM Linux
 # build (-Os, counted with qemu-arm -singlestep -d exec over 1000 steps, without I/O: an estimate of
 # the Cortex-M4F step, not a hardware measurement) and that count at 168 MHz, 1 cycle per instruction.
@@ -70,9 +72,9 @@ fi
 
 FRONT_END=${FRONT_END:-all}
 case "$FRONT_END" in
-  all) KINDS=(preisach pi) ;;
-  pi|preisach) KINDS=("$FRONT_END") ;;
-  *) echo "firmware_check: FRONT_END must be pi, preisach or all, got $FRONT_END" >&2; exit 1 ;;
+  all) KINDS=(preisach everett pi) ;;
+  pi|preisach|everett) KINDS=("$FRONT_END") ;;
+  *) echo "firmware_check: FRONT_END must be pi, preisach, everett or all, got $FRONT_END" >&2; exit 1 ;;
 esac
 ROOTWORK=$WORK
 fail=0
@@ -94,11 +96,11 @@ work, kind = sys.argv[1], sys.argv[2]
 model = load_model("paper")
 obs = design_observer(model, method="uio")
 front_end = None
-if kind == "preisach":
-    # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach over -10..10 V
-    # with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
+if kind in ("preisach", "everett"):
+    # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach (or everett)
+    # over -10..10 V with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
     from piezo_uio.frontend import example_front_end
-    front_end = example_front_end(model, cells=20)
+    front_end = example_front_end(model, cells=20, kind=kind)
     obs.model = dict(obs.model, hysteresis=front_end)
 obs.save(f"{work}/observer.json")
 export_header(obs, f"{work}/observer_params_float.hpp", scalar="float")

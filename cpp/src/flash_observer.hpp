@@ -328,6 +328,7 @@ constexpr EverettFlashTables make_everett_tables() {
 inline constexpr EverettFlashTables kEverett = make_everett_tables();
 #else
 constexpr int kNeT = 1;
+constexpr int kEvSlots = 1;
 constexpr int everett_slot(int) { return -1; }
 #endif
 
@@ -419,10 +420,11 @@ class BasicFlashFrontEnd {
       if constexpr (NE > 0) {
         if (x.kind == static_cast<int>(HysteresisKind::Everett) && x.slot >= 0) {
           const detail::EverettTables<Scalar> tb = everett_tables(x.slot, x.cells);
-          detail::EverettMemory<Scalar> mem{x.ev.m, x.ev.cs, 0, x.cells + kEverettExtra, Scalar(0)};
-          x.ev.F0 = detail::everett_demagnetise(tb, mem);
-          x.ev.n = mem.n;
-          x.ev.F = mem.F;
+          EverettState& ev = ev_[x.slot];
+          detail::EverettMemory<Scalar> mem{ev.m, ev.cs, 0, x.cells + kEverettExtra, Scalar(0)};
+          ev.F0 = detail::everett_demagnetise(tb, mem);
+          ev.n = mem.n;
+          ev.F = mem.F;
         }
       }
       x.h = Scalar(0);
@@ -441,7 +443,6 @@ class BasicFlashFrontEnd {
   };
   struct Transfer {
     std::conditional_t<(NH > 0), AsymmetricPI<Scalar, (NH > 0 ? NH : 1)>, detail::Absent> api{};
-    std::conditional_t<(NE > 0), EverettState, detail::Absent> ev{};
     std::conditional_t<(NC > 0), Creep<Scalar, (NC > 0 ? NC : 1)>, detail::Absent> creep{};
     int k[kNpT] = {};  //!< Preisach row counters
     Scalar h{0};       //!< hysteresis output before the creep [um]
@@ -461,12 +462,13 @@ class BasicFlashFrontEnd {
       if constexpr (NE > 0) {
         // as EverettPreisach::step_finite
         const detail::EverettTables<Scalar> tb = everett_tables(x.slot, x.cells);
-        detail::EverettMemory<Scalar> mem{x.ev.m, x.ev.cs, x.ev.n, x.cells + kEverettExtra, x.ev.F};
+        EverettState& ev = ev_[x.slot];
+        detail::EverettMemory<Scalar> mem{ev.m, ev.cs, ev.n, x.cells + kEverettExtra, ev.F};
         detail::everett_update(tb, mem, detail::everett_clip(tb, u));
-        x.ev.n = mem.n;
-        x.ev.F = mem.F;
+        ev.n = mem.n;
+        ev.F = mem.F;
 #if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
-        x.h = (x.ev.F - x.ev.F0) + params::kEverettLinear[t] * u;
+        x.h = (ev.F - ev.F0) + params::kEverettLinear[t] * u;
 #endif
       }
     } else {
@@ -491,6 +493,8 @@ class BasicFlashFrontEnd {
   }
 
   Transfer tr_[4];
+  //! the turning-point memories of the everett transfers (one per slot; none when NE = 0)
+  std::conditional_t<(NE > 0), EverettState, detail::Absent> ev_[NE > 0 ? kEvSlots : 1]{};
   Vector4 g_{Vector4::Zero()};
   bool configured_{false};
 };
