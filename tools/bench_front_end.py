@@ -3,10 +3,10 @@
 classical PI, on the paper model's default "uio" design and the input of tools/bench.py (voltage steps,
 pushes, 5 nm noise at 20 kHz):
 
-    python3 tools/bench_front_end.py [--samples N] [--cells N ...]
+    python3 tools/bench_front_end.py [--samples N] [--cells N ...] [--kinds preisach everett]
 
-For each front end (the paper's PI; piezo_uio.frontend.example_front_end: Preisach of N cells with 2
-creep modes on yy and zz, the paper's PIs on the cross transfers):
+For each front end (the paper's PI; piezo_uio.frontend.example_front_end: Preisach or everett of N cells
+with 2 creep modes on yy and zz, the paper's PIs on the cross transfers):
 * instructions per C API step under callgrind (cpp/src/bench.cpp; -O2 portable, and -O3 -march=native
   without AVX-512), as tools/bench.py counts them;
 * ns per C API step (median of batches of 1000 steps, -O2 portable, pinned as tools/bench.py);
@@ -43,6 +43,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=200_000, help="input length (default 2e5)")
     ap.add_argument("--cells", type=int, nargs="+", default=[20, 32], help="Preisach cells (default 20 32)")
+    ap.add_argument("--kinds", nargs="+", default=["preisach", "everett"], choices=["preisach", "everett"],
+                    help="cell kinds (default preisach everett)")
     ap.add_argument("--keep", metavar="DIR", help="keep the work files in DIR")
     args = ap.parse_args(argv)
 
@@ -53,7 +55,8 @@ def main(argv=None) -> int:
     model, obs, U, _ = bench.make_input(args.samples)
     rng = np.random.default_rng(6)
     cases = [("paper PI (15 hysterons)", None)] + [
-        (f"Preisach {n} cells + 2 creep modes (yy, zz)", example_front_end(model, cells=n)) for n in args.cells]
+        (f"{kind} {n} cells + 2 creep modes (yy, zz)", example_front_end(model, cells=n, kind=kind))
+        for kind in args.kinds for n in args.cells]
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="piezo_uio_bench_fe-"))
     rows = []
     try:
