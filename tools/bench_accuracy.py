@@ -43,7 +43,7 @@ PERTURBED = {
 }
 
 
-def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print) -> dict:
+def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python_front_end=False) -> dict:
     from piezo_uio.design import design_observer
     from piezo_uio.errors import DesignError
     from piezo_uio.identify import identify_model
@@ -71,6 +71,11 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print) -> dic
         ch = read_log(logs[name])
         if truth:
             F_hat = _truth_front_end(obs, model, plant, ch)
+        elif python_front_end:
+            from piezo_uio.design import run_runtime
+            from piezo_uio.hysteresis import front_end
+
+            F_hat = run_runtime(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
         else:
             F_hat = Estimator(obs, model).run(ch.U, ch.delta).F_hat
         steps = _step_times(ch.U, model.sample_time, ch.t) if name == "null_force" else []
@@ -114,6 +119,9 @@ def main(argv=None) -> int:
     ap.add_argument("--periods", type=float, default=5.0)
     ap.add_argument("--hold", type=float, default=1.0, help="held steps [s] (protocol: 1.5)")
     ap.add_argument("--truth", action="store_true", help="also: the observer on the lab's own hysteresis")
+    ap.add_argument("--python-front-end", action="store_true",
+                    help="run the identified Gamma with the numpy reference (piezo_uio.hysteresis) and the "
+                         "observer's linear part with the runtime, instead of the compiled Estimator")
     ap.add_argument("--out", help="folder for the logs (default: a temporary folder)")
     ap.add_argument("--json", help="write the figures as JSON")
     a = ap.parse_args(argv)
@@ -134,7 +142,7 @@ def main(argv=None) -> int:
           f"{a.periods:g} periods, holds {a.hold:g} s", flush=True)
     results = []
     for cls in ([a.classes] if a.classes == "auto" else a.classes.split(",")):
-        r = run_pipeline(logs, plant, cls, truth=False)
+        r = run_pipeline(logs, plant, cls, truth=False, python_front_end=a.python_front_end)
         results.append(r)
         print("\n".join(summary_lines(r)), flush=True)
     if a.truth:
