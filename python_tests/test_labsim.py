@@ -114,7 +114,7 @@ def test_end_to_end_writes_logs_and_plots(e2e):
     # the class table: every class of the default choice, for every transfer
     sel = res["report"]["hysteresis_selection"]
     for key in ("yy", "yz", "zy", "zz"):
-        assert {r["class"] for r in sel[key]} == {"pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep"}
+        assert {r["class"] for r in sel[key]} == {"pi", "pi+creep", "api", "api+creep", "everett", "everett+creep"}
         assert sum(r["chosen"] for r in sel[key]) == 1
     assert "held-out" in text and "calibrated voltage range" in text
 

@@ -11,7 +11,7 @@ Model file, version 1 (units fixed: s, V, um, mN, um/mN)::
      ... any other key (metadata, reports): kept verbatim ...}
 
 Version 2 (``docs/hysteresis.md``): every ``hysteresis.ij`` carries a ``"kind"`` ("pi", "api",
-"preisach") and optionally ``"creep"``; the file may carry ``"voltage_range": {"Uy": [min, max],
+"preisach", "everett") and optionally ``"creep"``; the file may carry ``"voltage_range": {"Uy": [min, max],
 "Uz": [min, max]}`` (V, the range the model was calibrated on). Version 1 files load as classical PI
 without creep. :meth:`Model.save` writes version 1 when a version 1 file can hold the model (every
 Gamma a classical PI without creep, no voltage range) and version 2 otherwise, so that files of the
@@ -342,7 +342,7 @@ class Model:
         return 1 if self.is_classical_pi and self.voltage_range is None else 2
 
     def hysteresis_kinds(self) -> dict:
-        """{key: "pi" | "api" | "preisach" (+ "+creep")}."""
+        """{key: "pi" | "api" | "preisach" | "everett" (+ "+creep")}."""
         return {k: self.hysteresis[k].kind + ("+creep" if self.hysteresis[k].creep is not None else "")
                 for k in TRANSFERS}
 
