@@ -140,13 +140,16 @@ def test_unipolar_grid_starts_at_negative_saturation():
     assert 0 < g[1] < np.sum(p.weights)
 
 
-def test_columns_reproduce_the_operator_through_a_filter():
+@pytest.mark.parametrize("n, every", [(6000, 5), (12000, 1)])
+def test_columns_reproduce_the_operator_through_a_filter(n, every):
+    # (6000, 5): the frozen part through step responses at the rows; (12000, 1): too many rows x
+    # changes for that, the frozen part filtered with the moving one
     import scipy.signal
 
     p = _params(N=7, seed=5)
-    u = np.r_[np.zeros(20), _walk(6000, 7, 0.3)]
+    u = np.r_[np.zeros(20), _walk(n, 7, 0.3)]
     b, a = scipy.signal.butter(2, 0.1)
-    rows = np.arange(3, u.size, 5)
+    rows = np.arange(3, u.size, every)
     phi = everett_cell_columns(u, p.edges, filt=(b, a), rows=rows, chunk=997)
     g = build_operator(p).run(u) - p.linear * u
     want = scipy.signal.lfilter(b, a, g)[rows]
@@ -187,3 +190,28 @@ def test_identify_chooses_everett_for_a_continuous_preisach_truth():
     assert rows["api"]["heldout_rms_mN"] > 3 * rows["everett"]["heldout_rms_mN"]
     assert rows["preisach"]["heldout_rms_mN"] > 5 * rows["everett"]["heldout_rms_mN"]
     assert rows["pi"]["heldout_rms_mN"] > 20 * rows["everett"]["heldout_rms_mN"]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_run_wise_trace_equals_the_per_sample_loop(seed):
+    # everett_trace works a monotone run at a time (binary search for the wiping-out points); the
+    # per-sample loop of the rules is its reference: equal bit for bit, memory and events included
+    from piezo_uio.hysteresis import _EverettMemory, _EverettTables, _everett_trace_loop, everett_trace
+
+    rng = np.random.default_rng(seed)
+    N = int(rng.integers(2, 9))
+    lo = [-7.0, 0.0, -3.0][seed % 3]
+    hi = lo + rng.uniform(5, 15)
+    e = np.sort(np.r_[lo, hi, rng.uniform(lo, hi, N - 1)])
+    tab = _EverettTables(e, rng.uniform(0, 1, N * (N + 1) // 2))
+    amp = np.linspace(hi, 0, 60)
+    u = np.r_[np.cumsum(rng.standard_normal(1500)) * 0.7, np.round(rng.uniform(lo - 2, hi + 2, 500), 1),
+              np.ravel(np.column_stack([amp, -amp])), np.full(10, hi + 1)]
+    u[rng.integers(0, u.size, 5)] = np.nan
+    u[rng.integers(0, u.size, 2)] = -np.inf
+    m1, m2 = _EverettMemory(tab), _EverettMemory(tab)
+    r1 = _everett_trace_loop(u, tab, m1, events=True)
+    r2 = everett_trace(u, tab, m2, events=True)
+    for a, b in zip(r1[:4] + r1[4] + (r1[5],), r2[:4] + r2[4] + (r2[5],)):
+        np.testing.assert_array_equal(a, b)
+    assert m1.m == m2.m and m1.C == m2.C

@@ -781,8 +781,8 @@ class _EverettMemory:
         self.m, self.C = list(snap[0]), list(snap[1])
 
 
-def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
-    """One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
+def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
+    """(The per-sample form of :func:`everett_trace`, kept as its test.) One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
     (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
     F[k] = frozen[k] + sign[k] E(a[k], b[k]) (a rise from the minimum P = m_{n-1}: a = x, b = P,
     sign +1; a fall from the maximum P: a = P, b = x, sign -1; n = 0: sign 0).
@@ -869,19 +869,147 @@ def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: b
     return frozen, A, B, sgn, ev, level
 
 
-def _cell_fractions(tables: _EverettTables, a, b) -> np.ndarray:
+def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
+    """One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
+    (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
+    F[k] = frozen[k] + sign[k] E(a[k], b[k]) (a rise from the minimum P = m_{n-1}: a = x, b = P,
+    sign +1; a fall from the maximum P: a = P, b = x, sign -1; n = 0: sign 0).
+
+    With ``events=True`` it also returns ((parent, a, b, sign) of every frozen partial sum C as an
+    event: its parent event + sign E(a, b); level (N,): per sample, the event whose C is the sample's
+    frozen part), for the regressor columns of a fit (:func:`everett_cell_columns`).
+
+    Exactly the per-sample rules of docs/hysteresis.md, taken a monotone run of the input at a time:
+    within a run only the moving end changes, and the wiping-out points are where the (monotone) run
+    passes the older turning points, found by a binary search; so the Python work is per run and per
+    wiped pair, not per sample."""
+    lo, hi = tables.elist[0], tables.elist[-1]
+    cap = tables.capacity
+    m, C = memory.m, memory.C
+    u = np.asarray(u, dtype=np.float64)
+    n_s = u.size
+    frozen = np.empty(n_s)
+    A = np.empty(n_s)
+    B = np.empty(n_s)
+    sgn = np.empty(n_s)
+    level = np.empty(n_s, dtype=np.int64) if events else None
+    ev_parent, ev_a, ev_b, ev_s = [], [], [], []
+    Cid = []
+    if events:
+        for k in range(len(C)):
+            if k == 0:
+                ev_parent.append(-1); ev_a.append(0.0); ev_b.append(0.0); ev_s.append(0.0)
+            else:
+                a, b, sg = (m[k], m[k - 1], 1.0) if k % 2 else (m[k - 1], m[k], -1.0)
+                ev_parent.append(Cid[k - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
+            Cid.append(len(ev_a) - 1)
+    if n_s == 0:
+        out = (frozen, A, B, sgn)
+        return out + (((np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b),
+                        np.array(ev_s)), level),) if events else out
+    E1 = tables.E1
+    # the clipped input, non-finite samples holding the last value (the memory's end before the first)
+    fin = np.isfinite(u)
+    x = np.clip(np.where(fin, u, 0.0), lo, hi)
+    idx = np.maximum.accumulate(np.where(fin, np.arange(n_s), -1))
+    x = np.where(idx >= 0, x[np.maximum(idx, 0)], m[-1])
+    # monotone runs of z = [memory end, x...]: a run starts where the direction of change turns
+    z = np.r_[m[-1], x]
+    d = np.sign(np.diff(z))
+    nz = np.flatnonzero(d != 0)
+    # direction per sample, forward-filled over repeated values (0 before the first change)
+    di = np.maximum.accumulate(np.where(d != 0, np.arange(n_s), -1))
+    dirs = np.where(di >= 0, d[np.maximum(di, 0)], 0.0)
+    starts = nz[np.r_[True, d[nz][1:] != d[nz][:-1]]] if nz.size else np.zeros(0, dtype=np.int64)
+    bounds = np.r_[0, starts, n_s] if (starts.size == 0 or starts[0] != 0) else np.r_[starts, n_s]
+
+    def fill(k0, k1):
+        n = len(m) - 1
+        if n == 0:
+            frozen[k0:k1], A[k0:k1], B[k0:k1], sgn[k0:k1] = 0.0, lo, lo, 0.0
+            if events:
+                level[k0:k1] = Cid[0]
+            return
+        frozen[k0:k1] = C[n - 1]
+        if n % 2:
+            A[k0:k1], B[k0:k1], sgn[k0:k1] = x[k0:k1], m[n - 1], 1.0
+        else:
+            A[k0:k1], B[k0:k1], sgn[k0:k1] = m[n - 1], x[k0:k1], -1.0
+        if events:
+            level[k0:k1] = Cid[n - 1]
+
+    for r in range(bounds.size - 1):
+        k0, k1 = int(bounds[r]), int(bounds[r + 1])
+        dr = dirs[k0]
+        if dr != 0:
+            xs = float(x[k0])
+            n = len(m) - 1
+            rising = n % 2 == 1
+            if n == 0 or (rising and dr < 0) or (not rising and dr > 0):  # a reversal at k0
+                if n == 0:
+                    m.append(xs)
+                elif n + 2 > cap:
+                    del m[n - 1:n + 1]
+                    del C[n - 1]
+                    if events:
+                        del Cid[n - 1]
+                    m.append(xs)
+                else:
+                    a, b, sg = (m[n], m[n - 1], 1.0) if n % 2 else (m[n - 1], m[n], -1.0)
+                    C.append(C[n - 1] + sg * E1(a, b))
+                    if events:
+                        ev_parent.append(Cid[n - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
+                        Cid.append(len(ev_a) - 1)
+                    m.append(xs)
+            # the run's samples, wiping out where x passes m[n-2]
+            seg = x[k0:k1]
+            pos = 0
+            while True:
+                n = len(m) - 1
+                if n < 3:
+                    break
+                rising = n % 2 == 1
+                t = m[n - 2]
+                # first sample of the run at or beyond t (the run is monotone in its direction)
+                j = int(np.searchsorted(seg, t, side="left")) if rising else int(np.searchsorted(-seg, -t, side="left"))
+                j = max(j, pos)
+                if j >= seg.size:
+                    break
+                fill(k0 + pos, k0 + j)
+                pos = j
+                del m[n - 2:n]
+                del C[n - 2:n]
+                if events:
+                    del Cid[n - 2:n]
+            fill(k0 + pos, k1)
+            m[-1] = float(x[k1 - 1]) if len(m) > 1 else m[-1]
+        else:
+            fill(k0, k1)
+    out = (frozen, A, B, sgn)
+    if not events:
+        return out
+    ev = (np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b), np.array(ev_s))
+    return out + (ev, level)
+
+
+def _cell_fractions(tables: _EverettTables, a, b, sign=None, transposed: bool = False) -> np.ndarray:
     """(len(a), N (N + 1) / 2): each cell's share of E(a, b) per unit mass (the regressors of E):
-    s_i(a) r_j(b) off the diagonal, max(s_i(a) - (1 - r_i(b)), 0)^2 on it."""
+    s_i(a) r_j(b) off the diagonal, max(s_i(a) - (1 - r_i(b)), 0)^2 on it; times ``sign`` per row.
+    ``transposed``: the (cells, len(a)) array instead (contiguous along the samples, for filtering)."""
     e, h = tables.e, tables.h
     a = np.clip(np.asarray(a, dtype=np.float64), e[0], e[-1])
     b = np.clip(np.asarray(b, dtype=np.float64), e[0], e[-1])
-    S = np.clip((a[:, None] - e[None, :-1]) / h[None, :], 0.0, 1.0)
-    R = np.clip((e[None, 1:] - b[:, None]) / h[None, :], 0.0, 1.0)
+    S = np.clip((a[None, :] - e[:-1, None]) / h[:, None], 0.0, 1.0)  # (N, n)
+    R = np.clip((e[1:, None] - b[None, :]) / h[:, None], 0.0, 1.0)
+    D = np.maximum(S + R - 1.0, 0.0) ** 2
+    if sign is not None:
+        S *= sign[None, :]
+        D *= sign[None, :]
     ii, jj = tables.tril
-    out = S[:, ii]
-    out *= R[:, jj]
-    out[:, tables.diag_flat] = np.maximum(S + R - 1.0, 0.0) ** 2
-    return out
+    out = S[ii]
+    out *= R[jj]
+    out[tables.diag_flat] = D
+    return out if transposed else out.T
 
 
 def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> np.ndarray:
@@ -913,18 +1041,35 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
         a0, b0, s0 = ((m_init[n0], m_init[n0 - 1], 1.0) if n0 % 2 else (m_init[n0 - 1], m_init[n0], -1.0))
         init = V[n_c0 - 1] + s0 * _cell_fractions(tab, np.array([a0]), np.array([b0]))[0]
     rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
-    out = np.empty((rows.size, ncell))
-    zi = None
+    fb = fa = None
     if filt is not None:
         fb, fa = (np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
-        zi = np.zeros((max(fa.size, fb.size) - 1, ncell))
+    # the frozen part V[level] - F_0 is piecewise constant: through the filter it is a sum of step
+    # responses, one per change of level, read at the rows only (a product of a rows x changes matrix
+    # with the changes' vectors); with very many changes (a noisy voltage) it goes with the moving part
+    rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
+    change = np.flatnonzero(np.diff(level)) + 1 if u.size else np.zeros(0, dtype=np.int64)
+    change = np.r_[0, change] if u.size else change
+    frozen_apart = rows.size * change.size <= 20_000_000  # the rows x changes matrix: <= 160 MB
+    out = np.zeros((rows.size, ncell))
+    if frozen_apart and u.size:
+        delta = np.diff(np.vstack([init[None, :], V[level[change]]]), axis=0)  # (changes, cells)
+        step = scipy.signal.lfilter(fb, fa, np.ones(u.size)) if filt is not None else np.ones(u.size)
+        lag = rows[:, None] - change[None, :]
+        H = np.where(lag >= 0, step[np.maximum(lag, 0)], 0.0)
+        out += H @ delta
+    zi = None
+    if filt is not None:
+        zi = np.zeros((ncell, max(fa.size, fb.size) - 1))
     for c0 in range(0, u.size, chunk):
         c1 = min(u.size, c0 + chunk)
-        part = _cell_fractions(tab, A[c0:c1], B[c0:c1]) * sg[c0:c1, None] + V[level[c0:c1]] - init[None, :]
+        part = _cell_fractions(tab, A[c0:c1], B[c0:c1], sg[c0:c1], transposed=True)  # (cells, samples)
+        if not frozen_apart:
+            part += (V[level[c0:c1]] - init[None, :]).T
         if filt is not None:
-            part, zi = scipy.signal.lfilter(fb, fa, part, axis=0, zi=zi)
+            part, zi = scipy.signal.lfilter(fb, fa, part, axis=1, zi=zi)
         sel = (rows >= c0) & (rows < c1)
-        out[sel] = part[rows[sel] - c0]
+        out[sel] += part[:, rows[sel] - c0].T
     return out
 
 

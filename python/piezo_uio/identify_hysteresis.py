@@ -261,46 +261,54 @@ def _penalty_rows(N, ncols, lam_ridge, lam_smooth, m):
     return np.vstack(rows)
 
 
-def _lsq(X, y, lb, ub, penalty=None):
+def _lsq(X, y, lb, ub, penalty=None, gram=None):
     """Bounded least squares; ``penalty`` (N cells, ridge, smooth) adds the Preisach penalty rows,
     scaled like the data (the relay columns share one physical scale: the penalty acts on the
-    unscaled weights, mean squared column norm m)."""
-    scale = np.sqrt(np.mean(X ** 2, axis=0))
+    unscaled weights, mean squared column norm m). ``gram`` = (X'X, X'y) when the caller has it (the
+    same rows: a creep iteration reuses the core columns' blocks, see _fit_class)."""
+    n = X.shape[0]
+    G, b = gram if gram is not None else (X.T @ X, X.T @ y)
+    scale = np.sqrt(np.diag(G) / n)
     scale[scale == 0] = 1.0
-    Xs = X / scale
+    Gs = G / np.outer(scale, scale)
+    bs = b / scale
     if penalty is not None:
         N, lam_r, lam_s = penalty
         nr = N * (N + 1) // 2
-        m = float(np.mean(np.sum(X[:, :nr] ** 2, axis=0)))
+        m = float(np.sum(np.diag(G)[:nr]) / nr)  # mean squared column norm of the cells
         P = _penalty_rows(N, X.shape[1], lam_r, lam_s, m) / scale  # on scaled coefficients
-        Xs = np.vstack([Xs, P])
-        y = np.r_[y, np.zeros(P.shape[0])]
-    # the same objective on the triangular factor of [X y] (||X t - y||^2 = ||R t - q||^2 + const):
-    # BVLS then works on a p x p system instead of the rows
-    A, b = _triangular(Xs, y)
+        Gs = Gs + P.T @ P
+    # the same objective on the triangular factor (||X t - y||^2 = ||R t - q||^2 + const): NNLS then
+    # works on a p x p system instead of the rows
+    tri = _cholesky(Gs, bs)
+    if tri is None:  # not numerically positive definite: a QR of the scaled rows
+        Xs = X / scale
+        yy = y
+        if penalty is not None:
+            Xs = np.vstack([Xs, P])
+            yy = np.r_[y, np.zeros(P.shape[0])]
+        R = np.linalg.qr(np.column_stack([Xs, yy]), mode="r")
+        p = Xs.shape[1]
+        tri = (R[:p, :p], R[:p, p])
+    A, q = tri
     lo, hi = lb * scale, ub * scale
-    x = _sign_nnls(A, b, lo, hi)
+    x = _sign_nnls(A, q, lo, hi)
     if x is None:  # a finite box bound is active (creep gains): the general bounded solver
-        x = scipy.optimize.lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-12).x
+        x = scipy.optimize.lsq_linear(A, q, bounds=(lo, hi), method="bvls", tol=1e-12).x
     return x / scale
 
 
-def _triangular(X, y):
-    """(R, q) with ||X t - y||^2 = ||R t - q||^2 + const (R upper triangular, p x p): from the Cholesky
-    factor of the Gram matrix [X y]' [X y] (one BLAS pass over the rows, ~10x faster than a QR of
-    25k x 300); a QR when the Gram matrix is not numerically positive definite."""
-    Z = np.column_stack([X, y])
-    p = X.shape[1]
-    G = Z.T @ Z
+def _cholesky(G, b):
+    """(R, q) with R' R = G, R' q = b (R upper triangular), or None when G is not numerically
+    positive definite."""
     try:
-        L = np.linalg.cholesky(G[:p, :p])
-        if np.min(np.abs(np.diag(L))) > 1e-7 * np.max(np.abs(np.diag(L))):
-            q = scipy.linalg.solve_triangular(L, G[:p, p], lower=True)
-            return L.T, q
+        L = np.linalg.cholesky(G)
     except np.linalg.LinAlgError:
-        pass
-    R = np.linalg.qr(Z, mode="r")
-    return R[:p, :p], R[:p, p]
+        return None
+    d = np.abs(np.diag(L))
+    if not np.min(d) > 1e-7 * np.max(d):
+        return None
+    return L.T, scipy.linalg.solve_triangular(L, b, lower=True)
 
 
 def _sign_nnls(A, b, lo, hi):
@@ -352,13 +360,24 @@ def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset
         cls = EverettParams if kind == "everett" else PreisachParams
         return cls(edges, _clean(theta[:nb], sign), cr, linear=float(theta[nb]))
 
+    # the Gram blocks of the core columns on the fitted rows, shared by every solve below and by the
+    # other candidate of this kind and size (with / without creep)
+    Xf, yf = X[fit_rows], y_rows[fit_rows]
+    gkey = (kind, size, "gram", hash(fit_rows.tobytes()))
+    if gkey not in cols._cache:
+        cols._cache[gkey] = (Xf.T @ Xf, Xf.T @ yf)
+    G0, b0 = cols._cache[gkey]
+
     def solve(Xc, extra_free):
         Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
-        # creep gains bounded to +-CREEP_MAX_GAIN each (a creep of a few % is physical; the bound stops
-        # the modes from fitting what is not creep), the offset free
+        # creep gains in [0, CREEP_MAX_GAIN] each (a creep of a few % is physical and goes the way of the
+        # step; the bound stops the modes from fitting what is not creep), the offset free
         lba = np.r_[lb, np.full(extra_free, CREEP_MIN_GAIN), np.full(int(offset_col is not None), -np.inf)]
         uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
-        th = _lsq(Xa[fit_rows], y_rows[fit_rows], lba, uba, penalty)
+        E = Xa[fit_rows][:, ncore:]  # the extra columns (creep, offset) on the fitted rows
+        XtE = Xf.T @ E
+        G = np.block([[G0, XtE], [XtE.T, E.T @ E]])
+        th = _lsq(Xa[fit_rows], yf, lba, uba, penalty, gram=(G, np.r_[b0, E.T @ yf]))
         return th, Xa @ th
 
     theta, pred = solve(X, 0)
