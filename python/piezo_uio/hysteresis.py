@@ -752,15 +752,7 @@ class _EverettMemory:
             return
         rising = n % 2 == 1
         if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
-            if n == 0:
-                m.append(x)
-            else:
-                if n + 2 > self.t.capacity:
-                    del m[n - 1:n + 1]
-                    del C[n - 1]
-                else:
-                    C.append(C[n - 1] + self.term(n))
-                m.append(x)
+            _reversal(m, C, x, self.t.capacity, self.t.E1)
         else:
             m[n] = x
         n = len(m) - 1
@@ -781,6 +773,43 @@ class _EverettMemory:
         self.m, self.C = list(snap[0]), list(snap[1])
 
 
+def _events_of(m, C):
+    """The event bookkeeping of a memory: (Cid, parent, a, b, sign) lists, Cid[k] the event of C[k];
+    the existing partial sums become the first events (their (a, b, sign) from the turning points)."""
+    Cid, parent, ea, eb, es = [], [], [], [], []
+    for k in range(len(C)):
+        if k == 0:
+            parent.append(-1); ea.append(0.0); eb.append(0.0); es.append(0.0)
+        else:
+            a, b, sg = (m[k], m[k - 1], 1.0) if k % 2 else (m[k - 1], m[k], -1.0)
+            parent.append(Cid[k - 1]); ea.append(a); eb.append(b); es.append(sg)
+        Cid.append(len(ea) - 1)
+    return Cid, parent, ea, eb, es
+
+
+def _reversal(m, C, x, cap, E1, book=None) -> None:
+    """Rule 2 of docs/hysteresis.md ("everett"): freeze the moving end m_n and append x (first the
+    innermost loop forgotten when the memory is full); ``book`` (from _events_of) records the event."""
+    n = len(m) - 1
+    if n == 0:
+        m.append(x)
+        return
+    if n + 2 > cap:
+        del m[n - 1:n + 1]
+        del C[n - 1]
+        if book is not None:
+            del book[0][n - 1]
+        m.append(x)
+        return
+    a, b, sg = (m[n], m[n - 1], 1.0) if n % 2 else (m[n - 1], m[n], -1.0)
+    C.append(C[n - 1] + sg * E1(a, b))
+    if book is not None:
+        Cid, parent, ea, eb, es = book
+        parent.append(Cid[n - 1]); ea.append(a); eb.append(b); es.append(sg)
+        Cid.append(len(ea) - 1)
+    m.append(x)
+
+
 def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
     """(The per-sample form of :func:`everett_trace`, kept as its test.) One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
     (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
@@ -799,19 +828,8 @@ def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", eve
     A = np.empty(n_s)
     B = np.empty(n_s)
     sgn = np.empty(n_s)
-    # event bookkeeping: Cid[k] is the event id of C[k]; event 0 = the memory's existing partial sums
-    # are expanded into events first (their (a, b, sign) from the turning points)
-    ev_parent, ev_a, ev_b, ev_s = [], [], [], []
-    Cid = []
-    if events:
-        for k in range(len(C)):
-            if k == 0:
-                ev_parent.append(-1); ev_a.append(0.0); ev_b.append(0.0); ev_s.append(0.0)
-            else:
-                q = k
-                a, b, sg = (m[q], m[q - 1], 1.0) if q % 2 else (m[q - 1], m[q], -1.0)
-                ev_parent.append(Cid[k - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
-            Cid.append(len(ev_a) - 1)
+    book = _events_of(m, C) if events else None
+    Cid, ev_parent, ev_a, ev_b, ev_s = book if events else ([], [], [], [], [])
     level = np.empty(n_s, dtype=np.int64) if events else None
     E1 = tables.E1
     uu = np.asarray(u, dtype=np.float64).tolist()
@@ -822,24 +840,7 @@ def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", eve
             if x != m[n]:
                 rising = n % 2 == 1
                 if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
-                    if n == 0:
-                        m.append(x)
-                    elif n + 2 > cap:
-                        del m[n - 1:n + 1]
-                        del C[n - 1]
-                        if events:
-                            del Cid[n - 1]
-                        m.append(x)
-                    else:
-                        if n % 2:
-                            a, b, sg = m[n], m[n - 1], 1.0
-                        else:
-                            a, b, sg = m[n - 1], m[n], -1.0
-                        C.append(C[n - 1] + sg * E1(a, b))
-                        if events:
-                            ev_parent.append(Cid[n - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
-                            Cid.append(len(ev_a) - 1)
-                        m.append(x)
+                    _reversal(m, C, x, cap, E1, book)
                 else:
                     m[n] = x
                 n = len(m) - 1
@@ -893,16 +894,8 @@ def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: b
     B = np.empty(n_s)
     sgn = np.empty(n_s)
     level = np.empty(n_s, dtype=np.int64) if events else None
-    ev_parent, ev_a, ev_b, ev_s = [], [], [], []
-    Cid = []
-    if events:
-        for k in range(len(C)):
-            if k == 0:
-                ev_parent.append(-1); ev_a.append(0.0); ev_b.append(0.0); ev_s.append(0.0)
-            else:
-                a, b, sg = (m[k], m[k - 1], 1.0) if k % 2 else (m[k - 1], m[k], -1.0)
-                ev_parent.append(Cid[k - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
-            Cid.append(len(ev_a) - 1)
+    book = _events_of(m, C) if events else None
+    Cid, ev_parent, ev_a, ev_b, ev_s = book if events else ([], [], [], [], [])
     if n_s == 0:
         out = (frozen, A, B, sgn)
         return out + (((np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b),
@@ -946,21 +939,7 @@ def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: b
             n = len(m) - 1
             rising = n % 2 == 1
             if n == 0 or (rising and dr < 0) or (not rising and dr > 0):  # a reversal at k0
-                if n == 0:
-                    m.append(xs)
-                elif n + 2 > cap:
-                    del m[n - 1:n + 1]
-                    del C[n - 1]
-                    if events:
-                        del Cid[n - 1]
-                    m.append(xs)
-                else:
-                    a, b, sg = (m[n], m[n - 1], 1.0) if n % 2 else (m[n - 1], m[n], -1.0)
-                    C.append(C[n - 1] + sg * E1(a, b))
-                    if events:
-                        ev_parent.append(Cid[n - 1]); ev_a.append(a); ev_b.append(b); ev_s.append(sg)
-                        Cid.append(len(ev_a) - 1)
-                    m.append(xs)
+                _reversal(m, C, xs, cap, E1, book)
             # the run's samples, wiping out where x passes m[n-2]
             seg = x[k0:k1]
             pos = 0
