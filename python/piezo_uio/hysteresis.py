@@ -563,6 +563,17 @@ def relay_outputs(u, edges, initial=None) -> np.ndarray:
 class _Base:
     params: Any
 
+    def _linear(self, u):
+        """a_1 u with the last finite u held over non-finite samples (self.last_u carries over)."""
+        a1 = getattr(self.params, "linear", 0.0)
+        if a1 == 0.0 or u.size == 0:
+            return 0.0
+        fin = np.isfinite(u)
+        idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
+        uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
+        self.last_u = float(uf[-1])
+        return a1 * uf
+
     def to_dict(self) -> dict:
         return hysteresis_to_dict(self.params)
 
@@ -647,14 +658,7 @@ class PreisachOperator(_Base):
         k = preisach_rows(u, self.params.edges, self.state)
         self.state = k[-1].copy()
         g = self.P[np.arange(k.shape[1])[None, :], k].sum(axis=1) - self.g0
-        a1 = self.params.linear
-        if a1 != 0.0:
-            fin = np.isfinite(u)
-            idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
-            uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
-            self.last_u = float(uf[-1])
-            g = g + a1 * uf
-        return g
+        return g + self._linear(u)
 
     def run(self, u) -> np.ndarray:
         return self._h(_as_input(u))
@@ -1074,14 +1078,7 @@ class EverettOperator(_Base):
         frozen, A, B, sg = everett_trace(u, self.tables, self.memory)
         F = frozen + sg * self.tables.E(A, B)
         g = F - self.F0
-        a1 = self.params.linear
-        if a1 != 0.0:
-            fin = np.isfinite(u)
-            idx = np.maximum.accumulate(np.where(fin, np.arange(u.size), -1))
-            uf = np.where(idx >= 0, u[np.maximum(idx, 0)], self.last_u)
-            self.last_u = float(uf[-1])
-            g = g + a1 * uf
-        return g
+        return g + self._linear(u)
 
 
 class CreepOperator(_Base):
