@@ -19,13 +19,21 @@ from piezo_uio.model import TRANSFERS
 #: inverse and kalman. (Cut-off 1 kHz gave 1.1239; 1.5, 2 and 3 kHz gave an invertible 0.9984.)
 CASE = {"sensor_cutoff_hz": 1200.0}
 SEED = 0
+#: The subject here is the choice of D(s), made on the step logs (and s_p on the push logs) alone: the
+#: quasi-static logs only feed Gamma. So the tests take short quasi-static logs (a 2 Hz decaying sine of
+#: 2 periods, 0.1 s holds: the check accepts <= 2 Hz) and the classical PI alone instead of identify's
+#: search over every hysteresis class (test_identify_hysteresis and test_labsim test that search). The
+#: step and push logs, and so every candidate of the D(s) selection, are the same samples as with the
+#: full-length protocol: write_lab_logs seeds each log by its place in the list, not by its length.
+SHORT_SINE = {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1}
+CLASSES = "pi"
 
 
 @pytest.fixture(scope="module")
 def lag_case(tmp_path_factory):
     d = tmp_path_factory.mktemp("lab1200")
-    logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)))
-    model, report = identify_model(*(logs[k] for k in LOG_NAMES))
+    logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)), **SHORT_SINE)
+    model, report = identify_model(*(logs[k] for k in LOG_NAMES), hysteresis=CLASSES)
     return model, report
 
 
@@ -87,8 +95,8 @@ def test_default_lab_plant_gives_an_invertible_model():
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
-        logs = write_lab_logs(d, seed=1)
-        model, rep = identify_model(*(logs[k] for k in LOG_NAMES))
+        logs = write_lab_logs(d, seed=1, **SHORT_SINE)  # (short quasi-static logs, PI only: see SHORT_SINE)
+        model, rep = identify_model(*(logs[k] for k in LOG_NAMES), hysteresis=CLASSES)
     c = rep["selection"]["candidates"][rep["selection"]["chosen"]]
     assert c["invertible"] and c["max_zero_abs"] <= 1 - zero_margin(model.sample_time)
     obs = design_observer(model)
