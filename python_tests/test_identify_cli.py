@@ -13,10 +13,10 @@ from piezo_uio.model import Model
 
 @pytest.fixture(scope="module")
 def lab_logs(tmp_path_factory):
-    # a 0.5 Hz decaying sine (4 periods, 0.5 s holds) keeps the test short; the log checks accept
-    # quasi-static excitations up to 2 Hz.
-    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=0.5, sine_periods=4,
-                          hold=0.5)
+    # a 2 Hz decaying sine (2 periods, 0.1 s holds) keeps the test short: the log checks accept
+    # quasi-static excitations up to 2 Hz, and its 10 monotone runs still give a held-out class selection
+    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=2.0, sine_periods=2,
+                          hold=0.1)
 
 
 def _identify_args(logs, out, *extra):
@@ -24,13 +24,24 @@ def _identify_args(logs, out, *extra):
             "--sine-z", logs["sine_z"], "--push-y", logs["push_y"], "--push-z", logs["push_z"], "-o", str(out), *extra]
 
 
+#: The subject here is the command (files, report, plots, the calibration -> firmware path), not the choice
+#: among identify's hysteresis classes (test_identify_hysteresis, test_labsim): two classes instead of
+#: all six keep the class selection and the --hysteresis option in the path, leave out the costly
+#: Preisach + creep fits (minutes on 2 cores), and api+creep, a version 2 front end, can win.
+CLASSES = "pi,api+creep"
+
+
 def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, capsys):
     out = tmp_path / "model.json"
-    assert main(_identify_args(lab_logs, out, "--report", str(tmp_path / "report"))) == 0
+    assert main(_identify_args(lab_logs, out, "--report", str(tmp_path / "report"), "--hysteresis", CLASSES)) == 0
     printed = capsys.readouterr().out
     assert "compliance" in printed and "fit" in printed.lower()
     model = Model.load(out)
     assert "identification" in model.metadata
+    # the classes asked for, and only those, were compared (held out) on every transfer
+    for key, table in model.metadata["identification"]["hysteresis_selection"].items():
+        assert {r["class"] for r in table} == set(CLASSES.split(",")), key
+        assert sum(r["chosen"] for r in table) == 1, key
     assert sorted(p.suffix for p in (tmp_path / "report").iterdir()) == [".png"] * len(list((tmp_path / "report").iterdir()))
     # The identified model designs and exports (the whole calibration -> firmware path), whatever
     # hysteresis classes identify chose: a version 2 front end goes into the header too.

@@ -390,10 +390,12 @@ def fit_step_armax(y, k0: int, Ts: float, order: int = DEFAULT_ORDER, n_pre: int
             c = np.real(np.poly(cr))[1:]
         e = yy - Xe @ th
     if pem and nc:
-        def resid(p):
-            A = np.r_[1.0, p[:n]]
-            B = np.r_[0.0, p[n:2 * n]]
-            C = np.r_[1.0, p[2 * n:]]
+        one, zero = np.ones(1), np.zeros(1)
+
+        def resid(p):  # (np.concatenate, not np.r_: the same arrays, a third of the cost of each call)
+            A = np.concatenate((one, p[:n]))
+            B = np.concatenate((zero, p[n:2 * n]))
+            C = np.concatenate((one, p[2 * n:]))
             with np.errstate(all="ignore"):  # a trial point with an unstable C: inf residuals, refused below
                 r = scipy.signal.lfilter(A, C, yy) - scipy.signal.lfilter(B, C, u)
             return np.where(np.isfinite(r), r, 1e12)
