@@ -27,17 +27,20 @@ def _identify_args(logs, out, *extra):
 #: The subject here is the command (files, report, plots, the calibration -> firmware path), not the choice
 #: among identify's hysteresis classes (test_identify_hysteresis, test_labsim): two classes instead of
 #: all six keep the class selection and the --hysteresis option in the path, leave out the costly
-#: Preisach + creep fits (minutes on 2 cores), and api+creep, a version 2 front end, can win.
+#: Preisach + creep fits (minutes on 2 cores), and api+creep, a version 2 front end, can win. For the
+#: same reason one D(s) order (--order 3) instead of the comparison of 3 and 4 (test_identify_selection).
 CLASSES = "pi,api+creep"
 
 
 def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, capsys):
     out = tmp_path / "model.json"
-    assert main(_identify_args(lab_logs, out, "--report", str(tmp_path / "report"), "--hysteresis", CLASSES)) == 0
+    assert main(_identify_args(lab_logs, out, "--report", str(tmp_path / "report"), "--hysteresis", CLASSES,
+                                "--order", "3")) == 0
     printed = capsys.readouterr().out
     assert "compliance" in printed and "fit" in printed.lower()
     model = Model.load(out)
     assert "identification" in model.metadata
+    assert model.metadata["identification"]["order"] == 3
     # the classes asked for, and only those, were compared (held out) on every transfer
     for key, table in model.metadata["identification"]["hysteresis_selection"].items():
         assert {r["class"] for r in table} == set(CLASSES.split(",")), key

@@ -91,17 +91,40 @@ def test_lab_plant_is_outside_the_model_class_and_quantised():
     assert 0.004 < np.std(noise) < 0.006
 
 
-@pytest.fixture(scope="module")
-def e2e(tmp_path_factory):
-    out = tmp_path_factory.mktemp("e2e")
+#: the hysteresis classes of the quick end-to-end run (see the e2e fixture)
+QUICK_CLASSES = "pi,api+creep"
+
+
+@pytest.fixture(scope="module", params=["quick", pytest.param("full", marks=pytest.mark.slow)])
+def e2e(request, tmp_path_factory):
+    """end_to_end on the lab plant, twice: "full" is the default pipeline, identify's search over every
+    hysteresis class included (the Preisach + creep fits alone take minutes on 2 cores: marked slow,
+    run by ``pytest -m slow``, which .ci/run does); "quick" (the default ``pytest``) is the same
+    end_to_end with identify restricted to QUICK_CLASSES and shorter quasi-static logs (2 Hz, 2
+    periods, 0.1 s holds: 10 monotone runs, still a held-out selection; the step, push and validation
+    logs are the same samples as the full run's), which proves the same pipeline (logs, identify,
+    design, estimate, plots, the class table) and the targets that do not depend on the hysteresis
+    model (tracking at U = 0, s_p: from the step and push logs)."""
+    import functools
+
+    import piezo_uio.identify as ident
+
+    out = tmp_path_factory.mktemp(f"e2e_{request.param}")
     lines = []
-    # a 0.5 Hz decaying sine (4 periods) and 0.5 s holds keep the logs small (the recommended protocol is
-    # 0.1 Hz, 5 periods, 1.5 s holds); the check accepts quasi-static excitations <= 2 Hz
-    files = end_to_end(str(out), echo=lines.append, sine_frequency=0.5, sine_periods=4, hold=0.5)
+    with pytest.MonkeyPatch.context() as mp:
+        if request.param == "quick":  # end_to_end takes identify_model from piezo_uio.identify at its call
+            mp.setattr(ident, "identify_model", functools.partial(ident.identify_model, hysteresis=QUICK_CLASSES))
+        # full: a 0.5 Hz decaying sine (4 periods) and 0.5 s holds keep the logs small (the recommended
+        # protocol is 0.1 Hz, 5 periods, 1.5 s holds); the check accepts quasi-static excitations <= 2 Hz
+        signals = ({"sine_frequency": 0.5, "sine_periods": 4, "hold": 0.5} if request.param == "full" else
+                   {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1})
+        files = end_to_end(str(out), echo=lines.append, **signals)
     return out, files, lines, end_to_end.last_result
 
 
-def test_end_to_end_writes_logs_and_plots(e2e):
+def test_end_to_end_writes_logs_and_plots(e2e, request):
+    from piezo_uio.identify_hysteresis import parse_classes
+
     out, files, lines, res = e2e
     for name in LOG_NAMES + VALIDATION_NAMES:
         ch = read_log(res["logs"][name])
@@ -111,10 +134,11 @@ def test_end_to_end_writes_logs_and_plots(e2e):
     text = "\n".join(lines)
     print(text)
     assert "null_force" in text and "ARMAX" in text
-    # the class table: every class of the default choice, for every transfer
+    # the class table: every class of the default choice (or of the quick run's list), for every transfer
     sel = res["report"]["hysteresis_selection"]
+    expected = set(parse_classes("auto" if request.node.callspec.params["e2e"] == "full" else QUICK_CLASSES))
     for key in ("yy", "yz", "zy", "zz"):
-        assert {r["class"] for r in sel[key]} == {"pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep"}
+        assert {r["class"] for r in sel[key]} == expected
         assert sum(r["chosen"] for r in sel[key]) == 1
     assert "held-out" in text and "calibrated voltage range" in text
 
@@ -128,23 +152,29 @@ def test_lab_targets_tracking_and_compliance(e2e):
     assert np.max(np.abs(res["compliance_error_pct"])) <= 5.0
 
 
+#: the targets that depend on the hysteresis model: on the default pipeline (the full run) only
+FULL_RUN_ONLY = pytest.mark.parametrize("e2e", [pytest.param("full", marks=pytest.mark.slow)], indirect=True)
+
 _HARD = ("the lab plant's hysteresis (continuous Preisach, asymmetric density) and log-like creep are outside "
          "every model class; tools/bench_accuracy.py prints the figures per class (see its output in the "
          "issue-12 report)")
 
 
+@FULL_RUN_ONLY
 @pytest.mark.xfail(strict=False, reason=_HARD)
 def test_lab_target_combined(e2e):
     _, _, _, res = e2e
     assert max(res["metrics"]["combined"]["rms"]) <= 0.4
 
 
+@FULL_RUN_ONLY
 @pytest.mark.xfail(strict=False, reason=_HARD)
 def test_lab_target_null_force_z(e2e):
     _, _, _, res = e2e
     assert res["metrics"]["null_force"]["max_excluding"][1] <= 0.5
 
 
+@FULL_RUN_ONLY
 @pytest.mark.xfail(strict=False, reason=_HARD)
 def test_lab_target_null_force_y(e2e):
     _, _, _, res = e2e
