@@ -4,7 +4,6 @@ sampled invariant zero near z = -1.12, which design refused with every method.""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from piezo_uio.design import DesignError, design_observer
@@ -88,25 +87,8 @@ def test_design_defaults_accept_the_model_and_refusals_name_what_works(lag_case)
     assert "`design --method kalman` works on this model (checked" in msg
 
 
-def test_default_lab_plant_gives_an_invertible_model():
-    """The default lab simulator (1.5 kHz sensor), seed 1: identify chooses an invertible candidate and
-    design's default is the paper's UIO (measured: order 3, zeros of yy, zz held in the left half-plane,
-    max |z| 0.9984, the lightly damped zeros of the ~505 Hz modes)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        logs = write_lab_logs(d, seed=1, **SHORT_SINE)  # (short quasi-static logs, PI only: see SHORT_SINE)
-        model, rep = identify_model(*(logs[k] for k in LOG_NAMES), hysteresis=CLASSES)
-    c = rep["selection"]["candidates"][rep["selection"]["chosen"]]
-    assert c["invertible"] and c["max_zero_abs"] <= 1 - zero_margin(model.sample_time)
-    obs = design_observer(model)
-    assert obs.method == "uio" and obs.report["stable"]
-    # the zeros the model carries are those of design's own check
-    from piezo_uio.design import invariant_zeros
-    from piezo_uio.realization import discretize
-
-    pl = discretize(model)
-    assert abs(np.max(np.abs(invariant_zeros(pl.Ad, pl.BF, pl.C))) - c["max_zero_abs"]) < 1e-9
+# (the default lab plant's invertible case: test_labsim.py::test_default_lab_plant_gives_an_invertible_model,
+# on the end-to-end run's identify instead of one more identify here)
 
 
 def test_cli_identify_prints_the_warnings_on_stderr_even_quiet(tmp_path, monkeypatch, capsys):

@@ -187,6 +187,25 @@ def test_no_lab_log_is_clipped(e2e):
     assert not any("WARNING" in ln for ln in lines)
 
 
+def test_default_lab_plant_gives_an_invertible_model(e2e):
+    """The default lab simulator (1.5 kHz sensor; seed 0, the end-to-end run's logs): identify chooses an
+    invertible candidate and design's default is the paper's UIO (measured: order 3, max |z| 0.9984, the
+    lightly damped zeros of the ~505 Hz modes). The D(s) choice comes from the step logs alone: the same
+    for the quick and the full run. (Moved from test_identify_selection, where it ran one more identify.)"""
+    from piezo_uio.design import invariant_zeros
+    from piezo_uio.dynamics_select import zero_margin
+    from piezo_uio.realization import discretize
+
+    _, _, _, res = e2e
+    model, rep, obs = res["model"], res["report"], res["observer"]
+    c = rep["selection"]["candidates"][rep["selection"]["chosen"]]
+    assert c["invertible"] and c["max_zero_abs"] <= 1 - zero_margin(model.sample_time)
+    assert obs.method == "uio" and obs.report["stable"]  # end_to_end designs with the defaults
+    # the zeros the model carries are those of design's own check
+    pl = discretize(model)
+    assert abs(np.max(np.abs(invariant_zeros(pl.Ad, pl.BF, pl.C))) - c["max_zero_abs"]) < 1e-9
+
+
 def test_clipping_is_reported_and_was_the_y_tail(tmp_path):
     """With the earlier +-50 um ADC range the null-force log clips during the ringing of the 12 V steps;
     write_lab_logs counts the clipped samples and notes them in the log, which still reads."""
