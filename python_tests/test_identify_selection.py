@@ -4,7 +4,6 @@ sampled invariant zero near z = -1.12, which design refused with every method.""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from piezo_uio.design import DesignError, design_observer
@@ -19,13 +18,21 @@ from piezo_uio.model import TRANSFERS
 #: inverse and kalman. (Cut-off 1 kHz gave 1.1239; 1.5, 2 and 3 kHz gave an invertible 0.9984.)
 CASE = {"sensor_cutoff_hz": 1200.0}
 SEED = 0
+#: The subject here is the choice of D(s), made on the step logs (and s_p on the push logs) alone: the
+#: quasi-static logs only feed Gamma. So the tests take short quasi-static logs (a 2 Hz decaying sine of
+#: 2 periods, 0.1 s holds: the check accepts <= 2 Hz) and the classical PI alone instead of identify's
+#: search over every hysteresis class (test_identify_hysteresis and test_labsim test that search). The
+#: step and push logs, and so every candidate of the D(s) selection, are the same samples as with the
+#: full-length protocol: write_lab_logs seeds each log by its place in the list, not by its length.
+SHORT_SINE = {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1}
+CLASSES = "pi"
 
 
 @pytest.fixture(scope="module")
 def lag_case(tmp_path_factory):
     d = tmp_path_factory.mktemp("lab1200")
-    logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)))
-    model, report = identify_model(*(logs[k] for k in LOG_NAMES))
+    logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)), **SHORT_SINE)
+    model, report = identify_model(*(logs[k] for k in LOG_NAMES), hysteresis=CLASSES)
     return model, report
 
 
@@ -80,25 +87,8 @@ def test_design_defaults_accept_the_model_and_refusals_name_what_works(lag_case)
     assert "`design --method kalman` works on this model (checked" in msg
 
 
-def test_default_lab_plant_gives_an_invertible_model():
-    """The default lab simulator (1.5 kHz sensor), seed 1: identify chooses an invertible candidate and
-    design's default is the paper's UIO (measured: order 3, zeros of yy, zz held in the left half-plane,
-    max |z| 0.9984, the lightly damped zeros of the ~505 Hz modes)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        logs = write_lab_logs(d, seed=1)
-        model, rep = identify_model(*(logs[k] for k in LOG_NAMES))
-    c = rep["selection"]["candidates"][rep["selection"]["chosen"]]
-    assert c["invertible"] and c["max_zero_abs"] <= 1 - zero_margin(model.sample_time)
-    obs = design_observer(model)
-    assert obs.method == "uio" and obs.report["stable"]
-    # the zeros the model carries are those of design's own check
-    from piezo_uio.design import invariant_zeros
-    from piezo_uio.realization import discretize
-
-    pl = discretize(model)
-    assert abs(np.max(np.abs(invariant_zeros(pl.Ad, pl.BF, pl.C))) - c["max_zero_abs"]) < 1e-9
+# (the default lab plant's invertible case: test_labsim.py::test_default_lab_plant_gives_an_invertible_model,
+# on the end-to-end run's identify instead of one more identify here)
 
 
 def test_cli_identify_prints_the_warnings_on_stderr_even_quiet(tmp_path, monkeypatch, capsys):
