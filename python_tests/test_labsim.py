@@ -152,9 +152,9 @@ def test_lab_targets_tracking_and_compliance(e2e):
     assert np.max(np.abs(res["compliance_error_pct"])) <= 5.0
 
 
-#: the issue-12 targets that depend on the hysteresis model: on the default pipeline (the full run) only;
-#: measured there (seed 0, the shortened protocol of the fixture; everett+creep chosen): null-force max
-#: 0.18 / 0.16 mN, sines + pushes RMS 0.15 / 0.15 mN (piezo-uio demo prints the same table)
+#: the issue-12 targets that depend on the hysteresis model: on the default pipeline (the full run) only
+#: (everett+creep chosen; on the recommended protocol, `piezo-uio demo` measures null-force max 0.18 / 0.16
+#: mN and sines + pushes RMS 0.15 / 0.15 mN on this plant, seed 0)
 FULL_RUN_ONLY = pytest.mark.parametrize("e2e", [pytest.param("full", marks=pytest.mark.slow)], indirect=True)
 
 @FULL_RUN_ONLY
