@@ -215,3 +215,9 @@ def test_run_wise_trace_equals_the_per_sample_loop(seed):
     for a, b in zip(r1[:4] + r1[4] + (r1[5],), r2[:4] + r2[4] + (r2[5],)):
         np.testing.assert_array_equal(a, b)
     assert m1.m == m2.m and m1.C == m2.C
+
+
+def test_empty_input():
+    p = _params(N=4)
+    assert build_operator(p).run(np.zeros(0)).shape == (0,)
+    assert everett_cell_columns(np.zeros(0), p.edges).shape == (0, 10)

@@ -902,8 +902,9 @@ def everett_trace(u, tables: _EverettTables, memory: "_EverettMemory", events: b
     Cid, ev_parent, ev_a, ev_b, ev_s = book if events else ([], [], [], [], [])
     if n_s == 0:
         out = (frozen, A, B, sgn)
-        return out + (((np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b),
-                        np.array(ev_s)), level),) if events else out
+        if not events:
+            return out
+        return out + ((np.array(ev_parent, dtype=np.int64), np.array(ev_a), np.array(ev_b), np.array(ev_s)), level)
     E1 = tables.E1
     # the clipped input, non-finite samples holding the last value (the memory's end before the first)
     fin = np.isfinite(u)
