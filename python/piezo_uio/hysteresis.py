@@ -741,7 +741,7 @@ class _EverettMemory:
         for x in seq:
             self.step(x)
 
-    def term(self, q: int, lo_hi=None) -> float:
+    def term(self, q: int) -> float:
         m = self.m
         if q % 2:
             return self.t.E1(m[q], m[q - 1])
@@ -749,22 +749,7 @@ class _EverettMemory:
 
     def step(self, x: float) -> None:
         e = self.t.elist
-        x = min(max(x, e[0]), e[-1])
-        m, C = self.m, self.C
-        n = len(m) - 1
-        if x == m[n]:
-            return
-        rising = n % 2 == 1
-        if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
-            _reversal(m, C, x, self.t.capacity, self.t.E1)
-        else:
-            m[n] = x
-        n = len(m) - 1
-        rising = n % 2 == 1
-        while n >= 3 and ((rising and x >= m[n - 2]) or (not rising and x <= m[n - 2])):
-            del m[n - 2:n]
-            del C[n - 2:n]
-            n -= 2
+        _update(self.m, self.C, min(max(x, e[0]), e[-1]), self.t.capacity, self.t.E1)
 
     def output(self) -> float:
         n = len(self.m) - 1
@@ -814,6 +799,27 @@ def _reversal(m, C, x, cap, E1, book=None) -> None:
     m.append(x)
 
 
+def _update(m, C, x, cap, E1, book=None) -> None:
+    """Rules 1-4 of docs/hysteresis.md ("everett") for one clipped, finite input x: the memory (m, C)
+    updated in place; ``book`` (from _events_of) follows the partial sums."""
+    n = len(m) - 1
+    if x == m[n]:
+        return
+    rising = n % 2 == 1
+    if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
+        _reversal(m, C, x, cap, E1, book)
+    else:
+        m[n] = x
+    n = len(m) - 1
+    rising = n % 2 == 1
+    while n >= 3 and ((rising and x >= m[n - 2]) or (not rising and x <= m[n - 2])):
+        del m[n - 2:n]
+        del C[n - 2:n]
+        if book is not None:
+            del book[0][n - 2:n]
+        n -= 2
+
+
 def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
     """(The per-sample form of :func:`everett_trace`, kept as its test.) One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
     (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
@@ -839,22 +845,7 @@ def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", eve
     uu = np.asarray(u, dtype=np.float64).tolist()
     for k, x in enumerate(uu):
         if x == x and x not in (math.inf, -math.inf):
-            x = lo if x < lo else (hi if x > hi else x)
-            n = len(m) - 1
-            if x != m[n]:
-                rising = n % 2 == 1
-                if n == 0 or (rising and x < m[n]) or (not rising and x > m[n]):
-                    _reversal(m, C, x, cap, E1, book)
-                else:
-                    m[n] = x
-                n = len(m) - 1
-                rising = n % 2 == 1
-                while n >= 3 and ((rising and x >= m[n - 2]) or (not rising and x <= m[n - 2])):
-                    del m[n - 2:n]
-                    del C[n - 2:n]
-                    if events:
-                        del Cid[n - 2:n]
-                    n -= 2
+            _update(m, C, lo if x < lo else (hi if x > hi else x), cap, E1, book)
         n = len(m) - 1
         if n == 0:
             frozen[k], A[k], B[k], sgn[k] = 0.0, lo, lo, 0.0
