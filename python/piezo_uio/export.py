@@ -225,27 +225,16 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
             thr[t, : r.size] = r
             thr[t, r.size:] = r[-1]
             wts[t, : w.size] = w
-    npc = max((e["edges"].size - 1 for e in entries if e["kind"] == "preisach"), default=0)
-    ntri = npc * (npc + 1) // 2
+    npc, cells, edges, mu, linear = _cell_arrays(entries, "preisach")
     nc = max((e["creep"]["time_constants"].size for e in entries if e.get("creep")), default=0)
     poly = np.zeros((4, 3))
-    edges = np.zeros((4, npc + 1))
-    mu = np.zeros((4, ntri))
     rate = np.zeros((4, nc))
     cgain = np.zeros((4, nc))
-    cells, npoly, ncreep = [0] * 4, [0] * 4, [0] * 4
-    linear = np.zeros(4)
+    npoly, ncreep = [0] * 4, [0] * 4
     for t, e in enumerate(entries):
         if e["kind"] == "api":
             npoly[t] = e["poly"].size
             poly[t, : npoly[t]] = e["poly"]
-        if e["kind"] == "preisach":
-            n = e["edges"].size - 1
-            cells[t] = n
-            edges[t, : n + 1] = e["edges"]
-            edges[t, n + 1:] = e["edges"][-1]  # (padding, never read)
-            mu[t, : n * (n + 1) // 2] = e["weights"]
-            linear[t] = e.get("linear", 0.0)
         if e.get("creep"):
             tau = e["creep"]["time_constants"]
             ncreep[t] = tau.size
@@ -278,24 +267,30 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
     return nh, counts, thr, wts, L
 
 
-def _everett_lines(entries, scalar: str) -> list:
-    """The everett arrays of the header (none when no transfer is of kind everett)."""
-    ev = [e for e in entries if e["kind"] == "everett"]
-    if not ev:
-        return []
-    ne = max(e["edges"].size - 1 for e in ev)
-    edges = np.zeros((4, ne + 1))
-    mu = np.zeros((4, ne * (ne + 1) // 2))
+def _cell_arrays(entries, kind: str):
+    """(N, cells (4,), edges (4, N + 1), weights (4, N (N + 1) / 2), linear (4,)) of the transfers of a cell
+    kind (preisach, everett), N the largest grid (0: none); rows padded (edges repeat the last, never read)."""
+    n_max = max((e["edges"].size - 1 for e in entries if e["kind"] == kind), default=0)
+    edges = np.zeros((4, n_max + 1))
+    mu = np.zeros((4, n_max * (n_max + 1) // 2))
     linear = np.zeros(4)
     cells = [0] * 4
     for t, e in enumerate(entries):
-        if e["kind"] == "everett":
+        if e["kind"] == kind:
             n = e["edges"].size - 1
             cells[t] = n
             edges[t, : n + 1] = e["edges"]
-            edges[t, n + 1:] = e["edges"][-1]  # (padding, never read)
+            edges[t, n + 1:] = e["edges"][-1]
             mu[t, : n * (n + 1) // 2] = e["weights"]
             linear[t] = e.get("linear", 0.0)
+    return n_max, cells, edges, mu, linear
+
+
+def _everett_lines(entries, scalar: str) -> list:
+    """The everett arrays of the header (none when no transfer is of kind everett)."""
+    ne, cells, edges, mu, linear = _cell_arrays(entries, "everett")
+    if ne == 0:
+        return []
     L = [
         "//! everett (continuous Preisach) transfers: cells, edges, weights, linear term as for preisach.",
         "#define PIEZO_UIO_PARAMS_HAS_EVERETT 1",
