@@ -203,13 +203,8 @@ class EverettPreisach {
     n_ = 0;  // a refused configuration leaves an operator that outputs 0
     out_ = Scalar(0);
     const Eigen::Index n = edges.size() - 1;
-    if (n < 1) return ConfigStatus::SizeMismatch;
-    if (NP != Eigen::Dynamic && n > NP) return ConfigStatus::TooManyCells;
-    if (weights.size() != n * (n + 1) / 2) return ConfigStatus::SizeMismatch;
-    if (!detail::all_finite(edges) || !detail::all_finite(weights) || !detail::finite(linear))
-      return ConfigStatus::NonFinite;
-    for (Eigen::Index i = 1; i <= n; ++i)
-      if (!(edges(i) > edges(i - 1))) return ConfigStatus::BadEdges;
+    if (const ConfigStatus st = detail::check_cell_grid<NP>(edges, weights, linear); st != ConfigStatus::Ok)
+      return st;
     // the edges in Scalar must stay strictly increasing (a float build of a very fine double grid)
     for (Eigen::Index i = 1; i <= n; ++i)
       if (!(static_cast<Scalar>(edges(i)) > static_cast<Scalar>(edges(i - 1)))) return ConfigStatus::BadEdges;

@@ -91,6 +91,21 @@ inline bool all_finite(const Eigen::MatrixBase<Derived>& m) noexcept {
   return ((m.derived().array() - m.derived().array()) == 0).all();
 }
 
+//! The checks a cell grid (preisach, everett) shares: N + 1 = edges.size() >= 2 edges, at most NP cells
+//! (NP = Eigen::Dynamic: any), N (N + 1) / 2 weights, every number finite, strictly increasing edges.
+template <int NP, typename D1, typename D2>
+inline ConfigStatus check_cell_grid(const Eigen::MatrixBase<D1>& edges, const Eigen::MatrixBase<D2>& weights,
+                                    double linear) noexcept {
+  const Eigen::Index n = edges.size() - 1;
+  if (n < 1) return ConfigStatus::SizeMismatch;
+  if (NP != Eigen::Dynamic && n > NP) return ConfigStatus::TooManyCells;
+  if (weights.size() != n * (n + 1) / 2) return ConfigStatus::SizeMismatch;
+  if (!all_finite(edges) || !all_finite(weights) || !finite(linear)) return ConfigStatus::NonFinite;
+  for (Eigen::Index i = 1; i <= n; ++i)
+    if (!(edges(i) > edges(i - 1))) return ConfigStatus::BadEdges;
+  return ConfigStatus::Ok;
+}
+
 //! Resize a dynamic matrix (design time only); a fixed-size one must already have the size.
 template <typename M>
 inline bool fit(M& m, Eigen::Index rows, Eigen::Index cols) {
