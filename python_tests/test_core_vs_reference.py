@@ -10,8 +10,9 @@ from piezo_uio import _core
 from piezo_uio.model import TRANSFERS, load_model
 from piezo_uio.plant import Plant
 from piezo_uio.reference import ReferencePI, ReferencePlant
+from sizes import n_samples
 
-N = 100_000  # issue 2: >= 1e5 samples
+N = n_samples()  # issue 2: >= 1e5 samples (pytest --full; 2e4 in the quick run)
 
 
 def _rel_err(a: np.ndarray, b: np.ndarray) -> float:

@@ -9,7 +9,6 @@ guess: the caller then takes pyarrow, then the slow path.
 
 from __future__ import annotations
 
-import os
 import re
 
 import numpy as np
@@ -19,9 +18,11 @@ from hypothesis import strategies as st
 
 from piezo_uio import _core, logio
 from piezo_uio.errors import LogError
+from sizes import n_examples
 
-# LOGIO_FUZZ_EXAMPLES=2000 for a longer run (the default keeps the suite fast)
-N_EXAMPLES = int(os.environ.get("LOGIO_FUZZ_EXAMPLES", "60"))
+# examples per property: 20 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000 for a
+# longer run
+N_EXAMPLES = n_examples(full=200, quick=20)
 SETTINGS = settings(max_examples=N_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                              HealthCheck.too_slow])
 ALL = logio.ALL_COLUMNS

@@ -33,6 +33,7 @@ from piezo_uio.scenarios import (
     mismatched_model,
     simulate_lab,
 )
+from sizes import n_samples
 
 # every variant the design offers, for the properties that must hold for all of them
 VARIANTS = [
@@ -239,7 +240,7 @@ def test_converges_to_a_constant_force(paper, method):
 @pytest.mark.parametrize("kw", VARIANTS, ids=_id)
 def test_reference_equals_runtime(paper, observers, kw):
     obs = observers[_id(kw)]
-    N = 100_000 if kw in (VARIANTS[1], VARIANTS[6]) else 20_000  # 1e5 for uio (K != 0) and kalman
+    N = n_samples() if kw in (VARIANTS[1], VARIANTS[6]) else 20_000  # 1e5 for uio (K != 0) and kalman (--full)
     Ts = paper.sample_time
     rng = np.random.default_rng(11)
     sc = fig5_null_force(Ts, duration=N * Ts)

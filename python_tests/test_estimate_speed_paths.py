@@ -19,9 +19,11 @@ from piezo_uio.design import design_observer
 from piezo_uio.errors import LogError
 from piezo_uio.estimate import ErrorAccumulator, estimate_log
 from piezo_uio.plant import Estimator
+from sizes import n_examples
 
-# LOGIO_FUZZ_EXAMPLES=2000 for a longer run of the property test (as in test_logio_fuzz.py)
-N_EXAMPLES = int(os.environ.get("LOGIO_FUZZ_EXAMPLES", "200"))
+# examples of the property test: 50 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000
+# for a longer run (as in test_logio_fuzz.py)
+N_EXAMPLES = n_examples(full=200, quick=50)
 
 
 @pytest.fixture(scope="module")

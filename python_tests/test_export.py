@@ -82,8 +82,14 @@ def _build_replay(tmp_path: Path, header: Path, scalar: str, dense: bool = False
 
 
 @needs_compiler
-@pytest.mark.parametrize("dense", [False, True], ids=["sparse", "dense"])
-@pytest.mark.parametrize("scalar,tol", [("double", TOL_DOUBLE_MN), ("float", TOL_FLOAT_MN)])
+# the quick run builds two of the four (double / float x sparse / dense step; a build takes ~6 s), and
+# test_export_front_end.py the other two; pytest --full builds all four in both
+@pytest.mark.parametrize("scalar,tol,dense", [
+    pytest.param("double", TOL_DOUBLE_MN, False, id="double-1e-09-sparse"),
+    pytest.param("double", TOL_DOUBLE_MN, True, id="double-1e-09-dense", marks=pytest.mark.slow),
+    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse", marks=pytest.mark.slow),
+    pytest.param("float", TOL_FLOAT_MN, True, id="float-0.001-dense"),
+])
 def test_exported_header_c_api_matches_estimator(tmp_path, paper_observer, short_log, scalar, tol, dense):
     _, obs = paper_observer
     U, delta, ref = short_log

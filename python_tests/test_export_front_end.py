@@ -99,8 +99,14 @@ def _replay(tmp_path: Path, header: Path, scalar: str, dense: bool, U, delta) ->
 
 
 @needs_compiler
-@pytest.mark.parametrize("dense", [False, True], ids=["sparse", "dense"])
-@pytest.mark.parametrize("scalar,tol", [("double", TOL_DOUBLE_MN), ("float", TOL_FLOAT_MN)])
+# the quick run builds two of the four (double / float x sparse / dense step; a build takes ~6 s), and
+# test_export.py the other two; pytest --full builds all four in both
+@pytest.mark.parametrize("scalar,tol,dense", [
+    pytest.param("double", TOL_DOUBLE_MN, False, id="double-1e-09-sparse", marks=pytest.mark.slow),
+    pytest.param("double", TOL_DOUBLE_MN, True, id="double-1e-09-dense"),
+    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse"),
+    pytest.param("float", TOL_FLOAT_MN, True, id="float-0.001-dense", marks=pytest.mark.slow),
+])
 def test_v2_header_c_api_matches_estimator(tmp_path, v2_observer, log, scalar, tol, dense):
     _, _, path = v2_observer
     U, delta, ref = log

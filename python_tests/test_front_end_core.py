@@ -19,8 +19,9 @@ from piezo_uio.frontend import (core_front_end, front_end_spec, is_classical_pi,
 from piezo_uio.model import load_model
 from piezo_uio.observer_reference import ReferenceObserver
 from piezo_uio.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
+from sizes import n_samples
 
-N = 100_000  # issue 12: C++ against the reference within 1e-10 over 1e5 samples
+N = n_samples(quick=40_000)  # issue 12: C++ against the reference within 1e-10 over 1e5 samples (pytest --full)
 TS = 5e-5
 KEYS = ("yy", "yz", "zy", "zz")
 
@@ -198,11 +199,13 @@ def hard_input(n: int, seed: int) -> np.ndarray:
     walk = 9.0 * np.tanh(walk / 9.0)
     sine = np.column_stack([6 * np.sin(2 * np.pi * 0.7 * t) * np.exp(-t / 3), 7 * np.sin(2 * np.pi * 1.3 * t + 1)])
     steps = np.repeat(rng.uniform(-5, 5, (n // 2500 + 1, 2)), 2500, axis=0)[:n]
-    U = np.where((np.arange(n) // 20000 % 2 == 0)[:, None], walk + 0.5 * steps, sine + steps)
+    U = np.where((np.arange(n) // (n // 5) % 2 == 0)[:, None], walk + 0.5 * steps, sine + steps)
     U[::97] = np.round(U[::97])  # integers: edges / centres of the uniform grids
     U[::89, 1] = np.round(U[::89, 1] * 2) / 2
-    U[40000:40500, 0] = 14.0  # beyond every grid
-    U[41000:41500, 1] = -13.0
+    k = 2 * n // 5
+    U[k:k + 500, 0] = 14.0  # beyond every grid
+    k += n // 100
+    U[k:k + 500, 1] = -13.0
     U[rng.integers(0, n, 30), 0] = np.nan
     U[rng.integers(0, n, 30), 1] = np.inf
     U[rng.integers(0, n, 10), 1] = -np.inf

@@ -14,9 +14,10 @@ import pytest
 
 from piezo_uio.frontend import core_front_end
 from piezo_uio.hysteresis import FrontEnd
+from sizes import n_samples
 
 TS = 5e-5
-N = 100_000
+N = n_samples()  # 1e5 under pytest --full, 2e4 in the quick run
 
 
 def _voltages(seed: int) -> np.ndarray:
@@ -56,7 +57,7 @@ def test_compiled_front_end_matches_the_numpy_reference(with_creep, cells):
     spec = _spec(with_creep, cells)
     U = _voltages(7 if with_creep else 8)
     if cells == "everett" and with_creep:
-        U = U[: N // 4]  # (the numpy everett reference with creep takes ~20 s over 1e5; 1e5 without creep)
+        U = U[:25_000]  # (the numpy everett reference with creep takes ~20 s over 1e5; 1e5 without creep)
     n = U.shape[0]
     ref = FrontEnd(spec, TS)
     g_ref = np.vstack([ref.run(U[: n // 2]), ref.run(U[n // 2:])])  # state carries over between calls

@@ -383,7 +383,9 @@ def _stalled_logs(names, rows=300_000):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the worker processes")
-@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
+# (SIGHUP takes the same handler as SIGTERM: its run is left to pytest --full)
+@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), pytest.param(signal.SIGHUP, 129, marks=pytest.mark.slow),
+                                      (signal.SIGINT, 130)])
 def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code):
     _, held, feed = _stalled_logs(["fa.csv", "fb.csv"])
     p = subprocess.Popen(CLI + ["estimate", "obs.json", "fa.csv", "fb.csv", "--out-dir", "od", "--jobs", "2"],

@@ -664,6 +664,7 @@ def test_progress_is_quiet_without_a_terminal():
     bar.close()
 
 
+@pytest.mark.slow  # (six estimate runs in subprocesses; pytest --full runs it)
 def test_bench_logs_tool_runs_every_case():
     """tools/bench_logs.py end to end on a small log (figures not checked: benchmarks print them; a timed
     test would fail on a slow shared machine)."""

@@ -12,8 +12,9 @@ from piezo_uio.model import load_model
 from piezo_uio.observer_reference import ReferenceObserver
 from piezo_uio.plant import STATUS_MEASUREMENT_PREDICTED, STATUS_VOLTAGE_HELD, Estimator, Plant
 from piezo_uio.reference import ReferencePlant
+from sizes import n_samples
 
-N = 100_000  # issue 3: >= 1e5 samples
+N = n_samples()  # issue 3: >= 1e5 samples (pytest --full; 2e4 in the quick run)
 METHODS = ("uio", "inverse", "kalman")
 
 
@@ -24,7 +25,7 @@ def paper():
 
 @pytest.fixture(scope="module")
 def lab(paper):
-    """1e5 samples of voltage steps, sines and pushes on both axes, 5 nm noise (mismatched plant)."""
+    """N samples (1e5 under pytest --full) of voltage steps, sines and pushes on both axes, 5 nm noise (mismatched plant)."""
     rng = np.random.default_rng(11)
     t = np.arange(N) * paper.sample_time
     U = np.column_stack([np.repeat(rng.uniform(-6, 6, N // 4000 + 1), 4000)[:N] + 2 * np.sin(2 * np.pi * 3 * t),

@@ -47,9 +47,16 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import scipy.signal
 
 from .errors import ModelError
+
+
+def _lfilter(*args, **kw):
+    """scipy.signal.lfilter, imported when first needed (scipy.signal takes ~1 s to import: every
+    command that reads a model would pay it)."""
+    import scipy.signal
+
+    return scipy.signal.lfilter(*args, **kw)
 
 __all__ = [
     "KINDS",
@@ -1029,7 +1036,7 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
     out = np.zeros((rows.size, ncell))
     if frozen_apart and u.size:
         delta = np.diff(np.vstack([init[None, :], V[level[change]]]), axis=0)  # (changes, cells)
-        step = scipy.signal.lfilter(fb, fa, np.ones(u.size)) if filt is not None else np.ones(u.size)
+        step = _lfilter(fb, fa, np.ones(u.size)) if filt is not None else np.ones(u.size)
         lag = rows[:, None] - change[None, :]
         H = np.where(lag >= 0, step[np.maximum(lag, 0)], 0.0)
         out += H @ delta
@@ -1042,7 +1049,7 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
         if not frozen_apart:
             part += (V[level[c0:c1]] - init[None, :]).T
         if filt is not None:
-            part, zi = scipy.signal.lfilter(fb, fa, part, axis=1, zi=zi)
+            part, zi = _lfilter(fb, fa, part, axis=1, zi=zi)
         sel = (rows >= c0) & (rows < c1)
         out[sel] += part[:, rows[sel] - c0].T
     return out
@@ -1098,7 +1105,7 @@ class CreepOperator(_Base):
         h = self.inner.run(u)
         g = h.copy()
         for m, (a, c) in enumerate(zip(self.a, self.creep.gains)):
-            zm, zf = scipy.signal.lfilter([1.0 - a], [1.0, -a], h, zi=[a * self.z[m]])
+            zm, zf = _lfilter([1.0 - a], [1.0, -a], h, zi=[a * self.z[m]])
             if zm.size:
                 self.z[m] = zm[-1]
             g += c * zm

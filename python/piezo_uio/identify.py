@@ -358,6 +358,70 @@ def _step_data(u_step, y, k0: int, n_pre: int):
     return ind, yy - base, k0 - lo, base
 
 
+def _armax_residual(yy, u, n: int):
+    """The prediction error e = (A / C) y - (B / C) u of an ARMAX model with parameters
+    p = [a_1..a_n, b_1..b_n, c_1..c_nc], and its Jacobian by forward differences.
+
+    The Jacobian is scipy's "2-point" difference, element for element (the step
+    sqrt(eps) max(1, |p_i|) with the sign of p_i, divided by the step as represented): the optimiser's
+    path is the one of ``jac="2-point"``, on every scipy version. It costs less because a changed a_i
+    leaves the filtered input term as it was, and a changed b_i the filtered output term: they are reused
+    (the same arrays, so the same sums), 4 n filters per Jacobian instead of 6 n."""
+    one, zero = np.ones(1), np.zeros(1)
+    lfilter = scipy.signal.lfilter
+
+    # (called under np.errstate(all="ignore"): a trial point with an unstable C gives inf residuals,
+    # replaced by 1e12 and refused later)
+    def terms(p):  # (np.concatenate, not np.r_: the same arrays, a third of the cost of each call)
+        A = np.concatenate((one, p[:n]))
+        B = np.concatenate((zero, p[n:2 * n]))
+        C = np.concatenate((one, p[2 * n:]))
+        return lfilter(A, C, yy), lfilter(B, C, u)
+
+    def finish(ty, tu):
+        r = ty - tu
+        if np.isfinite(r.sum()):  # every element finite (a sum that overflows takes the long way)
+            return r
+        return np.where(np.isfinite(r), r, 1e12)
+
+    last = {}
+
+    def resid(p):
+        p = np.asarray(p, float)
+        with np.errstate(all="ignore"):
+            ty, tu = terms(p)
+            last.clear()
+            last.update(x=p.copy(), ty=ty, tu=tu)
+            return finish(ty, tu)
+
+    eps_sqrt = np.finfo(np.float64).eps ** 0.5
+
+    def jac(p):
+        p = np.asarray(p, float)
+        with np.errstate(all="ignore"):
+            if "x" in last and np.array_equal(last["x"], p):
+                ty0, tu0 = last["ty"], last["tu"]
+            else:
+                ty0, tu0 = terms(p)
+            f0 = finish(ty0, tu0)
+            h = eps_sqrt * ((p >= 0).astype(float) * 2 - 1) * np.maximum(1.0, np.abs(p))
+            J = np.empty((f0.size, p.size))
+            C0 = np.concatenate((one, p[2 * n:]))
+            for i in range(p.size):
+                x1 = p.copy()
+                x1[i] = p[i] + h[i]
+                if i < n:  # A changed: (B / C) u as it was
+                    fi = finish(lfilter(np.concatenate((one, x1[:n])), C0, yy), tu0)
+                elif i < 2 * n:  # B changed: (A / C) y as it was
+                    fi = finish(ty0, lfilter(np.concatenate((zero, x1[n:2 * n])), C0, u))
+                else:
+                    fi = finish(*terms(x1))
+                J[:, i] = (fi - f0) / ((p[i] + h[i]) - p[i])
+        return J
+
+    return resid, jac
+
+
 def fit_step_armax(y, k0: int, Ts: float, order: int = DEFAULT_ORDER, n_pre: int = 200,
                    nc: int | None = None, pem: bool = True) -> TransferFit:
     """ARMAX (na = nb = order, nc = order by default) on a step at sample k0 (see the module doc)."""
@@ -390,20 +454,12 @@ def fit_step_armax(y, k0: int, Ts: float, order: int = DEFAULT_ORDER, n_pre: int
             c = np.real(np.poly(cr))[1:]
         e = yy - Xe @ th
     if pem and nc:
-        one, zero = np.ones(1), np.zeros(1)
-
-        def resid(p):  # (np.concatenate, not np.r_: the same arrays, a third of the cost of each call)
-            A = np.concatenate((one, p[:n]))
-            B = np.concatenate((zero, p[n:2 * n]))
-            C = np.concatenate((one, p[2 * n:]))
-            with np.errstate(all="ignore"):  # a trial point with an unstable C: inf residuals, refused below
-                r = scipy.signal.lfilter(A, C, yy) - scipy.signal.lfilter(B, C, u)
-            return np.where(np.isfinite(r), r, 1e12)
-
+        resid, jac = _armax_residual(yy, u, n)
         p = np.r_[theta, c]
         try:
             for _ in range(4):
-                sol = scipy.optimize.least_squares(resid, p, method="lm", xtol=1e-12, ftol=1e-12, max_nfev=300)
+                sol = scipy.optimize.least_squares(resid, p, method="lm", jac=jac, xtol=1e-12, ftol=1e-12,
+                                                   max_nfev=300)
                 p = sol.x.copy()
                 cr = np.roots(np.r_[1.0, p[2 * n:]])
                 out = np.abs(cr) >= 1.0

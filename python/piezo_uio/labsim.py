@@ -159,6 +159,7 @@ class EverettPreisach:
         Q = np.zeros((cells + 1, cells + 1))
         Q[1:, :-1] = np.cumsum(np.cumsum(mu[:, ::-1], axis=1)[:, ::-1], axis=0)
         self.x, self.h, self.Q = x, h, Q
+        self._Qlist = Q.tolist()
         self.demag_steps = int(demag_steps)
         self.reset()
 
@@ -176,8 +177,21 @@ class EverettPreisach:
         return ((1 - ta) * (1 - tb) * Q[ia, ib] + ta * (1 - tb) * Q[ia + 1, ib]
                 + (1 - ta) * tb * Q[ia, ib + 1] + ta * tb * Q[ia + 1, ib + 1])
 
+    def _everett1(self, a: float, b: float) -> float:
+        """:meth:`everett` of one pair, in Python floats (the same operations in the same order, so the
+        same value: a reversal calls it once, and numpy's per-call cost is 100 times the arithmetic)."""
+        B, h = self.bound, self.h
+        a, b = min(max(a, -B), B), min(max(b, -B), B)
+        fa, fb = (a + B) / h, (b + B) / h
+        n = self.x.size - 1
+        ia, ib = min(max(math.floor(fa), 0), n - 1), min(max(math.floor(fb), 0), n - 1)
+        ta, tb = fa - ia, fb - ib
+        Q = self._Qlist
+        return ((1 - ta) * (1 - tb) * Q[ia][ib] + ta * (1 - tb) * Q[ia + 1][ib]
+                + (1 - ta) * tb * Q[ia][ib + 1] + ta * tb * Q[ia + 1][ib + 1])
+
     def _term(self, ext, k) -> float:
-        return float(self.everett(ext[k], ext[k - 1]) if k % 2 else -self.everett(ext[k - 1], ext[k]))
+        return self._everett1(ext[k], ext[k - 1]) if k % 2 else -self._everett1(ext[k - 1], ext[k])
 
     def reset(self) -> None:
         B, K = self.bound, self.demag_steps

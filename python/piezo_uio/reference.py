@@ -33,7 +33,7 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy import linalg, signal
+from scipy import linalg
 
 from .errors import ModelError, PiezoUIOError
 from .model import TRANSFERS, Model, input_index
@@ -285,6 +285,8 @@ def scaled_realisation(num, den):
 def discretise(num, den, dt: float):
     """Exact ZOH discretisation of num/den at ``dt``: (Ad (n, n), Bd (n, 1), C (1, n))."""
     A, B, C = scaled_realisation(num, den)
+    from scipy import signal  # (here: scipy.signal takes ~1 s to import)
+
     ad, bd, cd, _, _ = signal.cont2discrete((A, B, C, np.zeros((1, 1))), dt, method="zoh")
     return np.asarray(ad), np.asarray(bd), np.asarray(cd)
 
