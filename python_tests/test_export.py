@@ -108,6 +108,7 @@ def test_exported_header_c_api_matches_estimator(tmp_path, paper_observer, short
 
 
 @needs_compiler
+@pytest.mark.slow  # (one more C API build, ~6 s: pytest --full)
 def test_schur_basis_gives_the_same_estimate(tmp_path, paper_observer, short_log):
     _, obs = paper_observer
     U, delta, ref = short_log

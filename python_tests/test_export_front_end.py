@@ -164,6 +164,7 @@ def test_v2_header_refuses_a_bad_front_end(v2_observer):
 
 
 @needs_compiler
+@pytest.mark.slow  # (two more C API builds, ~6 s each: pytest --full)
 @pytest.mark.parametrize("variant", ["preisach_only", "api_only_no_creep"])
 def test_v2_header_without_some_kinds(tmp_path, v2_observer, variant):
     """Headers where a kind has size 0 (kNh = 0: no PI storage; kNp = kNc = 0: no Preisach, no creep)
@@ -213,7 +214,10 @@ def _everett_log(model, fe, n=6000):
 
 
 @needs_compiler
-@pytest.mark.parametrize("variant,scalar,tol", [("mixed", "double", TOL_DOUBLE_MN), ("everett_only", "float", TOL_FLOAT_MN)])
+@pytest.mark.parametrize("variant,scalar,tol", [
+    ("mixed", "double", TOL_DOUBLE_MN),
+    pytest.param("everett_only", "float", TOL_FLOAT_MN, marks=pytest.mark.slow),  # (a ~6 s build: pytest --full)
+])
 def test_everett_header_c_api_matches_estimator(tmp_path, v2_observer, variant, scalar, tol):
     model, obs, _ = v2_observer
     fe = _mixed_everett_front_end() if variant == "mixed" else everett_model()

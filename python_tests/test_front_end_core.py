@@ -341,7 +341,7 @@ def paper():
 def test_general_observer_matches_reference_observer_on_spec_g(paper, hyst, U, g_ref, method):
     """ObserverGeneral = the spec's g (computed here) through the independent numpy observer."""
     obs = design_observer(paper, method=method)
-    n = 30000
+    n = n_samples(30_000, 12_000)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)  # (the observer holds both U on a non-finite one)
     g = spec_front_end(hyst, TS, Uf)
     rng = np.random.default_rng(5)

@@ -91,7 +91,9 @@ def _model_class_chunks(noise=0.001, seed=0):
 @pytest.fixture(scope="module")
 def model_class_fit():
     m, ch = _model_class_chunks()
-    model, report = identify_from_chunks(ch)
+    # order 3: the one identify's comparison of 3 and 4 chooses here (the same fits; the comparison
+    # itself is test_identify_selection's subject)
+    model, report = identify_from_chunks(ch, order=3)
     return m, model, report
 
 

@@ -113,7 +113,9 @@ def e2e(request, tmp_path_factory):
     lines = []
     with pytest.MonkeyPatch.context() as mp:
         if request.param == "quick":  # end_to_end takes identify_model from piezo_uio.identify at its call
-            mp.setattr(ident, "identify_model", functools.partial(ident.identify_model, hysteresis=QUICK_CLASSES))
+            # (and D(s) of order 3, the one the full run's comparison of 3 and 4 chooses on these step logs)
+            mp.setattr(ident, "identify_model", functools.partial(ident.identify_model, hysteresis=QUICK_CLASSES,
+                                                                  order=3))
         # full: a 0.5 Hz decaying sine (4 periods) and 0.5 s holds keep the logs small (the recommended
         # protocol is 0.1 Hz, 5 periods, 1.5 s holds); the check accepts quasi-static excitations <= 2 Hz
         signals = ({"sine_frequency": 0.5, "sine_periods": 4, "hold": 0.5} if request.param == "full" else
