@@ -259,7 +259,8 @@ def test_each_kind_alone_with_and_without_creep(kind, U):
     for creep in (None, {"time_constants": [0.003, 0.03, 0.3, 3.0], "gains": [0.01, 0.02, -0.005, 0.03]}):
         e = dict(entry, **({"creep": creep} if creep else {}))
         hyst = {k: e for k in KEYS}
-        u = U[:20000] if kind != "everett" else U[:6000]  # (the everett reference loop is the slow one)
+        # (the everett reference loop is the slow one; 2e4 / 6000 under pytest --full)
+        u = U[:n_samples(20_000, 10_000)] if kind != "everett" else U[:n_samples(6_000, 3_000)]
         assert np.max(np.abs(core_front_end(hyst, TS).run(u) - spec_front_end(hyst, TS, u))) <= 1e-10
 
 

@@ -65,3 +65,23 @@ def test_step_figure_zoom_and_note(captured):
     ax = captured[-1].axes[0]
     assert ax.get_xlim()[1] < 25  # ms: the first 20 ms, not the whole 300
     assert any("Eq. 5 DC gain" in s for s in _legend(ax))
+
+
+def test_envelope_keeps_every_peak_and_gap_in_time_order():
+    """A long series is drawn as its per-bin minima and maxima: the extremes of the whole series, a
+    one-sample spike and a run of NaN (a gap) survive; a short series is drawn as it is."""
+    n = 100_003  # (not a multiple of the bin size: the tail is kept as it is)
+    t = np.arange(n) * 5e-5
+    y = np.sin(2 * np.pi * 3 * t) + 0.01 * np.random.default_rng(0).standard_normal(n)
+    y[54_321] = 7.0  # a spike
+    y[70_000:71_000] = np.nan  # a gap longer than a bin
+    tx, yx = plots.envelope(t, y, bins=2500)
+    assert tx.size <= 2 * 2500 + n // 2500 + 1
+    assert np.all(np.diff(tx) >= 0)  # time order (a sample twice where a bin is flat or all NaN)
+    assert np.nanmax(yx) == 7.0 and np.nanmin(yx) == np.nanmin(y)
+    assert t[54_321] in tx
+    inside = (tx >= t[70_000]) & (tx < t[71_000])
+    assert inside.any() and np.all(np.isnan(yx[inside]))
+    assert tx[-1] == t[-1] and tx[0] < t[41]  # the ends are drawn (bins of 41 samples)
+    ts, ys = plots.envelope(t[:4000], y[:4000], bins=2500)  # short: unchanged
+    assert ts is not None and np.array_equal(ys, y[:4000])

@@ -175,7 +175,8 @@ class PIFit:
         ax[0].set_ylabel("y [um]")
         ax[0].legend(fontsize=8)
         ax[0].grid(True, alpha=0.3)
-        ax[1].plot(yh - np.asarray(y, float), lw=0.5)
+        e = yh - np.asarray(y, float)
+        plots._line(ax[1], np.arange(e.size), e, lw=0.5)
         ax[1].set_xlabel("sample")
         ax[1].set_ylabel("model - measured [um]")
         ax[1].grid(True, alpha=0.3)
@@ -358,6 +359,22 @@ def _step_data(u_step, y, k0: int, n_pre: int):
     return ind, yy - base, k0 - lo, base
 
 
+def _iir_kernel():
+    """``f(b, a, x)`` = scipy.signal.lfilter(b, a, x) for 1-D float64 ``x`` and ``a[0] = 1``: the compiled
+    kernel that lfilter calls after its checks (the same values, without ~30 us of checks per call, which
+    the ARMAX fit makes tens of thousands of times), or lfilter itself where scipy has no such kernel."""
+    try:
+        from scipy.signal import _sigtools
+
+        kernel = _sigtools._linear_filter
+        b, a, x = np.array([0.5, 0.25, -0.125]), np.array([1.0, -0.5, 0.0625]), np.linspace(-1.0, 2.0, 7)
+        if np.array_equal(kernel(b, a, x, -1), scipy.signal.lfilter(b, a, x)):
+            return lambda b, a, x: kernel(b, a, x, -1)
+    except (ImportError, AttributeError, TypeError, ValueError):
+        pass
+    return scipy.signal.lfilter
+
+
 def _armax_residual(yy, u, n: int):
     """The prediction error e = (A / C) y - (B / C) u of an ARMAX model with parameters
     p = [a_1..a_n, b_1..b_n, c_1..c_nc], and its Jacobian by forward differences.
@@ -368,7 +385,7 @@ def _armax_residual(yy, u, n: int):
     leaves the filtered input term as it was, and a changed b_i the filtered output term: they are reused
     (the same arrays, so the same sums), 4 n filters per Jacobian instead of 6 n."""
     one, zero = np.ones(1), np.zeros(1)
-    lfilter = scipy.signal.lfilter
+    lfilter = _iir_kernel()
 
     # (called under np.errstate(all="ignore"): a trial point with an unstable C gives inf residuals,
     # replaced by 1e12 and refused later)

@@ -15,6 +15,37 @@ __all__ = ["save_step_responses", "save_hysteresis_loops", "save_force_estimates
 
 _AXES = ("y", "z")
 
+#: a time series longer than twice this is drawn as its envelope: per bin of consecutive samples, the
+#: samples at its minimum and its maximum (in time order). 2500 bins are several per pixel column of a
+#: panel at the figures' 110 dpi, so the line looks the same (every peak kept); drawing, the legend's
+#: placement and the layout then cost what they cost for a short series (a 1e5-sample figure took 4 s).
+ENVELOPE_BINS = 2500
+
+
+def envelope(x, y, bins: int = ENVELOPE_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of a curve against a monotone x (time), thinned for drawing (:data:`ENVELOPE_BINS`).
+    NaN samples are kept where a bin holds nothing else (a gap stays a gap)."""
+    x = np.asarray(x)
+    y = np.asarray(y)
+    n = y.shape[0]
+    if bins < 1 or n <= 2 * bins:
+        return x, y
+    b = -(-n // bins)  # samples per bin
+    m = n // b
+    yy = y[: m * b].reshape(m, b).astype(float, copy=False)
+    nan = np.isnan(yy)
+    lo = np.where(nan, np.inf, yy).argmin(axis=1)
+    hi = np.where(nan, -np.inf, yy).argmax(axis=1)
+    base = np.arange(m) * b
+    idx = np.column_stack([np.minimum(lo, hi), np.maximum(lo, hi)]) + base[:, None]
+    idx = np.concatenate([idx.ravel(), np.arange(m * b, n)])
+    return x[idx], y[idx]
+
+
+def _line(ax, x, y, **kw):
+    """ax.plot of a time series through :func:`envelope`."""
+    return ax.plot(*envelope(x, y), **kw)
+
 
 def _save(fig, path: str, layout: bool = True) -> str:
     """Write ``fig`` atomically in the format of the extension: .pdf, .svg, else PNG."""
@@ -49,8 +80,8 @@ def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarra
             sel = slice(None) if zoom_s is None else (t <= zoom_s)
             tt = t[sel] * 1e3
             if measured is not None and inp in measured:
-                ax.plot(tt, measured[inp][sel, col], color="0.6", lw=1.0, label="measured")
-            ax.plot(tt, responses[inp][sel, col], color="C0", lw=1.0, label="model")
+                _line(ax, tt, measured[inp][sel, col], color="0.6", lw=1.0, label="measured")
+            _line(ax, tt, responses[inp][sel, col], color="C0", lw=1.0, label="model")
             y = responses[inp][:, col]
             final = float(np.mean(y[-max(1, len(y) // 10):]))
             ax.axhline(final, color="C0", lw=0.7, ls=":", label=f"last 10 % mean {final:.3g} um")
@@ -66,7 +97,7 @@ def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarra
             ax.legend(loc="lower right", fontsize=7)
             if zoom_s is not None:
                 ins = ax.inset_axes([0.55, 0.55, 0.42, 0.4])
-                ins.plot(t * 1e3, y, color="C0", lw=0.4)
+                _line(ins, t * 1e3, y, color="C0", lw=0.4)
                 ins.axhline(final, color="C0", lw=0.7, ls=":")
                 ins.set_title(f"whole {t[-1] * 1e3:.0f} ms", fontsize=7)
                 ins.tick_params(labelsize=6)
@@ -138,12 +169,12 @@ def save_force_estimates(path: str, t: np.ndarray, F: np.ndarray, estimates: dic
         if zero_ref:
             ax.axhline(0.0, color="k", lw=0.8, zorder=1)
         else:
-            ax.plot(t, F[:, col], color="k", lw=1.5, label=reference_label, zorder=2)
+            _line(ax, t, F[:, col], color="k", lw=1.5, label=reference_label, zorder=2)
         for i, (name, Fh) in reversed(list(enumerate(merged))):
             style = {"color": f"C{i}", "ls": "-" if i == 0 else (0, (4, 3)), "zorder": 3 + len(merged) - i}
-            ax.plot(t, Fh[:, col], lw=0.8, label=name, **style)
+            _line(ax, t, Fh[:, col], lw=0.8, label=name, **style)
             if axe is not None:
-                axe.plot(t, Fh[:, col] - F[:, col], lw=0.6, **style)
+                _line(axe, t, Fh[:, col] - F[:, col], lw=0.6, **style)
         for a in axes[:, col]:
             for m in (marks if marks is not None else []):
                 a.axvline(m, color="0.8", lw=0.6, zorder=0)
@@ -159,7 +190,7 @@ def save_force_estimates(path: str, t: np.ndarray, F: np.ndarray, estimates: dic
         if U is not None:
             axu = axes[-1, col]
             for j, name in enumerate(("Uy", "Uz")):
-                axu.plot(t, U[:, j], lw=0.9, color=("C4", "C5")[j], label=name)
+                _line(axu, t, U[:, j], lw=0.9, color=("C4", "C5")[j], label=name)
             axu.set_ylabel("voltage [V]")
             axu.legend(loc="best", fontsize=8)
             axu.grid(True, alpha=0.3)
@@ -177,14 +208,14 @@ def save_estimate_plot(path: str, t: np.ndarray, F_hat: np.ndarray, delta: np.nd
     for col, out in enumerate(_AXES):
         ax = axes[0, col]
         if F is not None:
-            ax.plot(t, F[:, col], color="k", lw=1.2, label="force sensor (reference)")
-        ax.plot(t, F_hat[:, col], color="C0", lw=0.8, label="estimate")
+            _line(ax, t, F[:, col], color="k", lw=1.2, label="force sensor (reference)")
+        _line(ax, t, F_hat[:, col], color="C0", lw=0.8, label="estimate")
         ax.set_ylabel(f"F{out} [mN]")
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
         axd = axes[1, col]
-        axd.plot(t, delta[:, col], color="0.5", lw=0.8, label="measured")
-        axd.plot(t, delta_hat[:, col], color="C1", lw=0.8, label="estimate")
+        _line(axd, t, delta[:, col], color="0.5", lw=0.8, label="measured")
+        _line(axd, t, delta_hat[:, col], color="C1", lw=0.8, label="estimate")
         axd.set_ylabel(f"{out} [um]")
         axd.set_xlabel("time [s]")
         axd.legend(loc="best", fontsize=8)
