@@ -21,7 +21,7 @@ from piezo_uio.observer_reference import ReferenceObserver
 from piezo_uio.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
 from sizes import n_samples
 
-N = n_samples(quick=40_000)  # issue 12: C++ against the reference within 1e-10 over 1e5 samples (pytest --full)
+N = n_samples()  # issue 12: C++ against the reference within 1e-10 over 1e5 samples (pytest --full; 2e4 quick)
 TS = 5e-5
 KEYS = ("yy", "yz", "zy", "zz")
 
@@ -242,8 +242,9 @@ def test_cpp_front_end_matches_spec_1e5_samples(hyst, U, g_ref):
 
 def test_cpp_front_end_chunked_and_reset(hyst, U, g_ref):
     fe = core_front_end(hyst, TS)
-    parts = [fe.run(U[s:min(s + 7919, 30000)]) for s in range(0, 30000, 7919)]
-    assert np.max(np.abs(np.vstack(parts) - g_ref[:30000])) <= 1e-10
+    m = min(30000, N)
+    parts = [fe.run(U[s:min(s + 7919, m)]) for s in range(0, m, 7919)]
+    assert np.max(np.abs(np.vstack(parts) - g_ref[:m])) <= 1e-10
     fe.reset()
     assert np.all(fe.output == 0)
     g1 = np.array([fe.step(*U[k]) for k in range(200)])
@@ -342,7 +343,7 @@ def paper():
 def test_general_observer_matches_reference_observer_on_spec_g(paper, hyst, U, g_ref, method):
     """ObserverGeneral = the spec's g (computed here) through the independent numpy observer."""
     obs = design_observer(paper, method=method)
-    n = n_samples(30_000, 12_000)
+    n = n_samples(30_000, 12_000)  # (<= N)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)  # (the observer holds both U on a non-finite one)
     g = spec_front_end(hyst, TS, Uf)
     rng = np.random.default_rng(5)
@@ -397,7 +398,7 @@ def test_general_plant_holds_voltage_and_runs_creep(paper, hyst):
 
 def test_float_general_runtime_within_embedded_tolerance(paper, hyst, U):
     obs = design_observer(paper, method="uio")
-    n = 40000
+    n = n_samples(40_000, 20_000)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
     delta = Plant(paper, front_end=hyst).simulate(Uf) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
     dbl = Estimator(obs, front_end=hyst).run(Uf, delta).F_hat

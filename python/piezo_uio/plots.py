@@ -16,10 +16,10 @@ __all__ = ["save_step_responses", "save_hysteresis_loops", "save_force_estimates
 _AXES = ("y", "z")
 
 #: a time series longer than twice this is drawn as its envelope: per bin of consecutive samples, the
-#: samples at its minimum and its maximum (in time order). 2500 bins are several per pixel column of a
+#: samples at its minimum and its maximum (in time order). 1000 bins are about two per pixel column of a
 #: panel at the figures' 110 dpi, so the line looks the same (every peak kept); drawing, the legend's
 #: placement and the layout then cost what they cost for a short series (a 1e5-sample figure took 4 s).
-ENVELOPE_BINS = 2500
+ENVELOPE_BINS = 1000
 
 
 def envelope(x, y, bins: int = ENVELOPE_BINS) -> tuple[np.ndarray, np.ndarray]:
