@@ -28,7 +28,7 @@ import pytest
 from piezo_uio.cli import main
 from piezo_uio.limits import INPUT_LIMIT, MAT5_MAX_BYTES, MAX_LINE_BYTES
 
-CLI = [sys.executable, "-c", "import sys; from piezo_uio.cli import main; sys.exit(main())"]
+CLI = [sys.executable, "-c", "from piezo_uio.cli import entry; entry()"]  # as the piezo-uio script
 
 
 # ------------------------------------------------------------------------------------------- helpers

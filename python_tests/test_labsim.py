@@ -99,9 +99,9 @@ QUICK_CLASSES = "pi,api+creep"
 def e2e(request, tmp_path_factory):
     """end_to_end on the lab plant, twice: "full" is the default pipeline, identify's search over every
     hysteresis class included (the everett + creep fits alone take minutes on 2 cores: marked slow,
-    run by ``pytest -m slow``, which .ci/run does); "quick" (the default ``pytest``) is the same
-    end_to_end with identify restricted to QUICK_CLASSES and shorter quasi-static logs (2 Hz, 2
-    periods, 0.1 s holds: 10 monotone runs, still a held-out selection; the step, push and validation
+    run by ``pytest --full``, which .ci/run does); "quick" (the default ``pytest``) is the same
+    end_to_end with identify restricted to QUICK_CLASSES and D(s) order 3, and shorter quasi-static
+    logs (2 Hz, 2 periods, 0.1 s holds: 10 monotone runs, still a held-out selection; the step, push and validation
     logs are the same samples as the full run's), which proves the same pipeline (logs, identify,
     design, estimate, plots, the class table) and the targets that do not depend on the hysteresis
     model (tracking at U = 0, s_p: from the step and push logs)."""
