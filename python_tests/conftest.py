@@ -22,3 +22,17 @@ def pytest_configure(config):
         os.environ["PIEZO_UIO_FULL_TESTS"] = "1"  # read by sizes.py when the test modules are imported
         if config.option.markexpr == "not slow":  # addopts' default: the slow tests run too
             config.option.markexpr = ""
+
+
+#: the modules that take longest on one worker (their module-scoped identify runs and C++ builds,
+#: measured with ``pytest --durations=0``), longest first. ``--dist loadscope`` hands out whole modules in
+#: collection order: started first, they leave the short modules to fill in at the end, so that both
+#: workers finish together instead of one running a long module alone.
+LONGEST_FIRST = ("test_labsim.py", "test_export_front_end.py", "test_hostile.py", "test_identify_selection.py",
+                 "test_identify_cli.py", "test_design.py", "test_front_end_core.py", "test_reference.py",
+                 "test_readme.py", "test_export.py", "test_identify.py", "test_csv_cparser.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # (stable: the rest as collected)
