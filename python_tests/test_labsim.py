@@ -228,3 +228,15 @@ def _twelve_volt_step(Ts):
     U[n // 3:, 0] = -6.0
     U[: n // 3, 0] *= np.minimum(1.0, np.arange(n // 3) / (n // 6))  # a ramp up: no ringing before
     return U, None
+
+
+def test_everett_of_one_pair_is_the_array_version():
+    """The simulator's per-reversal term (EverettPreisach._everett1, Python floats) gives exactly the
+    value of its numpy version, inside and beyond the bound, and NaN for NaN."""
+    op = EverettPreisach(lambda r, m: np.exp(-r / 3 - m * m / 20), cells=60, demag_steps=20)
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        a, b = sorted(rng.uniform(-14, 14, 2))[::-1]
+        assert op._everett1(a, b) == float(op.everett(a, b)), (a, b)
+    assert op._everett1(op.bound, -op.bound) == float(op.everett(op.bound, -op.bound))
+    assert np.isnan(op._everett1(float("nan"), 1.0))

@@ -58,6 +58,7 @@ def _lfilter(*args, **kw):
 
     return scipy.signal.lfilter(*args, **kw)
 
+
 __all__ = [
     "KINDS",
     "MAX_POLY",

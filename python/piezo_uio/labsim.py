@@ -183,6 +183,8 @@ class EverettPreisach:
         B, h = self.bound, self.h
         a, b = min(max(a, -B), B), min(max(b, -B), B)
         fa, fb = (a + B) / h, (b + B) / h
+        if fa != fa or fb != fb:  # NaN (numpy's version gives NaN too)
+            return math.nan
         n = self.x.size - 1
         ia, ib = min(max(math.floor(fa), 0), n - 1), min(max(math.floor(fb), 0), n - 1)
         ta, tb = fa - ia, fb - ib
