@@ -101,21 +101,21 @@ def main() -> int:
 
     cases = ["paper", "lab"] if args.case == "both" else [args.case]
     print(f"{'case':8s} {'identify [s]':>13s} {'D(s) fits [s]':>14s}  model fingerprint")
-    for case in cases:
-        if case == "paper":
-            ch = _paper_chunks()
+    with tempfile.TemporaryDirectory(prefix="bench_identify_") as tmp:  # (the lab logs, removed after)
+        for case in cases:
+            if case == "paper":
+                ch = _paper_chunks()
 
-            def run():
-                return identify_from_chunks(ch)[0]
-        else:
-            tmp = tempfile.mkdtemp(prefix="bench_identify_")
-            logs = write_lab_logs(tmp, seed=0, sine_frequency=2.0, sine_periods=2, hold=0.1)
+                def run():
+                    return identify_from_chunks(ch)[0]
+            else:
+                logs = write_lab_logs(tmp, seed=0, sine_frequency=2.0, sine_periods=2, hold=0.1)
 
-            def run():
-                return identify_model(*(logs[k] for k in LOG_NAMES))[0]
-        best, sel, digest = _timed(run, args.repeat)
-        print(f"{case:8s} {best:13.2f} {sel:14.2f}  {digest}")
-        sys.stdout.flush()
+                def run():
+                    return identify_model(*(logs[k] for k in LOG_NAMES))[0]
+            best, sel, digest = _timed(run, args.repeat)
+            print(f"{case:8s} {best:13.2f} {sel:14.2f}  {digest}")
+            sys.stdout.flush()
     return 0
 
 
