@@ -42,6 +42,7 @@ at rest, force columns for the pushes); a wrong or unusable log raises :class:`L
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -359,6 +360,7 @@ def _step_data(u_step, y, k0: int, n_pre: int):
     return ind, yy - base, k0 - lo, base
 
 
+@functools.cache  # (the check once per process, not once per fit)
 def _iir_kernel():
     """``f(b, a, x)`` = scipy.signal.lfilter(b, a, x) for 1-D float64 ``x`` and ``a[0] = 1``: the compiled
     kernel that lfilter calls after its checks (the same values, without ~30 us of checks per call, which

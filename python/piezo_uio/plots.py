@@ -18,7 +18,7 @@ _AXES = ("y", "z")
 #: a time series longer than twice this is drawn as its envelope: per bin of consecutive samples, the
 #: samples at its minimum and its maximum (in time order). 1000 bins are about two per pixel column of a
 #: panel at the figures' 110 dpi, so the line looks the same (every peak kept); drawing, the legend's
-#: placement and the layout then cost what they cost for a short series (a 1e5-sample figure took 4 s).
+#: placement and the layout then cost what they cost for a short series.
 ENVELOPE_BINS = 1000
 
 
