@@ -42,15 +42,20 @@ add_test(NAME piezo_uio_noexcept COMMAND piezo_uio_noexcept)
 # The C API (cpp/src/piezo_uio_c.h, issue 6) on the host, with a hand-written parameter fixture; the C
 # translation unit checks that the header is valid C. No heap: EIGEN_RUNTIME_NO_MALLOC without NDEBUG.
 enable_language(C)
-add_executable(piezo_uio_c_api_tests test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
-target_link_libraries(piezo_uio_c_api_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
-target_include_directories(piezo_uio_c_api_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(piezo_uio_c_api_tests PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
-  PIEZO_UIO_PARAMS_HEADER="c_api_test_params.hpp" EIGEN_RUNTIME_NO_MALLOC)
-target_compile_options(piezo_uio_c_api_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
-  $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
-set_target_properties(piezo_uio_c_api_tests PROPERTIES LINKER_LANGUAGE CXX)
-add_test(NAME piezo_uio_c_api_tests COMMAND piezo_uio_c_api_tests)
+# One target of the C API tests (the C++ and the C translation unit) in the double build, with the
+# parameter header PARAMS (a hand-written fixture in the format of export-header).
+function(piezo_uio_c_api_test name params)
+  add_executable(${name} test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
+  target_link_libraries(${name} PRIVATE piezo_uio::piezo_uio doctest::doctest)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
+    PIEZO_UIO_PARAMS_HEADER="${params}" EIGEN_RUNTIME_NO_MALLOC)
+  target_compile_options(${name} PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
+    $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
+  set_target_properties(${name} PROPERTIES LINKER_LANGUAGE CXX)
+  add_test(NAME ${name} COMMAND ${name})
+endfunction()
+piezo_uio_c_api_test(piezo_uio_c_api_tests c_api_test_params.hpp)
 
 # Hostile samples through the C API (issue 13): 1.7e308 / 1e308 in the double build (the target above
 # includes test_c_api_overflow.cpp too), 3e38 in this float build of the same fixture.
@@ -65,24 +70,8 @@ add_test(NAME piezo_uio_c_api_float_tests COMMAND piezo_uio_c_api_float_tests)
 
 # The same C API tests with a model file version 2 front end (Preisach, asymmetric PI, creep) in the
 # parameter header (c_api_test_params_fe.hpp, the format of export.py with PIEZO_UIO_PARAMS_HAS_FRONT_END).
-add_executable(piezo_uio_c_api_fe_tests test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
-target_link_libraries(piezo_uio_c_api_fe_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
-target_include_directories(piezo_uio_c_api_fe_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(piezo_uio_c_api_fe_tests PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
-  PIEZO_UIO_PARAMS_HEADER="c_api_test_params_fe.hpp" EIGEN_RUNTIME_NO_MALLOC)
-target_compile_options(piezo_uio_c_api_fe_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
-  $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
-set_target_properties(piezo_uio_c_api_fe_tests PROPERTIES LINKER_LANGUAGE CXX)
-add_test(NAME piezo_uio_c_api_fe_tests COMMAND piezo_uio_c_api_fe_tests)
+piezo_uio_c_api_test(piezo_uio_c_api_fe_tests c_api_test_params_fe.hpp)
 
 # The same C API tests with an everett transfer (yy) beside a Preisach one (zz): c_api_test_params_ev.hpp
 # (PIEZO_UIO_PARAMS_HAS_EVERETT: the Everett-function tables built by the compiler into flash).
-add_executable(piezo_uio_c_api_ev_tests test_main.cpp test_c_api.cpp test_c_api_c.c ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
-target_link_libraries(piezo_uio_c_api_ev_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
-target_include_directories(piezo_uio_c_api_ev_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(piezo_uio_c_api_ev_tests PRIVATE PIEZO_UIO_DOUBLE PIEZO_UIO_MAX_CONTEXTS=2
-  PIEZO_UIO_PARAMS_HEADER="c_api_test_params_ev.hpp" EIGEN_RUNTIME_NO_MALLOC)
-target_compile_options(piezo_uio_c_api_ev_tests PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${PIEZO_UIO_WARNINGS} -UNDEBUG>
-  $<$<COMPILE_LANGUAGE:C>:-std=c99 -Wall -Wextra -Wpedantic -Werror>)
-set_target_properties(piezo_uio_c_api_ev_tests PROPERTIES LINKER_LANGUAGE CXX)
-add_test(NAME piezo_uio_c_api_ev_tests COMMAND piezo_uio_c_api_ev_tests)
+piezo_uio_c_api_test(piezo_uio_c_api_ev_tests c_api_test_params_ev.hpp)
