@@ -364,6 +364,66 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _tgkill():
+    """libc's tgkill(tgid, tid, sig) (glibc >= 2.30), or None."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).tgkill
+    except (OSError, AttributeError):
+        return None
+
+
+def _send(pid: int, sig: int, to: str) -> None:
+    """``sig`` to process ``pid`` ("process": as kill does, the kernel picks the thread, usually the main
+    one), or to one of its threads other than the main one ("thread"), where the kernel may also deliver a
+    signal sent to the process, and where Python cannot run the handler."""
+    if to == "process":
+        os.kill(pid, sig)
+        return
+    others = sorted(int(t) for t in os.listdir(f"/proc/{pid}/task") if int(t) != pid)
+    assert others, "the command has no thread besides its main one"
+    assert _tgkill()(pid, others[-1], int(sig)) == 0
+
+
+#: the command as the piezo-uio script runs it, with faulthandler on: SIGABRT makes each of its processes
+#: print the stacks of its threads (see _wait_or_abort)
+CLI_FH = [CLI[0], "-X", "faulthandler", *CLI[1:]]
+
+
+def _wait_or_abort(p, timeout: float = 60.0):
+    """``p``'s exit code; None if it has not ended within ``timeout`` s: then it and its children are sent
+    SIGABRT, so that their thread stacks (CLI_FH) are on stderr for the failure message."""
+    try:
+        return p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        for k in _children(p.pid) + [p.pid]:
+            os.kill(k, signal.SIGABRT)
+        time.sleep(2)
+        return None
+
+
+def _wait_idle(pid: int, quiet: float = 0.5, timeout: float = 60.0) -> None:
+    """Until process ``pid`` has used no CPU for ``quiet`` seconds (it has read all there is and waits)."""
+    def cpu():
+        with open(f"/proc/{pid}/stat") as f:
+            return sum(map(int, f.read().rsplit(")", 1)[1].split()[11:13]))  # utime + stime [ticks]
+
+    deadline = time.monotonic() + timeout
+    last, since = cpu(), time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        now = cpu()
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            return
+    raise AssertionError(f"process {pid} still busy after {timeout:g} s")
+
+
+needs_tgkill = pytest.mark.skipif(_tgkill() is None, reason="needs tgkill (glibc >= 2.30) to signal one thread")
+
+
 def _stalled_logs(names, rows=300_000):
     """FIFOs fed with a header and ``rows`` rows (more than the first block), then held open: the reader
     blocks in the middle of the log, with the outputs' temporary files already created."""
@@ -383,13 +443,19 @@ def _stalled_logs(names, rows=300_000):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the worker processes")
-# (SIGHUP takes the same handler as SIGTERM: its run is left to pytest --full)
-@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), pytest.param(signal.SIGHUP, 129, marks=pytest.mark.slow),
-                                      (signal.SIGINT, 130)])
-def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code):
+# ("thread": the signal lands on a thread of the command other than the main one, as the kernel may
+# choose; the command once waited forever then, its main thread blocked on a lock. SIGHUP takes the same
+# handler as SIGTERM, and SIGINT sent to the process the same path as SIGINT on a thread after the
+# handler: their runs are left to pytest --full)
+@pytest.mark.parametrize("sig,code,to", [(signal.SIGTERM, 143, "process"),
+                                         pytest.param(signal.SIGHUP, 129, "process", marks=pytest.mark.slow),
+                                         pytest.param(signal.SIGINT, 130, "process", marks=pytest.mark.slow),
+                                         pytest.param(signal.SIGINT, 130, "thread", marks=needs_tgkill)])
+def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code, to):
     _, held, feed = _stalled_logs(["fa.csv", "fb.csv"])
-    p = subprocess.Popen(CLI + ["estimate", "obs.json", "fa.csv", "fb.csv", "--out-dir", "od", "--jobs", "2"],
+    p = subprocess.Popen(CLI_FH + ["estimate", "obs.json", "fa.csv", "fb.csv", "--out-dir", "od", "--jobs", "2"],
                          stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    kids = []
     try:
         feeders = [threading.Thread(target=feed, args=(n,)) for n in ("fa.csv", "fb.csv")]
         for th in feeders:
@@ -403,14 +469,18 @@ def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code):
             time.sleep(0.1)
         assert len([n for n in os.listdir("od") if n.endswith(".tmp")]) == 2
         kids = _children(p.pid)
-        p.send_signal(sig)
-        rc = p.wait(timeout=60)
+        _send(p.pid, sig, to)
+        rc = _wait_or_abort(p)
     finally:
         if p.poll() is None:
             p.kill()
+            for k in kids:  # (they hold the stderr pipe open)
+                if _alive(k):
+                    os.kill(k, signal.SIGKILL)
         for f in held:
             f.close()
     err = p.stderr.read().decode()
+    assert rc is not None, f"the command did not end within 60 s of signal {int(sig)}; its stacks:\n{err}"
     p.stderr.close()
     assert rc == code, err
     assert_one_line_error(err, "interrupted")
@@ -419,9 +489,11 @@ def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code):
     assert not [k for k in kids if _alive(k)], "a worker is still running"
 
 
-def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws):
+# ("process" takes the same path as "thread" once the handler has run: pytest --full)
+@pytest.mark.parametrize("to", [pytest.param("process", marks=pytest.mark.slow), pytest.param("thread", marks=needs_tgkill)])
+def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws, to):
     data, _, _ = _stalled_logs([])
-    p = subprocess.Popen(CLI + ["estimate", "obs.json", "-", "-o", "out.csv", "-q"], stdin=subprocess.PIPE,
+    p = subprocess.Popen(CLI_FH + ["estimate", "obs.json", "-", "-o", "out.csv", "-q"], stdin=subprocess.PIPE,
                          stderr=subprocess.PIPE)
     try:
         p.stdin.write(data)
@@ -430,14 +502,16 @@ def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws):
         while time.monotonic() < deadline and not [n for n in os.listdir(".") if n.endswith(".tmp")]:
             time.sleep(0.1)
         assert [n for n in os.listdir(".") if n.endswith(".tmp")]
-        p.send_signal(signal.SIGTERM)
-        rc = p.wait(timeout=60)
+        _wait_idle(p.pid)  # every row read: the reader blocks on the open, silent pipe
+        _send(p.pid, signal.SIGTERM, to)
+        rc = _wait_or_abort(p)
     finally:
         if p.poll() is None:
             p.kill()
         p.stdin.close()
         err = p.stderr.read().decode()
         p.stderr.close()
+    assert rc is not None, f"the command did not end within 60 s of SIGTERM; its stacks:\n{err}"
     assert rc == 143
     assert_one_line_error(err, "interrupted")
     assert not os.path.exists("out.csv")

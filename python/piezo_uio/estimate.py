@@ -277,8 +277,10 @@ class _Ahead:
                 close()
 
     def __iter__(self):
+        from .signals import queue_get
+
         while True:
-            ok, item = self._q.get()
+            ok, item = queue_get(self._q)
             if not ok:
                 raise item
             if item is self._END:
@@ -311,18 +313,22 @@ class _OrderedWriter:
         self._depth = depth
 
     def submit(self, fn, *args) -> None:
+        from .signals import future_result
+
         while len(self._pending) >= self._depth:
-            self._pending.pop(0).result()
+            future_result(self._pending.pop(0))
         self._pending.append(self._pool.submit(fn, *args))
 
     def __enter__(self) -> "_OrderedWriter":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        from .signals import future_result
+
         try:
             if exc_type is None:
                 while self._pending:
-                    self._pending.pop(0).result()
+                    future_result(self._pending.pop(0))
         finally:
             for f in self._pending:
                 f.cancel()
@@ -429,9 +435,12 @@ def _run_pool(job_list, jobs: int) -> list[dict]:
     interruption is raised again."""
     import signal
 
+    from .signals import future_result
+
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
     try:
-        results = list(pool.map(_one, job_list))
+        futures = [pool.submit(_one, job) for job in job_list]
+        results = [future_result(f) for f in futures]  # (in order, as pool.map)
     except BaseException:
         procs = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import signal
 import threading
 
-__all__ = ["Interrupted", "install"]
+__all__ = ["Interrupted", "install", "queue_get", "future_result"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -48,3 +48,32 @@ def restore(previous: dict) -> None:
 def exit_code(exc: BaseException) -> int:
     """128 + the signal number of an interruption (130 for a plain KeyboardInterrupt)."""
     return 128 + exc.signum if isinstance(exc, Interrupted) else 130
+
+
+#: [s] the longest that the main thread waits on another thread or process at a time. Python runs signal
+#: handlers in the main thread only, and the kernel may deliver a signal sent to the process (Ctrl-C,
+#: SIGTERM) to any of its threads: one that lands on a reader or pool thread does not wake a main thread
+#: blocked on a lock, and the command would wait for input that never comes. Between these waits the
+#: main thread runs the handler, so an interruption takes effect within this time whichever thread got it.
+POLL_S = 0.05
+
+
+def queue_get(q):
+    """``q.get()`` (a :class:`queue.Queue`) in waits of :data:`POLL_S`, interruptible by any signal."""
+    import queue
+
+    while True:
+        try:
+            return q.get(timeout=POLL_S)
+        except queue.Empty:
+            continue
+
+
+def future_result(future):
+    """``future.result()`` (a :mod:`concurrent.futures` future) in waits of :data:`POLL_S`, interruptible by
+    any signal."""
+    from concurrent.futures import wait
+
+    while not future.done():
+        wait((future,), timeout=POLL_S)
+    return future.result()
