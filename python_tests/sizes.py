@@ -9,7 +9,7 @@ import os
 FULL = os.environ.get("PIEZO_UIO_FULL_TESTS") == "1"
 
 
-def n_samples(full: int = 100_000, quick: int = 20_000) -> int:
+def n_samples(full: int = 100_000, quick: int = 10_000) -> int:
     """``full`` under ``pytest --full``, else ``quick``."""
     return int(full if FULL else quick)
 

@@ -12,7 +12,7 @@ from piezo_uio.plant import Plant
 from piezo_uio.reference import ReferencePI, ReferencePlant
 from sizes import n_samples
 
-N = n_samples()  # issue 2: >= 1e5 samples (pytest --full; 2e4 in the quick run)
+N = n_samples()  # issue 2: >= 1e5 samples (pytest --full; 1e4 in the quick run)
 
 
 def _rel_err(a: np.ndarray, b: np.ndarray) -> float:

@@ -82,13 +82,14 @@ def _build_replay(tmp_path: Path, header: Path, scalar: str, dense: bool = False
 
 
 @needs_compiler
-# the quick run builds two of the four (double / float x sparse / dense step; a build takes ~6 s), and
-# test_export_front_end.py the other two; pytest --full builds all four in both
+# the quick run builds one of the four (double / float x sparse / dense step; a build takes ~6 s): float
+# with the default sparse step, the firmware's; test_export_front_end.py builds double with either step.
+# pytest --full builds all four in both
 @pytest.mark.parametrize("scalar,tol,dense", [
-    pytest.param("double", TOL_DOUBLE_MN, False, id="double-1e-09-sparse"),
+    pytest.param("double", TOL_DOUBLE_MN, False, id="double-1e-09-sparse", marks=pytest.mark.slow),
     pytest.param("double", TOL_DOUBLE_MN, True, id="double-1e-09-dense", marks=pytest.mark.slow),
-    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse", marks=pytest.mark.slow),
-    pytest.param("float", TOL_FLOAT_MN, True, id="float-0.001-dense"),
+    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse"),
+    pytest.param("float", TOL_FLOAT_MN, True, id="float-0.001-dense", marks=pytest.mark.slow),
 ])
 def test_exported_header_c_api_matches_estimator(tmp_path, paper_observer, short_log, scalar, tol, dense):
     _, obs = paper_observer

@@ -99,16 +99,17 @@ def _replay(tmp_path: Path, header: Path, scalar: str, dense: bool, U, delta) ->
 
 
 @needs_compiler
-# the quick run builds two of the four (double / float x sparse / dense step; a build takes ~6 s), and
-# test_export.py the other two; pytest --full builds all four in both
+# the quick run builds one of the four (double / float x sparse / dense step; a build takes ~6 s): double
+# with the dense step (the everett test below builds double with the sparse one, test_export.py float
+# with the sparse one); pytest --full builds all four in both
 @pytest.mark.parametrize("scalar,tol,dense", [
     pytest.param("double", TOL_DOUBLE_MN, False, id="double-1e-09-sparse", marks=pytest.mark.slow),
     pytest.param("double", TOL_DOUBLE_MN, True, id="double-1e-09-dense"),
-    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse"),
+    pytest.param("float", TOL_FLOAT_MN, False, id="float-0.001-sparse", marks=pytest.mark.slow),
     pytest.param("float", TOL_FLOAT_MN, True, id="float-0.001-dense", marks=pytest.mark.slow),
 ])
 def test_v2_header_c_api_matches_estimator(tmp_path, v2_observer, log, scalar, tol, dense):
-    _, _, path = v2_observer
+    model, obs, path = v2_observer
     U, delta, ref = log
     header = tmp_path / f"observer_params_{scalar}.hpp"
     export_header(path, header, scalar=scalar)  # from the observer file, as the CLI does
@@ -116,9 +117,15 @@ def test_v2_header_c_api_matches_estimator(tmp_path, v2_observer, log, scalar, t
     assert est.shape[0] == U.shape[0] and np.all(est[:, 2] == 0)
     err = float(np.max(np.abs(est[:, :2] - ref)))
     assert err <= tol, f"{scalar}: max |C API - Estimator| = {err:.3g} mN > {tol:g} mN"
+    # and the comparison can fail: the paper's PI front end gives an estimate far outside the tolerance
+    # (the C API built with that front end: the next test, pytest --full)
+    pi = {k: dict(v, kind="pi") for k, v in model.to_dict()["hysteresis"].items()}
+    wrong = Estimator(obs, front_end=pi).run(U, delta, with_state=False).F_hat
+    assert float(np.max(np.abs(est[:, :2] - wrong))) > 1.0
 
 
 @needs_compiler
+@pytest.mark.slow  # (one more C API build, ~6 s: pytest --full)
 def test_v2_header_with_the_wrong_front_end_is_seen(tmp_path, v2_observer, log):
     """The comparison above can fail: the paper's PI front end exported instead gives another estimate."""
     model, obs, _ = v2_observer

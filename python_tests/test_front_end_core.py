@@ -21,7 +21,7 @@ from piezo_uio.observer_reference import ReferenceObserver
 from piezo_uio.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
 from sizes import n_samples
 
-N = n_samples()  # issue 12: C++ against the reference within 1e-10 over 1e5 samples (pytest --full; 2e4 quick)
+N = n_samples()  # issue 12: C++ against the reference within 1e-10 over 1e5 samples (pytest --full; 1e4 quick)
 TS = 5e-5
 KEYS = ("yy", "yz", "zy", "zz")
 
@@ -343,7 +343,7 @@ def paper():
 def test_general_observer_matches_reference_observer_on_spec_g(paper, hyst, U, g_ref, method):
     """ObserverGeneral = the spec's g (computed here) through the independent numpy observer."""
     obs = design_observer(paper, method=method)
-    n = n_samples(30_000, 12_000)  # (<= N)
+    n = n_samples(30_000, 8_000)  # (<= N)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)  # (the observer holds both U on a non-finite one)
     g = spec_front_end(hyst, TS, Uf)
     rng = np.random.default_rng(5)
@@ -398,7 +398,7 @@ def test_general_plant_holds_voltage_and_runs_creep(paper, hyst):
 
 def test_float_general_runtime_within_embedded_tolerance(paper, hyst, U):
     obs = design_observer(paper, method="uio")
-    n = n_samples(40_000, 20_000)
+    n = n_samples(40_000, 10_000)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
     delta = Plant(paper, front_end=hyst).simulate(Uf) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
     dbl = Estimator(obs, front_end=hyst).run(Uf, delta).F_hat
@@ -527,7 +527,7 @@ def test_everett_unipolar_grid_starts_at_negative_saturation():
 def test_general_observer_with_everett_matches_reference_observer(paper, hyst_ev, U):
     """ObserverGeneral on an everett front end = the spec's g (SpecEverett) through the numpy observer."""
     obs = design_observer(paper, method="uio")
-    n = 10000
+    n = n_samples(10_000, 5_000)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
     g = spec_front_end(hyst_ev, TS, Uf)
     delta = 0.3 * g[:, :2] + 0.01 * np.random.default_rng(8).standard_normal((n, 2))
@@ -549,7 +549,7 @@ def test_general_observer_with_everett_matches_reference_observer(paper, hyst_ev
 
 def test_float_general_runtime_with_everett(paper, hyst_ev, U):
     obs = design_observer(paper, method="uio")
-    n = 20000
+    n = n_samples(20_000, 10_000)  # (<= N)
     Uf = np.nan_to_num(U[:n], nan=0.0, posinf=0.0, neginf=0.0)
     delta = Plant(paper, front_end=hyst_ev).simulate(Uf) + 0.005 * np.random.default_rng(2).standard_normal((n, 2))
     dbl = Estimator(obs, front_end=hyst_ev).run(Uf, delta).F_hat

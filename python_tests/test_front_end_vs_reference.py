@@ -17,7 +17,7 @@ from piezo_uio.hysteresis import FrontEnd
 from sizes import n_samples
 
 TS = 5e-5
-N = n_samples()  # 1e5 under pytest --full, 2e4 in the quick run
+N = n_samples(100_000, 20_000)  # 1e5 under pytest --full, 2e4 quick (over 1e4, yz moves by < 0.5)
 
 
 def _voltages(seed: int) -> np.ndarray:

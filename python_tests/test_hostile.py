@@ -670,6 +670,7 @@ def test_export_header_emits_no_text_from_the_file(ws, capsys):
     assert subprocess.run(["./use"]).returncode == 0
 
 
+@pytest.mark.slow  # (a ~6 s build, pytest --full; the injection itself: the test above, without Eigen)
 def test_header_from_a_hostile_file_compiles_with_the_runtime(ws, capsys):
     """The exported header configures the C++ observer (needs Eigen: the cmeel-eigen wheel)."""
     import sysconfig

@@ -9,6 +9,7 @@ import pytest
 from piezo_uio.cli import main
 from piezo_uio.labsim import write_lab_logs
 from piezo_uio.model import Model
+from sizes import FULL
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +35,10 @@ CLASSES = "pi,api+creep"
 
 def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, capsys):
     out = tmp_path / "model.json"
-    assert main(_identify_args(lab_logs, out, "--report", str(tmp_path / "report"), "--hysteresis", CLASSES,
-                                "--order", "3")) == 0
+    # --report's figures (about half of this test's time) under pytest --full; the quick run's lab
+    # end-to-end (test_labsim) draws the same identify figures
+    report = ["--report", str(tmp_path / "report")] if FULL else []
+    assert main(_identify_args(lab_logs, out, *report, "--hysteresis", CLASSES, "--order", "3")) == 0
     printed = capsys.readouterr().out
     assert "compliance" in printed and "fit" in printed.lower()
     model = Model.load(out)
@@ -45,7 +48,11 @@ def test_identify_writes_a_model_with_its_report_and_plots(tmp_path, lab_logs, c
     for key, table in model.metadata["identification"]["hysteresis_selection"].items():
         assert {r["class"] for r in table} == set(CLASSES.split(",")), key
         assert sum(r["chosen"] for r in table) == 1, key
-    assert sorted(p.suffix for p in (tmp_path / "report").iterdir()) == [".png"] * len(list((tmp_path / "report").iterdir()))
+    if FULL:
+        figures = sorted(p.suffix for p in (tmp_path / "report").iterdir())
+        assert figures and figures == [".png"] * len(figures)
+    else:
+        assert not (tmp_path / "report").exists()
     # The identified model designs and exports (the whole calibration -> firmware path), whatever
     # hysteresis classes identify chose: a version 2 front end goes into the header too.
     assert main(["design", str(out), "-o", str(tmp_path / "obs.json"), "-q"]) == 0

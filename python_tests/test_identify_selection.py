@@ -28,11 +28,13 @@ SHORT_SINE = {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1}
 CLASSES = "pi"
 
 
-@pytest.fixture(scope="module", params=["order3", pytest.param("orders", marks=pytest.mark.slow)])
+@pytest.fixture(scope="module", params=[pytest.param("order3", marks=pytest.mark.slow),
+                                        pytest.param("orders", marks=pytest.mark.slow)])
 def lag_case(request, tmp_path_factory):
-    """identify on the lag case: "orders" compares D(s) of orders 3 and 4 as the default identify does
-    (pytest --full); "order3" (the quick run) fits order 3 alone, where the issue's fallback lives (the
-    left-half-plane fallback is tried at the lowest order only): the same candidates without order 4's."""
+    """identify on the lag case (~15 s each: pytest --full): "orders" compares D(s) of orders 3 and 4 as
+    the default identify does; "order3" fits order 3 alone, where the issue's fallback lives (the
+    left-half-plane fallback is tried at the lowest order only): the same candidates without order 4's.
+    (The quick run's identify tests: test_identify, test_identify_cli and the lab end-to-end.)"""
     d = tmp_path_factory.mktemp("lab1200")
     logs = write_lab_logs(d, seed=SEED, plant=LabPlant(dict(CASE)), **SHORT_SINE)
     order = 3 if request.param == "order3" else None

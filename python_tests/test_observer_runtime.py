@@ -14,7 +14,7 @@ from piezo_uio.plant import STATUS_MEASUREMENT_PREDICTED, STATUS_VOLTAGE_HELD, E
 from piezo_uio.reference import ReferencePlant
 from sizes import n_samples
 
-N = n_samples()  # issue 3: >= 1e5 samples (pytest --full; 2e4 in the quick run)
+N = n_samples()  # issue 3: >= 1e5 samples (pytest --full; 1e4 in the quick run)
 METHODS = ("uio", "inverse", "kalman")
 
 

@@ -47,19 +47,41 @@ def test_get_eigen_include():
 @pytest.mark.skipif(CMAKE is None, reason="needs cmake on PATH (pip install '.[test]' brings it)")
 @pytest.mark.skipif(CXX is None, reason="needs a C++17 compiler (c++, g++ or clang++ on PATH)")
 def test_consumer_builds_against_the_pip_installed_package(tmp_path):
+    """examples/consumer (the README's C++ example, test_readme.py checks that it is the same text) with the
+    README's export-header command: configured, built and run as the README says, and its F_hat is the
+    Python Estimator's on the same samples."""
+    import re
+
+    import numpy as np
+
+    from piezo_uio.cli import main
+    from piezo_uio.design import design_observer
+    from piezo_uio.model import load_model
+    from piezo_uio.plant import Estimator
+
     _, cmake_dir = _installed_dirs()
+    params = tmp_path / "params"
+    params.mkdir()
+    assert main(["export-header", "paper", "-o", str(params / "observer_params.hpp"), "--scalar", "double",
+                 "-q"]) == 0
     build = tmp_path / "build"
     gen = ["-G", "Ninja"] if shutil.which("ninja") else []
     cfg = subprocess.run([CMAKE, "-S", str(ROOT / "examples" / "consumer"), "-B", str(build), *gen,
-                          f"-DCMAKE_PREFIX_PATH={cmake_dir}"],  # no build type: -O0, the quickest compile
-                         capture_output=True, text=True)
+                          f"-DCMAKE_PREFIX_PATH={cmake_dir}", f"-DPIEZO_UIO_PARAMS_DIR={params}"],
+                         capture_output=True, text=True)  # (no build type: -O0, the quickest compile)
     assert cfg.returncode == 0, cfg.stdout + cfg.stderr
     # the package's own headers, not the source tree's
     cache = (build / "CMakeCache.txt").read_text()
     assert f"piezo_uio_DIR:PATH={cmake_dir}" in cache or f"piezo_uio_DIR:PATH={os.path.realpath(cmake_dir)}" in cache
     b = subprocess.run([CMAKE, "--build", str(build)], capture_output=True, text=True)
     assert b.returncode == 0, b.stdout + b.stderr
-    exe = build / "consumer"
-    r = subprocess.run([str(exe)], capture_output=True, text=True)
-    # the consumer's scalar observer settles to F_hat = 4 (examples/consumer/main.cpp), within 1e-9
-    assert r.returncode == 0 and "Fy_hat = 4 " in r.stdout, r.stdout + r.stderr
+    r = subprocess.run([str(build / "consumer")], capture_output=True, text=True)
+    assert r.returncode == 0 and "status" not in r.stdout, r.stdout + r.stderr
+    m = re.fullmatch(r"F_hat = (\S+), (\S+) mN\n", r.stdout)
+    assert m, r.stdout
+    # the example's 2000 samples: U = (5, 0) V, delta = (27.6, -0.36) um
+    n = 2000
+    est = Estimator(design_observer(load_model("paper"))).run(np.tile([5.0, 0.0], (n, 1)),
+                                                                np.tile([27.6, -0.36], (n, 1)), with_state=False)
+    # printed with 3 decimals: within 0.5e-3 mN of the double estimate (+ 1e-9 for the sum's order)
+    np.testing.assert_allclose([float(m[1]), float(m[2])], est.F_hat[-1], rtol=0, atol=0.5e-3 + 1e-9)

@@ -1,7 +1,8 @@
 """The README's snippets work as written (issue 14): the Python example runs and estimates the force it
-claims; the C++ example compiles against the installed headers and the exported parameter header, and
-runs; the C API example compiles and links with cpp/src/piezo_uio_c.cpp. The C++ parts are skipped,
-with the reason, where no compiler or no Eigen headers are found."""
+claims; the C++ example is examples/consumer/main.cpp (test_packaging.py builds it against the installed
+package with the exported parameter header, and runs it); the C API example compiles and links with
+cpp/src/piezo_uio_c.cpp. The C++ parts are skipped, with the reason, where no compiler or no Eigen
+headers are found."""
 
 from __future__ import annotations
 
@@ -72,18 +73,11 @@ def _export(tmp_path: Path) -> Path:
     return out
 
 
-@needs_cxx
-def test_cpp_snippet_compiles_and_runs(tmp_path):
-    _export(tmp_path)
-    src = tmp_path / "app.cpp"
-    src.write_text(_blocks("cpp")[0])
-    exe = tmp_path / "app"
-    cmd = [CXX, "-std=c++17", "-O0", "-Wall", "-Wextra", "-Werror", "-fno-exceptions", "-fno-rtti",
-           f"-I{_include()}", f"-I{_eigen()}", f"-I{tmp_path}", str(src), "-o", str(exe)]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    r = subprocess.run([str(exe)], capture_output=True, text=True)
-    assert r.returncode == 0 and "F_hat = " in r.stdout and "status" not in r.stdout, r.stdout + r.stderr
+def test_cpp_snippet_is_the_consumer_example():
+    """The README's C++ example is examples/consumer/main.cpp, word for word: test_packaging.py builds that
+    project against the pip-installed package with the README's export-header command, runs it and checks
+    its estimate."""
+    assert _blocks("cpp")[0] == (ROOT / "examples" / "consumer" / "main.cpp").read_text(encoding="utf-8")
 
 
 @needs_cxx

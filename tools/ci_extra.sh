@@ -2,7 +2,7 @@
 # Extra CI checks (called by .ci/run when executable; a developer runs it the same way):
 #   1. the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer (own build dir);
 #   2. the C++ tests under valgrind memcheck (every test binary, --error-exitcode=1);
-#   3. an outside CMake project (examples/consumer) against the INSTALLED package;
+#   3. an outside CMake project (examples/consumer, the README's C++ example) against the INSTALLED package;
 #   4. tools/firmware_check.sh (Cortex-M4F size / no-heap check, qemu-arm float-vs-double replay);
 #   5. the compiled CSV parser and formatter tests against a portable build of the extension (without
 #      -march=native: their SSE2 / plain 64-bit paths, which a native build on an AVX-512 machine skips).
@@ -53,8 +53,12 @@ if ! skipped consumer; then
   cmake -S . -B "$OUT/install" "${GEN[@]}" -DCMAKE_BUILD_TYPE=Release -DPIEZO_UIO_BUILD_TESTS=OFF >/dev/null
   cmake --build "$OUT/install" -j "$JOBS"
   cmake --install "$OUT/install" --prefix "$PREFIX" >/dev/null
-  rm -rf "$OUT/consumer"
-  cmake -S examples/consumer -B "$OUT/consumer" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$PREFIX" >/dev/null
+  rm -rf "$OUT/consumer" "$OUT/consumer-params"
+  mkdir -p "$OUT/consumer-params"
+  # the README's C++ example: its parameter header from the README's export-header command
+  python -m piezo_uio export-header paper -o "$OUT/consumer-params/observer_params.hpp" --scalar double -q
+  cmake -S examples/consumer -B "$OUT/consumer" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$PREFIX" \
+    -DPIEZO_UIO_PARAMS_DIR="$OUT/consumer-params" >/dev/null
   cmake --build "$OUT/consumer" -j "$JOBS"
   "$OUT/consumer/consumer"
   rm -rf "$PREFIX"

@@ -1,31 +1,33 @@
-// Outside-project check: the installed headers, one observer configured and stepped.
-// A scalar "observer" with w[k+1] = 0.5 w[k] + y[k] and F_hat = w[k] + 2 y[k], PIs with one hysteron
-// of unit weight; for a constant y = 1: w -> 2, F_hat -> 4.
 #include <piezo_uio/piezo_uio.hpp>
 
-#include <cmath>
 #include <cstdio>
 
+#include "observer_params.hpp"  // piezo-uio export-header ... -o observer_params.hpp --scalar double
+
+namespace p = piezo_uio_params;
+template <int R, int C>
+using RowMajor = Eigen::Map<const Eigen::Matrix<double, R, C, Eigen::RowMajor>>;
+
 int main() {
-  piezo_uio::Observer<double, 1, 0, 1> obs;
-  Eigen::Matrix<double, 1, 1> ao;
-  ao << 0.5;
-  Eigen::Matrix<double, 1, 6> bo = Eigen::Matrix<double, 1, 6>::Zero();
-  bo(0, 0) = 1.0;
-  Eigen::Matrix<double, 4, 1> co = Eigen::Matrix<double, 4, 1>::Zero();
-  co(0, 0) = 1.0;
-  Eigen::Matrix<double, 4, 6> d_o = Eigen::Matrix<double, 4, 6>::Zero();
-  d_o(0, 0) = 2.0;
-  const Eigen::Matrix<double, 2, 1> cp = Eigen::Matrix<double, 2, 1>::Zero();
-  const Eigen::Matrix<double, 2, 4> dp = Eigen::Matrix<double, 2, 4>::Zero();
-  if (obs.configure(ao, bo, co, d_o, cp, dp) != piezo_uio::ConfigStatus::Ok) return 1;
-  const Eigen::Matrix<double, 1, 1> r = Eigen::Matrix<double, 1, 1>::Zero(), w = Eigen::Matrix<double, 1, 1>::Ones();
-  for (int t = 0; t < 4; ++t)
-    if (obs.hysteresis().configure(t, r, w) != piezo_uio::ConfigStatus::Ok) return 1;
+  // The runtime form of every design: w[k+1] = Ao w[k] + Bo u[k], [F; delta] = Co w[k] + Do u[k],
+  // u = [y, z, Gamma(U)]. NX = 0: the force and displacement outputs only (the first 4 rows of Co, Do).
+  piezo_uio::Observer<double, p::kNw, 0, p::kNh> obs;
+  if (obs.configure(RowMajor<p::kNw, p::kNw>(p::kAo), RowMajor<p::kNw, 6>(p::kBo),
+                    RowMajor<4, p::kNw>(p::kCo), RowMajor<4, 6>(p::kDo),
+                    RowMajor<2, p::kNw>(p::kCp), RowMajor<2, 4>(p::kDp)) != piezo_uio::ConfigStatus::Ok)
+    return 1;
+  for (int ij = 0; ij < 4; ++ij) {  // the four Prandtl-Ishlinskii operators Gamma_yy, _yz, _zy, _zz
+    const Eigen::Map<const Eigen::VectorXd> r(p::kPiThresholds + ij * p::kNh, p::kPiCount[ij]);
+    const Eigen::Map<const Eigen::VectorXd> w(p::kPiWeights + ij * p::kNh, p::kPiCount[ij]);
+    if (obs.hysteresis().configure(ij, r, w) != piezo_uio::ConfigStatus::Ok) return 1;
+  }
   obs.reset();
-  for (int k = 0; k < 60; ++k)
-    if (obs.step(1.0, -1.0, 1.0, 0.0) != piezo_uio::StepStatus::Ok) return 1;
-  const double f = obs.force()(0);
-  std::printf("consumer: Fy_hat = %.12g (expected 4)\n", f);
-  return std::fabs(f - 4.0) < 1e-9 ? 0 : 1;
+  // Every Ts (p::kTs = 50 us): the applied voltages [V] and the measured displacements [um].
+  for (int k = 0; k < 2000; ++k) {
+    const piezo_uio::StepStatus s = obs.step(5.0, 0.0, 27.6, -0.36);
+    if (s != piezo_uio::StepStatus::Ok) std::printf("step %d: status %d\n", k, static_cast<int>(s));
+  }
+  const Eigen::Vector2d F = obs.force();  // [mN]
+  std::printf("F_hat = %.3f, %.3f mN\n", F(0), F(1));
+  return 0;
 }

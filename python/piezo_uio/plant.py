@@ -140,7 +140,7 @@ class EstimateChunk:
 class Estimator:
     """A designed observer (:class:`piezo_uio.design.Observer`) running in C++. ``model`` is None (the
     observer file's), or a Model; ``front_end`` a ``hysteresis`` section (docs/hysteresis.md) that
-    replaces the model's. ``self.model`` is None for a version 2 front end given without a model."""
+    replaces the model's. ``self.model`` is None for a front end given without a model."""
 
     def __init__(self, observer, model: Model | None = None, scalar: str = "double", front_end=None):
         from .design import Observer  # local: design imports scipy's heavier parts
@@ -155,9 +155,12 @@ class Estimator:
         nw, nx = observer.Ao.shape[0], observer.nx
         o = observer
         if is_classical_pi(spec):
-            if model is None:
-                model = Model.from_dict(observer.model, source="observer file: model")
-            pis = _pi_list(model) if front_end is None else _spec_pi_list(spec)
+            if front_end is not None:  # (the observer's model is not needed: the PIs are the spec's)
+                pis = _spec_pi_list(spec)
+            else:
+                if model is None:
+                    model = Model.from_dict(observer.model, source="observer file: model")
+                pis = _pi_list(model)
             fits = (
                 nw <= _core.PAPER_OBSERVER_STATES
                 and nx <= _core.PAPER_STATES
