@@ -28,9 +28,9 @@ def pytest_configure(config):
 #: measured with ``pytest --durations=0``), longest first. ``--dist loadscope`` hands out whole modules in
 #: collection order: started first, they leave the short modules to fill in at the end, so that both
 #: workers finish together instead of one running a long module alone.
-LONGEST_FIRST = ("test_labsim.py", "test_export_front_end.py", "test_hostile.py", "test_identify_selection.py",
-                 "test_identify_cli.py", "test_design.py", "test_front_end_core.py", "test_reference.py",
-                 "test_readme.py", "test_export.py", "test_identify.py", "test_csv_cparser.py")
+LONGEST_FIRST = ("test_labsim.py", "test_design.py", "test_reference.py", "test_hostile.py",
+                 "test_export_front_end.py", "test_csv_cparser.py", "test_identify_cli.py", "test_front_end_core.py",
+                 "test_identify.py", "test_logio.py", "test_packaging.py", "test_front_end_vs_reference.py")
 
 
 def pytest_collection_modifyitems(config, items):
