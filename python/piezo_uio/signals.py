@@ -1,5 +1,8 @@
 """SIGTERM and SIGHUP handled like SIGINT: the running command unwinds (temporary files removed, worker
-processes stopped) and the tool exits with 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
+processes stopped) and the tool exits with 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP).
+The main thread waits on its reader and writer threads and on worker processes through :func:`queue_get`
+and :func:`future_result`, so that this holds whichever of the process's threads the kernel delivers
+the signal to."""
 
 from __future__ import annotations
 
