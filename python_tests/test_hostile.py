@@ -376,10 +376,14 @@ def _tgkill():
 
 def _send(pid: int, sig: int, to: str) -> None:
     """``sig`` to process ``pid`` ("process": as kill does, the kernel picks the thread, usually the main
-    one), or to one of its threads other than the main one ("thread"), where the kernel may also deliver a
-    signal sent to the process, and where Python cannot run the handler."""
+    one), to its process group ("group": ``pid`` leads its own session), or to one of its threads other
+    than the main one ("thread"), where the kernel may also deliver a signal sent to the process, and
+    where Python cannot run the handler."""
     if to == "process":
         os.kill(pid, sig)
+        return
+    if to == "group":  # as Ctrl-C in a terminal: every process of the command's group, workers included
+        os.killpg(os.getpgid(pid), sig)
         return
     others = sorted(int(t) for t in os.listdir(f"/proc/{pid}/task") if int(t) != pid)
     assert others, "the command has no thread besides its main one"
@@ -444,17 +448,18 @@ def _stalled_logs(names, rows=300_000):
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the worker processes")
 # ("thread": the signal lands on a thread of the command other than the main one, as the kernel may
-# choose; the command once waited forever then, its main thread blocked on a lock. SIGHUP takes the same
-# handler as SIGTERM, and SIGINT sent to the process the same path as SIGINT on a thread after the
-# handler: their runs are left to pytest --full)
+# choose; the command once waited forever then, its main thread blocked on a lock. "group": Ctrl-C in a
+# terminal, the workers get SIGINT too. SIGHUP takes the same handler as SIGTERM, and SIGINT sent to the
+# process the same path as SIGINT on a thread after the handler: their runs are left to pytest --full)
 @pytest.mark.parametrize("sig,code,to", [(signal.SIGTERM, 143, "process"),
                                          pytest.param(signal.SIGHUP, 129, "process", marks=pytest.mark.slow),
                                          pytest.param(signal.SIGINT, 130, "process", marks=pytest.mark.slow),
-                                         pytest.param(signal.SIGINT, 130, "thread", marks=needs_tgkill)])
+                                         pytest.param(signal.SIGINT, 130, "thread", marks=needs_tgkill),
+                                         (signal.SIGINT, 130, "group")])
 def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code, to):
     _, held, feed = _stalled_logs(["fa.csv", "fb.csv"])
     p = subprocess.Popen(CLI_FH + ["estimate", "obs.json", "fa.csv", "fb.csv", "--out-dir", "od", "--jobs", "2"],
-                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, start_new_session=(to == "group"))
     kids = []
     try:
         feeders = [threading.Thread(target=feed, args=(n,)) for n in ("fa.csv", "fb.csv")]
