@@ -523,6 +523,34 @@ def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws, to):
     no_temp_files(ws)
 
 
+def test_a_signal_ignored_at_start_stays_ignored(ws):
+    """Started with SIGHUP ignored (as ``nohup`` starts it), the command does not stop on SIGHUP (the
+    terminal closing): it reads its log to the end and writes the estimate."""
+    data, _, _ = _stalled_logs([])
+    code = "import signal; signal.signal(signal.SIGHUP, signal.SIG_IGN); " + CLI[2]  # (what nohup does)
+    p = subprocess.Popen([CLI[0], "-X", "faulthandler", "-c", code, "estimate", "obs.json", "-", "-o", "out.csv",
+                          "-q"], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        p.stdin.write(data)
+        p.stdin.flush()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not [n for n in os.listdir(".") if n.endswith(".tmp")]:
+            time.sleep(0.1)
+        os.kill(p.pid, signal.SIGHUP)
+        time.sleep(0.5)
+        assert p.poll() is None, "the command stopped on SIGHUP"
+        p.stdin.close()  # the end of the log
+        rc = _wait_or_abort(p)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        err = p.stderr.read().decode()
+        p.stderr.close()
+    assert rc == 0, err
+    with open("out.csv") as f:
+        assert sum(1 for line in f if line[:1].isdigit()) == data.count(b"\n") - 1  # every row estimated
+
+
 # MAT v5 files, written by hand (level 5 format): a compressed matrix element per variable
 def _mat_element(name: str, dims, data: bytes, mi_type=9, mx_class=6) -> bytes:
     def sub(typ, payload):

@@ -353,17 +353,35 @@ def _write_json_atomic(path: str, data) -> None:
         f.write("\n")
 
 
+#: a --jobs worker is running a job (read by its signal handler, _worker_signal)
+_BUSY = False
+
+
+def _worker_signal(signum, _frame) -> None:
+    """A --jobs worker's SIGINT / SIGTERM / SIGHUP: in a job, the interruption is raised (the job's
+    outputs are cleaned up, then _one ends the worker); between jobs there is nothing to clean up and
+    the worker ends at once (an interruption raised in the pool's own loop would print its traceback)."""
+    from .signals import ignore_all, raise_for
+
+    ignore_all()
+    if not _BUSY:
+        os._exit(128 + signum)
+    raise_for(signum)
+
+
 def _worker_init() -> None:
-    """In a --jobs worker: SIGTERM / SIGHUP raise like SIGINT, so that the worker's outputs are cleaned up."""
+    """In a --jobs worker: SIGINT, SIGTERM and SIGHUP go through :func:`_worker_signal`."""
     from .signals import install
 
-    install()
+    install(_worker_signal)
 
 
 def _one(job):
     from .signals import Interrupted
 
+    global _BUSY
     observer, log, out, kw = job
+    _BUSY = True
     try:
         return estimate_log(observer, log, out, **kw)
     except PiezoUIOError as exc:
@@ -372,6 +390,8 @@ def _one(job):
         if _in_worker():
             os._exit(128 + (exc.signum if isinstance(exc, Interrupted) else 2))
         raise
+    finally:
+        _BUSY = False
 
 
 def _in_worker() -> bool:

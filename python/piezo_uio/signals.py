@@ -1,15 +1,17 @@
 """SIGTERM and SIGHUP handled like SIGINT: the running command unwinds (temporary files removed, worker
 processes stopped) and the tool exits with 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP).
-The main thread waits on its reader and writer threads and on worker processes through :func:`queue_get`
-and :func:`future_result`, so that this holds whichever of the process's threads the kernel delivers
-the signal to."""
+The first of them is enough: the others are ignored from then on, so that nothing interrupts the
+clean-up. The main thread waits on its reader and writer threads and on worker processes through
+:func:`queue_get` and :func:`future_result`, so that this holds whichever of the process's threads the
+kernel delivers the signal to."""
 
 from __future__ import annotations
 
 import signal
 import threading
 
-__all__ = ["Interrupted", "install", "queue_get", "future_result"]
+__all__ = ["Interrupted", "install", "restore", "ignore_all", "raise_for", "exit_code", "queue_get",
+           "future_result"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -21,25 +23,52 @@ class Interrupted(KeyboardInterrupt):
         self.signum = int(signum)
 
 
-def _raise(signum, _frame) -> None:
-    # once is enough: a second signal during the clean-up must not interrupt the clean-up itself
+#: the signals that interrupt a command
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+def ignore_all() -> None:
+    """From now on, ignore every signal of :data:`_SIGNALS`: the first interruption is enough, and a
+    second one (Ctrl-C pressed twice, or the SIGTERM with which the main process stops a worker that got
+    Ctrl-C too) must not interrupt the clean-up of the first (temporary files left behind)."""
     for s in _SIGNALS:
         try:
-            signal.signal(s, signal.SIG_IGN)
-        except (OSError, ValueError):  # pragma: no cover
+            # (a Python handler that does nothing, not SIG_IGN: a signal already received by the C handler
+            # and not yet run would then print "Signal 15 ignored due to race condition")
+            signal.signal(s, _ignore)
+        except (OSError, ValueError):  # pragma: no cover - not the main thread
             pass
+
+
+def _ignore(_signum, _frame) -> None:
+    pass
+
+
+def raise_for(signum: int) -> None:
+    """Raise the interruption of signal ``signum``: KeyboardInterrupt for SIGINT, else :class:`Interrupted`."""
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Interrupted(signum)
 
 
-_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+def _raise(signum, _frame) -> None:
+    ignore_all()
+    raise_for(signum)
 
 
-def install() -> dict:
-    """SIGTERM and SIGHUP raise :class:`Interrupted` in the main thread (call from the main thread).
-    Returns the previous handlers, for :func:`restore`."""
+def install(handler=_raise) -> dict:
+    """SIGINT, SIGTERM and SIGHUP call ``handler`` (by default: ignore the others from then on and raise
+    :func:`raise_for` in the main thread). A signal that the process ignores when this is called stays
+    ignored: ``nohup`` (SIGHUP) and a shell's background job (SIGINT) keep their meaning. Call from the
+    main thread; returns the previous handlers, for :func:`restore`."""
     if threading.current_thread() is not threading.main_thread():
         return {}
-    return {s: signal.signal(s, _raise) for s in _SIGNALS}
+    previous = {}
+    for s in _SIGNALS:
+        if signal.getsignal(s) is signal.SIG_IGN:
+            continue
+        previous[s] = signal.signal(s, handler)
+    return previous
 
 
 def restore(previous: dict) -> None:
