@@ -240,8 +240,9 @@ def test_converges_to_a_constant_force(paper, method):
 @pytest.mark.parametrize("kw", VARIANTS, ids=_id)
 def test_reference_equals_runtime(paper, observers, kw):
     obs = observers[_id(kw)]
-    # 1e5 for uio (K != 0) and kalman, 2e4 for the others (pytest --full; 1e4 and 8000 in the quick run)
-    N = n_samples() if kw in (VARIANTS[1], VARIANTS[6]) else n_samples(20_000, 8_000)
+    # 1e5 for uio (K != 0) and kalman, 2e4 for the others (pytest --full; 1e4 and 6000 in the quick run:
+    # 0.3 s, a voltage step on each axis, and the defects below)
+    N = n_samples() if kw in (VARIANTS[1], VARIANTS[6]) else n_samples(20_000, 6_000)
     Ts = paper.sample_time
     rng = np.random.default_rng(11)
     sc = fig5_null_force(Ts, duration=N * Ts)

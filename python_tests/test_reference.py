@@ -287,7 +287,8 @@ def test_inverse_round_trip_random(pi, u):
     assert np.max(np.abs(p.run(inv.run(y)) - y)) <= ROUND_TRIP * max(1.0, np.max(np.abs(y)))
 
 
-@pytest.mark.parametrize("seed", range(6))
+# (seeds 2-5, about 0.8 s each in this numpy reference, under pytest --full)
+@pytest.mark.parametrize("seed", [0, 1, *(pytest.param(s, marks=pytest.mark.slow) for s in range(2, 6))])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_inverse_round_trip_sine_fixed_seeds(seed, sign):
     rng = np.random.default_rng(seed)
