@@ -437,7 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .signals import exit_code, install, restore
 
     _ECHO["stream"] = None
-    previous = install()  # SIGTERM / SIGHUP: cleaned up like SIGINT
+    previous = install()  # SIGINT / SIGTERM / SIGHUP: the first one unwinds, the later ones are ignored
     try:
         return args.func(args)
     except _Fail as exc:
