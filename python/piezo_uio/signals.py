@@ -32,6 +32,8 @@ def ignore_all() -> None:
     second one (Ctrl-C pressed twice, or the SIGTERM with which the main process stops a worker that got
     Ctrl-C too) must not interrupt the clean-up of the first (temporary files left behind)."""
     for s in _SIGNALS:
+        if signal.getsignal(s) is signal.SIG_IGN:  # (ignored already, as under nohup: left so)
+            continue
         try:
             # (a Python handler that does nothing, not SIG_IGN: a signal already received by the C handler
             # and not yet run would then print "Signal 15 ignored due to race condition")
