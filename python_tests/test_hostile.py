@@ -495,7 +495,8 @@ def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code, to):
 
 
 # ("process" takes the same path as "thread" once the handler has run: pytest --full)
-@pytest.mark.parametrize("to", [pytest.param("process", marks=pytest.mark.slow), pytest.param("thread", marks=needs_tgkill)])
+@pytest.mark.parametrize("to", [pytest.param("process", marks=pytest.mark.slow),
+                                pytest.param("thread", marks=needs_tgkill)])
 def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws, to):
     data, _, _ = _stalled_logs([])
     p = subprocess.Popen(CLI_FH + ["estimate", "obs.json", "-", "-o", "out.csv", "-q"], stdin=subprocess.PIPE,
@@ -544,8 +545,11 @@ def test_a_signal_ignored_at_start_stays_ignored(ws):
     finally:
         if p.poll() is None:
             p.kill()
+        if not p.stdin.closed:
+            p.stdin.close()
         err = p.stderr.read().decode()
         p.stderr.close()
+    assert rc is not None, f"the command did not end within 60 s of the end of its log; its stacks:\n{err}"
     assert rc == 0, err
     with open("out.csv") as f:
         assert sum(1 for line in f if line[:1].isdigit()) == data.count(b"\n") - 1  # every row estimated
