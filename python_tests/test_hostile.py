@@ -494,19 +494,26 @@ def test_signals_stop_the_workers_and_remove_temporary_files(ws, sig, code, to):
     assert not [k for k in kids if _alive(k)], "a worker is still running"
 
 
+def _estimate_from_stdin(data: bytes, cli=CLI_FH):
+    """``estimate obs.json - -o out.csv -q`` fed ``data`` on stdin (left open), once its output's temporary
+    file exists."""
+    p = subprocess.Popen(cli + ["estimate", "obs.json", "-", "-o", "out.csv", "-q"], stdin=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    p.stdin.write(data)
+    p.stdin.flush()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not [n for n in os.listdir(".") if n.endswith(".tmp")]:
+        time.sleep(0.1)
+    return p
+
+
 # ("process" takes the same path as "thread" once the handler has run: pytest --full)
 @pytest.mark.parametrize("to", [pytest.param("process", marks=pytest.mark.slow),
                                 pytest.param("thread", marks=needs_tgkill)])
 def test_sigterm_during_a_stalled_stdin_log_cleans_up(ws, to):
     data, _, _ = _stalled_logs([])
-    p = subprocess.Popen(CLI_FH + ["estimate", "obs.json", "-", "-o", "out.csv", "-q"], stdin=subprocess.PIPE,
-                         stderr=subprocess.PIPE)
+    p = _estimate_from_stdin(data)
     try:
-        p.stdin.write(data)
-        p.stdin.flush()
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not [n for n in os.listdir(".") if n.endswith(".tmp")]:
-            time.sleep(0.1)
         assert [n for n in os.listdir(".") if n.endswith(".tmp")]
         _wait_idle(p.pid)  # every row read: the reader blocks on the open, silent pipe
         _send(p.pid, signal.SIGTERM, to)
@@ -529,14 +536,8 @@ def test_a_signal_ignored_at_start_stays_ignored(ws):
     terminal closing): it reads its log to the end and writes the estimate."""
     data, _, _ = _stalled_logs([])
     code = "import signal; signal.signal(signal.SIGHUP, signal.SIG_IGN); " + CLI[2]  # (what nohup does)
-    p = subprocess.Popen([CLI[0], "-X", "faulthandler", "-c", code, "estimate", "obs.json", "-", "-o", "out.csv",
-                          "-q"], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = _estimate_from_stdin(data, [CLI[0], "-X", "faulthandler", "-c", code])
     try:
-        p.stdin.write(data)
-        p.stdin.flush()
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not [n for n in os.listdir(".") if n.endswith(".tmp")]:
-            time.sleep(0.1)
         os.kill(p.pid, signal.SIGHUP)
         time.sleep(0.5)
         assert p.poll() is None, "the command stopped on SIGHUP"
