@@ -472,17 +472,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def entry() -> None:
     """The process entry (``piezo-uio``, ``python -m piezo_uio``): :func:`main`, then exit with its code."""
-    code = main()
-    from . import estimate
-
-    if estimate.POOL_INTERRUPTED:
-        # --jobs workers were stopped by an interruption, their files removed: end here rather than in the
-        # interpreter's exit hook that joins the executor's manager thread (it can hang once the workers
-        # were killed)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    sys.exit(main())
 
 
 if __name__ == "__main__":  # pragma: no cover

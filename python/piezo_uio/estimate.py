@@ -444,11 +444,6 @@ def _cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-# set when a worker pool was stopped by an interruption (read by cli.entry, which then ends the process
-# without the exit hook that joins the executor's manager thread)
-POOL_INTERRUPTED = False
-
-
 def _run_pool(job_list, jobs: int) -> list[dict]:
     """The jobs in ``jobs`` worker processes; on an interruption (SIGINT, SIGTERM, SIGHUP in this process)
     the workers are stopped (SIGTERM: each removes its temporary files), waited for, and the
@@ -474,8 +469,6 @@ def _run_pool(job_list, jobs: int) -> list[dict]:
             if p.is_alive():  # pragma: no cover - a worker that does not end on SIGTERM
                 p.kill()
                 p.join(timeout=5)
-        global POOL_INTERRUPTED
-        POOL_INTERRUPTED = True
         raise
     pool.shutdown(wait=True)
     return results
