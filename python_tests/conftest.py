@@ -1,7 +1,7 @@
 """pytest options of the suite.
 
-``pytest`` (the README's command) is the quick tier: every test, at sizes that keep the run short on a
-2-core machine. ``pytest --full`` runs the sizes the issues name (reference comparisons over 1e5 samples,
+``pytest`` (the README's command) is the quick tier: the tests not marked ``slow``, at sizes that keep the
+run short on a 2-core machine. ``pytest --full`` runs the sizes the issues name (reference comparisons over 1e5 samples,
 more property-test examples) and the tests marked ``slow`` (the lab end-to-end on identify's full class
 search, the complete C API build matrix, the benchmark tools' smoke runs); ``.ci/run`` runs both.
 """
