@@ -59,7 +59,7 @@ inline std::uint64_t nonfinite_bits(double x) noexcept {
   return (b & 0x7ff0000000000000ULL) == 0x7ff0000000000000ULL;
 }
 
-// One pass over a log block for the reader's checks (piezo_uio.logio.LogReader): the smallest and
+// One pass over a log block for the reader's checks (piezo_uio.logs.logio.LogReader): the smallest and
 // largest sample interval within the block (inf / -inf for one sample; NaN when an interval is not a
 // number, i.e. some t is NaN or two are infinite), whether U, delta and F are all finite, and the
 // smallest and largest voltage. The detailed (rare) paths that locate an error stay in numpy.
@@ -129,7 +129,7 @@ py::tuple block_summary(const StridedArray& t, const StridedArray& u, const Stri
 }
 
 // Per-axis sums of a force error over the samples given to add (those with a finite error count):
-// count, sum of squares and max |error|, as piezo_uio.estimate.ErrorAccumulator keeps them.
+// count, sum of squares and max |error|, as piezo_uio.pipeline.estimate.ErrorAccumulator keeps them.
 struct ErrorSums {
   double cnt[2] = {0, 0}, sq[2] = {0, 0}, mx[2] = {0, 0};
   void add(int j, double d) noexcept {
@@ -188,7 +188,7 @@ void configure_pis(Hyst& h, const PIParamsList& pis) {
 // ------------------------------------------------------------------------------------------------
 // The general front end (model file version 2, docs/hysteresis.md): per transfer a dict
 //   {"kind": "pi" | "api" | "preisach" | "everett", thresholds / weights / poly / edges, "creep": {...} or absent}
-// (a dict without "kind" is a classical PI, as in version 1). piezo_uio.frontend validates the model
+// (a dict without "kind" is a classical PI, as in version 1). piezo_uio.runtime.front_end validates the model
 // file's entries with detailed messages first; this is the last check (sizes, values, kinds).
 using FrontEndDyn = pu::FrontEnd<double, Eigen::Dynamic, Eigen::Dynamic, pu::kMaxCreepModes>;
 

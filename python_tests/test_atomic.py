@@ -5,7 +5,7 @@ import stat
 
 import pytest
 
-from piezo_uio.atomic import AtomicWriter
+from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.errors import ModelError, PiezoUIOError
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from piezo_uio.cli import main
-from piezo_uio.reference import second_order_step, zoh_response_from_step
+from piezo_uio.reference.plant import second_order_step, zoh_response_from_step
 
 TS = 5e-5
 

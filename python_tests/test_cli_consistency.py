@@ -79,7 +79,7 @@ def test_python_dash_m(tmp_path):
 
 
 def test_export_header_from_paper_and_from_a_model_file(tmp_path):
-    from piezo_uio.model import load_model
+    from piezo_uio.model.model import load_model
 
     assert main(["export-header", "paper", "-o", str(tmp_path / "p.hpp"), "-q"]) == 0
     load_model("paper").save(str(tmp_path / "m.json"))
@@ -111,7 +111,7 @@ def test_design_report_reads_at_a_glance(capsys, tmp_path):
 
 
 def test_unstable_report_says_so_first():
-    from piezo_uio.report import format_design_report
+    from piezo_uio.observer.report import format_design_report
 
     text = format_design_report({"method": "uio", "stable": False, "spectral_radius": 1.0021,
                                  "stability_margin": -0.0021, "observer_poles": [], "invariant_zeros": []})
@@ -121,9 +121,9 @@ def test_unstable_report_says_so_first():
 def _small_logs(tmp_path, names=("a", "b")):
     import numpy as np
 
-    from piezo_uio import scenarios
-    from piezo_uio.logio import LogChunk, write_log_csv
-    from piezo_uio.model import load_model
+    from piezo_uio.sim import scenarios
+    from piezo_uio.logs.logio import LogChunk, write_log_csv
+    from piezo_uio.model.model import load_model
 
     model = load_model("paper")
     exp = scenarios.fig6_pushes(model.sample_time, duration=0.3, starts=(0.05, 0.15), rise=0.05, hold=0.02)

@@ -1,4 +1,4 @@
-"""The compiled CSV block parser (``_core.parse_csv_block``) against the slow path of piezo_uio.logio.
+"""The compiled CSV block parser (``_core.parse_csv_block``) against the slow path of piezo_uio.logs.logio.
 
 Tolerance everywhere: none. The compiled parser must give the slow path's numbers bit for bit (Python's
 ``float()`` of the cell text is correctly rounded, and so must be the parser), so values are compared as
@@ -16,7 +16,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from piezo_uio import _core, logio
+from piezo_uio import _core
+
+from piezo_uio.logs import logio
 from piezo_uio.errors import LogError
 from sizes import n_examples
 

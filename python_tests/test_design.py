@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from piezo_uio.design import (
+from piezo_uio.observer.design import (
     METHODS,
     continuous_invariant_zeros,
     design_observer,
@@ -22,10 +22,10 @@ from piezo_uio.design import (
     steady_state_gain,
 )
 from piezo_uio.errors import DesignError, ModelError
-from piezo_uio.model import Transfer, load_model
-from piezo_uio.observer_reference import ReferenceObserver
-from piezo_uio.realization import discretize
-from piezo_uio.scenarios import (
+from piezo_uio.model.model import Transfer, load_model
+from piezo_uio.reference.observer import ReferenceObserver
+from piezo_uio.model.realization import discretize
+from piezo_uio.sim.scenarios import (
     TARGETS,
     evaluate_targets,
     fig5_null_force,
@@ -398,7 +398,7 @@ def test_mismatched_model(paper):
 
 
 def test_simulate_lab_is_the_reference_plant(paper):
-    from piezo_uio.reference import ReferencePlant
+    from piezo_uio.reference.plant import ReferencePlant
 
     Ts = paper.sample_time
     sc = fig5_null_force(Ts, duration=0.4)
@@ -440,7 +440,7 @@ def _non_minimum_phase(paper):
 
 
 def test_kalman_needs_a_detectable_augmented_pair():
-    from piezo_uio.design import _check_detectable
+    from piezo_uio.observer.design import _check_detectable
 
     Aa = np.diag([1.0, 0.5, 0.9])
     _check_detectable(Aa, np.array([[1.0, 0.0, 0.0]]))  # the unit mode is seen; the others are stable

@@ -2,7 +2,7 @@
 
 import pytest
 
-from piezo_uio.design import design_observer
+from piezo_uio.observer.design import design_observer
 from piezo_uio.errors import DesignError
 
 

@@ -14,11 +14,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from piezo_uio import _core, logio
-from piezo_uio.design import design_observer
+from piezo_uio import _core
+
+from piezo_uio.logs import logio
+from piezo_uio.observer.design import design_observer
 from piezo_uio.errors import LogError
-from piezo_uio.estimate import ErrorAccumulator, estimate_log
-from piezo_uio.plant import Estimator
+from piezo_uio.pipeline.estimate import ErrorAccumulator, estimate_log
+from piezo_uio.runtime.plant import Estimator
 from sizes import n_examples
 
 # examples of the property test: 50 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.hysteresis import (EVERETT_EXTRA_MEMORY, EverettParams, PreisachParams, build_operator,
+from piezo_uio.hysteresis.operators import (EVERETT_EXTRA_MEMORY, EverettParams, PreisachParams, build_operator,
                                   everett_cell_columns, hysteresis_to_dict, parse_hysteresis, scaled,
                                   sequential_reference)
-from piezo_uio.identify_hysteresis import fit_hysteresis
+from piezo_uio.identification.hysteresis_fit import fit_hysteresis
 
 TS = 1e-3
 
@@ -168,7 +168,7 @@ def test_model_file_round_trip_and_scaling():
 
 
 def test_identify_chooses_everett_for_a_continuous_preisach_truth():
-    from piezo_uio.excitation import quasistatic_profile
+    from piezo_uio.identification.excitation import quasistatic_profile
 
     u = quasistatic_profile(TS, amplitude=6.0, frequency=0.5, periods=5, hold=0.6)
     N = 10
@@ -196,7 +196,7 @@ def test_identify_chooses_everett_for_a_continuous_preisach_truth():
 def test_run_wise_trace_equals_the_per_sample_loop(seed):
     # everett_trace works a monotone run at a time (binary search for the wiping-out points); the
     # per-sample loop of the rules is its reference: equal bit for bit, memory and events included
-    from piezo_uio.hysteresis import _EverettMemory, _EverettTables, _everett_trace_loop, everett_trace
+    from piezo_uio.hysteresis.operators import _EverettMemory, _EverettTables, _everett_trace_loop, everett_trace
 
     rng = np.random.default_rng(seed)
     N = int(rng.integers(2, 9))

@@ -8,7 +8,7 @@ import pytest
 
 from piezo_uio.cli import main
 from piezo_uio.errors import LogError
-from piezo_uio.excitation import PROFILES, quasistatic_profile
+from piezo_uio.identification.excitation import PROFILES, quasistatic_profile
 
 TS = 5e-5
 
@@ -64,13 +64,13 @@ def test_excitation_cli_bad_option_writes_nothing(tmp_path, capsys):
 
 
 def _Chunk(U, delta, Ts=TS):
-    from piezo_uio.logio import LogChunk
+    from piezo_uio.logs.logio import LogChunk
 
     return LogChunk(t=np.arange(U.shape[0]) * Ts, U=U, delta=delta, F=None, first_row=0)
 
 
 def test_quasistatic_check_accepts_any_slow_excitation_and_refuses_fast_ones():
-    from piezo_uio.identify import check_sine_log
+    from piezo_uio.identification.identify import check_sine_log
 
     t = np.arange(int(2.5 / 1e-3)) * 1e-3
     for u, kind in ((5 * np.sin(2 * np.pi * 0.5 * t), "sine"),
@@ -87,11 +87,11 @@ def test_quasistatic_check_accepts_any_slow_excitation_and_refuses_fast_ones():
 
 
 def test_estimate_warns_once_when_a_log_leaves_the_calibrated_range(tmp_path):
-    from piezo_uio.design import design_observer
-    from piezo_uio.estimate import estimate_log
-    from piezo_uio.logio import write_csv_atomic
-    from piezo_uio.model import Model
-    from piezo_uio.paper import paper_model
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.pipeline.estimate import estimate_log
+    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.model.model import Model
+    from piezo_uio.model.paper import paper_model
 
     base = paper_model()
     m = Model(base.sample_time, dict(base.dynamics), base.compliance, dict(base.hysteresis),

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_uio.design import design_observer, load_observer
+from piezo_uio.observer.design import design_observer, load_observer
 from piezo_uio.errors import ModelError
-from piezo_uio.export import export_header, render_header
-from piezo_uio.model import load_model
-from piezo_uio.plant import Estimator, Plant
+from piezo_uio.export.header import export_header, render_header
+from piezo_uio.model.model import load_model
+from piezo_uio.runtime.plant import Estimator, Plant
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -1,5 +1,5 @@
 """The compiled front end (piezo_uio._core.Hysteresis, the C++ operators of the runtime observer, the C
-API and the firmware) against the numpy reference (piezo_uio.hysteresis), both written from
+API and the firmware) against the numpy reference (piezo_uio.hysteresis.operators), both written from
 docs/hysteresis.md independently: every kind (preisach or everett on yy and zz), with and without
 creep, the Preisach linear term, non-finite voltages, 1e5 samples; everett also with its memory full
 and on a unipolar grid.
@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.frontend import core_front_end
-from piezo_uio.hysteresis import FrontEnd
+from piezo_uio.runtime.front_end import core_front_end
+from piezo_uio.hysteresis.operators import FrontEnd
 from sizes import n_samples
 
 TS = 5e-5

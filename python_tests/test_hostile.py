@@ -279,8 +279,8 @@ def test_a_huge_sample_is_invalid_and_does_not_poison_the_estimate(ws, capsys, f
 
 def test_a_huge_sample_matches_a_nan_sample_exactly(ws, obs_file):
     """The observer treats 1e308 as it treats NaN: same outputs, bit for bit, before and after."""
-    from piezo_uio.design import load_observer
-    from piezo_uio.plant import Estimator
+    from piezo_uio.observer.design import load_observer
+    from piezo_uio.runtime.plant import Estimator
 
     a = log_arrays()
     for scalar, huge in (("double", 1e308), ("double", 1.7e308), ("float", 3e38)):
@@ -300,8 +300,8 @@ def test_a_huge_sample_matches_a_nan_sample_exactly(ws, obs_file):
 
 def test_python_references_treat_huge_samples_as_invalid(obs_file):
     from piezo_uio import _core
-    from piezo_uio.design import load_observer, run_runtime
-    from piezo_uio.observer_reference import ReferenceObserver
+    from piezo_uio.observer.design import load_observer, run_runtime
+    from piezo_uio.reference.observer import ReferenceObserver
 
     assert _core.INPUT_LIMIT == INPUT_LIMIT  # one bound in C++ and Python
     obs = load_observer(obs_file)
@@ -606,7 +606,7 @@ def test_mat_v5_with_a_1gb_bomb_variable_is_read_within_bounded_memory(ws):
     # which Linux carries over the fork and exec)
     if not os.path.exists("/proc/self/status"):
         pytest.skip("needs /proc/self/status for the peak memory")
-    code = ("from piezo_uio.logio import read_log; c = read_log('bomb.mat'); "
+    code = ("from piezo_uio.logs.logio import read_log; c = read_log('bomb.mat'); "
             "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
             "print(len(c), hwm)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=300)
@@ -874,7 +874,7 @@ def test_disk_full_while_writing_a_plot_or_a_file_names_it(ws, monkeypatch):
     import errno
 
     from piezo_uio import plots
-    from piezo_uio.atomic import AtomicWriter
+    from piezo_uio.files.atomic import AtomicWriter
     from piezo_uio.errors import PiezoUIOError
 
     with pytest.raises(PiezoUIOError, match=r"x\.json: cannot save: No space left on device"):
@@ -895,8 +895,8 @@ def test_disk_full_while_writing_a_plot_or_a_file_names_it(ws, monkeypatch):
 
 def test_complex_input_to_plant_simulate_is_refused():
     from piezo_uio.errors import PiezoUIOError
-    from piezo_uio.model import load_model
-    from piezo_uio.plant import Plant
+    from piezo_uio.model.model import load_model
+    from piezo_uio.runtime.plant import Plant
 
     plant = Plant(load_model("paper"))
     U = np.zeros((10, 2), dtype=complex)

@@ -1,4 +1,4 @@
-"""piezo_uio.hysteresis: the reference operators of docs/hysteresis.md (pi, api, preisach, creep)."""
+"""piezo_uio.hysteresis.operators: the reference operators of docs/hysteresis.md (pi, api, preisach, creep)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.hysteresis import (
+from piezo_uio.hysteresis.operators import (
     APIParams,
     CreepParams,
     PIParams,

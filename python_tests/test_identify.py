@@ -1,4 +1,4 @@
-"""Identification (piezo_uio.identify): PI fit on real data, recovery inside the model class, log checks."""
+"""Identification (piezo_uio.identification.identify): PI fit on real data, recovery inside the model class, log checks."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import LogError
-from piezo_uio.identify import (fit_prandtl_ishlinskii, format_identification_report, identify_from_chunks,
+from piezo_uio.identification.identify import (fit_prandtl_ishlinskii, format_identification_report, identify_from_chunks,
                                 identify_model)
-from piezo_uio.logio import LogChunk, write_log_csv
-from piezo_uio.model import TRANSFERS
-from piezo_uio.paper import paper_model
-from piezo_uio.plant import Plant
+from piezo_uio.logs.logio import LogChunk, write_log_csv
+from piezo_uio.model.model import TRANSFERS
+from piezo_uio.model.paper import paper_model
+from piezo_uio.runtime.plant import Plant
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 REAL = DATA / "smarthysteresis_v150_1hz.csv"
@@ -173,8 +173,8 @@ def test_short_step_log_is_refused(tmp_path):
     c = LogChunk(t=np.arange(300) * 5e-5, U=U, delta=np.cumsum(U, axis=0) * 1e-3, F=None, first_row=0)
     p = tmp_path / "short.csv"
     write_log_csv(p, c)
-    from piezo_uio.identify import check_step_log
-    from piezo_uio.logio import read_log
+    from piezo_uio.identification.identify import check_step_log
+    from piezo_uio.logs.logio import read_log
 
     with pytest.raises(LogError, match="ms after the step"):
         check_step_log(read_log(p), "y", str(p))

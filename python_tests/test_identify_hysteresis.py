@@ -1,4 +1,4 @@
-"""piezo_uio.identify_hysteresis: every class fitted, the class chosen by held-out error in mN."""
+"""piezo_uio.identification.hysteresis_fit: every class fitted, the class chosen by held-out error in mN."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.excitation import quasistatic_profile
-from piezo_uio.hysteresis import CreepParams, PIParams, PreisachParams, build_operator, preisach_centres
-from piezo_uio.identify_hysteresis import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes
+from piezo_uio.identification.excitation import quasistatic_profile
+from piezo_uio.hysteresis.operators import CreepParams, PIParams, PreisachParams, build_operator, preisach_centres
+from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes
 
 TS = 1e-3  # coarse, to keep the logs short; the method does not depend on it
 NUM, DEN = [1.0], [1 / 2000.0, 1.0]  # D = 1 / (1 + s / 2000): unit DC gain, fast
@@ -20,10 +20,10 @@ def _log(seed=0):
 
 
 def _through_d(g):
-    from piezo_uio.reference import ReferencePlant  # noqa: F401  (the same discretisation as identify)
+    from piezo_uio.reference.plant import ReferencePlant  # noqa: F401  (the same discretisation as identify)
     import scipy.signal
 
-    from piezo_uio.reference import discretise
+    from piezo_uio.reference.plant import discretise
 
     ad, bd, c = discretise(NUM, DEN, TS)
     b, a = scipy.signal.ss2tf(ad, bd.reshape(-1, 1), c.reshape(1, -1), np.zeros((1, 1)))

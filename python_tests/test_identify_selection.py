@@ -1,4 +1,4 @@
-"""identify's choice of D(s) order / estimator judged in discrete time (piezo_uio.dynamics_select), on the
+"""identify's choice of D(s) order / estimator judged in discrete time (piezo_uio.identification.selection), on the
 issue-12 case: lab-simulator logs whose sensor lag made the previous default identify write a model with a
 sampled invariant zero near z = -1.12, which design refused with every method."""
 
@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import pytest
 
-from piezo_uio.design import DesignError, design_observer
-from piezo_uio.dynamics_select import zero_margin
-from piezo_uio.identify import format_identification_report, identify_model
-from piezo_uio.labsim import LOG_NAMES, LabPlant, write_lab_logs
-from piezo_uio.model import TRANSFERS
+from piezo_uio.observer.design import DesignError, design_observer
+from piezo_uio.identification.selection import zero_margin
+from piezo_uio.identification.identify import format_identification_report, identify_model
+from piezo_uio.sim.labsim import LOG_NAMES, LabPlant, write_lab_logs
+from piezo_uio.model.model import TRANSFERS
 
 #: the pinned case: the lab simulator with its displacement sensor at 1.2 kHz (2nd-order Butterworth)
 #: instead of 1.5 kHz, seed 0. Measured with the identify of the parent commit: the left-half-plane
@@ -98,9 +98,9 @@ def test_design_defaults_accept_the_model_and_refusals_name_what_works(lag_case)
 
 
 def test_cli_identify_prints_the_warnings_on_stderr_even_quiet(tmp_path, monkeypatch, capsys):
-    import piezo_uio.identify as ident
+    import piezo_uio.identification.identify as ident
     from piezo_uio.cli import main
-    from piezo_uio.paper import paper_model
+    from piezo_uio.model.paper import paper_model
 
     def fake(*_a, **_k):
         return paper_model(), {"warnings": ["the identified model is not strongly detectable: ..."]}

@@ -1,12 +1,12 @@
-"""The lab-like simulator (piezo_uio.labsim) and identify -> design -> estimate on it (issue 4 targets)."""
+"""The lab-like simulator (piezo_uio.sim.labsim) and identify -> design -> estimate on it (issue 4 targets)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from piezo_uio.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
-from piezo_uio.logio import read_log
+from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
+from piezo_uio.logs.logio import read_log
 
 
 def test_bouc_wen_is_rate_independent():
@@ -50,7 +50,7 @@ def test_lab_preisach_has_return_point_memory_and_wiping_out():
 def test_lab_hysteresis_is_not_a_classical_pi():
     # the best 20-hysteron PI (bounded least squares on the thresholds A k / n) misses the lab's
     # direct hysteresis on a 6 V decaying sine by far more than the sensor noise (5 nm)
-    from piezo_uio.identify import fit_prandtl_ishlinskii
+    from piezo_uio.identification.identify import fit_prandtl_ishlinskii
 
     pl = LabPlant({"creep": (0.0, 1.0, 1.0, 1)})
     t = np.arange(40000) * 1e-3
@@ -70,7 +70,7 @@ def test_lab_creep_is_logarithmic_like():
     assert all(0.004 < d < 0.009 for d in per_decade), per_decade
     # and not the model's creep operator: its three modes (identify's log grid) fitted by least squares
     # to the step response leave a residual far above the fit's rounding
-    from piezo_uio.identify_hysteresis import CREEP_TAUS
+    from piezo_uio.identification.hysteresis_fit import CREEP_TAUS
 
     k = np.unique(np.geomspace(1, v.size - 1, 400).astype(int))
     t = (k + 1) * Ts
@@ -107,12 +107,12 @@ def e2e(request, tmp_path_factory):
     model (tracking at U = 0, s_p: from the step and push logs)."""
     import functools
 
-    import piezo_uio.identify as ident
+    import piezo_uio.identification.identify as ident
 
     out = tmp_path_factory.mktemp(f"e2e_{request.param}")
     lines = []
     with pytest.MonkeyPatch.context() as mp:
-        if request.param == "quick":  # end_to_end takes identify_model from piezo_uio.identify at its call
+        if request.param == "quick":  # end_to_end takes identify_model from piezo_uio.identification.identify at its call
             # (and D(s) of order 3, the one the full run's comparison of 3 and 4 chooses on these step logs)
             mp.setattr(ident, "identify_model", functools.partial(ident.identify_model, hysteresis=QUICK_CLASSES,
                                                                   order=3))
@@ -125,7 +125,7 @@ def e2e(request, tmp_path_factory):
 
 
 def test_end_to_end_writes_logs_and_plots(e2e, request):
-    from piezo_uio.identify_hysteresis import parse_classes
+    from piezo_uio.identification.hysteresis_fit import parse_classes
 
     out, files, lines, res = e2e
     for name in LOG_NAMES + VALIDATION_NAMES:
@@ -188,9 +188,9 @@ def test_default_lab_plant_gives_an_invertible_model(e2e):
     invertible candidate and design's default is the paper's UIO (measured: order 3, max |z| 0.9984, the
     lightly damped zeros of the ~505 Hz modes). The D(s) choice comes from the step logs alone: the same
     for the quick and the full run. (Moved from test_identify_selection, where it ran one more identify.)"""
-    from piezo_uio.design import invariant_zeros
-    from piezo_uio.dynamics_select import zero_margin
-    from piezo_uio.realization import discretize
+    from piezo_uio.observer.design import invariant_zeros
+    from piezo_uio.identification.selection import zero_margin
+    from piezo_uio.model.realization import discretize
 
     _, _, _, res = e2e
     model, rep, obs = res["model"], res["report"], res["observer"]
@@ -205,7 +205,7 @@ def test_default_lab_plant_gives_an_invertible_model(e2e):
 def test_clipping_is_reported_and_was_the_y_tail(tmp_path):
     """With the earlier +-50 um ADC range the null-force log clips during the ringing of the 12 V steps;
     write_lab_logs counts the clipped samples and notes them in the log, which still reads."""
-    from piezo_uio.labsim import write_lab_logs
+    from piezo_uio.sim.labsim import write_lab_logs
 
     pl = LabPlant({"adc_range": 50.0})
     sim = pl.simulate(*_twelve_volt_step(pl.sample_time), seed=3)

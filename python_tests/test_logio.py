@@ -1,4 +1,4 @@
-"""Tests of piezo_uio.logio: log reading (CSV, .mat v5 / v7.3, .npy), checks, errors and writing."""
+"""Tests of piezo_uio.logs.logio: log reading (CSV, .mat v5 / v7.3, .npy), checks, errors and writing."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_uio import logio
+from piezo_uio.logs import logio
 from piezo_uio.errors import LogError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,7 +123,7 @@ def test_nan_inf_empty_cells_are_invalid_samples_not_errors(tmp_path):
 def test_voltage_beyond_10V_is_a_warning_not_an_error(tmp_path, caplog):
     text = HEADER + "\n0,1,2,3,4\n0.001,10.5,2,3,4\n0.002,1,-12,3,4\n0.003,-11,2,3,4\n"
     p = write(tmp_path / "a.csv", text)
-    with caplog.at_level(logging.WARNING, logger="piezo_uio.logio"):
+    with caplog.at_level(logging.WARNING, logger="piezo_uio.logs.logio"):
         with logio.open_log(p) as r:
             r.read_all()
     assert r.stats.over_voltage == {"Uy": 2, "Uz": 1}

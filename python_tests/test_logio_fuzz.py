@@ -1,4 +1,4 @@
-"""Fuzzing of piezo_uio.logio (hypothesis): no input crashes the readers, and valid logs round-trip."""
+"""Fuzzing of piezo_uio.logs.logio (hypothesis): no input crashes the readers, and valid logs round-trip."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from piezo_uio import logio
+from piezo_uio.logs import logio
 from piezo_uio.errors import LogError
 from sizes import n_examples
 

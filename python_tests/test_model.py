@@ -1,4 +1,4 @@
-"""Tests of the model dataclasses and the model file (piezo_uio.model)."""
+"""Tests of the model dataclasses and the model file (piezo_uio.model.model)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.model import TRANSFERS, UNITS, Model, Transfer, input_index, load_model
-from piezo_uio.paper import paper_dict, paper_model
+from piezo_uio.model.model import TRANSFERS, UNITS, Model, Transfer, input_index, load_model
+from piezo_uio.model.paper import paper_dict, paper_model
 
 
 def good_dict() -> dict:
@@ -177,7 +177,7 @@ def test_normalisation_preserves_behaviour():
     # D_zz with DC gain 2 and weights w behaves as the normalised D_zz with weights 2 w: the plant on
     # the loaded model equals the exact ZOH response of the raw D_zz to the raw Gamma_zz. 1e-12
     # relative to the peak (observed ~1e-15: float64 discretisation vs the 40-digit computation)
-    from piezo_uio.reference import ReferencePlant, exact_zoh_response, play
+    from piezo_uio.reference.plant import ReferencePlant, exact_zoh_response, play
 
     d = good_dict()
     d["dynamics"]["zz"]["num"] = [3e9]

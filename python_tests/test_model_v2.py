@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.hysteresis import APIParams, CreepParams, PIParams, PreisachParams, build_operator
-from piezo_uio.model import Model
-from piezo_uio.paper import paper_model
+from piezo_uio.hysteresis.operators import APIParams, CreepParams, PIParams, PreisachParams, build_operator
+from piezo_uio.model.model import Model
+from piezo_uio.model.paper import paper_model
 
 
 def _v2_model(kind="preisach", creep=True, vrange=True):
@@ -98,9 +98,9 @@ def test_general_front_end_runtime_equals_the_classical_pi_runtime():
     """A classical PI written as an api with a zero polynomial runs on the general compiled front end
     (_core.PlantGeneral / ObserverGeneral); plant and observer must give the classical PI runtime's
     numbers (different summation order only: 1e-9 um / 1e-7 mN against signals of ~50 um / ~10 mN)."""
-    from piezo_uio.design import design_observer
-    from piezo_uio.frontend import is_classical_pi, model_front_end
-    from piezo_uio.plant import Estimator, Plant
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.runtime.front_end import is_classical_pi, model_front_end
+    from piezo_uio.runtime.plant import Estimator, Plant
 
     base = paper_model()
     api = Model(base.sample_time, dict(base.dynamics), base.compliance,
@@ -135,8 +135,8 @@ def test_estimate_cli_runs_a_preisach_creep_model(tmp_path, capsys):
     simulated with the same model, so the force estimate stays near the true force (the observer's
     transient and 5 nm of noise: 0.5 mN after the first 50 ms)."""
     from piezo_uio.cli import main
-    from piezo_uio.logio import write_csv_atomic
-    from piezo_uio.plant import Plant
+    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.runtime.plant import Plant
 
     m = _v2_model("preisach")
     mp = tmp_path / "m.json"

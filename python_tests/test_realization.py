@@ -7,15 +7,15 @@ import pytest
 import scipy.linalg
 
 from piezo_uio.errors import ModelError
-from piezo_uio.model import TRANSFERS, load_model
-from piezo_uio.realization import (
+from piezo_uio.model.model import TRANSFERS, load_model
+from piezo_uio.model.realization import (
     discretize,
     frequency_response,
     normalized_transfer,
     realize,
     realize_transfer,
 )
-from piezo_uio.reference import step_response
+from piezo_uio.reference.plant import step_response
 
 ROW = {"yy": 0, "yz": 0, "zy": 1, "zz": 1}
 

@@ -1,4 +1,4 @@
-"""Tests of the independent numpy/scipy reference (piezo_uio.reference) and of the paper model.
+"""Tests of the independent numpy/scipy reference (piezo_uio.reference.plant) and of the paper model.
 
 Tolerances are stated where they are used, with their reason. "Exact" means bit-for-bit equality:
 the play operator only selects between u - r, u + r and the previous state, so every property that
@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.model import TRANSFERS, Model, load_model
-from piezo_uio.paper import EQ5_AS_PRINTED, paper_model
-from piezo_uio.reference import (
+from piezo_uio.model.model import TRANSFERS, Model, load_model
+from piezo_uio.model.paper import EQ5_AS_PRINTED, paper_model
+from piezo_uio.reference.plant import (
     ReferencePI,
     ReferencePlant,
     discretise,

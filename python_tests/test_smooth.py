@@ -1,4 +1,4 @@
-"""estimate --smooth (piezo_uio.smooth): the fixed-interval smoother against an independent RTS, its
+"""estimate --smooth (piezo_uio.pipeline.smooth): the fixed-interval smoother against an independent RTS, its
 accuracy and lag against the causal observers, invalid samples, the CLI output."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import pytest
 import scipy.linalg
 
 from piezo_uio.cli import main
-from piezo_uio.design import design_observer
-from piezo_uio.logio import LogChunk, write_log_csv
-from piezo_uio.model import load_model
-from piezo_uio.plant import Estimator
-from piezo_uio.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
-from piezo_uio.smooth import SmootherModel, smooth_arrays
+from piezo_uio.observer.design import design_observer
+from piezo_uio.logs.logio import LogChunk, write_log_csv
+from piezo_uio.model.model import load_model
+from piezo_uio.runtime.plant import Estimator
+from piezo_uio.sim.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
+from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def observers(paper):
 def _rts_reference(obs, U, delta, model):
     """Textbook RTS on the Kalman model, in numpy (independent of smooth.py's Bryson-Frazier form and
     of its compiled runtime): filter with the steady-state gain, backward with J = Pf Aa^T P^-1."""
-    from piezo_uio.scenarios import _gamma
+    from piezo_uio.sim.scenarios import _gamma
 
     g = obs.gains
     Aa, Ba, Ca, Q, R, L = (np.asarray(g[k]) for k in ("Aa", "Ba", "Ca", "Q", "R", "L"))
@@ -172,14 +172,14 @@ def test_chunked_log_equals_the_in_memory_smoother(tmp_path, paper, observers, m
     """The streamed smoother (forward in reader chunks, backward in blocks over the on-disk store) gives
     the numbers of the in-memory one: block and chunk boundaries (here 777 and 1000 samples, not
     multiples of each other) change nothing."""
-    import piezo_uio.smooth as smooth
+    import piezo_uio.pipeline.smooth as smooth
 
     sc = fig6_pushes(paper.sample_time, duration=0.25, starts=(0.02, 0.12), rise=0.05, hold=0.03)
     lab = simulate_lab(paper, sc, seed=6)
     delta = lab["delta"].copy()
     delta[[10, 999, 1000, 3001]] = np.nan
     log = tmp_path / "log.npy"
-    from piezo_uio.logio import write_npy
+    from piezo_uio.logs.logio import write_npy
 
     write_npy(log, LogChunk(t=sc["t"], U=sc["U"], delta=delta, F=sc["F"], first_row=0))
     monkeypatch.setattr(smooth, "BLOCK", 777)

@@ -14,8 +14,8 @@ Measured:
   (mlockall) and caches warmed by a first pass;
 * batch throughput through the bindings: piezo_uio.Estimator.run(U, delta, with_state=False) on the
   whole input (best of 3), M samples/s; with the state x_hat (run_rows in 65536-sample blocks into reused buffers, as estimate runs it) shown for information;
-* the reference loop on the same input: piezo_uio.reference.ReferencePlant.gamma (the PI front end)
-  + piezo_uio.observer_reference.ReferenceObserver.run if that module exists, else a plain numpy loop over the runtime form with a numpy PI (on the first 20000 samples), and the
+* the reference loop on the same input: piezo_uio.reference.plant.ReferencePlant.gamma (the PI front end)
+  + piezo_uio.reference.observer.ReferenceObserver.run if that module exists, else a plain numpy loop over the runtime form with a numpy PI (on the first 20000 samples), and the
   ratio to the C++ step;
 * the C API's step is the sparse one (SparseFlashObserver, over the exported nonzeros of the stacked
   matrix); --dense builds the dense FlashObserver instead (-DPIEZO_UIO_DENSE_STEP), for comparison;
@@ -55,10 +55,10 @@ TARGETS = {"ns_per_step": 150.0, "worst_ns_per_step": 500.0, "batch_msamples_per
 
 
 def make_input(samples: int, seed: int = 6):
-    from piezo_uio import scenarios
-    from piezo_uio.design import design_observer
-    from piezo_uio.model import load_model
-    from piezo_uio.plant import Plant
+    from piezo_uio.sim import scenarios
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.model.model import load_model
+    from piezo_uio.runtime.plant import Plant
 
     model = load_model("paper")
     obs = design_observer(model, method="uio")
@@ -78,7 +78,7 @@ def make_input(samples: int, seed: int = 6):
 
 def numpy_reference_loop(obs, model, U, delta):
     """Per-sample numpy loop: PI (4 x nh play operators) then the runtime form."""
-    from piezo_uio.model import TRANSFERS
+    from piezo_uio.model.model import TRANSFERS
 
     nh = max(len(model.hysteresis[k].weights) for k in TRANSFERS)
     R = np.zeros((4, nh))
@@ -108,11 +108,11 @@ def numpy_reference_loop(obs, model, U, delta):
 def reference_us_per_step(obs, model, U, delta, n=20000):
     n = min(n, U.shape[0])
     try:
-        from piezo_uio.observer_reference import ReferenceObserver  # optional module
+        from piezo_uio.reference.observer import ReferenceObserver  # optional module
     except ImportError:
         ReferenceObserver = None
     if ReferenceObserver is not None:
-        from piezo_uio.reference import ReferencePlant
+        from piezo_uio.reference.plant import ReferencePlant
 
         ref = ReferenceObserver(obs)
         t0 = time.perf_counter()
@@ -201,8 +201,8 @@ def main(argv=None) -> int:
     global DENSE
     DENSE = args.dense
 
-    from piezo_uio.export import export_header
-    from piezo_uio.plant import Estimator
+    from piezo_uio.export.header import export_header
+    from piezo_uio.runtime.plant import Estimator
 
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="piezo_uio_bench-"))
     work.mkdir(parents=True, exist_ok=True)

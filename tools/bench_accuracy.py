@@ -2,9 +2,9 @@
 """Accuracy benchmark of issue 12: identify -> design -> estimate with default options on a lab-like
 plant that the tests do not tune to, and the issue's target figures.
 
-The plant is :class:`piezo_uio.labsim.LabPlant` with perturbed parameters (different dynamics,
+The plant is :class:`piezo_uio.sim.labsim.LabPlant` with perturbed parameters (different dynamics,
 compliance, hysteresis densities and creep from the test plant, see PERTURBED) and another noise seed;
-the calibration logs follow the recommended protocol (piezo_uio.excitation; --frequency, --periods,
+the calibration logs follow the recommended protocol (piezo_uio.identification.excitation; --frequency, --periods,
 --hold shorten it). Printed per axis (y / z): null-force max error outside 30 ms after each voltage
 step [mN], force tracking RMS (pushes at U = 0) [mN], voltage sines + pushes together RMS [mN], the
 direct compliance error [%], and whether design refused. Targets: null max <= 0.5, tracking RMS <= 0.05,
@@ -44,13 +44,13 @@ PERTURBED = {
 
 
 def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python_front_end=False) -> dict:
-    from piezo_uio.design import design_observer
+    from piezo_uio.observer.design import design_observer
     from piezo_uio.errors import DesignError
-    from piezo_uio.identify import identify_model
-    from piezo_uio.labsim import LOG_NAMES, VALIDATION_NAMES, _step_times
-    from piezo_uio.logio import read_log
-    from piezo_uio.plant import Estimator
-    from piezo_uio.scenarios import metrics
+    from piezo_uio.identification.identify import identify_model
+    from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, _step_times
+    from piezo_uio.logs.logio import read_log
+    from piezo_uio.runtime.plant import Estimator
+    from piezo_uio.sim.scenarios import metrics
 
     t0 = time.time()
     kw = {} if hysteresis == "auto" else {"hysteresis": hysteresis}
@@ -72,8 +72,8 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
         if truth:
             F_hat = _truth_front_end(obs, model, plant, ch)
         elif python_front_end:
-            from piezo_uio.design import run_runtime
-            from piezo_uio.hysteresis import front_end
+            from piezo_uio.observer.design import run_runtime
+            from piezo_uio.hysteresis.operators import front_end
 
             F_hat = run_runtime(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
         else:
@@ -87,7 +87,7 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
 def _truth_front_end(obs, model, plant, ch):
     """The designed observer's linear part fed with the lab's own hysteresis (scaled to the model's
     unit-DC D): what the pipeline gives with a perfect hysteresis model."""
-    from piezo_uio.design import run_runtime
+    from piezo_uio.observer.design import run_runtime
 
     g = plant.hysteresis(ch.U)
     return run_runtime(obs, ch.delta, g)["F_hat"]
@@ -120,13 +120,13 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=float, default=1.0, help="held steps [s] (protocol: 1.5)")
     ap.add_argument("--truth", action="store_true", help="also: the observer on the lab's own hysteresis")
     ap.add_argument("--python-front-end", action="store_true",
-                    help="run the identified Gamma with the numpy reference (piezo_uio.hysteresis) and the "
+                    help="run the identified Gamma with the numpy reference (piezo_uio.hysteresis.operators) and the "
                          "observer's linear part with the runtime, instead of the compiled Estimator")
     ap.add_argument("--out", help="folder for the logs (default: a temporary folder)")
     ap.add_argument("--json", help="write the figures as JSON")
     a = ap.parse_args(argv)
 
-    from piezo_uio.labsim import LabPlant, write_lab_logs
+    from piezo_uio.sim.labsim import LabPlant, write_lab_logs
 
     plant = LabPlant({} if a.test_plant else PERTURBED)
     tmp = None

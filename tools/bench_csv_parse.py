@@ -18,10 +18,12 @@ import time
 from pathlib import Path
 
 try:
-    from piezo_uio import _core, logio
+    from piezo_uio import _core
+    from piezo_uio.logs import logio
 except ImportError:  # run from a source checkout: tools/ next to python/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
-    from piezo_uio import _core, logio
+    from piezo_uio import _core
+    from piezo_uio.logs import logio
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@ pushes, 5 nm noise at 20 kHz):
 
     python3 tools/bench_front_end.py [--samples N] [--cells N ...] [--kinds preisach everett]
 
-For each front end (the paper's PI; piezo_uio.frontend.example_front_end: Preisach or everett of N cells
+For each front end (the paper's PI; piezo_uio.runtime.front_end.example_front_end: Preisach or everett of N cells
 with 2 creep modes on yy and zz, the paper's PIs on the cross transfers):
 * instructions per C API step under callgrind (cpp/src/bench.cpp; -O2 portable, and -O3 -march=native
   without AVX-512), as tools/bench.py counts them;
@@ -48,9 +48,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", metavar="DIR", help="keep the work files in DIR")
     args = ap.parse_args(argv)
 
-    from piezo_uio.export import export_header
-    from piezo_uio.frontend import core_front_end, example_front_end
-    from piezo_uio.plant import Estimator, Plant
+    from piezo_uio.export.header import export_header
+    from piezo_uio.runtime.front_end import core_front_end, example_front_end
+    from piezo_uio.runtime.plant import Estimator, Plant
 
     model, obs, U, _ = bench.make_input(args.samples)
     rng = np.random.default_rng(6)

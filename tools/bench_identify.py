@@ -28,9 +28,9 @@ import numpy as np
 
 
 def _paper_chunks():
-    from piezo_uio.logio import LogChunk
-    from piezo_uio.paper import paper_model
-    from piezo_uio.plant import Plant
+    from piezo_uio.logs.logio import LogChunk
+    from piezo_uio.model.paper import paper_model
+    from piezo_uio.runtime.plant import Plant
 
     m = paper_model()
     Ts = m.sample_time
@@ -59,7 +59,7 @@ def _paper_chunks():
 
 def _timed(run, repeat: int) -> tuple[float, float, str]:
     """(fastest identify s, its D(s) selection s, fingerprint)."""
-    import piezo_uio.dynamics_select as ds
+    import piezo_uio.identification.selection as ds
 
     inner = ds.select_dynamics
     spent = []
@@ -96,8 +96,8 @@ def main() -> int:
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the command-line tool sets it
-    from piezo_uio.identify import identify_from_chunks, identify_model
-    from piezo_uio.labsim import LOG_NAMES, write_lab_logs
+    from piezo_uio.identification.identify import identify_from_chunks, identify_model
+    from piezo_uio.sim.labsim import LOG_NAMES, write_lab_logs
 
     cases = ["paper", "lab"] if args.case == "both" else [args.case]
     print(f"{'case':8s} {'identify [s]':>13s} {'D(s) fits [s]':>14s}  model fingerprint")

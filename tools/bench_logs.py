@@ -44,22 +44,22 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 CHILD = r"""
 import resource, sys, time, json
-from piezo_uio.design import design_observer
-from piezo_uio.estimate import estimate_log
+from piezo_uio.observer.design import design_observer
+from piezo_uio.pipeline.estimate import estimate_log
 obs = design_observer("paper")
 log, out, states, discard = sys.argv[1], sys.argv[2], sys.argv[3] == "1", sys.argv[4] == "1"
 if sys.argv[5] == "1":  # --write-behind: the page-cache writer instead of direct I/O
-    import piezo_uio.logio as L
+    import piezo_uio.logs.logio as L
 
     L._direct_io = lambda: False
-if discard and sys.argv[5] != "1" and __import__("piezo_uio.logio").logio._direct_io():
+if discard and sys.argv[5] != "1" and __import__("piezo_uio.logs.logio").logio._direct_io():
     # the output formatted (or, binary, computed in place) into the staging buffers as usual, but the
     # buffers are not written to the file: the software without the disk
-    import piezo_uio.logio as L
+    import piezo_uio.logs.logio as L
 
     L._DirectWriter._pwrite = lambda self, mv, offset, n, start=0: None
 elif discard:  # no staging writer: the output formatted as usual but written nowhere
-    import piezo_uio.logio as L
+    import piezo_uio.logs.logio as L
 
     class _Null:
         def write(self, b):
@@ -122,7 +122,7 @@ def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, 
     Returns {mode: (GB/s, CPU seconds per GB)}: the whole machine's busy CPU time (/proc/stat), so that
     the kernel's writeback threads count too; this process's CPU time where /proc/stat is missing."""
     sys.path.insert(0, os.path.join(HERE, os.pardir, "python"))
-    from piezo_uio import logio
+    from piezo_uio.logs import logio
 
     block = os.urandom(1 << 20) * 8
     count = max(1, total // len(block))

@@ -86,11 +86,11 @@ echo "== [$KIND] design, export, 10 s log and the x86 double reference"
 $PY - "$WORK" "$KIND" <<'PYEOF'
 import sys
 import numpy as np
-from piezo_uio.model import load_model
-from piezo_uio.design import design_observer
-from piezo_uio.plant import Plant, Estimator
-from piezo_uio.export import export_header
-from piezo_uio import scenarios
+from piezo_uio.model.model import load_model
+from piezo_uio.observer.design import design_observer
+from piezo_uio.runtime.plant import Plant, Estimator
+from piezo_uio.export.header import export_header
+from piezo_uio.sim import scenarios
 
 work, kind = sys.argv[1], sys.argv[2]
 model = load_model("paper")
@@ -99,7 +99,7 @@ front_end = None
 if kind in ("preisach", "everett"):
     # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach (or everett)
     # over -10..10 V with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
-    from piezo_uio.frontend import example_front_end
+    from piezo_uio.runtime.front_end import example_front_end
     front_end = example_front_end(model, cells=20, kind=kind)
     obs.model = dict(obs.model, hysteresis=front_end)
 obs.save(f"{work}/observer.json")

@@ -7,7 +7,7 @@
 Signals (Ts = --ts, 20 kHz by default): Uy, Uz sums of slow sines (+-8 V); y, z a first-order-lagged,
 cross-coupled response to them (um) plus 5 nm RMS noise; with --force, Fy, Fz smooth pushes (mN).
 Each --nan-gap START:DURATION (s) replaces y, z by NaN there (invalid samples). Written chunk by chunk
-(constant memory) and atomically. --bench then reads the file back with piezo_uio.logio.open_log and
+(constant memory) and atomically. --bench then reads the file back with piezo_uio.logs.logio.open_log and
 prints the throughput in samples/s (--bench-only reads an existing file without writing it).
 """
 
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from piezo_uio import logio
+    from piezo_uio.logs import logio
 except ImportError:  # run from a source checkout: tools/ next to python/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
-    from piezo_uio import logio
+    from piezo_uio.logs import logio
 
 
 def synth_chunk(start: int, n: int, ts: float, force: bool, gaps: list[tuple[float, float]],

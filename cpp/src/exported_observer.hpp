@@ -2,7 +2,7 @@
 //
 // The header is chosen at compile time: -DPIEZO_UIO_PARAMS_HEADER='"my_params.hpp"' (default
 // "observer_params.hpp", found on the include path). It defines namespace piezo_uio_params (see
-// python/piezo_uio/export.py): Scalar, kNw, kNx, kNh, row-major kAo, kBo, kCo, kDo, kCp, kDp and the PI
+// python/piezo_uio/export/header.py): Scalar, kNw, kNx, kNh, row-major kAo, kBo, kCo, kDo, kCp, kDp and the PI
 // parameters kPiCount, kPiThresholds, kPiWeights; with PIEZO_UIO_PARAMS_HAS_FRONT_END (a model file
 // version 2 front end: api / preisach / everett / creep) also kFeKind, kNp, kNc, kPoly*, kPreisach*,
 // kCreep* (and with PIEZO_UIO_PARAMS_HAS_EVERETT kNe, kEverett*), and the front end is

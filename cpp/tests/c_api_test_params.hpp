@@ -1,5 +1,5 @@
 // Test fixture for the C API: a small observer in the format of `piezo-uio export-header` (see
-// python/piezo_uio/export.py), written by hand: nw = 4 stable internal states, nx = 1, PIs of 3 and 2
+// python/piezo_uio/export/header.py), written by hand: nw = 4 stable internal states, nx = 1, PIs of 3 and 2
 // hysterons. Not a physical design: it only has to exercise every entry of the runtime form.
 #pragma once
 

@@ -1,5 +1,5 @@
 // Test fixture for the C API with an everett transfer (model file version 2), in the format of
-// `piezo-uio export-header` (python/piezo_uio/export.py), written by hand: c_api_test_params_fe.hpp with
+// `piezo-uio export-header` (python/piezo_uio/export/header.py), written by hand: c_api_test_params_fe.hpp with
 // yy a 4-cell everett operator (the same edges, weights and linear term) with 2 creep modes instead of
 // the Preisach; yz the PI of 2 hysterons, zy an asymmetric PI, zz the 3-cell Preisach with 1 creep mode.
 #pragma once

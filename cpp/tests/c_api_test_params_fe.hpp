@@ -1,5 +1,5 @@
 // Test fixture for the C API with a model file version 2 front end, in the format of
-// `piezo-uio export-header` (python/piezo_uio/export.py), written by hand: the observer of
+// `piezo-uio export-header` (python/piezo_uio/export/header.py), written by hand: the observer of
 // c_api_test_params.hpp with yy a 4-cell Preisach with 2 creep modes, yz the PI of 2 hysterons, zy an
 // asymmetric PI (3 hysterons + a_2, a_3), zz a 3-cell Preisach with 1 creep mode.
 #pragma once

@@ -20,12 +20,12 @@ _LAZY = {
     "Transfer": "piezo_uio.model",
     "PIParams": "piezo_uio.model",
     "load_model": "piezo_uio.model",
-    "Plant": "piezo_uio.plant",
-    "Observer": "piezo_uio.design",
-    "design_observer": "piezo_uio.design",
-    "load_observer": "piezo_uio.design",
-    "Estimator": "piezo_uio.plant",
-    "fit_prandtl_ishlinskii": "piezo_uio.identify",
+    "Plant": "piezo_uio.runtime.plant",
+    "Observer": "piezo_uio.observer.design",
+    "design_observer": "piezo_uio.observer.design",
+    "load_observer": "piezo_uio.observer.design",
+    "Estimator": "piezo_uio.runtime.plant",
+    "fit_prandtl_ishlinskii": "piezo_uio.identification.identify",
 }
 
 __all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include"]

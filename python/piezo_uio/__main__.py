@@ -1,5 +1,5 @@
 """``python -m piezo_uio``: the same command-line tool as ``piezo-uio``."""
 
-from .cli import entry
+from piezo_uio.cli import entry
 
 entry()

@@ -23,8 +23,8 @@ import os
 import sys
 from typing import Sequence
 
-from . import __version__
-from .errors import PiezoUIOError
+from piezo_uio import __version__
+from piezo_uio.errors import PiezoUIOError
 
 _LOG = logging.getLogger("piezo_uio")
 
@@ -46,7 +46,7 @@ def _echo(msg: str) -> None:
 def _check_paths(inputs, outputs) -> None:
     """Every output against every input and every other output (the same file, not just the same name),
     before anything is written; status lines go to stderr when an output is standard output."""
-    from .outputs import check_paths
+    from piezo_uio.files.outputs import check_paths
 
     check_paths(inputs, outputs)
     if any(p == "-" for _label, p in outputs):
@@ -79,7 +79,7 @@ class _About:
 
 
 def _load_model(spec: str):
-    from .model import load_model
+    from piezo_uio.model.model import load_model
 
     with _About(spec):
         return load_model(spec)
@@ -89,10 +89,10 @@ def _load_model(spec: str):
 def cmd_simulate(args) -> int:
     import numpy as np
 
-    from . import logio
-    from .plant import Plant
+    from piezo_uio.logs import logio
+    from piezo_uio.runtime.plant import Plant
 
-    from .outputs import output_format
+    from piezo_uio.files.outputs import output_format
 
     fmt = output_format(args.output, "table")
     _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
@@ -115,7 +115,7 @@ def cmd_simulate(args) -> int:
 
 # ----------------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
-    from .demo import run_demo
+    from piezo_uio.sim.demo import run_demo
 
     if os.path.lexists(args.out) and not os.path.isdir(args.out):
         raise PiezoUIOError(f"--out {args.out}: exists and is not a directory")
@@ -124,12 +124,12 @@ def cmd_demo(args) -> int:
     estimation = None
     if not args.no_estimation:
         try:
-            from .demo_estimation import estimation_demo as estimation
+            from piezo_uio.sim.demo_estimation import estimation_demo as estimation
         except ImportError:  # the observer part is optional while it is being built
             estimation = None
     files = run_demo(args.out, _load_model("paper"), echo=echo, estimation=estimation)
     if not args.no_estimation and not args.no_end_to_end:
-        from .labsim import end_to_end
+        from piezo_uio.sim.labsim import end_to_end
 
         echo("End to end on a lab-like plant (not in the model class): calibration logs -> identify -> "
              "design -> estimate")
@@ -150,8 +150,8 @@ def _design_kwargs(args) -> dict:
 
 
 def cmd_design(args) -> int:
-    from .design import design_observer, format_report
-    from .outputs import output_format
+    from piezo_uio.observer.design import design_observer, format_report
+    from piezo_uio.files.outputs import output_format
 
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
@@ -167,10 +167,10 @@ def cmd_design(args) -> int:
 
 # ------------------------------------------------------------------------------------------- estimate
 def _load_observer_or_design(spec: str, args):
-    from .design import design_observer, load_observer
+    from piezo_uio.observer.design import design_observer, load_observer
 
     if spec != "paper" and os.path.isfile(spec):
-        from .jsonfile import load_json
+        from piezo_uio.files.jsonfile import load_json
 
         head = load_json(spec, PiezoUIOError, "model or observer file")
         if isinstance(head, dict) and head.get("format") == "piezo_uio.observer":
@@ -182,7 +182,7 @@ def _load_observer_or_design(spec: str, args):
 
 
 def cmd_estimate(args) -> int:
-    from .estimate import estimate_logs, estimate_outputs
+    from piezo_uio.pipeline.estimate import estimate_logs, estimate_outputs
 
     if args.output and args.out_dir:
         raise _Fail("estimate: give -o OUT (one log) or --out-dir DIR, not both")
@@ -198,8 +198,8 @@ def cmd_estimate(args) -> int:
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
     if args.smooth:
-        from .estimate import _out_names
-        from .smooth import smooth_log
+        from piezo_uio.pipeline.estimate import _out_names
+        from piezo_uio.pipeline.smooth import smooth_log
 
         if args.jobs != 1:
             raise _Fail("estimate --smooth: one log at a time (--jobs 1)")
@@ -219,8 +219,8 @@ def cmd_estimate(args) -> int:
 
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
-    from .identify import format_identification_report, identify_model
-    from .outputs import output_format
+    from piezo_uio.identification.identify import format_identification_report, identify_model
+    from piezo_uio.files.outputs import output_format
 
     output_format(args.output, "json")
     logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),
@@ -245,7 +245,7 @@ def cmd_identify(args) -> int:
 
 # ----------------------------------------------------------------------------------------- excitation
 def cmd_excitation(args) -> int:
-    from .excitation import write_profiles
+    from piezo_uio.identification.excitation import write_profiles
 
     paths = write_profiles(args.output, profile=args.profile, sample_time=args.sample_time,
                            amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
@@ -257,8 +257,8 @@ def cmd_excitation(args) -> int:
 
 # -------------------------------------------------------------------------------------- export-header
 def cmd_export_header(args) -> int:
-    from .export import export_header
-    from .outputs import output_format
+    from piezo_uio.export.header import export_header
+    from piezo_uio.files.outputs import output_format
 
     output_format(args.output, "header")
     _check_paths([("OBS", args.observer)], [("-o", args.output)])
@@ -434,7 +434,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from .signals import exit_code, install, restore
+    from piezo_uio.pipeline.signals import exit_code, install, restore
 
     _ECHO["stream"] = None
     previous = install()  # SIGINT / SIGTERM / SIGHUP: the first one unwinds, the later ones are ignored

@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .atomic import AtomicWriter  # noqa: E402
+from piezo_uio.files.atomic import AtomicWriter  # noqa: E402
 
 __all__ = ["save_step_responses", "save_hysteresis_loops", "save_force_estimates", "save_estimate_plot"]
 

@@ -13,7 +13,7 @@ namespace piezo_uio {
 //! Force / state observer at run time. With u[k] = [y, z, g_yy, g_yz, g_zy, g_zz] (g = Gamma(U[k])):
 //!   out[k]  = Co w[k] + Do u[k],   out = [Fy_hat, Fz_hat [mN], y_hat, z_hat [um], x_hat (nx)]
 //!   w[k+1]  = Ao w[k] + Bo u[k]
-//! The matrices come from the design step (python: piezo_uio.design), which folds the chosen method
+//! The matrices come from the design step (python: piezo_uio.observer.design), which folds the chosen method
 //! (the inverse-dynamics UIO of Eq. 9-12 with its filter, the open-loop inverse dynamics, or the
 //! augmented Kalman filter) into this form and checks its stability. When delta[k] is not finite it is
 //! replaced by the prediction Cp w[k] + Dp g[k]; when U[k] is not finite the PI states are held (last g).

@@ -1,0 +1,1 @@
+"""Exports for controller builds: the constexpr C++ header."""

@@ -1,0 +1,1 @@
+"""Files the commands write and read: atomic writes, output paths and collisions, bounded JSON."""

@@ -1,0 +1,165 @@
+"""The recommended calibration voltage profiles (``piezo-uio excitation``; docs/calibration.md).
+
+Six profiles, one per calibration log that ``piezo-uio identify`` reads (U (N, 2) at the sample time):
+
+* ``quasistatic_y`` / ``quasistatic_z`` (for ``--sine-y`` / ``--sine-z``): from rest, held voltage
+  steps (creep: +A, -A, +A / 2, 0, each held ``hold`` s), then a decaying-amplitude sine
+  A (1 - t / T) sin(2 pi f t) over ``periods`` periods back to rest. The decaying sine's turning points
+  are nested (every maximum lower, every minimum higher than the one before), so each half period is a
+  reversal curve starting inside the previous one: the Preisach triangle is covered down to small
+  loops, and the actuator ends demagnetised at 0 V (the state every model starts from, so that the
+  next log starts "at rest" in the model's sense too);
+* ``step_y`` / ``step_z``: a ``step`` V step from rest (D(s));
+* ``push_y`` / ``push_z``: U = 0 for the push protocol (slow pushes with the reference force sensor,
+  levels in the file's comment).
+
+:func:`write_profiles` writes them as CSV (t, Uy, Uz) atomically.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from piezo_uio.errors import PiezoUIOError
+
+__all__ = ["PROFILES", "quasistatic_profile", "step_profile", "push_profile", "profiles", "write_profiles",
+           "DEFAULTS"]
+
+STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
+
+PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z")
+
+#: the recommended protocol (docs/calibration.md)
+DEFAULTS = {"sample_time": 5e-5, "amplitude": 7.0, "frequency": 0.1, "periods": 5.0, "hold": 1.5,
+            "rest": 0.25, "step": 5.0, "push_levels": (5.0, 10.0, 15.0, 7.5, 0.0)}
+
+
+def _check(name, v, lo=0.0, hi=math.inf, strict=True):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise PiezoUIOError(f"excitation: {name} must be a number, got {v!r}") from None
+    if not math.isfinite(x) or (x <= lo if strict else x < lo) or x > hi:
+        raise PiezoUIOError(f"excitation: {name} must be in {'(' if strict else '['}{lo:g}, {hi:g}], got {v!r}")
+    return x
+
+
+def quasistatic_profile(Ts: float, amplitude: float = 7.0, frequency: float = 0.1, periods: float = 5.0,
+                        hold: float = 1.5, rest: float = 0.25) -> np.ndarray:
+    """u (N,) [V]: rest, held steps (+A, -A, +A / 2, 0; ``hold`` s each), a decaying sine of
+    ``periods`` periods at ``frequency`` Hz from ``amplitude`` down to 0, rest."""
+    Ts = _check("sample_time", Ts, hi=1.0)
+    A = _check("amplitude", amplitude, hi=1000.0)
+    f = _check("frequency", frequency, hi=2.0)
+    P = _check("periods", periods, lo=1.0, strict=False, hi=1000.0)
+    hold = _check("hold", hold, lo=0.0, strict=False, hi=3600.0)
+    rest = _check("rest", rest, hi=3600.0)
+    nrest = max(int(round(rest / Ts)), 20)
+    parts = [np.zeros(nrest)]
+    if hold > 0:
+        nh = int(round(hold / Ts))
+        nr = max(int(round(STEP_RISE_S / Ts)), 1)
+        ramp = 0.5 * (1 - np.cos(np.pi * np.arange(1, nr + 1) / nr))
+        prev = 0.0
+        for lv in (1.0, -1.0, 0.5, 0.0):
+            # a raised-cosine ramp of STEP_RISE_S: no ringing of the ~0.5 kHz resonance (a raw 2 A step
+            # rings for ~0.1 s and can overrange the sensor), still a step for the creep
+            parts.append(prev + (lv * A - prev) * ramp)
+            parts.append(np.full(max(nh - nr, 1), lv * A))
+            prev = lv * A
+    T = P / f
+    t = np.arange(int(round(T / Ts)) + 1) * Ts
+    parts.append(A * (1.0 - t / T) * np.sin(2 * math.pi * f * t))
+    parts.append(np.zeros(nrest))
+    u = np.concatenate(parts)
+    u[np.abs(u) < 1e-12] = 0.0
+    return u
+
+
+def step_profile(Ts: float, step: float = 5.0, before: float = 0.02, after: float = 0.13) -> np.ndarray:
+    Ts = _check("sample_time", Ts, hi=1.0)
+    step = _check("step", step, lo=-1000.0, hi=1000.0)
+    if step == 0:
+        raise PiezoUIOError("excitation: step must not be 0")
+    u = np.zeros(int(round((before + after) / Ts)))
+    u[int(round(before / Ts)):] = step
+    return u
+
+
+def push_profile(Ts: float, levels=(5.0, 10.0, 15.0, 7.5, 0.0), rise: float = 0.1, hold: float = 0.15):
+    """(U (N,) = 0, F (N,) the force levels [mN] of the push protocol, raised-cosine ramps)."""
+    Ts = _check("sample_time", Ts, hi=1.0)
+    n = int(round((0.05 + len(levels) * (rise + hold) + 0.1) / Ts))
+    t = np.arange(n) * Ts
+    F = np.zeros(n)
+    prev, t0 = 0.0, 0.05
+    for lv in levels:
+        a = np.clip((t - t0) / rise, 0.0, 1.0)
+        F += (lv - prev) * 0.5 * (1 - np.cos(math.pi * a))
+        prev, t0 = lv, t0 + rise + hold
+    return np.zeros(n), F
+
+
+def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DEFAULTS["amplitude"],
+             frequency: float = DEFAULTS["frequency"], periods: float = DEFAULTS["periods"],
+             hold: float = DEFAULTS["hold"], step: float = DEFAULTS["step"],
+             push_levels=DEFAULTS["push_levels"]) -> dict:
+    """{name: (U (N, 2), F (N, 2) or None, comment)} for every name of PROFILES."""
+    out = {}
+    for j, ax in enumerate("yz"):
+        u = quasistatic_profile(sample_time, amplitude, frequency, periods, hold)
+        U = np.zeros((u.size, 2))
+        U[:, j] = u
+        out[f"quasistatic_{ax}"] = (U, None, f"quasi-static excitation of U{ax} (identify --sine-{ax}): held steps "
+                                    f"+-{amplitude:g} V ({hold:g} s each, creep), then a decaying sine "
+                                    f"{amplitude:g} V -> 0 over {periods:g} periods at {frequency:g} Hz")
+        s = step_profile(sample_time, step)
+        U = np.zeros((s.size, 2))
+        U[:, j] = s
+        out[f"step_{ax}"] = (U, None, f"{step:g} V step on U{ax} from rest (identify --step-{ax})")
+        u0, F = push_profile(sample_time, push_levels)
+        FF = np.zeros((F.size, 2))
+        FF[:, j] = F
+        out[f"push_{ax}"] = (np.zeros((F.size, 2)), FF,
+                             f"U = 0; push F{ax} slowly to " + ", ".join(f"{x:g}" for x in push_levels)
+                             + f" mN (the planned force is the F{ax} column; identify --push-{ax})")
+    return out
+
+
+def write_profiles(output: str, profile: str | None = None, digits: int = 10, **options) -> list[str]:
+    """Write the profiles as CSV (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a
+    folder (every profile, ``NAME.csv``) or a file ending in .csv (the one named by ``profile``,
+    default quasistatic_y). Returns the paths written."""
+    from piezo_uio.logs.logio import write_csv_atomic
+
+    Ts = options.get("sample_time", DEFAULTS["sample_time"])
+    if profile is not None and profile.replace("-", "_") not in PROFILES:
+        raise PiezoUIOError(f"excitation: unknown profile {profile!r} (expected one of "
+                            f"{', '.join(p.replace('_', '-') for p in PROFILES)})")
+    table = profiles(**options)
+    single = str(output).lower().endswith(".csv")
+    if single:
+        names = [(profile or "quasistatic_y").replace("-", "_")]
+        paths = [str(output)]
+    else:
+        if profile is not None:
+            names = [profile.replace("-", "_")]
+        else:
+            names = list(PROFILES)
+        if os.path.exists(output) and not os.path.isdir(output):
+            raise PiezoUIOError(f"{output}: exists and is not a folder (give a folder, or a file ending in .csv)")
+        os.makedirs(output, exist_ok=True)
+        paths = [os.path.join(output, f"{n}.csv") for n in names]
+    for name, path in zip(names, paths):
+        U, F, comment = table[name]
+        t = np.arange(U.shape[0]) * float(Ts)
+        cols, header = [t, U[:, 0], U[:, 1]], ["t", "Uy", "Uz"]
+        if F is not None:
+            cols += [F[:, 0], F[:, 1]]
+            header += ["Fy", "Fz"]
+        write_csv_atomic(path, header, [np.column_stack(cols)], digits=digits,
+                         comments=[f"piezo_uio excitation: {name}", comment])
+    return paths

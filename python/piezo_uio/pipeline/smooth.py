@@ -1,0 +1,298 @@
+"""Offline, non-causal force and state estimates for logs: a fixed-interval Rauch-Tung-Striebel smoother.
+
+``piezo-uio estimate --smooth``. The causal observers estimate F[k] from the samples up to k: they lag
+(the inverse dynamics by one sample plus its force filter, the Kalman filter by its bandwidth). Offline,
+the whole log is known and the force at k can use the samples after k too. The model is the one of the
+``kalman`` method (:mod:`piezo_uio.observer.design`), the plant state augmented with the force as an integrated
+random walk (x, F, dF/dt), with its steady-state predicted covariance P (discrete Riccati equation) and
+the Kalman gain L::
+
+    forward  (the steady-state Kalman predictor, run in C++ by the observer runtime, as ``estimate``):
+        nu[k]   = delta[k] - Ca xp[k]                                 (innovation; 0 where skipped)
+        xp[k+1] = Aa xp[k] + Ba g[k] + Aa L nu[k]                     (xp[k] = xa[k|k-1])
+    backward (the Bryson-Frazier form of the RTS smoother, steady state, also run in C++):
+        lambda[N] = 0,  lambda[k] = Ca^T S^-1 nu[k] + (Aa (I - L Ca))^T lambda[k+1],  S = Ca P Ca^T + R
+        xs[k] = xp[k] + P lambda[k]
+
+equal to the RTS form xs[k] = xf[k] + J (xs[k+1] - xp[k+1]) (J = Pf Aa^T P^-1) with the same
+steady-state covariances; the backward pass is a 16-state linear system driven by the 2-D innovation,
+so it runs on the same compiled runtime as the observers, from the end of the log.
+
+Invalid samples (a non-finite displacement) skip the update, exactly as the causal observer does (the
+runtime replaces the measurement by its prediction, so the innovation is zero and carries nothing
+backward). With the steady-state covariances and gains this is exact for a log without invalid samples
+and an approximation around them (the covariance growth over a gap, and the backward transition
+Aa^T instead of (Aa (I - L Ca))^T at a skipped sample, are not followed).
+
+Memory: bounded whatever the log's length. The forward pass streams the log in chunks and writes, per
+sample, t, the status, the reference force and the displacements, xp[k] and nu[k] (6 + na + 2 float64
+values, 192 bytes at na = 16) to a temporary file next to the output; the backward pass runs over that
+file from its end in blocks (pread / pwrite, no mapping of the whole file), overwriting xp by xs; a last forward pass writes the output
+in the format of ``estimate`` (t, Fy_hat, Fz_hat, y_hat, z_hat, x1..xn, valid) through the same atomic
+writer. The temporary file is removed in every case.
+
+The smoothed estimate has no lag: a force step is placed at its sample (its 50 % crossing within a
+sample or two, against the causal filter's milliseconds) and the noise is lower than the causal filter's
+for the same bandwidth (it is averaged over both sides).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import Callable
+
+import numpy as np
+import scipy.linalg
+
+from piezo_uio.logs import logio
+from piezo_uio.errors import DesignError, PiezoUIOError
+
+__all__ = ["SmootherModel", "smoother_model", "smooth_arrays", "smooth_log"]
+
+BLOCK = 65_536  #: samples per block of the backward and output passes
+
+
+class SmootherModel:
+    """The Kalman model of an observer (its own when it is a ``kalman`` observer, else a Kalman design
+    on its model with the defaults and its noise), its steady-state covariance and the forward and
+    backward runtimes of the smoother (module doc)."""
+
+    def __init__(self, observer, model=None):
+        from piezo_uio.observer.design import NU, Observer, design_observer
+        from piezo_uio.model.model import Model
+
+        if model is None:
+            model = Model.from_dict(observer.model, source="observer file: model")
+        self.model = model
+        kal = observer
+        if observer.method != "kalman":
+            noise = observer.report.get("noise_rms_um") if isinstance(observer.report, dict) else None
+            try:
+                kal = design_observer(model, method="kalman", noise_rms=float(noise or 0.005))
+            except DesignError as exc:
+                raise DesignError(f"estimate --smooth: the smoother runs on the Kalman model and it cannot be "
+                                  f"designed on this model: {exc}") from None
+        g = kal.gains
+        Aa, Ba, Ca, Q, R, L = (np.asarray(g[k], float) for k in ("Aa", "Ba", "Ca", "Q", "R", "L"))
+        na = Aa.shape[0]
+        n = kal.nx
+        try:
+            P = scipy.linalg.solve_discrete_are(Aa.T, Ca.T, Q, R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(f"estimate --smooth: no stabilising Riccati solution ({exc})") from None
+        S = Ca @ P @ Ca.T + R
+        At = Aa @ (np.eye(na) - L @ Ca)
+        self.P, self.S = P, S
+        self.Aa, self.Ba, self.Ca, self.L, self.na, self.n = Aa, Ba, Ca, L, na, n
+        self.force_index = slice(n, n + 2)
+        self.C = Ca[:, :n]
+        self.kalman = kal
+        self.noise_rms = float(kal.report.get("noise_rms_um", 0.005))
+        Sd = np.hstack([np.eye(2), np.zeros((2, 4))])
+        # forward runtime: the Kalman predictor w = xp[k] (the kalman observer's own Ao, Bo), outputs
+        # [F(2), delta_hat(2) of the filter, xp (na), nu (2)]  (nx = na + 2 - 0: 4 + na + 2 rows)
+        IL = np.eye(na) - L @ Ca
+        Co = np.vstack([IL[n:n + 2], Ca[:, :n] @ IL[:n], np.eye(na), -Ca])
+        Do = np.vstack([(L @ Sd)[n:n + 2], Ca[:, :n] @ (L @ Sd)[:n], np.zeros((na, NU)), Sd])
+        self.forward = Observer(method="kalman", Ts=kal.Ts, nx=na + 2, Ao=kal.Ao, Bo=kal.Bo, Co=Co, Do=Do,
+                                Cp=kal.Cp, Dp=kal.Dp, gains={}, report={}, model=kal.model)
+        # backward runtime, in reversed time j = N-1-k: w[j] = lambda[k+1], input u = [nu[k], 0 (4)],
+        # out[j] = P lambda[k] (the first 4 + (na - 4) = na rows)
+        Bl = Ca.T @ np.linalg.inv(S)
+        Ab = At.T
+        Bb = np.hstack([Bl, np.zeros((na, 4))])
+        self.backward = Observer(method="kalman", Ts=kal.Ts, nx=na - 4, Ao=Ab, Bo=Bb, Co=P @ Ab, Do=P @ Bb,
+                                 Cp=np.zeros((2, na)), Dp=np.zeros((2, 4)), gains={}, report={}, model=kal.model)
+
+    @property
+    def Ts(self) -> float:
+        return self.kalman.Ts
+
+
+def smoother_model(observer, model=None) -> SmootherModel:
+    """:class:`SmootherModel` of ``observer`` (any method)."""
+    return SmootherModel(observer, model)
+
+
+H = 6  #: leading columns of the temporary store: t, status, Fy, Fz, y, z
+
+
+class _ArrayStore:
+    """The per-sample store in memory (``smooth_arrays``)."""
+
+    def __init__(self, a: np.ndarray):
+        self.a = a
+        self.shape = a.shape
+
+    def read(self, start: int, end: int) -> np.ndarray:
+        return np.array(self.a[start:end])
+
+    def write(self, start: int, blk: np.ndarray) -> None:
+        self.a[start:start + blk.shape[0]] = blk
+
+
+class _FileStore:
+    """The per-sample store in a file, read and written by blocks with pread / pwrite (no mapping of the
+    whole file: the process's memory stays at a few blocks whatever the log's length)."""
+
+    def __init__(self, fd: int, n: int, width: int):
+        self.fd, self.shape, self.width = fd, (n, width), width
+
+    def read(self, start: int, end: int) -> np.ndarray:
+        want = (end - start) * self.width * 8
+        parts, got = [], 0
+        while got < want:
+            b = os.pread(self.fd, want - got, start * self.width * 8 + got)
+            if not b:
+                raise PiezoUIOError("estimate --smooth: the temporary store is shorter than written")
+            parts.append(b)
+            got += len(b)
+        return np.frombuffer(b"".join(parts), dtype=np.float64).reshape(end - start, self.width).copy()
+
+    def write(self, start: int, blk: np.ndarray) -> None:
+        data = memoryview(np.ascontiguousarray(blk, dtype=np.float64)).cast("B")
+        off, done = start * self.width * 8, 0
+        while done < len(data):
+            done += os.pwrite(self.fd, data[done:], off + done)
+
+
+def _backward(sm: SmootherModel, store, echo_bar=None) -> None:
+    """Backward pass in place over ``store`` (N, H + na + 2) = [t, status, Fy, Fz, y, z, xp, nu]:
+    xp -> xs = xp + P lambda, from the end of the log in blocks (the compiled runtime keeps lambda)."""
+    from piezo_uio.runtime.plant import Estimator
+
+    na = sm.na
+    N = store.shape[0]
+    back = Estimator(sm.backward, sm.model)
+    xp = slice(H, H + na)
+    nu = slice(H + na, H + na + 2)
+    end = N
+    while end > 0:
+        start = max(0, end - BLOCK)
+        blk = store.read(start, end)
+        ch = back.run(np.zeros((end - start, 2)), np.ascontiguousarray(blk[::-1, nu]))
+        P_lam = np.concatenate([ch.F_hat, ch.delta_hat, ch.x_hat], axis=1)[::-1]
+        blk[:, xp] += P_lam
+        store.write(start, blk)
+        if echo_bar is not None:
+            echo_bar.update(end - start)
+        end = start
+
+
+def smooth_arrays(observer, U, delta, model=None) -> dict:
+    """The smoother on arrays in memory (tests, benchmarks): U, delta (N, 2) -> dict(F_hat (N, 2),
+    delta_hat (N, 2), x_hat (N, n), valid (N,), F_filtered (N, 2): the forward Kalman filter's)."""
+    from piezo_uio.runtime.plant import Estimator
+
+    sm = observer if isinstance(observer, SmootherModel) else SmootherModel(observer, model)
+    est = Estimator(sm.forward, sm.model)
+    ch = est.run(U, delta)
+    store = np.zeros((ch.F_hat.shape[0], H + sm.na + 2))
+    store[:, 1] = ch.status
+    store[:, H:] = ch.x_hat
+    _backward(sm, _ArrayStore(store))
+    xs = store[:, H:H + sm.na]
+    return {"F_hat": xs[:, sm.force_index].copy(), "delta_hat": xs[:, :sm.n] @ sm.C.T,
+            "x_hat": xs[:, :sm.n].copy(), "valid": ch.valid, "F_filtered": ch.F_hat}
+
+
+def smooth_log(observer, log_path: str, output: str, summary: str | None = None, columns: str | None = None,
+               quiet: bool = False, resample: bool = False, chunk_size: int = 65_536,
+               echo: Callable[[str], None] | None = None, states: bool = True, plot: str | None = None) -> dict:
+    """``estimate --smooth`` of one log: the smoothed estimate written to ``output`` (CSV, or .npy), in
+    the format of ``estimate``; returns (and writes to ``summary``) the summary of ``estimate_log``
+    with ``"smoothed": True`` and the per-axis errors when the log has reference forces."""
+    from piezo_uio.pipeline.estimate import ErrorAccumulator, _PlotBuffer, _write_json_atomic
+    from piezo_uio.runtime.plant import Estimator
+
+    if os.path.exists(output) and os.path.exists(log_path) and os.path.samefile(output, log_path):
+        raise PiezoUIOError(f"{output}: the output is the input log {log_path}; refusing to overwrite it")
+    sm = SmootherModel(observer)
+    est = Estimator(sm.forward, sm.model)
+    width = H + sm.na + 2
+    out_dir = os.path.dirname(os.path.abspath(output)) or "."
+    sfd = None
+    try:  # next to the output (same file system as the result); a special output (a pipe): the temp dir
+        fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp", dir=out_dir)
+    except OSError:
+        fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh, logio.open_log(log_path, columns=columns, expected_ts=sm.Ts,
+                                                       resample=resample, chunk_size=chunk_size) as reader:
+            info = reader.info
+            has_force = info.has_force
+            n = 0
+            with logio.progress(info.n_samples or info.n_samples_estimate,
+                                os.path.basename(log_path) + " (forward)", quiet) as bar:
+                for chunk in reader.iter_chunks():
+                    ch = est.run(chunk.U, chunk.delta)
+                    blk = np.zeros((len(chunk), width))
+                    blk[:, 0] = chunk.t
+                    blk[:, 1] = ch.status
+                    if chunk.F is not None:
+                        blk[:, 2:4] = chunk.F
+                    blk[:, 4:6] = chunk.delta
+                    blk[:, H:] = ch.x_hat
+                    fh.write(blk.tobytes())
+                    n += len(chunk)
+                    bar.update(len(chunk))
+            stats = reader.stats
+            warnings = list(reader.warnings)
+            sample_time = float(info.sample_time)
+        if n == 0:
+            raise PiezoUIOError(f"{log_path}: no samples to smooth")
+        sfd = os.open(tmp, os.O_RDWR)
+        store = _FileStore(sfd, n, width)
+        with logio.progress(n, os.path.basename(log_path) + " (backward)", quiet) as bar:
+            _backward(sm, store, bar)
+        # output pass (forward order); reference forces read again for the error figures
+        acc = ErrorAccumulator() if has_force else None
+        buf = _PlotBuffer(n) if plot else None
+        nx = sm.n
+        with logio.EstimateWriter(output, nx if states else 0) as writer:
+            for k in range(0, n, BLOCK):
+                blk = store.read(k, min(n, k + BLOCK))
+                F_s, d_s, x_s = _rows(sm, blk)
+                valid = blk[:, 1] == 0
+                writer.write(blk[:, 0], F_s, d_s, x_s if states else None, valid)
+                if acc is not None:
+                    acc.add(np.ascontiguousarray(blk[:, 2:4]), F_s, valid)
+                if buf is not None:
+                    buf.add(blk[:, 0], F_s, blk[:, 4:6], d_s, blk[:, 2:4] if has_force else None)
+    finally:
+        if sfd is not None:
+            os.close(sfd)
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+    result = {
+        "log": os.path.basename(log_path), "output": os.path.basename(output), "method": observer.method,
+        "smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)",
+        "samples": int(stats.n_samples), "invalid_samples": int(stats.n_invalid),
+        "duration_s": float(stats.duration), "sample_time_s": sample_time, "warnings": warnings,
+    }
+    if acc is not None:
+        result["errors"] = acc.result()
+    if plot:
+        from piezo_uio.plots import save_estimate_plot
+
+        t, F_hat, delta, delta_hat, F = buf.arrays()
+        save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{os.path.basename(log_path)}: smoothed")
+    if summary:
+        _write_json_atomic(summary, result)
+    if echo is not None and not quiet:
+        for w in warnings:
+            echo(f"warning: {log_path}: {w}")
+        from piezo_uio.pipeline.estimate import summary_line
+
+        echo(summary_line(result, output, note="smoothed"))
+    return result
+
+
+def _rows(sm: SmootherModel, blk: np.ndarray):
+    xs = blk[:, H:H + sm.na]
+    x = np.ascontiguousarray(xs[:, :sm.n])
+    return np.ascontiguousarray(xs[:, sm.force_index]), x @ sm.C.T, x
+

@@ -1,0 +1,1 @@
+"""Simulation: the lab simulator, the paper's scenarios and the demo."""
