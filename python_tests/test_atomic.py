@@ -5,8 +5,8 @@ import stat
 
 import pytest
 
-from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.errors import ModelError, PiezoUIOError
+from piezo_uio.files.atomic import AtomicWriter
 
 
 def test_written_file_gets_the_usual_permissions(tmp_path):

@@ -121,9 +121,9 @@ def test_unstable_report_says_so_first():
 def _small_logs(tmp_path, names=("a", "b")):
     import numpy as np
 
-    from piezo_uio.sim import scenarios
     from piezo_uio.logs.logio import LogChunk, write_log_csv
     from piezo_uio.model.model import load_model
+    from piezo_uio.sim import scenarios
 
     model = load_model("paper")
     exp = scenarios.fig6_pushes(model.sample_time, duration=0.3, starts=(0.05, 0.15), rise=0.05, hold=0.02)

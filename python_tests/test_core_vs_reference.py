@@ -8,8 +8,8 @@ import pytest
 
 from piezo_uio import _core
 from piezo_uio.model.model import TRANSFERS, load_model
-from piezo_uio.runtime.plant import Plant
 from piezo_uio.reference.plant import ReferencePI, ReferencePlant
+from piezo_uio.runtime.plant import Plant
 from sizes import n_samples
 
 N = n_samples()  # issue 2: >= 1e5 samples (pytest --full; 1e4 in the quick run)

@@ -17,9 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from piezo_uio import _core
-
-from piezo_uio.logs import logio
 from piezo_uio.errors import LogError
+from piezo_uio.logs import logio
 from sizes import n_examples
 
 # examples per property: 20 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000 for a

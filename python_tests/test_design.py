@@ -9,6 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from piezo_uio.errors import DesignError, ModelError
+from piezo_uio.model.model import Transfer, load_model
+from piezo_uio.model.realization import discretize
 from piezo_uio.observer.design import (
     METHODS,
     continuous_invariant_zeros,
@@ -21,10 +24,7 @@ from piezo_uio.observer.design import (
     run_runtime,
     steady_state_gain,
 )
-from piezo_uio.errors import DesignError, ModelError
-from piezo_uio.model.model import Transfer, load_model
 from piezo_uio.reference.observer import ReferenceObserver
-from piezo_uio.model.realization import discretize
 from piezo_uio.sim.scenarios import (
     TARGETS,
     evaluate_targets,

@@ -2,8 +2,8 @@
 
 import pytest
 
-from piezo_uio.observer.design import design_observer
 from piezo_uio.errors import DesignError
+from piezo_uio.observer.design import design_observer
 
 
 @pytest.mark.parametrize("method", ["uio", "kalman"])

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from piezo_uio.sim import scenarios
 from piezo_uio.cli import main
-from piezo_uio.logs.logio import write_log_csv, write_npy, LogChunk
+from piezo_uio.logs.logio import LogChunk, write_log_csv, write_npy
 from piezo_uio.model.model import load_model
+from piezo_uio.sim import scenarios
 
 
 @pytest.fixture(scope="module")

@@ -87,11 +87,11 @@ def test_quasistatic_check_accepts_any_slow_excitation_and_refuses_fast_ones():
 
 
 def test_estimate_warns_once_when_a_log_leaves_the_calibrated_range(tmp_path):
-    from piezo_uio.observer.design import design_observer
-    from piezo_uio.pipeline.estimate import estimate_log
     from piezo_uio.logs.logio import write_csv_atomic
     from piezo_uio.model.model import Model
     from piezo_uio.model.paper import paper_model
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.pipeline.estimate import estimate_log
 
     base = paper_model()
     m = Model(base.sample_time, dict(base.dynamics), base.compliance, dict(base.hysteresis),

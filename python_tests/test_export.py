@@ -41,8 +41,8 @@ needs_compiler = pytest.mark.skipif(GXX is None or EIGEN is None,
 
 @pytest.fixture(scope="module")
 def paper_observer():
-    from piezo_uio.observer.design import design_observer
     from piezo_uio.model.model import load_model
+    from piezo_uio.observer.design import design_observer
 
     model = load_model("paper")
     return model, design_observer(model, method="uio")
@@ -50,8 +50,8 @@ def paper_observer():
 
 @pytest.fixture(scope="module")
 def short_log(paper_observer):
-    from piezo_uio.sim import scenarios
     from piezo_uio.runtime.plant import Estimator, Plant
+    from piezo_uio.sim import scenarios
 
     model, obs = paper_observer
     n = 4000

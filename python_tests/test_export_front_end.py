@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_uio.observer.design import design_observer, load_observer
 from piezo_uio.errors import ModelError
 from piezo_uio.export.header import export_header, render_header
 from piezo_uio.model.model import load_model
+from piezo_uio.observer.design import design_observer, load_observer
 from piezo_uio.runtime.plant import Estimator, Plant
 
 ROOT = Path(__file__).resolve().parents[1]

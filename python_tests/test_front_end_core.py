@@ -12,12 +12,11 @@ import numpy as np
 import pytest
 
 from piezo_uio import _core
-from piezo_uio.observer.design import design_observer
 from piezo_uio.errors import ModelError
-from piezo_uio.runtime.front_end import (core_front_end, front_end_spec, is_classical_pi, model_front_end,
-                                transfer_spec)
 from piezo_uio.model.model import load_model
+from piezo_uio.observer.design import design_observer
 from piezo_uio.reference.observer import ReferenceObserver
+from piezo_uio.runtime.front_end import core_front_end, front_end_spec, is_classical_pi, model_front_end, transfer_spec
 from piezo_uio.runtime.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
 from sizes import n_samples
 

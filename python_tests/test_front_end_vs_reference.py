@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.runtime.front_end import core_front_end
 from piezo_uio.hysteresis.operators import FrontEnd
+from piezo_uio.runtime.front_end import core_front_end
 from sizes import n_samples
 
 TS = 5e-5

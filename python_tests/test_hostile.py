@@ -874,8 +874,8 @@ def test_disk_full_while_writing_a_plot_or_a_file_names_it(ws, monkeypatch):
     import errno
 
     from piezo_uio import plots
-    from piezo_uio.files.atomic import AtomicWriter
     from piezo_uio.errors import PiezoUIOError
+    from piezo_uio.files.atomic import AtomicWriter
 
     with pytest.raises(PiezoUIOError, match=r"x\.json: cannot save: No space left on device"):
         with AtomicWriter("x.json", "w", verb="save"):

@@ -8,8 +8,12 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import LogError
-from piezo_uio.identification.identify import (fit_prandtl_ishlinskii, format_identification_report, identify_from_chunks,
-                                identify_model)
+from piezo_uio.identification.identify import (
+    fit_prandtl_ishlinskii,
+    format_identification_report,
+    identify_from_chunks,
+    identify_model,
+)
 from piezo_uio.logs.logio import LogChunk, write_log_csv
 from piezo_uio.model.model import TRANSFERS
 from piezo_uio.model.paper import paper_model

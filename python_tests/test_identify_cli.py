@@ -7,8 +7,8 @@ import json
 import pytest
 
 from piezo_uio.cli import main
-from piezo_uio.sim.labsim import write_lab_logs
 from piezo_uio.model.model import Model
+from piezo_uio.sim.labsim import write_lab_logs
 from sizes import FULL
 
 

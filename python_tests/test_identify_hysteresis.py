@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.identification.excitation import quasistatic_profile
 from piezo_uio.hysteresis.operators import CreepParams, PIParams, PreisachParams, build_operator, preisach_centres
+from piezo_uio.identification.excitation import quasistatic_profile
 from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes
 
 TS = 1e-3  # coarse, to keep the logs short; the method does not depend on it
@@ -20,10 +20,12 @@ def _log(seed=0):
 
 
 def _through_d(g):
-    from piezo_uio.reference.plant import ReferencePlant  # noqa: F401  (the same discretisation as identify)
     import scipy.signal
 
-    from piezo_uio.reference.plant import discretise
+    from piezo_uio.reference.plant import (
+        ReferencePlant,  # noqa: F401  (the same discretisation as identify)
+        discretise,
+    )
 
     ad, bd, c = discretise(NUM, DEN, TS)
     b, a = scipy.signal.ss2tf(ad, bd.reshape(-1, 1), c.reshape(1, -1), np.zeros((1, 1)))

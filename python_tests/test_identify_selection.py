@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import pytest
 
-from piezo_uio.observer.design import DesignError, design_observer
-from piezo_uio.identification.selection import zero_margin
 from piezo_uio.identification.identify import format_identification_report, identify_model
-from piezo_uio.sim.labsim import LOG_NAMES, LabPlant, write_lab_logs
+from piezo_uio.identification.selection import zero_margin
 from piezo_uio.model.model import TRANSFERS
+from piezo_uio.observer.design import DesignError, design_observer
+from piezo_uio.sim.labsim import LOG_NAMES, LabPlant, write_lab_logs
 
 #: the pinned case: the lab simulator with its displacement sensor at 1.2 kHz (2nd-order Butterworth)
 #: instead of 1.5 kHz, seed 0. Measured with the identify of the parent commit: the left-half-plane

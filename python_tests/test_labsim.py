@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
 from piezo_uio.logs.logio import read_log
+from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
 
 
 def test_bouc_wen_is_rate_independent():
@@ -188,9 +188,9 @@ def test_default_lab_plant_gives_an_invertible_model(e2e):
     invertible candidate and design's default is the paper's UIO (measured: order 3, max |z| 0.9984, the
     lightly damped zeros of the ~505 Hz modes). The D(s) choice comes from the step logs alone: the same
     for the quick and the full run. (Moved from test_identify_selection, where it ran one more identify.)"""
-    from piezo_uio.observer.design import invariant_zeros
     from piezo_uio.identification.selection import zero_margin
     from piezo_uio.model.realization import discretize
+    from piezo_uio.observer.design import invariant_zeros
 
     _, _, _, res = e2e
     model, rep, obs = res["model"], res["report"], res["observer"]

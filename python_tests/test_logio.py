@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_uio.logs import logio
 from piezo_uio.errors import LogError
+from piezo_uio.logs import logio
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "t,Uy,Uz,y,z"

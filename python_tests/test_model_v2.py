@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from piezo_uio.errors import ModelError, PiezoUIOError
+from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.operators import APIParams, CreepParams, PIParams, PreisachParams, build_operator
 from piezo_uio.model.model import Model
 from piezo_uio.model.paper import paper_model

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.sim import scenarios
-from piezo_uio.observer.design import design_observer
 from piezo_uio.model.model import load_model
+from piezo_uio.observer.design import design_observer
 from piezo_uio.reference.observer import ReferenceObserver
-from piezo_uio.runtime.plant import STATUS_MEASUREMENT_PREDICTED, STATUS_VOLTAGE_HELD, Estimator, Plant
 from piezo_uio.reference.plant import ReferencePlant
+from piezo_uio.runtime.plant import STATUS_MEASUREMENT_PREDICTED, STATUS_VOLTAGE_HELD, Estimator, Plant
+from piezo_uio.sim import scenarios
 from sizes import n_samples
 
 N = n_samples()  # issue 3: >= 1e5 samples (pytest --full; 1e4 in the quick run)

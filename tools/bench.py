@@ -55,10 +55,10 @@ TARGETS = {"ns_per_step": 150.0, "worst_ns_per_step": 500.0, "batch_msamples_per
 
 
 def make_input(samples: int, seed: int = 6):
-    from piezo_uio.sim import scenarios
-    from piezo_uio.observer.design import design_observer
     from piezo_uio.model.model import load_model
+    from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Plant
+    from piezo_uio.sim import scenarios
 
     model = load_model("paper")
     obs = design_observer(model, method="uio")

@@ -44,12 +44,12 @@ PERTURBED = {
 
 
 def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python_front_end=False) -> dict:
-    from piezo_uio.observer.design import design_observer
     from piezo_uio.errors import DesignError
     from piezo_uio.identification.identify import identify_model
-    from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, _step_times
     from piezo_uio.logs.logio import read_log
+    from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator
+    from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, _step_times
     from piezo_uio.sim.scenarios import metrics
 
     t0 = time.time()
@@ -72,8 +72,8 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
         if truth:
             F_hat = _truth_front_end(obs, model, plant, ch)
         elif python_front_end:
-            from piezo_uio.observer.design import run_runtime
             from piezo_uio.hysteresis.operators import front_end
+            from piezo_uio.observer.design import run_runtime
 
             F_hat = run_runtime(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
         else:

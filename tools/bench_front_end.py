@@ -25,9 +25,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench  # noqa: E402  (tools/bench.py: input, build, pinning, callgrind)
-
 import numpy as np  # noqa: E402
+
+import bench  # noqa: E402  (tools/bench.py: input, build, pinning, callgrind)
 
 
 def _best_rate(fn, n: int, reps: int = 3) -> float:

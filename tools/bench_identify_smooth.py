@@ -23,13 +23,13 @@ import numpy as np
 
 
 def lab_case(out, seed, cutoff):
-    from piezo_uio.observer.design import DesignError, design_observer
     from piezo_uio.identification.identify import identify_model
-    from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, LabPlant, _step_times, write_lab_logs
     from piezo_uio.logs.logio import read_log
-    from piezo_uio.runtime.plant import Estimator
-    from piezo_uio.sim.scenarios import metrics
+    from piezo_uio.observer.design import DesignError, design_observer
     from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
+    from piezo_uio.runtime.plant import Estimator
+    from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, LabPlant, _step_times, write_lab_logs
+    from piezo_uio.sim.scenarios import metrics
 
     plant = LabPlant({"sensor_cutoff_hz": float(cutoff)})
     logs = write_lab_logs(os.path.join(out, f"fc{cutoff}_s{seed}"), seed=seed, plant=plant)
@@ -63,11 +63,11 @@ def lab_case(out, seed, cutoff):
 
 
 def demo_case():
-    from piezo_uio.observer.design import design_observer
     from piezo_uio.model.paper import paper_model
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
-    from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
 
     m = paper_model()
     Ts = m.sample_time

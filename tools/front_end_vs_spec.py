@@ -14,8 +14,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python_tests"))
 
 import numpy as np  # noqa: E402
-from test_front_end_core import (KEYS, N, TS, core_front_end, everett_model, hard_input,  # noqa: E402
-                                 spec_front_end, v2_model)
+
+from test_front_end_core import KEYS, TS, N, core_front_end, everett_model, hard_input, spec_front_end, v2_model  # noqa: E402
 
 U = hard_input(N, 12)
 for name, h in (("v2_model", v2_model()), ("everett_model", everett_model())):

@@ -89,10 +89,9 @@ def _load_model(spec: str):
 def cmd_simulate(args) -> int:
     import numpy as np
 
+    from piezo_uio.files.outputs import output_format
     from piezo_uio.logs import logio
     from piezo_uio.runtime.plant import Plant
-
-    from piezo_uio.files.outputs import output_format
 
     fmt = output_format(args.output, "table")
     _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
@@ -150,8 +149,8 @@ def _design_kwargs(args) -> dict:
 
 
 def cmd_design(args) -> int:
-    from piezo_uio.observer.design import design_observer, format_report
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.observer.design import design_observer, format_report
 
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
@@ -219,8 +218,8 @@ def cmd_estimate(args) -> int:
 
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
-    from piezo_uio.identification.identify import format_identification_report, identify_model
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.identification.identify import format_identification_report, identify_model
 
     output_format(args.output, "json")
     logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),

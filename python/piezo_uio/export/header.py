@@ -61,8 +61,8 @@ import re
 
 import numpy as np
 
-from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.runtime.front_end import front_end_spec, is_classical_pi, model_front_end
 
 __all__ = ["export_header", "render_header", "SCALARS", "BASES"]
@@ -319,9 +319,7 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
                   front_end=None) -> str:
     """The text of the parameter header for ``observer`` (see the module docstring). ``front_end``: a
     ``hysteresis`` section (docs/hysteresis.md, DC-normalised) to export instead of the model's."""
-    from piezo_uio.observer.design import Observer
-
-    from piezo_uio.observer.design import METHODS
+    from piezo_uio.observer.design import METHODS, Observer
 
     if not isinstance(observer, Observer):
         raise PiezoUIOError("export_header: expected a piezo_uio.observer.design.Observer (or an observer file path)")

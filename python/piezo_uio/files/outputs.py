@@ -13,8 +13,8 @@ from __future__ import annotations
 import os
 from typing import Iterable, Mapping, Sequence
 
-from piezo_uio.files.atomic import STDOUT
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.files.atomic import STDOUT
 
 __all__ = ["output_format", "check_paths", "FORMATS"]
 

@@ -46,8 +46,18 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.operators import (APIParams, CreepParams, EverettParams, PIParams, PreisachParams, build_operator,
-                         everett_cell_columns, play_outputs, preisach_centres, preisach_rows)
+from piezo_uio.hysteresis.operators import (
+    APIParams,
+    CreepParams,
+    EverettParams,
+    PIParams,
+    PreisachParams,
+    build_operator,
+    everett_cell_columns,
+    play_outputs,
+    preisach_centres,
+    preisach_rows,
+)
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES", "HysteresisFit",
            "fit_hysteresis", "parse_classes", "rest_samples", "heldout_mask", "format_class_table"]
@@ -334,7 +344,6 @@ def _sign_nnls(A, b, lo, hi):
 
 def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time):
     """(params, offset, prediction at every row) for one candidate fitted on the rows ``fit_rows``."""
-    u = cols.u
     if kind in ("pi", "api"):
         r, P = cols.pi(size)
         X = P if kind == "pi" else np.column_stack([P, cols.poly()])

@@ -57,9 +57,9 @@ def zero_margin(Ts: float, tau_max: float = ZERO_TAU_MAX) -> float:
 def sampled_force_zeros(Ts: float, dyn: Mapping[str, tuple], compliance) -> np.ndarray:
     """Invariant zeros of the sampled force path (Ad, BF, C) of the model with dynamics ``dyn``
     ({key: (num, den)}) and ``compliance`` (2, 2), discretised as ``design`` does."""
-    from piezo_uio.observer.design import invariant_zeros
     from piezo_uio.model.model import Model
     from piezo_uio.model.realization import discretize
+    from piezo_uio.observer.design import invariant_zeros
 
     trial = Model.build(Ts, dyn, np.asarray(compliance, float), {k: ([0.0], [1.0]) for k in TRANSFERS})
     pl = discretize(trial)
@@ -268,8 +268,8 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
 
 def _kalman_hint(cand, Ts, S) -> str:
     """"`design --method kalman` works on this model (checked)" or why not."""
-    from piezo_uio.observer.design import DesignError, design_observer
     from piezo_uio.model.model import Model
+    from piezo_uio.observer.design import DesignError, design_observer
 
     try:
         m = Model.build(Ts, cand["_dyn"], np.asarray(S, float), {k: ([0.0], [1.0]) for k in TRANSFERS})

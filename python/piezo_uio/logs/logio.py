@@ -86,8 +86,8 @@ from typing import IO, Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from piezo_uio.files.atomic import AtomicWriter as _AtomicWriter
 from piezo_uio.errors import LogError
+from piezo_uio.files.atomic import AtomicWriter as _AtomicWriter
 from piezo_uio.limits import MAT5_MAX_BYTES, MAX_LINE_BYTES
 
 __all__ = [

@@ -59,11 +59,22 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.errors import ModelError
-from piezo_uio.hysteresis.operators import _err, _number, _vector  # (the shared validation helpers)
-from piezo_uio.hysteresis.operators import (APIParams, CreepParams, PIParams, PreisachParams, check_params, hysteresis_to_dict,
-                         is_classical_pi, parse_hysteresis, scaled)
+from piezo_uio.files.atomic import AtomicWriter
+from piezo_uio.hysteresis.operators import (  # (the shared validation helpers)
+    APIParams,
+    CreepParams,
+    PIParams,
+    PreisachParams,
+    _err,
+    _number,
+    _vector,
+    check_params,
+    hysteresis_to_dict,
+    is_classical_pi,
+    parse_hysteresis,
+    scaled,
+)
 
 __all__ = [
     "TRANSFERS",

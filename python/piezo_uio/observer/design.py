@@ -60,8 +60,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.errors import DesignError, ModelError
+from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.model.realization import TRANSFERS, discretize, force_input_matrix, realize
 
 __all__ = [

@@ -17,9 +17,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from piezo_uio.logs import logio
 from piezo_uio.errors import LogError, PiezoUIOError
 from piezo_uio.limits import INPUT_LIMIT
+from piezo_uio.logs import logio
 
 __all__ = ["estimate_log", "estimate_logs", "estimate_outputs", "ErrorAccumulator", "VoltageRange"]
 

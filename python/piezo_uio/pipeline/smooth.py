@@ -45,8 +45,8 @@ from typing import Callable
 import numpy as np
 import scipy.linalg
 
-from piezo_uio.logs import logio
 from piezo_uio.errors import DesignError, PiezoUIOError
+from piezo_uio.logs import logio
 
 __all__ = ["SmootherModel", "smoother_model", "smooth_arrays", "smooth_log"]
 
@@ -59,8 +59,8 @@ class SmootherModel:
     backward runtimes of the smoother (module doc)."""
 
     def __init__(self, observer, model=None):
-        from piezo_uio.observer.design import NU, Observer, design_observer
         from piezo_uio.model.model import Model
+        from piezo_uio.observer.design import NU, Observer, design_observer
 
         if model is None:
             model = Model.from_dict(observer.model, source="observer file: model")

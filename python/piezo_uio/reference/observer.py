@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from piezo_uio.observer.design import Observer, load_observer, observer_from_dict
 from piezo_uio.limits import INPUT_LIMIT
+from piezo_uio.observer.design import Observer, load_observer, observer_from_dict
 
 __all__ = ["ReferenceObserver"]
 

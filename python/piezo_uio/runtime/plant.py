@@ -24,10 +24,16 @@ import numpy as np
 
 from piezo_uio import _core
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.runtime.front_end import (core_transfers, front_end_cells, front_end_sizes, front_end_spec, is_classical_pi,
-                       model_front_end)
 from piezo_uio.model.model import TRANSFERS, Model
 from piezo_uio.model.realization import discretize
+from piezo_uio.runtime.front_end import (
+    core_transfers,
+    front_end_cells,
+    front_end_sizes,
+    front_end_spec,
+    is_classical_pi,
+    model_front_end,
+)
 
 __all__ = ["Plant", "Estimator", "EstimateChunk", "STATUS_VOLTAGE_HELD", "STATUS_MEASUREMENT_PREDICTED"]
 

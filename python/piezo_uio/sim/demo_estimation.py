@@ -13,10 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from piezo_uio.sim import scenarios
-from piezo_uio.observer.design import design_observer
 from piezo_uio.model.model import Model
+from piezo_uio.observer.design import design_observer
 from piezo_uio.runtime.plant import Estimator
+from piezo_uio.sim import scenarios
 
 NOISE_RMS = 0.005  #: [um] sensor noise of the demo
 METHODS = ("uio", "inverse", "kalman")

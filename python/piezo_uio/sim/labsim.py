@@ -513,9 +513,9 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
     list of PNG files. The figures are in ``end_to_end.last_result`` too.
     """
     from piezo_uio import plots
-    from piezo_uio.observer.design import design_observer
     from piezo_uio.identification.identify import format_identification_report, identify_model
     from piezo_uio.logs.logio import read_log
+    from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.scenarios import metrics
 
