@@ -6,18 +6,7 @@ import numpy as np
 import pytest
 
 from piezo_uio.logs.logio import read_log
-from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
-
-
-def test_bouc_wen_is_rate_independent():
-    u_coarse = 5 * np.sin(np.linspace(0, 3 * np.pi, 301))
-    u_fine = 5 * np.sin(np.linspace(0, 3 * np.pi, 3001))
-    h1 = bouc_wen(u_coarse, 0.3, 0.01, 0.01)
-    h2 = bouc_wen(u_fine, 0.3, 0.01, 0.01)
-    np.testing.assert_allclose(h1, h2[::10], atol=1e-7)
-    # a held input holds h
-    h3 = bouc_wen(np.r_[0.0, 2.0, 2.0, 2.0], 0.3, 0.01, 0.01)
-    assert h3[1] == h3[2] == h3[3] and h3[1] > 0
+from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, end_to_end, log_creep
 
 
 def _density(r, c):

@@ -122,11 +122,8 @@ def cmd_demo(args) -> int:
     echo = (lambda msg: None) if args.quiet else _echo
     estimation = None
     if not args.no_estimation:
-        try:
-            from piezo_uio.sim.demo_estimation import estimation_demo as estimation
-        except ImportError:  # the observer part is optional while it is being built
-            estimation = None
-    files = run_demo(args.out, _load_model("paper"), echo=echo, estimation=estimation)
+        from piezo_uio.sim.demo_estimation import estimation_demo as estimation
+    run_demo(args.out, _load_model("paper"), echo=echo, estimation=estimation)
     if not args.no_estimation and not args.no_end_to_end:
         from piezo_uio.sim.labsim import end_to_end
 
@@ -134,7 +131,6 @@ def cmd_demo(args) -> int:
              "design -> estimate")
         e2e = end_to_end(os.path.join(args.out, "end_to_end"), echo=echo)
         echo("wrote: " + ", ".join(os.path.relpath(f, args.out) for f in e2e) + f" in {args.out}")
-        files += e2e
     return 0
 
 

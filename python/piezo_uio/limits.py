@@ -1,4 +1,4 @@
-"""Documented bounds on inputs (issue 13): what a file or a sample may be before it is refused or
+"""Documented bounds on inputs (docs/robustness.md): what a file or a sample may be before it is refused or
 treated as invalid. One place, so that the readers, the observers and the documentation agree."""
 
 from __future__ import annotations

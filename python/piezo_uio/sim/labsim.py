@@ -16,8 +16,7 @@ The plant (:class:`LabPlant`, defaults in :data:`LAB_DEFAULTS`), what differs fr
   PI can represent it; l = 10 %; a quadratic asymmetry c2 no classical PI has either. k_ij makes the
   slope of the +-10 V loop the paper model's static gain; about 17 % (direct) and 8 % (cross) loop
   width at 0 V on a 7 V loop. A 15-hysteron PI fitted to a 7 V decaying sine misses it by ~1.0-1.2 um
-  RMS, ~2-3 um max. (Earlier versions used a Bouc-Wen share, which has no exact return-point
-  memory; :func:`bouc_wen` is kept for reference.)
+  RMS, ~2-3 um max.
 * **creep** (:func:`log_creep`): after the hysteresis, 16 first-order modes with time constants
   log-spaced from 3 ms to 30 s and equal gains, 2.5 % in all: a logarithmic-like creep of ~0.6 % of
   a step per decade of time (not the model's creep operator: other and many more time constants);
@@ -47,12 +46,11 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import scipy.integrate
 import scipy.signal
 
 from piezo_uio.model.model import TRANSFERS, input_index, output_index
 
-__all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "bouc_wen", "calibration_signals", "validation_signals",
+__all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "calibration_signals", "validation_signals",
            "write_lab_logs", "end_to_end", "LOG_NAMES", "VALIDATION_NAMES"]
 
 #: The plant's parameters (see the module doc).
@@ -84,50 +82,6 @@ LAB_DEFAULTS = {
 
 LOG_NAMES = ("step_y", "step_z", "sine_y", "sine_z", "push_y", "push_z")
 VALIDATION_NAMES = ("null_force", "pushes", "combined")
-
-
-# --------------------------------------------------------------------------------------------------
-# Bouc-Wen
-# --------------------------------------------------------------------------------------------------
-
-
-def bouc_wen(u, alpha: float, beta: float, gamma: float, h0: float = 0.0, u0: float = 0.0) -> np.ndarray:
-    """Bouc-Wen (n = 1) hysteretic variable h (N,) for the input samples u (N,), from (u0, h0).
-
-    dh/du = alpha - beta sign(du) h - gamma |h| on each monotone run of u (rate independent),
-    integrated with solve_ivp (RK45, rtol 1e-9) along the run and read at every sample of it.
-    """
-    u = np.asarray(u, dtype=float)
-    h = np.empty(u.size)
-    du = np.diff(np.r_[u0, u])
-    sgn = np.sign(du)
-    moving = np.flatnonzero(sgn != 0)
-    if moving.size == 0:
-        h[:] = h0
-        return h
-    # groups of moving samples with one direction
-    brk = np.flatnonzero(np.diff(sgn[moving]) != 0) + 1
-    groups = np.split(moving, brk)
-    hk, uk = h0, u0
-    filled = np.zeros(u.size, bool)
-    for g in groups:
-        s = float(sgn[g[0]])
-        ug = u[g]
-
-        def f(_x, y, s=s):
-            return [alpha - beta * s * y[0] - gamma * abs(y[0])]
-
-        sol = scipy.integrate.solve_ivp(f, (uk, ug[-1]), [hk], method="RK45", rtol=1e-9, atol=1e-12,
-                                        dense_output=True)
-        hv = sol.sol(ug)[0]
-        h[g] = hv
-        filled[g] = True
-        hk, uk = float(hv[-1]), float(ug[-1])
-    # samples without movement hold the last value
-    idx = np.where(filled, np.arange(u.size), -1)
-    idx = np.maximum.accumulate(idx)
-    out = np.where(idx >= 0, h[np.maximum(idx, 0)], h0)
-    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -554,7 +508,7 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
                                                 title=f"Lab-like plant: {_TITLES.get(name, name)}",
                                                 marks=steps or None, U=ch.U))
     echo("estimation on the validation logs (mN, y / z):")
-    echo("  log          max               max excl. 30 ms after steps   RMS            target (issue 12)")
+    echo("  log          max               max excl. 30 ms after steps   RMS            target")
     targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.05 (tracking)",
                "combined": "RMS <= 0.4 (sines + pushes)"}
     for name, m in table.items():

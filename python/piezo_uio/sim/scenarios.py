@@ -6,7 +6,7 @@
 * :func:`mismatched_model` -- the "lab" plant: every resonance 1 % higher, its damping 30 % higher;
 * :func:`simulate_lab` -- measured displacements (true plant + white sensor noise) and the g = Gamma(U)
   the observer computes from the voltages with *its* model;
-* :func:`metrics` / :func:`evaluate` -- the error figures of issue 3 (null-force max error with and
+* :func:`metrics` / :func:`evaluate` -- the error figures of the targets (null-force max error with and
   without the 30 ms after each step, tracking RMS and max, per axis).
 
 Every scenario is a dict: ``t`` (N,) [s], ``U`` (N, 2) [V], ``F`` (N, 2) [mN], ``step_times`` [s],
@@ -34,7 +34,7 @@ __all__ = [
     "format_targets",
 ]
 
-#: Issue 3's targets [mN], per axis: (exact plant, mismatched plant).
+#: Targets [mN], per axis: (exact plant, mismatched plant) (README "What it achieves").
 TARGETS = {"null_force_max": (0.05, 0.15), "tracking_rms": (0.15, 0.2)}
 
 
@@ -242,7 +242,7 @@ def main(argv=None):
     """``python -m piezo_uio.sim.scenarios [--method M] [design options]``: the target table.
 
     Designs on the built-in paper model (or ``--model FILE``) and prints the design summary and the
-    figures of issue 3 for the exact and the mismatched plant. Without --method: every method's
+    target figures for the exact and the mismatched plant. Without --method: every method's
     default design, plus the paper's literal first-order filter with tau_f = Ts.
     """
     import argparse
