@@ -6,7 +6,7 @@ circle from Python, not from this tool). Prints the modules by subpackage with t
 edges between subpackages, then the checks:
 
 * import circles (strongly connected components of the module graph): none allowed;
-* production modules that import ``piezo_uio.reference.plant`` (the test oracles): none allowed;
+* production modules that import ``piezo_uio.reference`` (the test oracles): none allowed;
 * modules over ``--max-lines`` lines, and the biggest module's share of the package.
 
 Exit code 1 when a check fails. ``python tools/import_graph.py`` (``--json`` for the figures as JSON).
@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "python"
 PACKAGE = "piezo_uio"
-ORACLES = "piezo_uio.reference.plant"
+ORACLES = "piezo_uio.reference"
 
 
 def module_name(path: Path, root: Path) -> str:
