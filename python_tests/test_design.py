@@ -397,7 +397,7 @@ def test_mismatched_model(paper):
     np.testing.assert_array_equal(mm.compliance, paper.compliance)
 
 
-def test_simulate_lab_is_the_reference_plant(paper):
+def test_simulate_lab_matches_the_reference_plant(paper):
     from piezo_uio.reference.plant import ReferencePlant
 
     Ts = paper.sample_time
@@ -407,10 +407,12 @@ def test_simulate_lab_is_the_reference_plant(paper):
     for model in (paper, mismatched_model(paper)):
         lab = simulate_lab(model, sc, noise_rms=0.005, seed=9)
         ref = ReferencePlant(model).simulate(sc["U"], sc["F"])
-        # 1e-11 relative: transfer-function filtering of the same ZOH blocks (ss2tf of a 3x3
-        # discrete block is well conditioned) against the reference's state-space loop
+        # 1e-11 relative: the compiled plant (its own realisation, exact ZOH) against the reference's
+        # ZOH blocks; measured 2e-14 and 6e-14
         assert np.max(np.abs(lab["delta_clean"] - ref)) < 1e-11 * np.max(np.abs(ref))
-        np.testing.assert_array_equal(lab["g"], ReferencePlant(model).gamma(sc["U"]))
+        # g: the numpy operators against the reference PI, the same hysterons summed in another
+        # order: rounding only (measured 7e-15 um on a 30 um signal)
+        np.testing.assert_allclose(lab["g"], ReferencePlant(model).gamma(sc["U"]), rtol=0, atol=1e-12)
         noise = lab["delta"] - lab["delta_clean"]
         assert np.std(noise) == pytest.approx(0.005, rel=0.02)  # 27k samples: 0.4 % standard error
 

@@ -20,7 +20,9 @@ import math
 
 import numpy as np
 
+from piezo_uio.hysteresis.operators import front_end
 from piezo_uio.model.realization import TRANSFERS
+from piezo_uio.runtime.plant import Plant
 
 __all__ = [
     "fig5_null_force",
@@ -120,54 +122,35 @@ def mismatched_model(model, freq_scale=1.01, damping_scale=1.30):
 
 
 def _gamma(model, U):
-    """g = Gamma(U) (N, 4) with the reference PI, evaluated once per run of constant U.
+    """g = Gamma(U) (N, 4) with the numpy operators of ``piezo_uio.hysteresis``, evaluated once per run of
+    constant U.
 
     Exact: a play operator fed the same input twice in a row returns the same output, so the PI
     only needs the samples where U changes (the scenarios hold U piecewise constant).
     """
-    from piezo_uio.reference.plant import ReferencePlant
-
     U = np.asarray(U, dtype=float)
     if any(model.hysteresis[k].creep is not None for k in model.hysteresis):
-        return ReferencePlant(model).gamma(U)  # creep moves under a held U: every sample
+        return front_end(model).run(U)  # creep moves under a held U: every sample
     change = np.ones(U.shape[0], dtype=bool)
     change[1:] = np.any(U[1:] != U[:-1], axis=1)
     idx = np.nonzero(change)[0]
-    g_runs = ReferencePlant(model).gamma(U[idx])
+    g_runs = front_end(model).run(U[idx])
     return g_runs[np.cumsum(change) - 1]
-
-
-def _linear_response(model, v):
-    """delta (N, 2) of the dynamics driven by v (N, 4), from the reference plant's ZOH blocks."""
-    import scipy.signal
-
-    from piezo_uio.reference.plant import ReferencePlant
-
-    plant = ReferencePlant(model)
-    delta = np.zeros((v.shape[0], 2))
-    for t, key in enumerate(TRANSFERS):
-        ad, bd, c = plant.blocks[key]
-        b, a = scipy.signal.ss2tf(ad, bd, c, np.zeros((1, 1)))
-        delta[:, 0 if key[0] == "y" else 1] += scipy.signal.lfilter(b[0], a, v[:, t])
-    return delta
 
 
 def simulate_lab(model_true, scenario, noise_rms=0.005, seed=0, observer_model=None):
     """Measured displacements of the true plant with white sensor noise.
 
-    The plant is the reference plant of ``piezo_uio.reference.plant`` (its PI and its exact-ZOH blocks),
-    delta[k] = C x[k], x[k+1] = Ad x[k] + Bd (g[k] + E F[k]). Returns dict(delta (N, 2) noisy [um],
-    delta_clean, g (N, 4) = Gamma(U) of ``observer_model`` (default ``model_true``), noise (N, 2)).
+    The plant is the compiled plant of Eq. 1 (:class:`piezo_uio.runtime.plant.Plant`, checked step for
+    step against the independent reference in the tests), delta[k] = C x[k],
+    x[k+1] = Ad x[k] + Bd (g[k] + E F[k]). Returns dict(delta (N, 2) noisy [um], delta_clean,
+    g (N, 4) = Gamma(U) of ``observer_model`` (default ``model_true``), noise (N, 2)).
     """
-    from piezo_uio.model.realization import force_input_matrix
-
     U, F = np.asarray(scenario["U"], float), np.asarray(scenario["F"], float)
-    g_true = _gamma(model_true, U)
-    v = g_true + F @ force_input_matrix(model_true).T
-    delta_clean = _linear_response(model_true, v)
+    delta_clean = Plant(model_true).simulate(U, F)
     rng = np.random.default_rng(seed)
     noise = noise_rms * rng.standard_normal(delta_clean.shape)
-    g = g_true if observer_model is None else _gamma(observer_model, U)
+    g = _gamma(model_true if observer_model is None else observer_model, U)
     return {"delta": delta_clean + noise, "delta_clean": delta_clean, "g": g, "noise": noise}
 
 
