@@ -12,19 +12,14 @@ import pytest
 from piezo_uio.errors import DesignError, ModelError
 from piezo_uio.model.model import Transfer, load_model
 from piezo_uio.model.realization import discretize
-from piezo_uio.observer.design import (
-    METHODS,
-    continuous_invariant_zeros,
-    design_observer,
-    force_filter,
-    format_report,
-    invariant_zeros,
-    invariant_zeros_pencil,
-    load_observer,
-    run_runtime,
-    steady_state_gain,
-)
+from piezo_uio.observer.design import design_observer
+from piezo_uio.observer.figures import steady_state_gain
+from piezo_uio.observer.file import METHODS, load_observer
+from piezo_uio.observer.force_filter import force_filter
+from piezo_uio.observer.report import format_design_report
+from piezo_uio.observer.structure import continuous_invariant_zeros, invariant_zeros, invariant_zeros_pencil
 from piezo_uio.reference.observer import ReferenceObserver
+from piezo_uio.reference.runtime_form import run_runtime_form
 from piezo_uio.sim.scenarios import (
     TARGETS,
     evaluate_targets,
@@ -112,7 +107,7 @@ def test_refuses_unstable_observer_unless_allowed(paper):
         design_observer(paper, **kw)
     obs = design_observer(paper, allow_unstable=True, **kw)
     assert obs.report["stable"] is False and obs.report["spectral_radius"] > 1
-    assert "UNSTABLE" in format_report(obs.report)
+    assert "UNSTABLE" in format_design_report(obs.report)
 
 
 def test_bad_arguments(paper):
@@ -189,7 +184,7 @@ def test_report_figures(paper, observers):
     assert lit.gains["filter"]["tau"] == 5e-5 and lit.gains["filter"]["order"] == 1
     # the literal tau_f = Ts barely filters: the raw inverse noise, > 0.3 mN RMS at 5 nm
     assert min(lit.report["expected_force_noise_rms_mN"]) > 0.3
-    text = format_report(rep)
+    text = format_design_report(rep)
     assert "invariant zeros" in text and "force-noise gain" in text
 
 
@@ -198,7 +193,7 @@ def test_noise_gain_matches_a_simulation(paper, observers):
     rng = np.random.default_rng(7)
     N = 200_000
     noise = rng.standard_normal((N, 2))
-    out = run_runtime(obs, noise, np.zeros((N, 4)))
+    out = run_runtime_form(obs, noise, np.zeros((N, 4)))
     rms = np.sqrt(np.mean(out["F_hat"][20_000:] ** 2, axis=0))
     gain = np.asarray(obs.report["force_noise_gain_mN_per_nm"]) * 1000.0  # per um of noise
     # 5 %: the estimate's correlation time is ~10 ms (200 samples), so 180k samples give ~900
@@ -211,8 +206,8 @@ def test_k_does_not_change_the_force_estimate(paper, observers):
     # two modes that are never excited; UIO and open-loop inverse give the same estimates
     sc = fig5_null_force(paper.sample_time, duration=0.3)
     lab = simulate_lab(mismatched_model(paper), sc, observer_model=paper)
-    a = run_runtime(observers[_id({"method": "uio", "poles": (0.3, 0.6)})], lab["delta"], lab["g"])
-    b = run_runtime(observers[_id({"method": "inverse"})], lab["delta"], lab["g"])
+    a = run_runtime_form(observers[_id({"method": "uio", "poles": (0.3, 0.6)})], lab["delta"], lab["g"])
+    b = run_runtime_form(observers[_id({"method": "inverse"})], lab["delta"], lab["g"])
     scale = np.max(np.abs(b["F_hat"]))
     assert np.max(np.abs(a["F_hat"] - b["F_hat"])) < 1e-9 * max(scale, 1.0)  # rounding only
 
@@ -229,7 +224,7 @@ def test_converges_to_a_constant_force(paper, method):
     F0 = np.array([3.0, -2.0])
     sc = {"U": np.tile([2.0, -1.0], (N, 1)), "F": np.tile(F0, (N, 1)), "step_times": []}
     lab = simulate_lab(paper, sc, noise_rms=0.005, seed=3)
-    out = run_runtime(obs, lab["delta"], lab["g"])
+    out = run_runtime_form(obs, lab["delta"], lab["g"])
     tail = out["F_hat"][int(0.4 / Ts):]  # after 10 time constants of the slowest mode (40 ms)
     sigma = np.asarray(obs.report["expected_force_noise_rms_mN"])
     # 6 sigma of the estimate's noise (exact from the Lyapunov equation) over 2000 correlated
@@ -253,7 +248,7 @@ def test_reference_equals_runtime(paper, observers, kw):
     delta[1001:1005] = np.inf
     g[2000, 1] = np.nan
     g[3000:3050] = -np.inf
-    a = run_runtime(obs, delta, g)
+    a = run_runtime_form(obs, delta, g)
     b = ReferenceObserver(obs).run(delta, g)
     for key in ("F_hat", "delta_hat", "x_hat"):
         scale = np.max(np.abs(b[key]))
@@ -275,7 +270,7 @@ def test_missing_samples_are_predicted_and_recover(paper, observers):
     lab = simulate_lab(paper, sc, noise_rms=1e-9, seed=1)
     delta = lab["delta"].copy()
     delta[int(0.2 / Ts):int(0.2 / Ts) + 20] = np.nan  # 1 ms sensor drop-out
-    out = run_runtime(obs, delta, lab["g"])
+    out = run_runtime_form(obs, delta, lab["g"])
     # during the gap the force is held at its last estimate: no jump beyond noise (1e-6 mN at
     # 1e-9 um noise) ...
     k0 = int(0.2 / Ts)
@@ -298,7 +293,7 @@ def test_observer_file_round_trip(paper, observers, tmp_path, method):
     back = load_observer(path)
     for k in ("Ao", "Bo", "Co", "Do", "Cp", "Dp"):
         np.testing.assert_array_equal(getattr(back, k), getattr(obs, k))  # JSON keeps float64 exactly
-    assert back.model == paper.to_dict()
+    assert back.model == paper
     assert back.report["force_bandwidth_hz"] == obs.report["force_bandwidth_hz"]
     N = 2000
     rng = np.random.default_rng(2)
@@ -440,12 +435,12 @@ def _non_minimum_phase(paper):
 
 
 def test_kalman_needs_a_detectable_augmented_pair():
-    from piezo_uio.observer.design import _check_detectable
+    from piezo_uio.observer.structure import check_detectable
 
     Aa = np.diag([1.0, 0.5, 0.9])
-    _check_detectable(Aa, np.array([[1.0, 0.0, 0.0]]))  # the unit mode is seen; the others are stable
+    check_detectable(Aa, np.array([[1.0, 0.0, 0.0]]))  # the unit mode is seen; the others are stable
     with pytest.raises(DesignError, match="not detectable: mode"):
-        _check_detectable(Aa, np.array([[0.0, 1.0, 1.0]]))  # the random-walk mode is not seen
+        check_detectable(Aa, np.array([[0.0, 1.0, 1.0]]))  # the random-walk mode is not seen
 
 
 def test_refusal_names_the_identify_options_that_work(paper):

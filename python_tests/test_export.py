@@ -168,7 +168,7 @@ def test_errors_and_atomic_write(tmp_path, paper_observer):
         export_header(obs, tmp_path / "a.hpp", scalar="half")
     with pytest.raises(PiezoUIOError, match="does not exist"):
         export_header(obs, tmp_path / "missing" / "a.hpp")
-    with pytest.raises(PiezoUIOError, match="expected a piezo_uio.observer.design.Observer"):
+    with pytest.raises(PiezoUIOError, match="expected a piezo_uio.observer.file.Observer"):
         export_header(42, tmp_path / "a.hpp")
     bad = dataclasses.replace(obs, Ao=np.where(np.eye(obs.nw) > 0, np.nan, obs.Ao))
     with pytest.raises(PiezoUIOError, match="Ao contains non-finite"):

@@ -6,9 +6,7 @@ a push with 5 nm noise. Compile tests are skipped when g++ or the Eigen headers 
 
 from __future__ import annotations
 
-import copy
 import glob
-import json
 import os
 import re
 import shutil
@@ -21,8 +19,9 @@ import pytest
 
 from piezo_uio.errors import ModelError
 from piezo_uio.export.header import export_header, render_header
-from piezo_uio.model.model import load_model
-from piezo_uio.observer.design import design_observer, load_observer
+from piezo_uio.model.model import Model, load_model
+from piezo_uio.observer.design import design_observer
+from piezo_uio.observer.file import load_observer, observer_from_dict
 from piezo_uio.runtime.plant import Estimator, Plant
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,8 +53,7 @@ def v2_observer(tmp_path_factory):
     through an observer file (save / load)."""
     model = load_model("paper")
     obs = design_observer(model, method="uio")
-    obs.model = copy.deepcopy(obs.model)
-    obs.model["hysteresis"] = v2_model()
+    obs.model = Model.from_dict({**obs.model.to_dict(), "version": 2, "hysteresis": v2_model()})
     path = tmp_path_factory.mktemp("obs") / "observer_v2.json"
     obs.save(path)
     return model, load_observer(path), path
@@ -163,11 +161,10 @@ def test_v2_header_refuses_a_bad_front_end(v2_observer):
     bad["zz"]["weights"] = bad["zz"]["weights"][:-1]
     with pytest.raises(ModelError, match=r"front_end\.zz\.weights"):
         render_header(obs, front_end=bad)
-    broken = copy.deepcopy(obs)
-    broken.model["hysteresis"]["yy"]["creep"]["time_constants"][1] = -1.0
-    with pytest.raises(ModelError, match=r"observer: model\.hysteresis\.yy\.creep\.time_constants\[1\]"):
-        render_header(broken)
-    json.dumps(broken.model)  # (still a plain model dict)
+    broken = obs.to_dict()  # (an observer holds a validated Model: a bad model is refused on load)
+    broken["model"]["hysteresis"]["yy"]["creep"]["time_constants"][1] = -1.0
+    with pytest.raises(ModelError, match=r"observer: model: hysteresis\.yy\.creep\.time_constants\[1\]"):
+        observer_from_dict(broken)
 
 
 @needs_compiler

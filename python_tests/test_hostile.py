@@ -279,7 +279,7 @@ def test_a_huge_sample_is_invalid_and_does_not_poison_the_estimate(ws, capsys, f
 
 def test_a_huge_sample_matches_a_nan_sample_exactly(ws, obs_file):
     """The observer treats 1e308 as it treats NaN: same outputs, bit for bit, before and after."""
-    from piezo_uio.observer.design import load_observer
+    from piezo_uio.observer.file import load_observer
     from piezo_uio.runtime.plant import Estimator
 
     a = log_arrays()
@@ -300,8 +300,9 @@ def test_a_huge_sample_matches_a_nan_sample_exactly(ws, obs_file):
 
 def test_python_references_treat_huge_samples_as_invalid(obs_file):
     from piezo_uio import _core
-    from piezo_uio.observer.design import load_observer, run_runtime
+    from piezo_uio.observer.file import load_observer
     from piezo_uio.reference.observer import ReferenceObserver
+    from piezo_uio.reference.runtime_form import run_runtime_form
 
     assert _core.INPUT_LIMIT == INPUT_LIMIT  # one bound in C++ and Python
     obs = load_observer(obs_file)
@@ -313,7 +314,7 @@ def test_python_references_treat_huge_samples_as_invalid(obs_file):
         d[100, 0] = v
         dn = delta.copy()
         dn[100, 0] = np.nan
-        for run_it in (lambda x: run_runtime(obs, x, g), lambda x: ReferenceObserver(obs).run(x, g)):
+        for run_it in (lambda x: run_runtime_form(obs, x, g), lambda x: ReferenceObserver(obs).run(x, g)):
             r, rn = run_it(d), run_it(dn)
             assert r["delta_replaced"][100] and np.all(np.isfinite(r["F_hat"]))
             np.testing.assert_array_equal(r["F_hat"], rn["F_hat"])

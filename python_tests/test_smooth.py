@@ -13,7 +13,8 @@ from piezo_uio.cli import main
 from piezo_uio.logs.logio import LogChunk, write_log_csv
 from piezo_uio.model.model import load_model
 from piezo_uio.observer.design import design_observer
-from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
+from piezo_uio.observer.smoother import SmootherModel
+from piezo_uio.pipeline.smooth import smooth_arrays
 from piezo_uio.runtime.plant import Estimator
 from piezo_uio.sim.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
 

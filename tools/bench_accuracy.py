@@ -73,9 +73,9 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
             F_hat = _truth_front_end(obs, model, plant, ch)
         elif python_front_end:
             from piezo_uio.hysteresis.operators import front_end
-            from piezo_uio.observer.design import run_runtime
+            from piezo_uio.reference.runtime_form import run_runtime_form
 
-            F_hat = run_runtime(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
+            F_hat = run_runtime_form(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
         else:
             F_hat = Estimator(obs, model).run(ch.U, ch.delta).F_hat
         steps = _step_times(ch.U, model.sample_time, ch.t) if name == "null_force" else []
@@ -87,10 +87,10 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
 def _truth_front_end(obs, model, plant, ch):
     """The designed observer's linear part fed with the lab's own hysteresis (scaled to the model's
     unit-DC D): what the pipeline gives with a perfect hysteresis model."""
-    from piezo_uio.observer.design import run_runtime
+    from piezo_uio.reference.runtime_form import run_runtime_form
 
     g = plant.hysteresis(ch.U)
-    return run_runtime(obs, ch.delta, g)["F_hat"]
+    return run_runtime_form(obs, ch.delta, g)["F_hat"]
 
 
 def summary_lines(r) -> list[str]:

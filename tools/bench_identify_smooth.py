@@ -26,7 +26,8 @@ def lab_case(out, seed, cutoff):
     from piezo_uio.identification.identify import identify_model
     from piezo_uio.logs.logio import read_log
     from piezo_uio.observer.design import DesignError, design_observer
-    from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
+    from piezo_uio.observer.smoother import SmootherModel
+    from piezo_uio.pipeline.smooth import smooth_arrays
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, LabPlant, _step_times, write_lab_logs
     from piezo_uio.sim.scenarios import metrics
@@ -65,7 +66,8 @@ def lab_case(out, seed, cutoff):
 def demo_case():
     from piezo_uio.model.paper import paper_model
     from piezo_uio.observer.design import design_observer
-    from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
+    from piezo_uio.observer.smoother import SmootherModel
+    from piezo_uio.pipeline.smooth import smooth_arrays
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.scenarios import fig5_null_force, fig6_pushes, metrics, simulate_lab
 

@@ -21,9 +21,9 @@ _LAZY = {
     "PIParams": "piezo_uio.model",
     "load_model": "piezo_uio.model",
     "Plant": "piezo_uio.runtime.plant",
-    "Observer": "piezo_uio.observer.design",
+    "Observer": "piezo_uio.observer.file",
     "design_observer": "piezo_uio.observer.design",
-    "load_observer": "piezo_uio.observer.design",
+    "load_observer": "piezo_uio.observer.file",
     "Estimator": "piezo_uio.runtime.plant",
     "fit_prandtl_ishlinskii": "piezo_uio.identification.identify",
 }

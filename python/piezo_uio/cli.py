@@ -24,16 +24,12 @@ import sys
 from typing import Sequence
 
 from piezo_uio import __version__
-from piezo_uio.errors import PiezoUIOError
+from piezo_uio.errors import PiezoUIOError, UsageError
 
 _LOG = logging.getLogger("piezo_uio")
 
 #: The PNGs that ``identify --report DIR`` writes (identify._figures), checked against the inputs.
 REPORT_FIGURES = ("identify_steps.png", "identify_hysteresis.png", "identify_compliance.png")
-
-
-class _Fail(Exception):
-    pass
 
 
 _ECHO = {"stream": None}  # where the status lines go: stdout, or stderr when an output is stdout ("-")
@@ -53,15 +49,15 @@ def _check_paths(inputs, outputs) -> None:
         _ECHO["stream"] = sys.stderr
 
 
-class _About:
-    """``with _About(path):`` an error while using the file ``path`` names it: a PiezoUIOError that does
+class _NamingFile:
+    """``with _NamingFile(path):`` an error while using the file ``path`` names it: a PiezoUIOError that does
     not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
     converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
 
     def __init__(self, path: str):
         self.path = str(path)
 
-    def __enter__(self) -> "_About":
+    def __enter__(self) -> "_NamingFile":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -81,7 +77,7 @@ class _About:
 def _load_model(spec: str):
     from piezo_uio.model.model import load_model
 
-    with _About(spec):
+    with _NamingFile(spec):
         return load_model(spec)
 
 
@@ -100,7 +96,7 @@ def cmd_simulate(args) -> int:
                          expected_ts=model.sample_time)
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
-    with _About(args.model):
+    with _NamingFile(args.model):
         delta = Plant(model).simulate(U, F)
     if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
         logio.write_npy(args.output, logio.LogChunk(log.t, U, delta, F, 0))
@@ -150,69 +146,51 @@ def _design_kwargs(args) -> dict:
 
 def cmd_design(args) -> int:
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.observer.design import design_observer, format_report
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.observer.report import format_design_report
 
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    with _About(args.model):
+    with _NamingFile(args.model):
         obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
-        _echo(format_report(obs.report))
+        _echo(format_design_report(obs.report))
         _echo(f"design: {obs.method} observer -> {args.output}")
     return 0
 
 
 # ------------------------------------------------------------------------------------------- estimate
 def _load_observer_or_design(spec: str, args):
-    from piezo_uio.observer.design import design_observer, load_observer
+    from piezo_uio.observer.design import design_observer
+    from piezo_uio.observer.file import FORMAT, load_observer
 
     if spec != "paper" and os.path.isfile(spec):
         from piezo_uio.files.jsonfile import load_json
 
         head = load_json(spec, PiezoUIOError, "model or observer file")
-        if isinstance(head, dict) and head.get("format") == "piezo_uio.observer":
-            with _About(spec):
+        if isinstance(head, dict) and head.get("format") == FORMAT:
+            with _NamingFile(spec):
                 return load_observer(spec)
     model = _load_model(spec)
-    with _About(spec):
+    with _NamingFile(spec):
         return design_observer(model, **_design_kwargs(args))
 
 
 def cmd_estimate(args) -> int:
-    from piezo_uio.pipeline.estimate import estimate_logs, estimate_outputs
+    from piezo_uio.pipeline.estimate import estimate_logs
+    from piezo_uio.pipeline.outputs import ESTIMATE_SUFFIX, SMOOTHED_SUFFIX, check_options, estimate_outputs
 
-    if args.output and args.out_dir:
-        raise _Fail("estimate: give -o OUT (one log) or --out-dir DIR, not both")
-    if len(args.logs) > 1 and args.output:
-        raise _Fail("estimate: several logs need --out-dir DIR, not -o")
-    if not args.output and not args.out_dir:
-        raise _Fail("estimate: give -o OUT.csv (one log) or --out-dir DIR")
-    if args.logs.count("-") > 1:
-        raise _Fail("estimate: standard input ('-') can be read once")
+    check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth)
     # every output (generated names included) against every input, before anything is read or written
     outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
-                            plot=args.plot, suffix=".smoothed.csv" if args.smooth else ".estimate.csv")
+                            plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX)
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
-    if args.smooth:
-        from piezo_uio.pipeline.estimate import _out_names
-        from piezo_uio.pipeline.smooth import smooth_log
-
-        if args.jobs != 1:
-            raise _Fail("estimate --smooth: one log at a time (--jobs 1)")
-        for log in args.logs:
-            out = args.output or os.path.join(args.out_dir, _out_names([log])[0] + ".smoothed.csv")
-            if args.out_dir:
-                os.makedirs(args.out_dir, exist_ok=True)
-            smooth_log(observer, log, out, summary=args.summary if len(args.logs) == 1 else None,
-                       plot=args.plot if len(args.logs) == 1 else None, columns=args.columns, quiet=args.quiet,
-                       resample=args.resample, echo=_echo, states=not args.no_states)
-        return 0
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
-                  resample=args.resample, echo=_echo, states=not args.no_states)
+                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)
     return 0
 
 
@@ -439,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = install()  # SIGINT / SIGTERM / SIGHUP: the first one unwinds, the later ones are ignored
     try:
         return args.func(args)
-    except _Fail as exc:
+    except UsageError as exc:
         print(f"piezo-uio: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except PiezoUIOError as exc:

@@ -6,11 +6,15 @@ command-line tool can print it as one line on stderr.
 
 from __future__ import annotations
 
-__all__ = ["PiezoUIOError", "ModelError", "LogError", "DesignError"]
+__all__ = ["PiezoUIOError", "UsageError", "ModelError", "LogError", "DesignError"]
 
 
 class PiezoUIOError(ValueError):
     """Base class of every error raised on bad input by piezo_uio."""
+
+
+class UsageError(PiezoUIOError):
+    """Options that exclude each other, or a missing one (the command line exits with code 2)."""
 
 
 class ModelError(PiezoUIOError):

@@ -1,6 +1,6 @@
 """Export one designed observer as a C++ header of constexpr parameters, for firmware builds.
 
-    from piezo_uio.observer.design import load_observer
+    from piezo_uio.observer.file import load_observer
     from piezo_uio.export.header import export_header
     export_header(load_observer("obs.json"), "observer_params.hpp", scalar="float")
 
@@ -177,12 +177,9 @@ def _schur_basis(Ao):
 
 
 def _pi_params(observer):
-    from piezo_uio.model.model import TRANSFERS, Model
+    from piezo_uio.model.model import TRANSFERS
 
-    if not isinstance(observer.model, dict) or "hysteresis" not in observer.model:
-        raise PiezoUIOError("observer: model: hysteresis missing (the PI front end is needed)")
-    # the same reading as piezo_uio.runtime.plant.Estimator (normalisation included)
-    model = Model.from_dict(observer.model, source="observer: model")
+    model = _observer_model(observer)
     pis = []
     for key in TRANSFERS:
         pi = model.hysteresis.get(key) if isinstance(model.hysteresis, dict) else None
@@ -204,9 +201,14 @@ def _front_end(observer, front_end):
     """The front end to export: ``front_end`` (a hysteresis section) or the observer's model's."""
     if front_end is not None:
         return front_end_spec(front_end, "front_end")
-    if not isinstance(observer.model, dict) or "hysteresis" not in observer.model:
-        raise PiezoUIOError("observer: model: hysteresis missing (the PI front end is needed)")
-    return model_front_end(observer.model, "observer: model")
+    return model_front_end(_observer_model(observer), "observer: model")
+
+
+def _observer_model(observer):
+    """The observer's model (a Model, parsed when the observer was loaded or designed)."""
+    if observer.model is None:
+        raise PiezoUIOError("observer: model missing (the PI front end is needed)")
+    return observer.model
 
 
 def _general_front_end_lines(spec, scalar: str, Ts: float):
@@ -319,10 +321,10 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
                   front_end=None) -> str:
     """The text of the parameter header for ``observer`` (see the module docstring). ``front_end``: a
     ``hysteresis`` section (docs/hysteresis.md, DC-normalised) to export instead of the model's."""
-    from piezo_uio.observer.design import METHODS, Observer
+    from piezo_uio.observer.file import METHODS, Observer
 
     if not isinstance(observer, Observer):
-        raise PiezoUIOError("export_header: expected a piezo_uio.observer.design.Observer (or an observer file path)")
+        raise PiezoUIOError("export_header: expected a piezo_uio.observer.file.Observer (or an observer file path)")
     if observer.method not in METHODS:  # (it becomes a string literal of the header)
         raise PiezoUIOError(f"observer: method must be one of {METHODS}")
     if scalar not in SCALARS:
@@ -438,7 +440,7 @@ def export_header(observer, path, scalar: str = "float", basis: str = "design", 
     """
     source = ""
     if isinstance(observer, (str, os.PathLike)):
-        from piezo_uio.observer.design import load_observer
+        from piezo_uio.observer.file import load_observer
 
         source = os.fspath(observer)
         observer = load_observer(source)

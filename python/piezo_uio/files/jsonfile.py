@@ -1,17 +1,27 @@
-"""Reading the tool's JSON files (model and observer files) so that no content can make a traceback:
-a size cap, integers of bounded length, nesting depth within what the parser handles; every problem is
-one line naming the file (and the line and column where the JSON parser gives one)."""
+"""The tool's JSON files (model, observer and summary files).
+
+Reading (:func:`load_json`): no content can make a traceback: a size cap, integers of bounded length,
+nesting depth within what the parser handles; every problem is one line naming the file (and the line and
+column where the JSON parser gives one).
+
+Writing (:func:`json_ready`, :func:`save_json`): one rule for every file the tool writes: arrays become
+nested lists, complex numbers ``[re, im]``, numpy scalars Python numbers, and every non-finite number
+(NaN, +-inf) ``null``, so that the text is strict JSON (no ``NaN`` / ``Infinity`` literals)."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Any
 
-from piezo_uio.errors import ModelError
+import numpy as np
+
+from piezo_uio.errors import ModelError, PiezoUIOError
+from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.limits import JSON_MAX_BYTES
 
-__all__ = ["load_json", "MAX_INT_DIGITS"]
+__all__ = ["load_json", "json_ready", "save_json", "MAX_INT_DIGITS"]
 
 #: An integer literal with more digits than this is refused (no parameter needs more than 20).
 MAX_INT_DIGITS = 100
@@ -60,3 +70,34 @@ def load_json(path: str | os.PathLike[str], error: type[Exception] = ModelError,
         raise error(f"{src}: invalid {what}: JSON nested too deeply") from None
     except (ValueError, OverflowError) as exc:
         raise error(f"{src}: invalid JSON: {str(exc)[:120]}") from None
+
+
+def json_ready(obj: Any) -> Any:
+    """A copy of ``obj`` that :func:`json.dumps` writes as strict JSON (recursively): dict keys as
+    strings, tuples and arrays as lists, complex numbers as ``[re, im]`` (an array's last axis), numpy
+    scalars as Python numbers, and every non-finite float (NaN, +-inf) as None (``null``)."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            return json_ready(np.stack([obj.real, obj.imag], axis=-1))
+        return json_ready(obj.tolist())
+    if isinstance(obj, (complex, np.complexfloating)):
+        return [json_ready(float(obj.real)), json_ready(float(obj.imag))]
+    if isinstance(obj, np.generic):
+        return json_ready(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def save_json(path: str | os.PathLike[str], data: Any, indent: int, error: type[Exception] = PiezoUIOError,
+              verb: str = "write", fsync: bool = False) -> None:
+    """Write ``json_ready(data)`` to ``path`` atomically (:class:`~piezo_uio.files.atomic.AtomicWriter`),
+    with a final newline."""
+    text = json.dumps(json_ready(data), indent=indent, allow_nan=False)
+    with AtomicWriter(path, "w", error=error, verb=verb, fsync=fsync) as fh:
+        fh.write(text)
+        fh.write("\n")

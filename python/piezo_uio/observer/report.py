@@ -1,4 +1,4 @@
-"""The design report as text, readable at a glance (``piezo-uio design``, :func:`piezo_uio.observer.design.format_report`).
+"""The design report as text, readable at a glance (``piezo-uio design``, :func:`format_design_report`).
 
 The first line is the verdict: method, stable or not, force bandwidth, force noise, and the slowest
 invariant zero (the lightly damped mode that no gain can move). Then the details, rounded: filter,
@@ -7,7 +7,7 @@ pairs on one line, repeated poles counted, and poles at z = 0 shown as deadbeat 
 sample; the s-plane frequency of a numerically tiny |z| means nothing).
 
 Only the formatting lives here: the report data (the JSON in the observer file) is built by
-:func:`piezo_uio.observer.design.design_report` and is not changed.
+:func:`piezo_uio.observer.figures.design_report` and is not changed.
 """
 
 from __future__ import annotations

@@ -43,79 +43,26 @@ import tempfile
 from typing import Callable
 
 import numpy as np
-import scipy.linalg
 
-from piezo_uio.errors import DesignError, PiezoUIOError
+from piezo_uio.errors import PiezoUIOError
 from piezo_uio.logs import logio
+from piezo_uio.observer.smoother import SmootherModel
+from piezo_uio.pipeline.summary import (
+    ErrorAccumulator,
+    PlotBuffer,
+    VoltageRange,
+    calibrated_range,
+    finish_log,
+    log_summary,
+)
+from piezo_uio.runtime.plant import Estimator
 
-__all__ = ["SmootherModel", "smoother_model", "smooth_arrays", "smooth_log"]
+__all__ = ["smooth_arrays", "smooth_log"]
 
 BLOCK = 65_536  #: samples per block of the backward and output passes
 
 
-class SmootherModel:
-    """The Kalman model of an observer (its own when it is a ``kalman`` observer, else a Kalman design
-    on its model with the defaults and its noise), its steady-state covariance and the forward and
-    backward runtimes of the smoother (module doc)."""
-
-    def __init__(self, observer, model=None):
-        from piezo_uio.model.model import Model
-        from piezo_uio.observer.design import NU, Observer, design_observer
-
-        if model is None:
-            model = Model.from_dict(observer.model, source="observer file: model")
-        self.model = model
-        kal = observer
-        if observer.method != "kalman":
-            noise = observer.report.get("noise_rms_um") if isinstance(observer.report, dict) else None
-            try:
-                kal = design_observer(model, method="kalman", noise_rms=float(noise or 0.005))
-            except DesignError as exc:
-                raise DesignError(f"estimate --smooth: the smoother runs on the Kalman model and it cannot be "
-                                  f"designed on this model: {exc}") from None
-        g = kal.gains
-        Aa, Ba, Ca, Q, R, L = (np.asarray(g[k], float) for k in ("Aa", "Ba", "Ca", "Q", "R", "L"))
-        na = Aa.shape[0]
-        n = kal.nx
-        try:
-            P = scipy.linalg.solve_discrete_are(Aa.T, Ca.T, Q, R)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise DesignError(f"estimate --smooth: no stabilising Riccati solution ({exc})") from None
-        S = Ca @ P @ Ca.T + R
-        At = Aa @ (np.eye(na) - L @ Ca)
-        self.P, self.S = P, S
-        self.Aa, self.Ba, self.Ca, self.L, self.na, self.n = Aa, Ba, Ca, L, na, n
-        self.force_index = slice(n, n + 2)
-        self.C = Ca[:, :n]
-        self.kalman = kal
-        self.noise_rms = float(kal.report.get("noise_rms_um", 0.005))
-        Sd = np.hstack([np.eye(2), np.zeros((2, 4))])
-        # forward runtime: the Kalman predictor w = xp[k] (the kalman observer's own Ao, Bo), outputs
-        # [F(2), delta_hat(2) of the filter, xp (na), nu (2)]  (nx = na + 2 - 0: 4 + na + 2 rows)
-        IL = np.eye(na) - L @ Ca
-        Co = np.vstack([IL[n:n + 2], Ca[:, :n] @ IL[:n], np.eye(na), -Ca])
-        Do = np.vstack([(L @ Sd)[n:n + 2], Ca[:, :n] @ (L @ Sd)[:n], np.zeros((na, NU)), Sd])
-        self.forward = Observer(method="kalman", Ts=kal.Ts, nx=na + 2, Ao=kal.Ao, Bo=kal.Bo, Co=Co, Do=Do,
-                                Cp=kal.Cp, Dp=kal.Dp, gains={}, report={}, model=kal.model)
-        # backward runtime, in reversed time j = N-1-k: w[j] = lambda[k+1], input u = [nu[k], 0 (4)],
-        # out[j] = P lambda[k] (the first 4 + (na - 4) = na rows)
-        Bl = Ca.T @ np.linalg.inv(S)
-        Ab = At.T
-        Bb = np.hstack([Bl, np.zeros((na, 4))])
-        self.backward = Observer(method="kalman", Ts=kal.Ts, nx=na - 4, Ao=Ab, Bo=Bb, Co=P @ Ab, Do=P @ Bb,
-                                 Cp=np.zeros((2, na)), Dp=np.zeros((2, 4)), gains={}, report={}, model=kal.model)
-
-    @property
-    def Ts(self) -> float:
-        return self.kalman.Ts
-
-
-def smoother_model(observer, model=None) -> SmootherModel:
-    """:class:`SmootherModel` of ``observer`` (any method)."""
-    return SmootherModel(observer, model)
-
-
-H = 6  #: leading columns of the temporary store: t, status, Fy, Fz, y, z
+LEAD = 6  #: leading columns of the temporary store: t, status, Fy, Fz, y, z (then xp, nu)
 
 
 class _ArrayStore:
@@ -158,15 +105,13 @@ class _FileStore:
 
 
 def _backward(sm: SmootherModel, store, echo_bar=None) -> None:
-    """Backward pass in place over ``store`` (N, H + na + 2) = [t, status, Fy, Fz, y, z, xp, nu]:
+    """Backward pass in place over ``store`` (N, LEAD + na + 2) = [t, status, Fy, Fz, y, z, xp, nu]:
     xp -> xs = xp + P lambda, from the end of the log in blocks (the compiled runtime keeps lambda)."""
-    from piezo_uio.runtime.plant import Estimator
-
     na = sm.na
     N = store.shape[0]
     back = Estimator(sm.backward, sm.model)
-    xp = slice(H, H + na)
-    nu = slice(H + na, H + na + 2)
+    xp = slice(LEAD, LEAD + na)
+    nu = slice(LEAD + na, LEAD + na + 2)
     end = N
     while end > 0:
         start = max(0, end - BLOCK)
@@ -183,16 +128,14 @@ def _backward(sm: SmootherModel, store, echo_bar=None) -> None:
 def smooth_arrays(observer, U, delta, model=None) -> dict:
     """The smoother on arrays in memory (tests, benchmarks): U, delta (N, 2) -> dict(F_hat (N, 2),
     delta_hat (N, 2), x_hat (N, n), valid (N,), F_filtered (N, 2): the forward Kalman filter's)."""
-    from piezo_uio.runtime.plant import Estimator
-
     sm = observer if isinstance(observer, SmootherModel) else SmootherModel(observer, model)
     est = Estimator(sm.forward, sm.model)
     ch = est.run(U, delta)
-    store = np.zeros((ch.F_hat.shape[0], H + sm.na + 2))
+    store = np.zeros((ch.F_hat.shape[0], LEAD + sm.na + 2))
     store[:, 1] = ch.status
-    store[:, H:] = ch.x_hat
+    store[:, LEAD:] = ch.x_hat
     _backward(sm, _ArrayStore(store))
-    xs = store[:, H:H + sm.na]
+    xs = store[:, LEAD:LEAD + sm.na]
     return {"F_hat": xs[:, sm.force_index].copy(), "delta_hat": xs[:, :sm.n] @ sm.C.T,
             "x_hat": xs[:, :sm.n].copy(), "valid": ch.valid, "F_filtered": ch.F_hat}
 
@@ -202,15 +145,13 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                echo: Callable[[str], None] | None = None, states: bool = True, plot: str | None = None) -> dict:
     """``estimate --smooth`` of one log: the smoothed estimate written to ``output`` (CSV, or .npy), in
     the format of ``estimate``; returns (and writes to ``summary``) the summary of ``estimate_log``
-    with ``"smoothed": True`` and the per-axis errors when the log has reference forces."""
-    from piezo_uio.pipeline.estimate import ErrorAccumulator, _PlotBuffer, _write_json_atomic
-    from piezo_uio.runtime.plant import Estimator
+    (:mod:`piezo_uio.pipeline.summary`: the same checks and figures) with ``"smoothed": True``."""
 
     if os.path.exists(output) and os.path.exists(log_path) and os.path.samefile(output, log_path):
         raise PiezoUIOError(f"{output}: the output is the input log {log_path}; refusing to overwrite it")
     sm = SmootherModel(observer)
     est = Estimator(sm.forward, sm.model)
-    width = H + sm.na + 2
+    width = LEAD + sm.na + 2
     out_dir = os.path.dirname(os.path.abspath(output)) or "."
     sfd = None
     try:  # next to the output (same file system as the result); a special output (a pipe): the temp dir
@@ -222,23 +163,27 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                                                        resample=resample, chunk_size=chunk_size) as reader:
             info = reader.info
             has_force = info.has_force
+            vrange = VoltageRange(calibrated_range(sm.model))
             n = 0
+            n_flagged = 0  # samples the observer did not take as measured (status != 0)
             with logio.progress(info.n_samples or info.n_samples_estimate,
                                 os.path.basename(log_path) + " (forward)", quiet) as bar:
                 for chunk in reader.iter_chunks():
+                    vrange.add(chunk.U)
                     ch = est.run(chunk.U, chunk.delta)
+                    n_flagged += int(np.count_nonzero(ch.status))
                     blk = np.zeros((len(chunk), width))
                     blk[:, 0] = chunk.t
                     blk[:, 1] = ch.status
                     if chunk.F is not None:
                         blk[:, 2:4] = chunk.F
                     blk[:, 4:6] = chunk.delta
-                    blk[:, H:] = ch.x_hat
+                    blk[:, LEAD:] = ch.x_hat
                     fh.write(blk.tobytes())
                     n += len(chunk)
                     bar.update(len(chunk))
             stats = reader.stats
-            warnings = list(reader.warnings)
+            warnings = list(reader.warnings) + vrange.warnings()
             sample_time = float(info.sample_time)
         if n == 0:
             raise PiezoUIOError(f"{log_path}: no samples to smooth")
@@ -248,7 +193,7 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             _backward(sm, store, bar)
         # output pass (forward order); reference forces read again for the error figures
         acc = ErrorAccumulator() if has_force else None
-        buf = _PlotBuffer(n) if plot else None
+        buf = PlotBuffer(n) if plot else None
         nx = sm.n
         with logio.EstimateWriter(output, nx if states else 0) as writer:
             for k in range(0, n, BLOCK):
@@ -267,32 +212,14 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             os.unlink(tmp)
         except FileNotFoundError:
             pass
-    result = {
-        "log": os.path.basename(log_path), "output": os.path.basename(output), "method": observer.method,
-        "smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)",
-        "samples": int(stats.n_samples), "invalid_samples": int(stats.n_invalid),
-        "duration_s": float(stats.duration), "sample_time_s": sample_time, "warnings": warnings,
-    }
-    if acc is not None:
-        result["errors"] = acc.result()
-    if plot:
-        from piezo_uio.plots import save_estimate_plot
-
-        t, F_hat, delta, delta_hat, F = buf.arrays()
-        save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{os.path.basename(log_path)}: smoothed")
-    if summary:
-        _write_json_atomic(summary, result)
-    if echo is not None and not quiet:
-        for w in warnings:
-            echo(f"warning: {log_path}: {w}")
-        from piezo_uio.pipeline.estimate import summary_line
-
-        echo(summary_line(result, output, note="smoothed"))
+    result = log_summary(log_path, output, observer.method, stats, sample_time, warnings, n_flagged, acc,
+                         extra={"smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)"})
+    finish_log(result, log_path, output, summary, plot, buf, "smoothed", echo, quiet, note="smoothed")
     return result
 
 
 def _rows(sm: SmootherModel, blk: np.ndarray):
-    xs = blk[:, H:H + sm.na]
+    xs = blk[:, LEAD:LEAD + sm.na]
     x = np.ascontiguousarray(xs[:, :sm.n])
     return np.ascontiguousarray(xs[:, sm.force_index]), x @ sm.C.T, x
 

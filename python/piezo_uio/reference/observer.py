@@ -1,8 +1,8 @@
 """Independent reference of every observer, run equation by equation with its named gains.
 
 It does not touch the runtime matrices (Ao, Bo, Co, Do, Cp, Dp): it applies the equations of the
-method as written in ``piezo_uio.observer.design`` (Eq. 9-12 with H1, H2, G1, G2, G3, K and the filter; or the
-Kalman predict/update with L), so comparing it with ``design.run_runtime`` checks the composition.
+method as written in :mod:`piezo_uio.observer.design` (Eq. 9-12 with H1, H2, G1, G2, G3, K and the filter; or the
+Kalman predict/update with L), so comparing it with :func:`piezo_uio.reference.runtime_form.run_runtime_form` checks the composition.
 A plain Python loop, written to be read, not to be fast.
 
 Non-finite samples, as in the runtime: a delta[k] with a non-finite component is replaced by the
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from piezo_uio.limits import INPUT_LIMIT
-from piezo_uio.observer.design import Observer, load_observer, observer_from_dict
+from piezo_uio.observer.file import Observer, load_observer, observer_from_dict
 
 __all__ = ["ReferenceObserver"]
 

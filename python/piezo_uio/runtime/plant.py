@@ -2,7 +2,7 @@
 
 ``Plant(model)`` runs the 2-DoF plant of Eq. 1 in C++ (exact zero-order hold of the well-conditioned
 realisation of :mod:`piezo_uio.model.realization`); ``Estimator(observer)`` runs a designed observer
-(:mod:`piezo_uio.observer.design`) in C++. Both pick the fixed-size instantiation that firmware uses (12 model
+(:mod:`piezo_uio.observer.design`, :class:`piezo_uio.observer.file.Observer`) in C++. Both pick the fixed-size instantiation that firmware uses (12 model
 states, 15 hysterons per PI, 20 observer states) when the model fits in it, and a dynamic-size one
 otherwise; ``scalar="float"`` selects the single-precision build (fixed sizes only).
 
@@ -144,19 +144,23 @@ class EstimateChunk:
 
 
 class Estimator:
-    """A designed observer (:class:`piezo_uio.observer.design.Observer`) running in C++. ``model`` is None (the
-    observer file's), or a Model; ``front_end`` a ``hysteresis`` section (docs/hysteresis.md) that
+    """A designed observer (:class:`piezo_uio.observer.file.Observer`) running in C++. ``model`` is None (the
+    observer's own Model), or a Model; ``front_end`` a ``hysteresis`` section (docs/hysteresis.md) that
     replaces the model's. ``self.model`` is None for a front end given without a model."""
 
     def __init__(self, observer, model: Model | None = None, scalar: str = "double", front_end=None):
-        from piezo_uio.observer.design import Observer  # local: design imports scipy's heavier parts
+        from piezo_uio.observer.file import Observer
 
         if not isinstance(observer, Observer):
-            raise PiezoUIOError("Estimator(observer): expected a piezo_uio.observer.design.Observer")
+            raise PiezoUIOError("Estimator(observer): expected a piezo_uio.observer.file.Observer")
         if front_end is not None:
             spec = front_end_spec(front_end, "front_end")
         else:
-            spec = model_front_end(model if model is not None else observer.model, "observer file: model")
+            if model is None:
+                model = observer.model
+            if model is None:
+                raise PiezoUIOError("Estimator(observer): the observer has no model; give model= or front_end=")
+            spec = model_front_end(model, "observer file: model")
         self.front_end = spec
         nw, nx = observer.Ao.shape[0], observer.nx
         o = observer
@@ -164,8 +168,6 @@ class Estimator:
             if front_end is not None:  # (the observer's model is not needed: the PIs are the spec's)
                 pis = _spec_pi_list(spec)
             else:
-                if model is None:
-                    model = Model.from_dict(observer.model, source="observer file: model")
                 pis = _pi_list(model)
             fits = (
                 nw <= _core.PAPER_OBSERVER_STATES

@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from piezo_uio.model.realization import TRANSFERS
+from piezo_uio.runtime.plant import Estimator
 
 __all__ = [
     "fig5_null_force",
@@ -189,21 +190,23 @@ def metrics(t, F, F_hat, step_times=(), exclude=0.030):
 def evaluate(model, observer, true_model=None, noise_rms=0.005, seed=0, run=None, scenarios=None):
     """Run ``observer`` (designed on ``model``) on both experiments with ``true_model`` as the plant.
 
-    ``run(observer, delta, g) -> dict(F_hat, ...)`` defaults to ``design.run_runtime``.
+    ``run(observer, delta, g) -> dict(F_hat, ...)`` runs the observer from the Gamma outputs g of
+    ``model``; by default the compiled runtime (:class:`piezo_uio.runtime.plant.Estimator`) runs it from the
+    scenario's voltages U, through its own front end (the same Gamma of ``model``).
     Returns {"null_force": metrics, "tracking": metrics} (plus the signals under "signals").
     """
-    from piezo_uio.observer.design import run_runtime
-
-    run = run_runtime if run is None else run
     true_model = model if true_model is None else true_model
     Ts = float(model.sample_time)
     scenarios = scenarios or (fig5_null_force(Ts), fig6_pushes(Ts))
     out = {"signals": {}}
     for i, sc in enumerate(scenarios):
         lab = simulate_lab(true_model, sc, noise_rms=noise_rms, seed=seed + i, observer_model=model)
-        res = run(observer, lab["delta"], lab["g"])
-        out[sc["name"]] = metrics(sc["t"], sc["F"], res["F_hat"], sc["step_times"])
-        out["signals"][sc["name"]] = {"scenario": sc, "lab": lab, "F_hat": res["F_hat"]}
+        if run is None:
+            F_hat = Estimator(observer, model).run(sc["U"], lab["delta"]).F_hat
+        else:
+            F_hat = run(observer, lab["delta"], lab["g"])["F_hat"]
+        out[sc["name"]] = metrics(sc["t"], sc["F"], F_hat, sc["step_times"])
+        out["signals"][sc["name"]] = {"scenario": sc, "lab": lab, "F_hat": F_hat}
     return out
 
 
