@@ -192,3 +192,33 @@ def test_chunked_log_equals_the_in_memory_smoother(tmp_path, paper, observers, m
     np.testing.assert_allclose(out[:, 1:3], ref["F_hat"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(out[:, 3:5], ref["delta_hat"], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(out[:, -1], ref["valid"].astype(float))
+
+
+def test_smooth_reports_the_checks_of_estimate(tmp_path, paper):
+    """The smoother's summary has the checks of the causal estimate (one summary path): the warning for
+    voltages outside the model's calibrated range, and the finite samples beyond the input bound counted
+    as invalid, with the same figures and warnings as ``estimate``."""
+    import dataclasses
+
+    from piezo_uio.limits import INPUT_LIMIT
+    from piezo_uio.pipeline.estimate import estimate_log
+    from piezo_uio.pipeline.smooth import smooth_log
+
+    model = dataclasses.replace(paper, voltage_range={"Uy": (-1.0, 1.0), "Uz": (-1.0, 1.0)})
+    obs = design_observer(model, method="kalman")
+    sc = fig6_pushes(paper.sample_time, duration=0.1, starts=(0.02, 0.05), rise=0.02, hold=0.01)
+    lab = simulate_lab(paper, sc, seed=3)
+    U = sc["U"].copy()
+    U[:, 0] += 2.0  # Uy leaves [-1, 1] V
+    delta = lab["delta"].copy()
+    delta[50, 0] = 2 * INPUT_LIMIT  # finite, but no measurement
+    log = tmp_path / "log.npy"
+    from piezo_uio.logs.logio import write_npy
+
+    write_npy(log, LogChunk(t=sc["t"], U=U, delta=delta, F=sc["F"], first_row=0))
+    s = smooth_log(obs, str(log), str(tmp_path / "s.npy"), quiet=True)
+    c = estimate_log(obs, str(log), str(tmp_path / "c.npy"), quiet=True)
+    assert s["invalid_samples"] == c["invalid_samples"] == 1
+    assert any("outside [-1, 1] V" in w and w.startswith("the voltages leave") for w in s["warnings"])
+    assert any("1 finite sample(s) treated as invalid" in w for w in s["warnings"])
+    assert s["warnings"] == c["warnings"]

@@ -31,16 +31,7 @@ from piezo_uio.pipeline.outputs import (
 from piezo_uio.pipeline.pool import run_in_workers, run_job, usable_cpus
 from piezo_uio.pipeline.smooth import smooth_log
 from piezo_uio.pipeline.stages import OrderedWriter, ReadAhead
-from piezo_uio.pipeline.summary import (
-    ErrorAccumulator,
-    PlotBuffer,
-    VoltageRange,
-    calibrated_range,
-    finish_log,
-    log_summary,
-    summary_line,
-    write_summary,
-)
+from piezo_uio.pipeline.summary import LogTally, summary_line, write_summary
 
 __all__ = ["estimate_log", "estimate_logs"]
 
@@ -59,8 +50,9 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
     with logio.open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
                         chunk_size=chunk_size) as reader:
         info = reader.info
-        acc = ErrorAccumulator() if info.has_force else None
-        buf = PlotBuffer(info.n_samples or info.n_samples_estimate) if plot else None
+        tally = LogTally(est.model if est.model is not None else observer.model, info.has_force, bool(plot),
+                         info.n_samples or info.n_samples_estimate)
+        acc, buf = tally.errors, tally.plot
         # No comment line: the header is the first line, as plain CSV readers (numpy, spreadsheets) expect.
         # Three stages overlap: the reader (the CSV parsers run without the GIL) runs ahead in a thread, the
         # observer runs here (C++, GIL released), the writer formats and writes in another thread (C++
@@ -73,18 +65,15 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             row_pool = logio.BufferPool(len(writer.columns))
             status_pool = logio.BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
-            n_flagged = 0  # samples the observer did not take as measured (status != 0): the invalid ones
             in_place = writer.in_place
-            vrange = VoltageRange(calibrated_range(est.model if est.model is not None else observer.model))
             for chunk in chunks:
                 n = len(chunk)
-                vrange.add(chunk.U)
                 if not in_place:
                     rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
                                                 out=row_pool.get(n, chunk_size),
                                                 status=status_pool.get(n, chunk_size),
                                                 F=chunk.F if acc is not None else None, errors=err_sums)
-                    n_flagged += int(np.count_nonzero(status))
+                    tally.add(chunk.U, status)
                     status = None
                     out.submit(writer.write_rows, rows)
                     if buf is not None:
@@ -102,7 +91,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                     rows, st = est.run_rows(chunk.t[part], chunk.U[part], chunk.delta[part], with_state=states,
                                             out=room, status=status_pool.get(m, chunk_size),
                                             F=F if acc is not None else None, errors=err_sums)
-                    n_flagged += int(np.count_nonzero(st))
+                    tally.add(chunk.U[part], st)
                     st = None
                     if buf is not None:
                         buf.add(chunk.t[part], rows[:, 1:3], chunk.delta[part], rows[:, 3:5], F)
@@ -112,10 +101,8 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                 bar.update(n)
         if acc is not None:
             acc.absorb(err_sums)
-        stats = reader.stats
-        warnings = list(reader.warnings) + vrange.warnings()
-    result = log_summary(log_path, output, observer.method, stats, info.sample_time, warnings, n_flagged, acc)
-    finish_log(result, log_path, output, summary, plot, buf, observer.method, echo, quiet)
+        result = tally.summary(log_path, output, observer.method, reader.stats, info.sample_time, reader.warnings)
+    tally.finish(result, log_path, output, summary, plot, observer.method, echo, quiet)
     return result
 
 

@@ -47,14 +47,7 @@ import numpy as np
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.logs import logio
 from piezo_uio.observer.smoother import SmootherModel
-from piezo_uio.pipeline.summary import (
-    ErrorAccumulator,
-    PlotBuffer,
-    VoltageRange,
-    calibrated_range,
-    finish_log,
-    log_summary,
-)
+from piezo_uio.pipeline.summary import LogTally
 from piezo_uio.runtime.plant import Estimator
 
 __all__ = ["smooth_arrays", "smooth_log"]
@@ -163,15 +156,13 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                                                        resample=resample, chunk_size=chunk_size) as reader:
             info = reader.info
             has_force = info.has_force
-            vrange = VoltageRange(calibrated_range(sm.model))
+            tally = LogTally(sm.model, has_force, bool(plot))
             n = 0
-            n_flagged = 0  # samples the observer did not take as measured (status != 0)
             with logio.progress(info.n_samples or info.n_samples_estimate,
                                 os.path.basename(log_path) + " (forward)", quiet) as bar:
                 for chunk in reader.iter_chunks():
-                    vrange.add(chunk.U)
                     ch = est.run(chunk.U, chunk.delta)
-                    n_flagged += int(np.count_nonzero(ch.status))
+                    tally.add(chunk.U, ch.status)
                     blk = np.zeros((len(chunk), width))
                     blk[:, 0] = chunk.t
                     blk[:, 1] = ch.status
@@ -182,9 +173,7 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                     fh.write(blk.tobytes())
                     n += len(chunk)
                     bar.update(len(chunk))
-            stats = reader.stats
-            warnings = list(reader.warnings) + vrange.warnings()
-            sample_time = float(info.sample_time)
+            stats, warnings, sample_time = reader.stats, list(reader.warnings), float(info.sample_time)
         if n == 0:
             raise PiezoUIOError(f"{log_path}: no samples to smooth")
         sfd = os.open(tmp, os.O_RDWR)
@@ -192,8 +181,8 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
         with logio.progress(n, os.path.basename(log_path) + " (backward)", quiet) as bar:
             _backward(sm, store, bar)
         # output pass (forward order); reference forces read again for the error figures
-        acc = ErrorAccumulator() if has_force else None
-        buf = PlotBuffer(n) if plot else None
+        tally.plot_over(n)
+        acc, buf = tally.errors, tally.plot
         nx = sm.n
         with logio.EstimateWriter(output, nx if states else 0) as writer:
             for k in range(0, n, BLOCK):
@@ -212,9 +201,9 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             os.unlink(tmp)
         except FileNotFoundError:
             pass
-    result = log_summary(log_path, output, observer.method, stats, sample_time, warnings, n_flagged, acc,
-                         extra={"smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)"})
-    finish_log(result, log_path, output, summary, plot, buf, "smoothed", echo, quiet, note="smoothed")
+    result = tally.summary(log_path, output, observer.method, stats, sample_time, warnings,
+                           extra={"smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)"})
+    tally.finish(result, log_path, output, summary, plot, "smoothed", echo, quiet, note="smoothed")
     return result
 
 

@@ -17,8 +17,8 @@ from piezo_uio.files.jsonfile import save_json
 from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.pipeline.outputs import log_name
 
-__all__ = ["PLOT_POINTS", "ErrorAccumulator", "VoltageRange", "PlotBuffer", "calibrated_range", "log_summary",
-           "write_summary", "finish_log", "summary_line"]
+__all__ = ["PLOT_POINTS", "ErrorAccumulator", "VoltageRange", "PlotBuffer", "LogTally", "write_summary",
+           "summary_line"]
 
 PLOT_POINTS = 20_000  #: at most about this many points per curve in --plot (every k-th sample beyond)
 
@@ -54,11 +54,6 @@ class ErrorAccumulator:
                 out[ax] = {"max_error_mN": float(self.max[i]), "rms_error_mN": float(math.sqrt(self.sq[i] / self.n[i])),
                            "samples": int(self.n[i])}
         return out
-
-
-def calibrated_range(model) -> dict | None:
-    """The voltage range ``model`` was calibrated on ({"Uy": (lo, hi), "Uz": ...}), or None."""
-    return getattr(model, "voltage_range", None)
 
 
 class VoltageRange:
@@ -113,54 +108,73 @@ class PlotBuffer:
         return (*cat, F)
 
 
-def log_summary(log_path: str, output: str, method: str, stats, sample_time: float, warnings: list[str],
-                n_flagged: int, errors: ErrorAccumulator | None = None, extra: dict | None = None) -> dict:
-    """The summary of one estimated log (the object of ``--summary``; :func:`piezo_uio.pipeline.estimate.estimate_logs`
-    documents its keys). ``stats``: the reader's (samples, invalid samples, duration); ``n_flagged``: the
-    samples the observer did not take as measured (status != 0), which counts the finite samples beyond
-    its input bound too; ``extra``: keys that follow ``method``."""
-    warnings = list(warnings)
-    if n_flagged > stats.n_invalid:
-        # finite but beyond the observer's input bound, or an update that would overflow: invalid too
-        warnings.append(f"{n_flagged - stats.n_invalid} finite sample(s) treated as invalid: |U| or |y|, |z| "
-                        f"beyond {INPUT_LIMIT:g} (V, um), or an update that would overflow")
-    result = {
-        "log": log_name(log_path),
-        "output": "stdout" if output == "-" else os.path.basename(output),
-        "method": method,
-        **(extra or {}),
-        "samples": int(stats.n_samples),
-        "invalid_samples": int(max(n_flagged, stats.n_invalid)),
-        "duration_s": float(stats.duration),
-        "sample_time_s": float(sample_time),
-        "warnings": warnings,
-    }
-    if errors is not None:
-        result["errors"] = errors.result()
-    return result
-
-
 def write_summary(path: str, data) -> None:
     """``--summary``: ``data`` (one summary, or a list of them) as JSON, written atomically."""
     save_json(path, data, indent=2, error=PiezoUIOError)
 
 
-def finish_log(result: dict, log_path: str, output: str, summary: str | None, plot: str | None,
-               plot_buffer: PlotBuffer | None, label: str, echo: Callable[[str], None] | None, quiet: bool,
-               note: str = "") -> None:
-    """The outputs of one log after its estimate: the ``--plot`` figure (titled ``LOG: label``), the
-    ``--summary`` JSON, and the console lines (its warnings, then :func:`summary_line`)."""
-    if plot:
-        from piezo_uio.plots import save_estimate_plot
+class LogTally:
+    """What the summary of one log counts while the log is estimated: the errors against the reference
+    forces (``errors``, None without them), the voltages against the model's calibrated range
+    (``voltages``), the samples the observer did not take as measured (``flagged``: status != 0), and the
+    decimated series of ``--plot`` (``plot``, None without it; :meth:`plot_over`)."""
 
-        t, F_hat, delta, delta_hat, F = plot_buffer.arrays()
-        save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{result['log']}: {label}")
-    if summary:
-        write_summary(summary, result)
-    if echo is not None and not quiet:
-        for w in result["warnings"]:
-            echo(f"warning: {log_path}: {w}")
-        echo(summary_line(result, output, note=note))
+    def __init__(self, model, has_force: bool, plot: bool, n_estimate: int = 0):
+        self.errors = ErrorAccumulator() if has_force else None
+        self.voltages = VoltageRange(getattr(model, "voltage_range", None))
+        self.flagged = 0
+        self._plot = plot
+        self.plot = PlotBuffer(n_estimate) if plot else None
+
+    def plot_over(self, n_samples: int) -> None:
+        """Start the ``--plot`` series anew, decimated for ``n_samples`` samples."""
+        self.plot = PlotBuffer(n_samples) if self._plot else None
+
+    def add(self, U, status) -> None:
+        """One chunk's voltages U (n, 2) and the observer's status flags (n,)."""
+        self.voltages.add(U)
+        self.flagged += int(np.count_nonzero(status))
+
+    def summary(self, log_path: str, output: str, method: str, stats, sample_time: float, warnings,
+                extra: dict | None = None) -> dict:
+        """The summary of the log (the object of ``--summary``; :func:`piezo_uio.pipeline.estimate.estimate_logs`
+        documents its keys). ``stats``: the reader's (samples, invalid samples, duration); ``warnings``:
+        the reader's; ``extra``: keys that follow ``method``."""
+        warnings = list(warnings) + self.voltages.warnings()
+        if self.flagged > stats.n_invalid:
+            # finite but beyond the observer's input bound, or an update that would overflow: invalid too
+            warnings.append(f"{self.flagged - stats.n_invalid} finite sample(s) treated as invalid: |U| or |y|, "
+                            f"|z| beyond {INPUT_LIMIT:g} (V, um), or an update that would overflow")
+        result = {
+            "log": log_name(log_path),
+            "output": "stdout" if output == "-" else os.path.basename(output),
+            "method": method,
+            **(extra or {}),
+            "samples": int(stats.n_samples),
+            "invalid_samples": int(max(self.flagged, stats.n_invalid)),
+            "duration_s": float(stats.duration),
+            "sample_time_s": float(sample_time),
+            "warnings": warnings,
+        }
+        if self.errors is not None:
+            result["errors"] = self.errors.result()
+        return result
+
+    def finish(self, result: dict, log_path: str, output: str, summary: str | None, plot: str | None, label: str,
+               echo: Callable[[str], None] | None, quiet: bool, note: str = "") -> None:
+        """The outputs of the log after its estimate: the ``--plot`` figure (titled ``LOG: label``), the
+        ``--summary`` JSON, and the console lines (its warnings, then :func:`summary_line`)."""
+        if plot:
+            from piezo_uio.plots import save_estimate_plot
+
+            t, F_hat, delta, delta_hat, F = self.plot.arrays()
+            save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{result['log']}: {label}")
+        if summary:
+            write_summary(summary, result)
+        if echo is not None and not quiet:
+            for w in result["warnings"]:
+                echo(f"warning: {log_path}: {w}")
+            echo(summary_line(result, output, note=note))
 
 
 def summary_line(result: dict, output: str | None = None, note: str = "") -> str:
