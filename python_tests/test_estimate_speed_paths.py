@@ -18,7 +18,8 @@ from piezo_uio import _core
 from piezo_uio.errors import LogError
 from piezo_uio.logs import logio
 from piezo_uio.observer.design import design_observer
-from piezo_uio.pipeline.estimate import ErrorAccumulator, estimate_log
+from piezo_uio.pipeline.estimate import estimate_log
+from piezo_uio.pipeline.summary import ErrorAccumulator
 from piezo_uio.runtime.plant import Estimator
 from sizes import n_examples
 

@@ -203,7 +203,7 @@ class Estimator:
         views (columns of a log block; not copied). ``out`` / ``status``: reusable buffers (C-contiguous
         float64 (M >= N, 6 + nx), uint8 (M >= N,)) to fill instead of new arrays; the results are then views
         of their first N rows. ``F`` (N, 2) reference forces with ``errors`` (a float64 (6,) array): the
-        error sums of :class:`piezo_uio.pipeline.estimate.ErrorAccumulator` over the valid rows are accumulated into
+        error sums of :class:`piezo_uio.pipeline.summary.ErrorAccumulator` over the valid rows are accumulated into
         ``errors`` (counts y, z; sums of squares y, z; max |error| y, z) in the same pass."""
         t = np.asarray(t, dtype=float)
         if t.ndim != 1:
