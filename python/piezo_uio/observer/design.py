@@ -87,8 +87,8 @@ from piezo_uio.observer.structure import (
 
 __all__ = ["METHODS", "DEFAULTS", "Observer", "design_observer", "invariant_zeros"]
 
-#: Default tuning per method (chosen to meet issue 3's targets on the paper model with 5 nm RMS
-#: noise, see docs/observer_design_notes.md).
+#: Default tuning per method (chosen to meet :data:`piezo_uio.sim.scenarios.TARGETS` on the paper model
+#: with 5 nm RMS noise, see docs/observer_design_notes.md).
 DEFAULTS = {
     "uio": {"bandwidth": 40.0, "filter_order": 3, "filter_kind": "ramp", "poles": (0.0, 0.0)},
     "inverse": {"bandwidth": 40.0, "filter_order": 3, "filter_kind": "ramp"},
