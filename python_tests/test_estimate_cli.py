@@ -124,3 +124,20 @@ def test_over_voltage_is_a_warning_not_an_error(tmp_path, capsys):
     assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "e.csv")]) == 0
     captured = capsys.readouterr()
     assert "warning" in (captured.out + captured.err).lower() and "10" in (captured.out + captured.err)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["-o", "e.csv", "--out-dir", "d"], "not both"),
+    ([], "give -o OUT"),
+    (["--out-dir", "d", "--jobs", "0"], "--jobs"),
+    (["-o", "e.csv", "--smooth", "--jobs", "2"], "--smooth"),
+])
+def test_estimate_option_errors_are_usage_errors(tmp_path, lab_log, capsys, args, words):
+    """The option rules are checked once (pipeline.outputs.check_options): bad usage, exit code 2, one
+    line naming the options, nothing written."""
+    _, log, _ = lab_log
+    args = [str(tmp_path / a) if a in ("e.csv", "d") else a for a in args]
+    assert main(["estimate", "paper", str(log), *args, "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0]
+    assert list(tmp_path.iterdir()) == []

@@ -21,6 +21,13 @@ from piezo_uio.observer.file import Observer, load_observer, observer_from_dict
 __all__ = ["ReferenceObserver"]
 
 
+def _held_g(gk, g_last):
+    """(g used at this sample, held?): ``gk``, or ``g_last`` when ``gk`` has a non-finite component."""
+    if np.all(np.isfinite(gk)):
+        return gk, False
+    return g_last, True
+
+
 class ReferenceObserver:
     """``ReferenceObserver(observer | observer-file dict | path).run(delta (N, 2), g (N, 4))``."""
 
@@ -76,10 +83,7 @@ class ReferenceObserver:
         Fhat_prev = np.zeros(2)
         xf = [np.zeros(nf), np.zeros(nf)]
         for k in range(N):
-            gk = g[k]
-            if not np.all(np.isfinite(gk)):
-                gk = g_last
-                g_held[k] = True
+            gk, g_held[k] = _held_g(g[k], g_last)
             g_last = gk
             beta_prev = Bw @ g_prev
             dk = delta[k]
@@ -118,10 +122,7 @@ class ReferenceObserver:
         g_last = np.zeros(4)
         xpred = np.zeros(Aa.shape[0])
         for k in range(N):
-            gk = g[k]
-            if not np.all(np.isfinite(gk)):
-                gk = g_last
-                g_held[k] = True
+            gk, g_held[k] = _held_g(g[k], g_last)
             g_last = gk
             dk = delta[k]
             if not np.all(np.abs(dk) <= INPUT_LIMIT):  # NaN, inf or beyond the input bound
