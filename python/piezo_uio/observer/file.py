@@ -114,7 +114,8 @@ def _matrix(d, key, shape, where):
 
 
 def observer_from_dict(d: dict, where: str = "observer", allow_unstable: bool = False) -> Observer:
-    """Validate an observer-file dict and build the Observer (errors name the key)."""
+    """Validate an observer-file dict and build the Observer (errors name the key); the model section is
+    parsed by :meth:`piezo_uio.model.model.Model.from_dict`, the one model parser."""
     if not isinstance(d, dict):
         raise ModelError(f"{where}: top level must be a JSON object")
     for key in ("format", "version", "method", "model", "runtime", "report", "gains"):
