@@ -1,8 +1,8 @@
 """Independent reference of every observer, run equation by equation with its named gains.
 
 It does not touch the runtime matrices (Ao, Bo, Co, Do, Cp, Dp): it applies the equations of the
-method as written in ``piezo_uio.observer.design`` (Eq. 9-12 with H1, H2, G1, G2, G3, K and the filter; or the
-Kalman predict/update with L), so comparing it with ``design.run_runtime`` checks the composition.
+method as written in :mod:`piezo_uio.observer.design` (Eq. 9-12 with H1, H2, G1, G2, G3, K and the filter; or the
+Kalman predict/update with L), so comparing it with :func:`piezo_uio.reference.runtime_form.run_runtime_form` checks the composition.
 A plain Python loop, written to be read, not to be fast.
 
 Non-finite samples, as in the runtime: a delta[k] with a non-finite component is replaced by the
@@ -16,9 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 from piezo_uio.limits import INPUT_LIMIT
-from piezo_uio.observer.design import Observer, load_observer, observer_from_dict
+from piezo_uio.observer.file import Observer, load_observer, observer_from_dict
 
 __all__ = ["ReferenceObserver"]
+
+
+def _held_g(gk, g_last):
+    """(g used at this sample, held?): ``gk``, or ``g_last`` when ``gk`` has a non-finite component."""
+    if np.all(np.isfinite(gk)):
+        return gk, False
+    return g_last, True
 
 
 class ReferenceObserver:
@@ -76,10 +83,7 @@ class ReferenceObserver:
         Fhat_prev = np.zeros(2)
         xf = [np.zeros(nf), np.zeros(nf)]
         for k in range(N):
-            gk = g[k]
-            if not np.all(np.isfinite(gk)):
-                gk = g_last
-                g_held[k] = True
+            gk, g_held[k] = _held_g(g[k], g_last)
             g_last = gk
             beta_prev = Bw @ g_prev
             dk = delta[k]
@@ -118,10 +122,7 @@ class ReferenceObserver:
         g_last = np.zeros(4)
         xpred = np.zeros(Aa.shape[0])
         for k in range(N):
-            gk = g[k]
-            if not np.all(np.isfinite(gk)):
-                gk = g_last
-                g_held[k] = True
+            gk, g_held[k] = _held_g(g[k], g_last)
             g_last = gk
             dk = delta[k]
             if not np.all(np.abs(dk) <= INPUT_LIMIT):  # NaN, inf or beyond the input bound
