@@ -70,7 +70,7 @@ def _Chunk(U, delta, Ts=TS):
 
 
 def test_quasistatic_check_accepts_any_slow_excitation_and_refuses_fast_ones():
-    from piezo_uio.identification.identify import check_sine_log
+    from piezo_uio.identification.checks import check_sine_log
 
     t = np.arange(int(2.5 / 1e-3)) * 1e-3
     for u, kind in ((5 * np.sin(2 * np.pi * 0.5 * t), "sine"),

@@ -8,12 +8,9 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import LogError
-from piezo_uio.identification.identify import (
-    fit_prandtl_ishlinskii,
-    format_identification_report,
-    identify_from_chunks,
-    identify_model,
-)
+from piezo_uio.identification.identify import identify_from_chunks, identify_model
+from piezo_uio.identification.pi_fit import fit_prandtl_ishlinskii
+from piezo_uio.identification.report import format_identification_report
 from piezo_uio.logs.logio import LogChunk, write_log_csv
 from piezo_uio.model.model import TRANSFERS
 from piezo_uio.model.paper import paper_model
@@ -177,7 +174,7 @@ def test_short_step_log_is_refused(tmp_path):
     c = LogChunk(t=np.arange(300) * 5e-5, U=U, delta=np.cumsum(U, axis=0) * 1e-3, F=None, first_row=0)
     p = tmp_path / "short.csv"
     write_log_csv(p, c)
-    from piezo_uio.identification.identify import check_step_log
+    from piezo_uio.identification.checks import check_step_log
     from piezo_uio.logs.logio import read_log
 
     with pytest.raises(LogError, match="ms after the step"):

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from piezo_uio.identification.identify import format_identification_report, identify_model
+from piezo_uio.identification.identify import identify_model
+from piezo_uio.identification.report import format_identification_report
 from piezo_uio.identification.selection import zero_margin
 from piezo_uio.model.model import TRANSFERS
 from piezo_uio.observer.design import DesignError, design_observer

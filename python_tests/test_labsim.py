@@ -50,7 +50,7 @@ def test_lab_preisach_has_return_point_memory_and_wiping_out():
 def test_lab_hysteresis_is_not_a_classical_pi():
     # the best 20-hysteron PI (bounded least squares on the thresholds A k / n) misses the lab's
     # direct hysteresis on a 6 V decaying sine by far more than the sensor noise (5 nm)
-    from piezo_uio.identification.identify import fit_prandtl_ishlinskii
+    from piezo_uio.identification.pi_fit import fit_prandtl_ishlinskii
 
     pl = LabPlant({"creep": (0.0, 1.0, 1.0, 1)})
     t = np.arange(40000) * 1e-3

@@ -59,9 +59,9 @@ def _paper_chunks():
 
 def _timed(run, repeat: int) -> tuple[float, float, str]:
     """(fastest identify s, its D(s) selection s, fingerprint)."""
-    import piezo_uio.identification.selection as ds
+    import piezo_uio.identification.identify as ident
 
-    inner = ds.select_dynamics
+    inner = ident.select_dynamics
     spent = []
 
     def timed_select(*a, **k):
@@ -72,7 +72,7 @@ def _timed(run, repeat: int) -> tuple[float, float, str]:
             spent.append(time.perf_counter() - t0)
 
     best, best_sel, digest = float("inf"), float("inf"), ""
-    ds.select_dynamics = timed_select
+    ident.select_dynamics = timed_select
     try:
         for _ in range(repeat):
             spent.clear()
@@ -84,7 +84,7 @@ def _timed(run, repeat: int) -> tuple[float, float, str]:
             d = {k: v for k, v in model.to_dict().items() if k != "metadata"}  # (file names, dates)
             digest = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
     finally:
-        ds.select_dynamics = inner
+        ident.select_dynamics = inner
     return best, best_sel, digest
 
 

@@ -25,7 +25,7 @@ _LAZY = {
     "design_observer": "piezo_uio.observer.design",
     "load_observer": "piezo_uio.observer.design",
     "Estimator": "piezo_uio.runtime.plant",
-    "fit_prandtl_ishlinskii": "piezo_uio.identification.identify",
+    "fit_prandtl_ishlinskii": "piezo_uio.identification.pi_fit",
 }
 
 __all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include"]

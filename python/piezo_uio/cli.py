@@ -219,7 +219,8 @@ def cmd_estimate(args) -> int:
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.identification.identify import format_identification_report, identify_model
+    from piezo_uio.identification.identify import identify_model
+    from piezo_uio.identification.report import format_identification_report
 
     output_format(args.output, "json")
     logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),

@@ -1,7 +1,8 @@
 """Identification of the hysteresis front end Gamma_ij: every class, chosen by held-out error in mN.
 
-Called by :func:`piezo_uio.identification.identify.identify_from_chunks` for each transfer ij on the quasi-static log of
-input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct compliance s_ii:
+Called by :func:`piezo_uio.identification.identify.identify_from_chunks` for each transfer ij on the
+quasi-static log of input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct
+compliance s_ii:
 
 * **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A k / n, A the
   largest |u|), ``api`` (the PI plus a_2 u^2 + a_3 u^3 + a_4 u^4), ``everett`` (continuous Preisach:
@@ -12,8 +13,8 @@ input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct c
   Default search :data:`DEFAULT_CLASSES`; sizes :data:`PI_SIZES`, :data:`API_SIZES`,
   :data:`EVERETT_SIZES`, :data:`PREISACH_SIZES`.
 * **fit**: every regressor column (play outputs, polynomial terms, relay states minus their initial
-  state) is computed from rest over the whole log, passed through D_ij (exact ZOH, as the plant does)
-  and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear least squares
+  state) is computed from rest over the whole log, passed through D_ij (:func:`dynamics_filter`: the
+  exact ZOH of the runtime's realisation, as the plant applies it) and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear least squares
   (NNLS with sign splitting on the Cholesky factor of the Gram matrix; BVLS when a finite bound is
   active): PI weights and Preisach / everett cell weights of the transfer's sign (the sign
   of the least-squares gain of y on u), polynomial and linear terms free; the Preisach weights with a
@@ -31,7 +32,7 @@ input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct c
   subtracted) and the operators start from their rest states (plays at 0, Preisach demagnetised,
   creep modes at 0): exactly the state every model starts from in the plant, the observer and the
   estimate of a log that starts at rest, so nothing is fitted as an offset and nothing is dropped. A
-  log that does not start at rest gets a fitted offset (reported, not part of the model), as before.
+  log that does not start at rest gets a fitted offset (reported, not part of the model).
 """
 
 from __future__ import annotations
@@ -58,9 +59,11 @@ from piezo_uio.hysteresis.operators import (
     preisach_centres,
     preisach_rows,
 )
+from piezo_uio.model.realization import discretize_transfer
 
-__all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES", "HysteresisFit",
-           "fit_hysteresis", "parse_classes", "rest_samples", "heldout_mask", "format_class_table"]
+__all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES",
+           "DEFAULT_PI_SIZE", "HysteresisFit", "fit_hysteresis", "parse_classes", "rest_samples", "heldout_mask",
+           "pi_thresholds", "dynamics_filter", "format_class_table"]
 
 CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep", "everett", "everett+creep")
 #: what identify tries by default: the discrete Preisach is left out (the everett cells are the same
@@ -80,7 +83,7 @@ API_POWERS = (2, 3, 4)
 MAX_FIT_ROWS = 25_000
 MIN_REST_SAMPLES = 20
 MIN_RUNS_SELECT = 6  #: monotone runs of the voltage needed for a held-out selection
-DEFAULT_PI_SIZE = 15
+DEFAULT_PI_SIZE = 15  #: hysterons of a classical PI when the log allows no selection
 _PREFER_SMALLER = 0.02
 _CREEP_ITERATIONS = 3
 
@@ -103,6 +106,20 @@ def parse_classes(spec) -> tuple[str, ...]:
     if not out:
         raise PiezoUIOError("--hysteresis: no class given")
     return tuple(out)
+
+
+def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
+    """The thresholds of an n-hysteron PI on a log of largest |u| ``amplitude``: r_k = A k / n, k = 0..n-1
+    (r_0 = 0 is the linear term; every play is exercised)."""
+    return amplitude * np.arange(n) / n
+
+
+def dynamics_filter(num, den, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) for scipy.signal.lfilter: D = num / den (unit DC gain) discretised by the exact ZOH of the
+    runtime's realisation (:func:`piezo_uio.model.realization.discretize_transfer`)."""
+    ad, bd, c = discretize_transfer(num, den, sample_time)
+    b, a = scipy.signal.ss2tf(ad, bd, c, np.zeros((1, 1)))
+    return np.asarray(b).reshape(-1), a
 
 
 def rest_samples(u, tol: float = 1e-9) -> int:
@@ -202,8 +219,7 @@ class _Columns:
     def pi(self, n):
         key = ("pi", n)
         if key not in self._cache:
-            A = float(np.max(np.abs(self.u)))
-            r = A * np.arange(n) / n
+            r = pi_thresholds(float(np.max(np.abs(self.u))), n)
             S = play_outputs(self.u, r)
             self._cache[key] = (r, np.column_stack([self.filt(S[:, i]) for i in range(n)]))
         return self._cache[key]
@@ -237,8 +253,7 @@ class _Columns:
             c = preisach_centres(edges)
             k = preisach_rows(self.u, edges)
             ii, jj = np.tril_indices(N)
-            k0 = k[0].copy()  # (unused: the columns below are relative to the demagnetised state)
-            del k0
+            # relay states relative to the demagnetised state R0
             R0 = (c[ii] + c[jj] < 0.0).astype(float)
             cols = np.empty((self.rows.size, ii.size + 1))
             for q in range(ii.size):
@@ -432,8 +447,6 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     u, y (N,): the quasi-static log's input [V] and output [um] (full rate); num/den: D_ij (unit DC gain);
     compliance: s_ii [um/mN] (the error scale); sizes: {kind: (sizes...)} to override the defaults.
     """
-    from piezo_uio.reference.plant import discretise
-
     u = np.asarray(u, float).reshape(-1)
     y = np.asarray(y, float).reshape(-1)
     if u.shape != y.shape or u.size < 100:
@@ -444,10 +457,7 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     if not compliance > 0:
         raise PiezoUIOError(f"{where}: the direct compliance {compliance!r} must be > 0 (the error scale)")
     classes = parse_classes(classes)
-    ad, bd, c = discretise(num, den, sample_time)
-    b, a = scipy.signal.ss2tf(ad, bd.reshape(-1, 1), c.reshape(1, -1), np.zeros((1, 1)))
-    b = np.asarray(b).reshape(-1)
-    cols = _Columns(u, b, a, sample_time)
+    cols = _Columns(u, *dynamics_filter(num, den, sample_time), sample_time)
     nrest = rest_samples(u)
     at_rest = nrest >= MIN_REST_SAMPLES
     baseline = float(np.mean(y[:nrest])) if at_rest else 0.0
@@ -458,8 +468,8 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
     sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach", "everett")}, **(sizes or {})}
     selection = f"held-out: every 4th of {nruns} monotone runs of the voltage"
     if nruns < MIN_RUNS_SELECT:
-        # a single period of a sine: nothing can be held out without losing a branch of the loop; the
-        # version 1 choice (a classical PI of 15 hysterons, or the first class / size asked for)
+        # a single period of a sine: nothing can be held out without losing a branch of the loop; a
+        # classical PI of DEFAULT_PI_SIZE hysterons, or the first class / size asked for
         nz = np.sign(np.diff(u))
         nz = nz[nz != 0]
         if nz.size == 0 or np.all(nz == nz[0]):

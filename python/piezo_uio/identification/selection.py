@@ -2,14 +2,14 @@
 
 The inverse-dynamics observers (``design --method uio | inverse``) need every invariant zero of the
 *sampled* 2x2 force path (Ad, BF, C) inside the unit circle. A constraint in s does not give that: a
-left-half-plane zero at |s| Ts > ~3.6 samples to a zero outside z = -1 (issue 12: the output-error fit
-with its zeros bounded at 4 / Ts wrote a model with a zero at z = -1.12). So the zeros are judged where
-they act, in discrete time, on the model that will be written:
+left-half-plane zero at |s| Ts > ~3.6 samples to a zero outside z = -1 (an output-error fit with its
+zeros bounded at 4 / Ts can give a model with a zero at z = -1.12). So the zeros are judged where they
+act, in discrete time, on the model that will be written:
 
-1. candidates: every order of ``orders`` (default 3, 4; order 5 doubled the time and was never
+1. candidates: every order of ``orders`` (default 3, 4; order 5 doubles the time and is not
    invertible on the lab logs measured; ``--order 5`` still fits it) x every estimator -- ``armax``
    (all four transfers), ``oe`` (all four) and ``mixed`` (per transfer the better simulation fit of
-   the two, the behaviour of ``--method auto`` before) -- each fitted once per transfer and order;
+   the two) -- each fitted once per transfer and order (:func:`piezo_uio.identification.steps.fit_step`);
 2. each candidate is assembled with the compliance of the push logs and discretised exactly as
    ``design`` does (:func:`piezo_uio.model.realization.discretize`); its invariant zeros are computed with
    :func:`piezo_uio.observer.design.invariant_zeros` (the function ``design`` checks);
@@ -20,15 +20,15 @@ they act, in discrete time, on the model that will be written:
    alike) which every model of this cantilever carries and every inverse-dynamics observer handles;
 4. among the invertible ones the best mean simulation fit (% over the four step responses) is kept; a
    lower order within ``PARSIMONY_PCT`` of it is preferred (fewer parameters for the same fit);
-5. when no unconstrained candidate is invertible, the old fallback is tried at the lowest order
+5. when no unconstrained candidate is invertible, the left-half-plane fallback is tried at the lowest order
    (output-error zeros held in the left half-plane, |s| <= 4 / Ts: the direct transfers, then all four)
    and judged the same way;
 6. when nothing is invertible, the best fit is written with a warning that names what to do (the
    Kalman design, checked on that model, or other identify options).
 
 Every fit that sits on a bound of its parametrisation (a constrained zero at 4 / Ts or at the lower
-bound, a damping ratio at the 0.999 clip) is flagged: it means the model class misses something (the
-sensor lag of issue 12 was such a case) and the fit is not a free optimum.
+bound, a damping ratio at the 0.999 clip) is flagged: it means the model class misses something (e.g.
+a lag of the displacement sensor) and the fit is not a free optimum.
 """
 
 from __future__ import annotations
@@ -38,15 +38,20 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from piezo_uio.model.model import TRANSFERS
+from piezo_uio.errors import DesignError
+from piezo_uio.identification.steps import ZERO_MAX_TS, ZERO_MIN, check_method, fit_step
+from piezo_uio.model.model import TRANSFERS, Model
+from piezo_uio.model.realization import discretize
+from piezo_uio.observer.design import design_observer, invariant_zeros
 
-__all__ = ["SELECT_ORDERS", "ZERO_TAU_MAX", "zero_margin", "PARSIMONY_PCT", "ESTIMATORS", "select_dynamics",
-           "sampled_force_zeros", "bound_flags", "format_selection"]
+__all__ = ["SELECT_ORDERS", "ZERO_TAU_MAX", "zero_margin", "PARSIMONY_PCT", "ESTIMATORS", "BASELINE_SAMPLES",
+           "select_dynamics", "sampled_force_zeros", "bound_flags", "format_selection"]
 
 SELECT_ORDERS = (3, 4)  #: orders tried when ``--order`` is not given (the LHP fallback: the first)
 ZERO_TAU_MAX = 0.1  #: [s] invertible: every invariant-zero mode decays at least this fast
 PARSIMONY_PCT = 0.05  #: a lower order within this many fit-% points of the best is preferred
 ESTIMATORS = ("mixed", "armax", "oe")  #: candidate estimators (``mixed``: per transfer the better fit)
+BASELINE_SAMPLES = 400  #: at most this many samples before each step enter its fit (the baseline)
 
 
 def zero_margin(Ts: float, tau_max: float = ZERO_TAU_MAX) -> float:
@@ -57,10 +62,6 @@ def zero_margin(Ts: float, tau_max: float = ZERO_TAU_MAX) -> float:
 def sampled_force_zeros(Ts: float, dyn: Mapping[str, tuple], compliance) -> np.ndarray:
     """Invariant zeros of the sampled force path (Ad, BF, C) of the model with dynamics ``dyn``
     ({key: (num, den)}) and ``compliance`` (2, 2), discretised as ``design`` does."""
-    from piezo_uio.model.model import Model
-    from piezo_uio.model.realization import discretize
-    from piezo_uio.observer.design import invariant_zeros
-
     trial = Model.build(Ts, dyn, np.asarray(compliance, float), {k: ([0.0], [1.0]) for k in TRANSFERS})
     pl = discretize(trial)
     return invariant_zeros(pl.Ad, pl.BF, pl.C)
@@ -68,17 +69,15 @@ def sampled_force_zeros(Ts: float, dyn: Mapping[str, tuple], compliance) -> np.n
 
 def bound_flags(tf, Ts: float) -> list[str]:
     """Bounds of the parametrisation that the fit ``tf`` (a TransferFit) sits on (empty: none)."""
-    from piezo_uio.identification.identify import _ZMAX_TS, _ZMIN
-
     flags = []
     if tf is None or tf.den is None:
         return flags
     if tf.method == "oe" and tf.info.get("minimum_phase"):
         for z in tf.zeros:
-            if abs(z) >= 0.98 * _ZMAX_TS / Ts:
+            if abs(z) >= 0.98 * ZERO_MAX_TS / Ts:
                 flags.append(f"zero {z.real:.4g} rad/s at the 4/Ts bound ({abs(z) * Ts:.3f}/Ts)")
-            elif abs(z) <= 1.02 * _ZMIN:
-                flags.append(f"zero {z.real:.4g} rad/s at the {_ZMIN:g} rad/s bound")
+            elif abs(z) <= 1.02 * ZERO_MIN:
+                flags.append(f"zero {z.real:.4g} rad/s at the {ZERO_MIN:g} rad/s bound")
     if tf.method == "oe":
         for wn_hz, zeta in tf.resonances:
             if zeta >= 0.998:
@@ -152,10 +151,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
     "chosen" (its index), "reason", "margin", "warnings" (the model is not invertible: what to do) and
     "notes" (the chosen fit sits on a bound).
     """
-    from piezo_uio.identification.identify import fit_step
-
-    if method not in ("auto", "armax", "oe"):
-        raise ValueError(f"method must be 'auto', 'armax' or 'oe', got {method!r}")
+    check_method(method)
     margin = zero_margin(Ts) if margin is None else float(margin)
     if not (0.0 <= margin < 1.0):
         raise ValueError(f"margin must be in [0, 1), got {margin!r}")
@@ -171,7 +167,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
                 if reuse is not None and key in reuse:  # the same fit (same constraint) already done
                     out[key] = reuse[key]
                     continue
-                out[key] = fit_step(ch.delta[:, i], k0, Ts, n, "auto", n_pre=min(k0, 400),
+                out[key] = fit_step(ch.delta[:, i], k0, Ts, n, "auto", n_pre=min(k0, BASELINE_SAMPLES),
                                     minimum_phase=key in constrained)
         return out
 
@@ -268,9 +264,6 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
 
 def _kalman_hint(cand, Ts, S) -> str:
     """"`design --method kalman` works on this model (checked)" or why not."""
-    from piezo_uio.model.model import Model
-    from piezo_uio.observer.design import DesignError, design_observer
-
     try:
         m = Model.build(Ts, cand["_dyn"], np.asarray(S, float), {k: ([0.0], [1.0]) for k in TRANSFERS})
         design_observer(m, method="kalman")

@@ -37,6 +37,7 @@ __all__ = [
     "realize",
     "force_input_matrix",
     "discretize",
+    "discretize_transfer",
     "frequency_response",
 ]
 
@@ -262,6 +263,14 @@ def discretize(model, realization: ContinuousRealization | None = None) -> Discr
                              "the sample time too large to compute with)")
     E = force_input_matrix(model)
     return DiscretePlant(Ad=Ad, Bd=Bd, C=r.C.copy(), E=E, Bw=Bd, BF=Bd @ E, Ts=Ts, blocks=r.blocks)
+
+
+def discretize_transfer(num, den, Ts: float, key="?"):
+    """Exact ZOH (Ad (n, n), bd (n, 1), c (1, n)) at ``Ts`` of one DC-normalised transfer, realised as
+    its block in :func:`realize`."""
+    A, b, c = realize_transfer(num, den, key)
+    Ad, bd = _zoh(A, b.reshape(-1, 1), Ts)
+    return Ad, bd, c.reshape(1, -1)
 
 
 def frequency_response(A, B, C, D, s):

@@ -50,6 +50,7 @@ import numpy as np
 import scipy.integrate
 import scipy.signal
 
+from piezo_uio.identification.checks import LOG_NAMES
 from piezo_uio.model.model import TRANSFERS, input_index, output_index
 
 __all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "bouc_wen", "calibration_signals", "validation_signals",
@@ -82,7 +83,6 @@ LAB_DEFAULTS = {
     "force_noise_rms": 0.01,  # [mN]
 }
 
-LOG_NAMES = ("step_y", "step_z", "sine_y", "sine_z", "push_y", "push_z")
 VALIDATION_NAMES = ("null_force", "pushes", "combined")
 
 
@@ -513,7 +513,8 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
     list of PNG files. The figures are in ``end_to_end.last_result`` too.
     """
     from piezo_uio import plots
-    from piezo_uio.identification.identify import format_identification_report, identify_model
+    from piezo_uio.identification.identify import identify_model
+    from piezo_uio.identification.report import format_identification_report
     from piezo_uio.logs.logio import read_log
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator

@@ -1,0 +1,80 @@
+"""The identification figures: measured against identified, for each experiment (``identify --report``).
+
+``identify_steps.png`` (Fig. 2 style: the step responses and the chosen D(s)), ``identify_hysteresis.png``
+(Fig. 3 style: the loops of the quasi-static logs and D[Gamma(u)]), ``identify_compliance.png`` (the
+push logs and the fitted compliance lines).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import scipy.signal
+
+from piezo_uio.identification.selection import BASELINE_SAMPLES
+
+__all__ = ["write_figures"]
+
+
+def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
+    """The three PNGs into ``report_dir`` (created); returns their paths. ``fits``: {key: fit_step-like
+    dict with "chosen"}; ``pifits``: {key: (HysteresisFit, u, y, (b, a) of D for lfilter)}; ``comp``: the
+    result of :func:`piezo_uio.identification.compliance.fit_compliance`."""
+    from piezo_uio import plots  # (matplotlib: only when figures are asked for)
+
+    os.makedirs(report_dir, exist_ok=True)
+    files = []
+    # Fig. 2 style: measured step responses and the chosen models
+    n = min(len(chunks["step_y"].t) - checks["step_y"]["k0"], len(chunks["step_z"].t) - checks["step_z"]["k0"])
+    t = np.arange(n) * Ts
+    meas, mod = {}, {}
+    for ax in "yz":
+        k0 = checks[f"step_{ax}"]["k0"]
+        ch = chunks[f"step_{ax}"]
+        pre = min(k0, BASELINE_SAMPLES)  # where the step sits in the fit's model_response
+        m = np.zeros((n, 2))
+        d = np.zeros((n, 2))
+        for i, out in enumerate("yz"):
+            resp = fits[out + ax]["chosen"].model_response
+            d[:, i] = resp[pre:pre + n]
+            m[:, i] = ch.delta[k0:k0 + n, i]
+        meas["U" + ax], mod["U" + ax] = m, d
+    amp = checks["step_y"]["amplitude_V"]
+    files.append(plots.save_step_responses(os.path.join(report_dir, "identify_steps.png"), t, mod, amp,
+                                           measured=meas, title="Step responses: measured and identified D(s)",
+                                           zoom_s=0.02))
+    # Fig. 3 style: loops
+    U, meas, mod = {}, {}, {}
+    for j, ax in enumerate("yz"):
+        ch = chunks[f"sine_{ax}"]
+        U["U" + ax] = ch.U[:, j]
+        m = np.zeros((ch.U.shape[0], 2))
+        d = np.zeros_like(m)
+        for i, out in enumerate("yz"):
+            pf, u, y, d_filter = pifits[out + ax]
+            m[:, i] = y
+            d[:, i] = scipy.signal.lfilter(*d_filter, pf.predict(u, include_offset=False)) + pf.offset + pf.baseline
+        meas["U" + ax], mod["U" + ax] = m, d
+    files.append(plots.save_hysteresis_loops(os.path.join(report_dir, "identify_hysteresis.png"), U, mod,
+                                             measured=meas, title="Hysteresis: measured and identified PI"))
+    # pushes
+    plt = plots.plt
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
+    S = comp["compliance"]
+    for li, ax in enumerate("yz"):
+        ch = chunks[f"push_{ax}"]
+        for i, out in enumerate("yz"):
+            a = axes[li, i]
+            a.plot(ch.F[:, li], ch.delta[:, i] - comp["offsets"][li, i], color="0.6", lw=0.8, label="measured")
+            # the fit as the straight line it is (delta = -s F over the pushed range), not a curve drawn
+            # from the noisy measured forces
+            f_line = np.array([np.min(ch.F[:, li]), np.max(ch.F[:, li])])
+            a.plot(f_line, -S[i, li] * f_line, color="C2", lw=1.2, label=f"fit: s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
+            a.set_xlabel(f"F{ax} [mN], force sensor (reference)")
+            a.set_ylabel(f"{out} [um]")
+            a.grid(True, alpha=0.3)
+            a.legend(fontsize=8)
+    fig.suptitle("Compliance from the push logs")
+    files.append(plots._save(fig, os.path.join(report_dir, "identify_compliance.png")))
+    return files
