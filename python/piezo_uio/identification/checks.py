@@ -15,7 +15,8 @@ import scipy.optimize
 
 from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
-from piezo_uio.identification.hysteresis_fit import MIN_REST_SAMPLES, rest_samples
+from piezo_uio.identification.excitation import MIN_REST_SAMPLES
+from piezo_uio.identification.hysteresis_fit import rest_samples
 
 __all__ = ["LOG_NAMES", "check_step_log", "check_sine_log", "check_push_log", "check_logs"]
 

@@ -25,10 +25,13 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 
-__all__ = ["PROFILES", "quasistatic_profile", "step_profile", "push_profile", "profiles", "write_profiles",
-           "DEFAULTS"]
+__all__ = ["PROFILES", "MIN_REST_SAMPLES", "quasistatic_profile", "step_profile", "push_profile", "profiles",
+           "write_profiles", "DEFAULTS"]
 
 STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
+#: leading samples at u = 0 that make a quasi-static log start "at rest": the hysteresis fit then takes
+#: the displacement baseline from them and starts every operator from its rest state
+MIN_REST_SAMPLES = 20
 
 PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z")
 
@@ -57,7 +60,7 @@ def quasistatic_profile(Ts: float, amplitude: float = 7.0, frequency: float = 0.
     P = _check("periods", periods, lo=1.0, strict=False, hi=1000.0)
     hold = _check("hold", hold, lo=0.0, strict=False, hi=3600.0)
     rest = _check("rest", rest, hi=3600.0)
-    nrest = max(int(round(rest / Ts)), 20)
+    nrest = max(int(round(rest / Ts)), MIN_REST_SAMPLES)
     parts = [np.zeros(nrest)]
     if hold > 0:
         nh = int(round(hold / Ts))

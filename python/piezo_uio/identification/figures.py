@@ -70,7 +70,8 @@ def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[st
             # the fit as the straight line it is (delta = -s F over the pushed range), not a curve drawn
             # from the noisy measured forces
             f_line = np.array([np.min(ch.F[:, li]), np.max(ch.F[:, li])])
-            a.plot(f_line, -S[i, li] * f_line, color="C2", lw=1.2, label=f"fit: s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
+            a.plot(f_line, -S[i, li] * f_line, color="C2", lw=1.2,
+                   label=f"fit: s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
             a.set_xlabel(f"F{ax} [mN], force sensor (reference)")
             a.set_ylabel(f"{out} [um]")
             a.grid(True, alpha=0.3)

@@ -14,20 +14,22 @@ compliance s_ii:
   :data:`EVERETT_SIZES`, :data:`PREISACH_SIZES`.
 * **fit**: every regressor column (play outputs, polynomial terms, relay states minus their initial
   state) is computed from rest over the whole log, passed through D_ij (:func:`dynamics_filter`: the
-  exact ZOH of the runtime's realisation, as the plant applies it) and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear least squares
-  (NNLS with sign splitting on the Cholesky factor of the Gram matrix; BVLS when a finite bound is
-  active): PI weights and Preisach / everett cell weights of the transfer's sign (the sign
-  of the least-squares gain of y on u), polynomial and linear terms free; the Preisach weights with a
-  ridge penalty (:data:`PREISACH_RIDGE` times the mean squared column norm, on scaled columns), which
-  keeps the relays that the log barely switches near 0. Creep (bilinear: g = h + sum c_m Z_m[h]) by
-  alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the previous h (on the decimated rows),
-  then (weights, c) jointly, three times; creep gains in [0, CREEP_MAX_GAIN] (creep follows the step).
+  exact ZOH of the runtime's realisation, as the plant applies it) and decimated to at most
+  :data:`MAX_FIT_ROWS` rows; then bounded linear least squares (NNLS with sign splitting on the Cholesky
+  factor of the Gram matrix; BVLS when a finite bound is active): PI weights and Preisach / everett cell
+  weights of the transfer's sign (the sign of the least-squares gain of y on u), polynomial and linear
+  terms free; the Preisach weights with a ridge penalty (:data:`PREISACH_RIDGE` times the mean squared
+  column norm, on scaled columns), which keeps the relays that the log barely switches near 0. Creep
+  (bilinear: g = h + sum c_m Z_m[h]) by alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the
+  previous h (on the decimated rows), then (weights, c) jointly, three times; creep gains in [0,
+  CREEP_MAX_GAIN] (creep follows the step).
 * **held-out selection**: the log is cut at its turning points (monotone runs of u; held steps belong
   to the run they end); every 4th run, from the 2nd, is held out of the fit. The candidate with the
   smallest held-out RMS error, expressed in mN (error in um / s_ii: at null force that is the force
   error no observer can remove), wins; a larger candidate must beat a smaller one by 2 % to be kept.
   The winner is refitted on all rows. The table of every candidate is returned for the report.
-* **offset / initial state**: a log that starts at rest (at least :data:`MIN_REST_SAMPLES` samples with
+* **offset / initial state**: a log that starts at rest (at least
+  :data:`~piezo_uio.identification.excitation.MIN_REST_SAMPLES` samples with
   u = 0 before the excitation) gives the displacement baseline (its mean over those samples,
   subtracted) and the operators start from their rest states (plays at 0, Preisach demagnetised,
   creep modes at 0): exactly the state every model starts from in the plant, the observer and the
@@ -59,6 +61,7 @@ from piezo_uio.hysteresis.operators import (
     preisach_centres,
     preisach_rows,
 )
+from piezo_uio.identification.excitation import MIN_REST_SAMPLES
 from piezo_uio.model.realization import discretize_transfer
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES",
@@ -81,7 +84,6 @@ PREISACH_SMOOTH = 1e-3  #: penalty on differences of neighbouring cells (same sc
 STEP_EXCLUDE_S = 0.03  #: [s] after a voltage step: left out of fit and validation (dynamics, not Gamma)
 API_POWERS = (2, 3, 4)
 MAX_FIT_ROWS = 25_000
-MIN_REST_SAMPLES = 20
 MIN_RUNS_SELECT = 6  #: monotone runs of the voltage needed for a held-out selection
 DEFAULT_PI_SIZE = 15  #: hysterons of a classical PI when the log allows no selection
 _PREFER_SMALLER = 0.02
@@ -525,12 +527,12 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
 
 def format_class_table(tables: dict) -> list[str]:
     """Lines of the class table of the identify report: {key: table} -> text."""
-    L = ["Gamma: every class on the held-out part of the quasi-static logs (error in um, and in mN = um / "
-         "direct compliance; * = chosen):"]
-    L.append("  key  class            size  params   fit RMS um  held-out RMS um  RMS mN   max mN")
+    lines = ["Gamma: every class on the held-out part of the quasi-static logs (error in um, and in mN = um / "
+             "direct compliance; * = chosen):"]
+    lines.append("  key  class            size  params   fit RMS um  held-out RMS um  RMS mN   max mN")
     for key, table in tables.items():
         for r in table:
-            L.append(f"  {key}   {r['class']:15s} {r['size']:5d} {r['parameters']:7d}   {r['fit_rms_um']:10.4f}"
-                     f"  {r['heldout_rms_um']:15.4f}  {r['heldout_rms_mN']:7.4f}  {r['heldout_max_mN']:7.4f}"
-                     f" {'*' if r.get('chosen') else ''}")
-    return L
+            lines.append(f"  {key}   {r['class']:15s} {r['size']:5d} {r['parameters']:7d}   {r['fit_rms_um']:10.4f}"
+                         f"  {r['heldout_rms_um']:15.4f}  {r['heldout_rms_mN']:7.4f}  {r['heldout_max_mN']:7.4f}"
+                         f" {'*' if r.get('chosen') else ''}")
+    return lines

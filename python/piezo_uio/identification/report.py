@@ -34,11 +34,11 @@ def jsonable(x):
 def format_identification_report(report: Mapping[str, Any]) -> str:
     """The printed summary of :func:`identify_model`'s report."""
     nh = report.get("n_hysterons")
-    L = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}"
-         + (" (chosen)" if report.get("order_requested", report["order"]) is None else "") + ", "
-         f"Gamma classes {', '.join(report.get('hysteresis_classes', ['pi']))}"
-         + (f" ({nh} hysterons)" if nh else "") + f", D estimator {report.get('method', 'auto')}"]
-    L.append("logs:")
+    lines = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}"
+             + (" (chosen)" if report.get("order_requested", report["order"]) is None else "") + ", "
+             f"Gamma classes {', '.join(report.get('hysteresis_classes', ['pi']))}"
+             + (f" ({nh} hysterons)" if nh else "") + f", D estimator {report.get('method', 'auto')}"]
+    lines.append("logs:")
     for k, info in report["logs"].items():
         extra = []
         if "amplitude_V" in info:
@@ -47,9 +47,9 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
             extra.append(f"{info['frequency_hz']:.4g} Hz, {info['periods']:.3g} periods")
         if "max_force_mN" in info:
             extra.append(f"max force {info['max_force_mN']:.4g} mN")
-        L.append(f"  {k:7s} {info['file']}: {info['samples']} samples, " + ", ".join(extra))
-    L.append("D(s) from the steps (simulation fit %, chosen estimator; resonance wn [Hz] / zeta; real pole [Hz]):")
-    L.append("  key   ARMAX fit %   OE fit %   chosen  resonance        real pole  step gain [um/V]")
+        lines.append(f"  {k:7s} {info['file']}: {info['samples']} samples, " + ", ".join(extra))
+    lines.append("D(s) from the steps (simulation fit %, chosen estimator; resonance wn [Hz] / zeta; real pole [Hz]):")
+    lines.append("  key   ARMAX fit %   OE fit %   chosen  resonance        real pole  step gain [um/V]")
     for key in TRANSFERS:
         d = report["dynamics"][key]
         ch = d[d["chosen"]]
@@ -57,35 +57,35 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
         rs = ", ".join(f"{w:.2f}/{z:.4f}" for w, z in res) or "-"
         rp = ", ".join(f"{p:.1f}" for p in ch["real_poles_hz"]) or "-"
         oe = f"{d['oe']['fit_pct']:10.4f}" if d["oe"] else "    failed"
-        L.append(f"  {key}  {d['armax']['fit_pct']:12.4f} {oe}   {d['chosen']:6s}  {rs:15s}  {rp:9s}  "
-                 f"{d['step_static_gain_um_per_V']:.4f}")
+        lines.append(f"  {key}  {d['armax']['fit_pct']:12.4f} {oe}   {d['chosen']:6s}  {rs:15s}  {rp:9s}  "
+                     f"{d['step_static_gain_um_per_V']:.4f}")
     if report.get("selection"):
-        L += format_selection(report["selection"])
+        lines += format_selection(report["selection"])
     if report.get("hysteresis_selection"):
-        L += format_class_table(report["hysteresis_selection"])
+        lines += format_class_table(report["hysteresis_selection"])
         for key, h in report["hysteresis"].items():
             if str(h.get("selection", "")).startswith("none"):
-                L.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
-    L.append("Gamma from the quasi-static logs (chosen class, all samples):")
-    L.append("  key   class            RMS [um]   range [um]   RMS % of range   offset [um]   sign   "
-             "gain at step [um/V] Gamma / step")
+                lines.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
+    lines.append("Gamma from the quasi-static logs (chosen class, all samples):")
+    lines.append("  key   class            RMS [um]   range [um]   RMS % of range   offset [um]   sign   "
+                 "gain at step [um/V] Gamma / step")
     for key in TRANSFERS:
         h = report["hysteresis"][key]
         cls = f"{h.get('class', 'pi')} {h.get('size', h.get('n_hysterons', ''))}"
-        L.append(f"  {key}  {cls:15s} {h['rms_um']:9.4f}   {h['range_um']:10.3f}   {h['rms_pct_range']:14.3f}   "
-                 f"{h['offset_um']:11.4f}   {'+' if h['sign'] > 0 else '-':>4s}   "
-                 f"{h['step_gain_from_pi_um_per_V']:.4f} / {h['step_gain_measured_um_per_V']:.4f}")
+        lines.append(f"  {key}  {cls:15s} {h['rms_um']:9.4f}   {h['range_um']:10.3f}   {h['rms_pct_range']:14.3f}   "
+                     f"{h['offset_um']:11.4f}   {'+' if h['sign'] > 0 else '-':>4s}   "
+                     f"{h['step_gain_from_pi_um_per_V']:.4f} / {h['step_gain_measured_um_per_V']:.4f}")
     if report.get("voltage_range"):
         vr = report["voltage_range"]
-        L.append("calibrated voltage range: " + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}] V" for k, v in vr.items())
-                 + " (estimate warns when a log leaves it)")
+        lines.append("calibrated voltage range: " + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}] V" for k, v in vr.items())
+                     + " (estimate warns when a log leaves it)")
     c = report["compliance"]
-    L.append("compliance s_p [um/mN] (+- standard error) from the pushes:")
+    lines.append("compliance s_p [um/mN] (+- standard error) from the pushes:")
     for i, out in enumerate("yz"):
-        L.append("  " + "   ".join(f"s_{out}{'yz'[j]} = {c['value'][i][j]:.5f} +- {c['stderr'][i][j]:.2g}"
-                                   for j in range(2)) + f"   (residual RMS {c['rms_um'][i]:.4f} um)")
+        lines.append("  " + "   ".join(f"s_{out}{'yz'[j]} = {c['value'][i][j]:.5f} +- {c['stderr'][i][j]:.2g}"
+                                       for j in range(2)) + f"   (residual RMS {c['rms_um'][i]:.4f} um)")
     if report.get("figures"):
-        L.append("figures: " + ", ".join(os.path.basename(f) for f in report["figures"]))
+        lines.append("figures: " + ", ".join(os.path.basename(f) for f in report["figures"]))
     for w in report.get("warnings") or ():
-        L.append(f"WARNING: {w}")
-    return "\n".join(L)
+        lines.append(f"WARNING: {w}")
+    return "\n".join(lines)

@@ -274,9 +274,9 @@ def _kalman_hint(cand, Ts, S) -> str:
 
 def format_selection(sel: Mapping[str, Any]) -> list[str]:
     """Lines of the candidate table for the identification report."""
-    L = [f"D(s) order / estimator candidates (fit: mean simulation fit % of the four steps; |z|: largest "
-         f"invariant zero of the sampled force path, invertible <= {1 - sel['margin']:.6g}):",
-         "      order  method  constrained  fit %      min fit %  max |z|   invertible  on a bound"]
+    lines = [f"D(s) order / estimator candidates (fit: mean simulation fit % of the four steps; |z|: largest "
+             f"invariant zero of the sampled force path, invertible <= {1 - sel['margin']:.6g}):",
+             "      order  method  constrained  fit %      min fit %  max |z|   invertible  on a bound"]
     for i, c in enumerate(sel["candidates"]):
         mark = "  ->" if i == sel["chosen"] else "    "
         fp = "-" if c["fit_pct"] is None else f"{c['fit_pct']:.4f}"
@@ -284,8 +284,8 @@ def format_selection(sel: Mapping[str, Any]) -> list[str]:
         mz = "-" if c["max_zero_abs"] is None else f"{c['max_zero_abs']:.4f}"
         cons = ",".join(c["constrained"]) or "-"
         ob = "yes" if c["on_bound"] else ("-" if not c["note"] else c["note"][:40])
-        L.append(f"{mark}  {c['order']:5d}  {c['method']:6s}  {cons:11s}  {fp:9s}  {fm:9s}  {mz:8s}  "
-                 f"{'yes' if c['invertible'] else 'NO':10s}  {ob}")
-    L.append(f"  chosen: {sel['reason']}")
-    L += [f"  note: {n}" for n in sel.get("notes", ())]
-    return L
+        lines.append(f"{mark}  {c['order']:5d}  {c['method']:6s}  {cons:11s}  {fp:9s}  {fm:9s}  {mz:8s}  "
+                     f"{'yes' if c['invertible'] else 'NO':10s}  {ob}")
+    lines.append(f"  chosen: {sel['reason']}")
+    lines += [f"  note: {n}" for n in sel.get("notes", ())]
+    return lines

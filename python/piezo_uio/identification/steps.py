@@ -397,8 +397,8 @@ def _oe_from(yy, j0, tpost, n, pairs, reals, q0, g0, w0, minimum_phase=False, Ts
     if p0 is None:
         npair, nreal = len(pairs), len(reals)
         if minimum_phase:  # log a = lo + (hi - lo) sigmoid(theta): bounded, unconstrained for "lm"
-            lo_, hi_ = math.log(ZERO_MIN), math.log(ZERO_MAX_TS / Ts)
-            x = np.clip((np.log(q0) - lo_) / (hi_ - lo_), 1e-6, 1 - 1e-6)
+            log_lo, log_hi = math.log(ZERO_MIN), math.log(ZERO_MAX_TS / Ts)
+            x = np.clip((np.log(q0) - log_lo) / (log_hi - log_lo), 1e-6, 1 - 1e-6)
             q0 = np.log(x / (1 - x))
         p0 = []
         for p in pairs:
@@ -417,8 +417,8 @@ def _oe_from(yy, j0, tpost, n, pairs, reals, q0, g0, w0, minimum_phase=False, Ts
         q = p[2 * npair + nreal:2 * npair + nreal + n - 1]
         den = np.real(np.poly(poles))
         if minimum_phase:
-            lo_, hi_ = math.log(ZERO_MIN), math.log(ZERO_MAX_TS / Ts)
-            a = np.exp(lo_ + (hi_ - lo_) / (1 + np.exp(-np.clip(q, -50, 50))))
+            log_lo, log_hi = math.log(ZERO_MIN), math.log(ZERO_MAX_TS / Ts)
+            a = np.exp(log_lo + (log_hi - log_lo) / (1 + np.exp(-np.clip(q, -50, 50))))
             num = np.real(np.poly(-a)) / np.prod(a) * den[-1]
             return num, den, p[-1]
         num_asc = np.r_[1.0, q] / w0 ** np.arange(n)
