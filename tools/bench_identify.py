@@ -10,8 +10,9 @@
   0.1 s holds), identify with the defaults.
 
 Printed per case: the fastest wall time of ``--repeat`` runs of the whole identify and of its D(s)
-selection (``dynamics_select.select_dynamics``), and a SHA-256 of the identified model (its file
-without the metadata): a change that only makes identify faster must print the same fingerprint. Not a test: nothing is asserted.
+selection (``piezo_uio.identification.selection.select_dynamics``), and a SHA-256 of the identified
+model (its file without the metadata): a change that only makes identify faster must print the same
+fingerprint. Not a test: nothing is asserted.
 """
 
 from __future__ import annotations

@@ -36,6 +36,7 @@ from piezo_uio.model.model import Model
 
 __all__ = ["identify_model", "identify_from_chunks"]
 
+
 def _checked_options(n_hysterons, order, method) -> tuple[int | None, int | None]:
     """(n_hysterons, order) as ints (or None); every option in its range."""
     if n_hysterons is not None:

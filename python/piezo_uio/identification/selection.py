@@ -75,7 +75,7 @@ def bound_flags(tf, Ts: float) -> list[str]:
     if tf.method == "oe" and tf.info.get("minimum_phase"):
         for z in tf.zeros:
             if abs(z) >= 0.98 * ZERO_MAX_TS / Ts:
-                flags.append(f"zero {z.real:.4g} rad/s at the 4/Ts bound ({abs(z) * Ts:.3f}/Ts)")
+                flags.append(f"zero {z.real:.4g} rad/s at the {ZERO_MAX_TS:g}/Ts bound ({abs(z) * Ts:.3f}/Ts)")
             elif abs(z) <= 1.02 * ZERO_MIN:
                 flags.append(f"zero {z.real:.4g} rad/s at the {ZERO_MIN:g} rad/s bound")
     if tf.method == "oe":
