@@ -24,12 +24,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.files.jsonfile import json_ready
 from piezo_uio.hysteresis.operators import hysteresis_to_dict
 from piezo_uio.identification.checks import LOG_NAMES, check_logs
 from piezo_uio.identification.compliance import fit_compliance
 from piezo_uio.identification.figures import write_figures
 from piezo_uio.identification.hysteresis_fit import dynamics_filter, fit_hysteresis, parse_classes
-from piezo_uio.identification.report import jsonable
 from piezo_uio.identification.selection import select_dynamics
 from piezo_uio.identification.steps import check_method
 from piezo_uio.model.model import Model
@@ -159,7 +159,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
                             "rms_um": comp["rms_um"].tolist(), "n_samples": comp["n_samples"],
                             "offsets_um": comp["offsets"].tolist()}
 
-    meta = {"identification": jsonable(report)}
+    meta = {"identification": json_ready(report)}
     # built (and so validated) before any figure is drawn
     model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     if report_dir is not None:

@@ -2,33 +2,14 @@
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any, Mapping
-
-import numpy as np
 
 from piezo_uio.identification.hysteresis_fit import format_class_table
 from piezo_uio.identification.selection import format_selection
 from piezo_uio.model.model import TRANSFERS
 
-__all__ = ["jsonable", "format_identification_report"]
-
-
-def jsonable(x):
-    """``x`` with numpy values as Python ones, tuples as lists and non-finite floats as None."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
+__all__ = ["format_identification_report"]
 
 
 def format_identification_report(report: Mapping[str, Any]) -> str:
