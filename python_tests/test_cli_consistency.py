@@ -79,7 +79,7 @@ def test_python_dash_m(tmp_path):
 
 
 def test_export_header_from_paper_and_from_a_model_file(tmp_path):
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
 
     assert main(["export-header", "paper", "-o", str(tmp_path / "p.hpp"), "-q"]) == 0
     load_model("paper").save(str(tmp_path / "m.json"))
@@ -122,7 +122,7 @@ def _small_logs(tmp_path, names=("a", "b")):
     import numpy as np
 
     from piezo_uio.logs.logio import LogChunk, write_log_csv
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.sim import scenarios
 
     model = load_model("paper")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from piezo_uio import _core
-from piezo_uio.model.model import TRANSFERS, load_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import TRANSFERS
 from piezo_uio.reference.plant import ReferencePI, ReferencePlant
 from piezo_uio.runtime.plant import Plant
 from sizes import n_samples

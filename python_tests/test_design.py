@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import DesignError, ModelError
-from piezo_uio.model.model import Transfer, load_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import Transfer
 from piezo_uio.model.realization import discretize
 from piezo_uio.observer.design import (
     METHODS,

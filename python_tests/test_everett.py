@@ -7,18 +7,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.hysteresis.operators import (
-    EVERETT_EXTRA_MEMORY,
+from piezo_uio.hysteresis.everett import everett_cell_columns
+from piezo_uio.hysteresis.front_end import build_operator, sequential_reference
+from piezo_uio.identification.hysteresis_fit import fit_hysteresis
+from piezo_uio.model.conventions import EVERETT_EXTRA_MEMORY
+from piezo_uio.model.hysteresis_params import (
     EverettParams,
     PreisachParams,
-    build_operator,
-    everett_cell_columns,
     hysteresis_to_dict,
     parse_hysteresis,
     scaled,
-    sequential_reference,
 )
-from piezo_uio.identification.hysteresis_fit import fit_hysteresis
 
 TS = 1e-3
 
@@ -204,7 +203,7 @@ def test_identify_chooses_everett_for_a_continuous_preisach_truth():
 def test_run_wise_trace_equals_the_per_sample_loop(seed):
     # everett_trace works a monotone run at a time (binary search for the wiping-out points); the
     # per-sample loop of the rules is its reference: equal bit for bit, memory and events included
-    from piezo_uio.hysteresis.operators import _everett_trace_loop, _EverettMemory, _EverettTables, everett_trace
+    from piezo_uio.hysteresis.everett import _everett_trace_loop, _EverettMemory, _EverettTables, everett_trace
 
     rng = np.random.default_rng(seed)
     N = int(rng.integers(2, 9))

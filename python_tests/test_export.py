@@ -41,7 +41,7 @@ needs_compiler = pytest.mark.skipif(GXX is None or EIGEN is None,
 
 @pytest.fixture(scope="module")
 def paper_observer():
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import design_observer
 
     model = load_model("paper")

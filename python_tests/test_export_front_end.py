@@ -21,7 +21,7 @@ import pytest
 
 from piezo_uio.errors import ModelError
 from piezo_uio.export.header import export_header, render_header
-from piezo_uio.model.model import load_model
+from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer, load_observer
 from piezo_uio.runtime.plant import Estimator, Plant
 

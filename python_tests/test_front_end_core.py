@@ -13,7 +13,7 @@ import pytest
 
 from piezo_uio import _core
 from piezo_uio.errors import ModelError
-from piezo_uio.model.model import load_model
+from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.reference.observer import ReferenceObserver
 from piezo_uio.runtime.front_end import core_front_end, front_end_spec, is_classical_pi, model_front_end, transfer_spec

@@ -1,5 +1,5 @@
 """The compiled front end (piezo_uio._core.Hysteresis, the C++ operators of the runtime observer, the C
-API and the firmware) against the numpy reference (piezo_uio.hysteresis.operators), both written from
+API and the firmware) against the numpy reference (piezo_uio.hysteresis), both written from
 docs/hysteresis.md independently: every kind (preisach or everett on yy and zz), with and without
 creep, the Preisach linear term, non-finite voltages, 1e5 samples; everett also with its memory full
 and on a unipolar grid.
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.hysteresis.operators import FrontEnd
+from piezo_uio.hysteresis.front_end import FrontEnd
 from piezo_uio.runtime.front_end import core_front_end
 from sizes import n_samples
 

@@ -895,7 +895,7 @@ def test_disk_full_while_writing_a_plot_or_a_file_names_it(ws, monkeypatch):
 
 def test_complex_input_to_plant_simulate_is_refused():
     from piezo_uio.errors import PiezoUIOError
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.runtime.plant import Plant
 
     plant = Plant(load_model("paper"))

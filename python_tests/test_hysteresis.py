@@ -1,4 +1,4 @@
-"""piezo_uio.hysteresis.operators: the reference operators of docs/hysteresis.md (pi, api, preisach, creep)."""
+"""piezo_uio.hysteresis: the reference operators of docs/hysteresis.md (pi, api, preisach, creep)."""
 
 from __future__ import annotations
 
@@ -9,20 +9,17 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.hysteresis.operators import (
+from piezo_uio.hysteresis.front_end import build_operator, sequential_reference
+from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.preisach import preisach_centres, preisach_initial, relay_outputs
+from piezo_uio.model.hysteresis_params import (
     APIParams,
     CreepParams,
     PIParams,
     PreisachParams,
-    build_operator,
     hysteresis_to_dict,
     parse_hysteresis,
-    play_outputs,
-    preisach_centres,
-    preisach_initial,
-    relay_outputs,
     scaled,
-    sequential_reference,
 )
 
 TS = 5e-5

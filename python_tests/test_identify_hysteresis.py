@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.operators import CreepParams, PIParams, PreisachParams, build_operator, preisach_centres
+from piezo_uio.hysteresis.front_end import build_operator
+from piezo_uio.hysteresis.preisach import preisach_centres
 from piezo_uio.identification.excitation import quasistatic_profile
 from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes
+from piezo_uio.model.hysteresis_params import CreepParams, PIParams, PreisachParams
 
 TS = 1e-3  # coarse, to keep the logs short; the method does not depend on it
 NUM, DEN = [1.0], [1 / 2000.0, 1.0]  # D = 1 / (1 + s / 2000): unit DC gain, fast

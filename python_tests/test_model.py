@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.model.model import TRANSFERS, UNITS, Model, Transfer, input_index, load_model
+from piezo_uio.model.conventions import input_index
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import TRANSFERS, UNITS, Model, Transfer
 from piezo_uio.model.paper import paper_dict, paper_model
 
 
@@ -103,7 +105,6 @@ def test_load_model_paper():
 def test_force_input_matrix_and_indices():
     m = Model.from_dict(good_dict())
     assert m.force_input_matrix.tolist() == [[-0.8, 0.0], [0.0, -0.03], [-0.02, 0.0], [0.0, -1.0]]
-    assert [m.input_index(k) for k in TRANSFERS] == [0, 1, 0, 1]
     assert [input_index(k) for k in TRANSFERS] == [0, 1, 0, 1]
     with pytest.raises(ModelError, match="unknown transfer key 'xy'"):
         input_index("xy")

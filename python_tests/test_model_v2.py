@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.hysteresis.operators import APIParams, CreepParams, PIParams, PreisachParams, build_operator
+from piezo_uio.hysteresis.front_end import build_operator
+from piezo_uio.model.hysteresis_params import APIParams, CreepParams, PIParams, PreisachParams
 from piezo_uio.model.model import Model
 from piezo_uio.model.paper import paper_model
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.model.model import load_model
+from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.reference.observer import ReferenceObserver
 from piezo_uio.reference.plant import ReferencePlant

@@ -55,7 +55,7 @@ def test_consumer_builds_against_the_pip_installed_package(tmp_path):
     import numpy as np
 
     from piezo_uio.cli import main
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator
 

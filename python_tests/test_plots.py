@@ -52,7 +52,7 @@ def test_force_figure_legend_names_only_visible_lines(captured):
 
 
 def test_step_figure_zoom_and_note(captured):
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.sim.demo import _eq5_gains, calibration_experiments, step_gain_note
 
     model = load_model("paper")

@@ -7,7 +7,8 @@ import pytest
 import scipy.linalg
 
 from piezo_uio.errors import ModelError
-from piezo_uio.model.model import TRANSFERS, load_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import TRANSFERS
 from piezo_uio.model.realization import (
     discretize,
     frequency_response,

@@ -17,7 +17,9 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.model.model import TRANSFERS, Model, load_model
+from piezo_uio.model.conventions import input_index
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import TRANSFERS
 from piezo_uio.model.paper import EQ5_AS_PRINTED, paper_model
 from piezo_uio.reference.plant import (
     ReferencePI,
@@ -450,7 +452,7 @@ def test_plant_timing_gamma_and_continuation(paper):
     g = plant.gamma(U)
     for t, key in enumerate(TRANSFERS):
         pi = paper.hysteresis[key]
-        assert np.array_equal(g[:, t], ReferencePI(pi.thresholds, pi.weights).run(U[:, Model.input_index(key)]))
+        assert np.array_equal(g[:, t], ReferencePI(pi.thresholds, pi.weights).run(U[:, input_index(key)]))
 
 
 def test_plant_rejects_bad_shapes(paper):

@@ -11,7 +11,7 @@ import scipy.linalg
 
 from piezo_uio.cli import main
 from piezo_uio.logs.logio import LogChunk, write_log_csv
-from piezo_uio.model.model import load_model
+from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
 from piezo_uio.runtime.plant import Estimator

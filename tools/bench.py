@@ -55,7 +55,7 @@ TARGETS = {"ns_per_step": 150.0, "worst_ns_per_step": 500.0, "batch_msamples_per
 
 
 def make_input(samples: int, seed: int = 6):
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Plant
     from piezo_uio.sim import scenarios

@@ -72,7 +72,7 @@ def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python
         if truth:
             F_hat = _truth_front_end(obs, model, plant, ch)
         elif python_front_end:
-            from piezo_uio.hysteresis.operators import front_end
+            from piezo_uio.hysteresis.front_end import front_end
             from piezo_uio.observer.design import run_runtime
 
             F_hat = run_runtime(obs, ch.delta, front_end(model).run(ch.U))["F_hat"]
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=float, default=1.0, help="held steps [s] (protocol: 1.5)")
     ap.add_argument("--truth", action="store_true", help="also: the observer on the lab's own hysteresis")
     ap.add_argument("--python-front-end", action="store_true",
-                    help="run the identified Gamma with the numpy reference (piezo_uio.hysteresis.operators) and the "
+                    help="run the identified Gamma with the numpy reference (piezo_uio.hysteresis) and the "
                          "observer's linear part with the runtime, instead of the compiled Estimator")
     ap.add_argument("--out", help="folder for the logs (default: a temporary folder)")
     ap.add_argument("--json", help="write the figures as JSON")

@@ -86,7 +86,7 @@ echo "== [$KIND] design, export, 10 s log and the x86 double reference"
 $PY - "$WORK" "$KIND" <<'PYEOF'
 import sys
 import numpy as np
-from piezo_uio.model.model import load_model
+from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.runtime.plant import Plant, Estimator
 from piezo_uio.export.header import export_header

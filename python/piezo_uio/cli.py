@@ -79,7 +79,7 @@ class _About:
 
 
 def _load_model(spec: str):
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
 
     with _About(spec):
         return load_model(spec)

@@ -46,18 +46,11 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.operators import (
-    APIParams,
-    CreepParams,
-    EverettParams,
-    PIParams,
-    PreisachParams,
-    build_operator,
-    everett_cell_columns,
-    play_outputs,
-    preisach_centres,
-    preisach_rows,
-)
+from piezo_uio.hysteresis.everett import everett_cell_columns
+from piezo_uio.hysteresis.front_end import build_operator
+from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
+from piezo_uio.model.hysteresis_params import APIParams, CreepParams, EverettParams, PIParams, PreisachParams
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES", "HysteresisFit",
            "fit_hysteresis", "parse_classes", "rest_samples", "heldout_mask", "format_class_table"]
@@ -132,7 +125,7 @@ def _runs(u) -> np.ndarray:
 class HysteresisFit:
     """The chosen operator of one transfer and the candidates' table.
 
-    params: the parameter object (piezo_uio.hysteresis.operators); name ("preisach+creep"), size (cells or
+    params: the parameter object (piezo_uio.hysteresis); name ("preisach+creep"), size (cells or
     hysterons); offset [um] (0 for a log at rest); baseline [um] (subtracted); sign; rms [um] over all
     fitted rows; range [um]; table: list of dicts (every candidate); at_rest: the log started at rest.
     """

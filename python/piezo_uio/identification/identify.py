@@ -53,7 +53,7 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import LogError, PiezoUIOError
-from piezo_uio.hysteresis.operators import hysteresis_to_dict
+from piezo_uio.model.hysteresis_params import hysteresis_to_dict
 from piezo_uio.model.model import TRANSFERS, Model
 
 __all__ = [

@@ -61,18 +61,27 @@ import numpy as np
 
 from piezo_uio.errors import ModelError
 from piezo_uio.files.atomic import AtomicWriter
-from piezo_uio.hysteresis.operators import (  # (the shared validation helpers)
+from piezo_uio.model.conventions import DC_GAIN_TOLERANCE, TRANSFERS, UNITS, force_input_matrix
+from piezo_uio.model.fields import (
+    as_object,
+    field_error,
+    frozen_array,
+    get_key,
+    join_path,
+    number,
+    only_transfer_keys,
+    vector,
+)
+from piezo_uio.model.hysteresis_params import (
+    HYSTERESIS_TYPES,
     APIParams,
     CreepParams,
     PIParams,
     PreisachParams,
-    _err,
-    _number,
-    _vector,
     check_params,
     hysteresis_to_dict,
     is_classical_pi,
-    parse_hysteresis,
+    parse_hysteresis_section,
     scaled,
 )
 
@@ -88,44 +97,17 @@ __all__ = [
     "CreepParams",
     "HYSTERESIS_TYPES",
     "Model",
-    "input_index",
-    "output_index",
-    "load_model",
 ]
 
 log = logging.getLogger(__name__)
 
-TRANSFERS = ("yy", "yz", "zy", "zz")
 FORMAT = "piezo_uio.model"
 VERSION = 2  #: the newest version read and written; version 1 files still load
 VERSIONS = (1, 2)
-HYSTERESIS_TYPES = (PIParams, APIParams, PreisachParams)
-UNITS = {"time": "s", "voltage": "V", "displacement": "um", "force": "mN", "compliance": "um/mN"}
 _RESERVED = ("format", "version", "sample_time", "units", "dynamics", "compliance", "hysteresis",
              "voltage_range")
 _NOTE = "normalisation"
-_DC_TOL = 1e-9  # relative DC-gain tolerance of "already normalised"
 _STABILITY_MARGIN = 1e-9  # Re(p) must be < -1e-9 |p|: np.roots is accurate far beyond that
-
-
-def input_index(key: str) -> int:
-    """Input index j of transfer key ij (y -> 0, z -> 1)."""
-    if key not in TRANSFERS:
-        raise ModelError(f"unknown transfer key {key!r} (expected one of {', '.join(TRANSFERS)})")
-    return 0 if key[1] == "y" else 1
-
-
-def output_index(key: str) -> int:
-    """Output index i of transfer key ij (y -> 0, z -> 1)."""
-    if key not in TRANSFERS:
-        raise ModelError(f"unknown transfer key {key!r} (expected one of {', '.join(TRANSFERS)})")
-    return 0 if key[0] == "y" else 1
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,8 +118,8 @@ class Transfer:
     den: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "num", _frozen(np.atleast_1d(self.num)))
-        object.__setattr__(self, "den", _frozen(np.atleast_1d(self.den)))
+        object.__setattr__(self, "num", frozen_array(np.atleast_1d(self.num)))
+        object.__setattr__(self, "den", frozen_array(np.atleast_1d(self.den)))
 
     @property
     def order(self) -> int:
@@ -166,46 +148,18 @@ class Transfer:
     __hash__ = None
 
 
-# --------------------------------------------------------------------------------------------------
-# Parsing helpers: each error names the source and the key path
-# --------------------------------------------------------------------------------------------------
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
-
-
-def _obj(x, src, path) -> Mapping:
-    if not isinstance(x, Mapping):
-        raise _err(src, path or "top level", f"expected a JSON object, got {type(x).__name__}")
-    return x
-
-
-def _get(d, key, src, path):
-    d = _obj(d, src, path)
-    if key not in d:
-        raise _err(src, _join(path, key), "missing key")
-    return d[key]
-
-
 def _matrix22(x, src, path) -> np.ndarray:
     if isinstance(x, np.ndarray):
         x = x.tolist()
     if not isinstance(x, (list, tuple)) or len(x) != 2:
-        raise _err(src, path, "wrong shape: expected [[s_yy, s_yz], [s_zy, s_zz]] (2 x 2)")
+        raise field_error(src, path, "wrong shape: expected [[s_yy, s_yz], [s_zy, s_zz]] (2 x 2)")
     rows = []
     for i, row in enumerate(x):
-        v = _vector(row, src, f"{path}[{i}]")
+        v = vector(row, src, f"{path}[{i}]")
         if v.size != 2:
-            raise _err(src, f"{path}[{i}]", f"wrong shape: expected 2 numbers, got {v.size}")
+            raise field_error(src, f"{path}[{i}]", f"wrong shape: expected 2 numbers, got {v.size}")
         rows.append(v)
     return np.array(rows)
-
-
-def _keys_exact(d, src, path):
-    for k in d:
-        if k not in TRANSFERS:
-            raise _err(src, _join(path, str(k)), f"unexpected key (expected {', '.join(TRANSFERS)})")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -217,59 +171,54 @@ def _check_transfer(tr: Transfer, src: str, path: str) -> Transfer:
     num = np.trim_zeros(tr.num, "f")
     den = tr.den
     if den.size == 0:
-        raise _err(src, f"{path}.den", "empty polynomial")
+        raise field_error(src, f"{path}.den", "empty polynomial")
     if den[0] == 0.0:
-        raise _err(src, f"{path}.den", "leading coefficient den[0] is 0")
+        raise field_error(src, f"{path}.den", "leading coefficient den[0] is 0")
     if num.size == 0:
-        raise _err(src, f"{path}.num", "DC gain D(0) is 0 (num is zero): cannot normalise")
+        raise field_error(src, f"{path}.num", "DC gain D(0) is 0 (num is zero): cannot normalise")
     if num.size >= den.size:
-        raise _err(
+        raise field_error(
             src,
             path,
             f"improper: deg num ({num.size - 1}) >= deg den ({den.size - 1}); D_ij must be strictly "
             "proper (the plant has no feed-through)",
         )
     if den[-1] == 0.0:
-        raise _err(src, f"{path}.den", "DC gain D(0) is infinite (den[-1] = 0: a pole at s = 0)")
+        raise field_error(src, f"{path}.den", "DC gain D(0) is infinite (den[-1] = 0: a pole at s = 0)")
     if num[-1] == 0.0:
-        raise _err(src, f"{path}.num", "DC gain D(0) is 0 (num[-1] = 0: a zero at s = 0)")
+        raise field_error(src, f"{path}.num", "DC gain D(0) is 0 (num[-1] = 0: a zero at s = 0)")
     gain = num[-1] / den[-1]
     if not math.isfinite(gain) or gain == 0.0:
-        raise _err(src, path, f"DC gain D(0) = {float(gain)!r} is not a finite non-zero number")
+        raise field_error(src, path, f"DC gain D(0) = {float(gain)!r} is not a finite non-zero number")
     poles = np.roots(den)
     if not np.all(np.isfinite(poles)):
-        raise _err(src, f"{path}.den", "cannot compute the poles")
+        raise field_error(src, f"{path}.den", "cannot compute the poles")
     for p in poles:
         if p.real >= -_STABILITY_MARGIN * abs(p):
-            raise _err(
+            raise field_error(
                 src, f"{path}.den", f"unstable: pole at {complex(p):.6g} rad/s has real part >= 0"
             )
     return Transfer(num, den)
 
 
-def _check_pi(pi, src: str, path: str) -> None:
-    """Any hysteresis kind (see :mod:`piezo_uio.hysteresis.operators`)."""
-    check_params(pi, src, path)
-
-
 def _voltage_range(x, src, path) -> dict:
-    d = _obj(x, src, path)
+    d = as_object(x, src, path)
     out = {}
     for k in d:
         if k not in ("Uy", "Uz"):
-            raise _err(src, _join(path, str(k)), "unexpected key (expected Uy, Uz)")
+            raise field_error(src, join_path(path, str(k)), "unexpected key (expected Uy, Uz)")
     for k in ("Uy", "Uz"):
-        v = _vector(_get(d, k, src, path), src, f"{path}.{k}")
+        v = vector(get_key(d, k, src, path), src, f"{path}.{k}")
         if v.size != 2:
-            raise _err(src, f"{path}.{k}", f"wrong shape: expected [min, max] (V), got {v.size} numbers")
+            raise field_error(src, f"{path}.{k}", f"wrong shape: expected [min, max] (V), got {v.size} numbers")
         if not v[0] <= v[1]:
-            raise _err(src, f"{path}.{k}", f"min {float(v[0])!r} > max {float(v[1])!r}")
+            raise field_error(src, f"{path}.{k}", f"min {float(v[0])!r} > max {float(v[1])!r}")
         out[k] = (float(v[0]), float(v[1]))
     return out
 
 
 def _is_normalised(tr: Transfer) -> bool:
-    return abs(tr.dc_gain - 1.0) <= _DC_TOL
+    return abs(tr.dc_gain - 1.0) <= DC_GAIN_TOLERANCE
 
 
 # --------------------------------------------------------------------------------------------------
@@ -285,7 +234,7 @@ class Model:
     dynamics     {key: Transfer} for key in TRANSFERS, each with unit DC gain
     compliance   (2, 2) [um/mN]  [[s_yy, s_yz], [s_zy, s_zz]]
     hysteresis   {key: PIParams | APIParams | PreisachParams} for key in TRANSFERS (Gamma_ij, static
-                 gain included, optional creep) [um per V]; see :mod:`piezo_uio.hysteresis.operators`
+                 gain included, optional creep) [um per V]; see :mod:`piezo_uio.model.hysteresis_params`
     metadata     every other top-level key of the file, kept verbatim (plus the "normalisation" note)
     name         display label (not stored, not compared)
 
@@ -303,39 +252,39 @@ class Model:
 
     def __post_init__(self):
         src = self.name or "<model>"
-        ts = _number(self.sample_time, src, "sample_time")
+        ts = number(self.sample_time, src, "sample_time")
         if ts <= 0.0:
-            raise _err(src, "sample_time", f"must be > 0, got {ts!r}")
+            raise field_error(src, "sample_time", f"must be > 0, got {ts!r}")
         object.__setattr__(self, "sample_time", ts)
         dyn, hyst = {}, {}
         for part, store, cls in (("dynamics", dyn, (Transfer,)), ("hysteresis", hyst, HYSTERESIS_TYPES)):
-            given = _obj(getattr(self, part), src, part)
-            _keys_exact(given, src, part)
+            given = as_object(getattr(self, part), src, part)
+            only_transfer_keys(given, src, part)
             for key in TRANSFERS:
                 if key not in given:
-                    raise _err(src, f"{part}.{key}", "missing key")
+                    raise field_error(src, f"{part}.{key}", "missing key")
                 if not isinstance(given[key], cls):
-                    raise _err(src, f"{part}.{key}", f"expected a {' or '.join(c.__name__ for c in cls)}")
+                    raise field_error(src, f"{part}.{key}", f"expected a {' or '.join(c.__name__ for c in cls)}")
                 store[key] = given[key]
         for key in TRANSFERS:
             dyn[key] = _check_transfer(dyn[key], src, f"dynamics.{key}")
             if not _is_normalised(dyn[key]):
-                raise _err(
+                raise field_error(
                     src,
                     f"dynamics.{key}",
                     f"DC gain {dyn[key].dc_gain!r} is not 1: use Model.from_dict/Model.build to "
                     "normalise (the gain is folded into the PI weights)",
                 )
-            _check_pi(hyst[key], src, f"hysteresis.{key}")
+            check_params(hyst[key], src, f"hysteresis.{key}")
         object.__setattr__(self, "dynamics", dyn)
         object.__setattr__(self, "hysteresis", hyst)
         c = _matrix22(self.compliance, src, "compliance")
         c.setflags(write=False)
         object.__setattr__(self, "compliance", c)
-        meta = dict(_obj(self.metadata, src, "metadata"))
+        meta = dict(as_object(self.metadata, src, "metadata"))
         for k in meta:
             if k in _RESERVED:
-                raise _err(src, f"metadata.{k}", "reserved key (a model-file field)")
+                raise field_error(src, f"metadata.{k}", "reserved key (a model-file field)")
         object.__setattr__(self, "metadata", meta)
         if self.voltage_range is not None:
             object.__setattr__(self, "voltage_range",
@@ -361,16 +310,7 @@ class Model:
     @property
     def force_input_matrix(self) -> np.ndarray:
         """E (4, 2): v = g + E F, E = [[-s_yy, 0], [0, -s_yz], [-s_zy, 0], [0, -s_zz]]."""
-        e = np.zeros((4, 2))
-        s = self.compliance
-        for t, key in enumerate(TRANSFERS):
-            e[t, input_index(key)] = -s[output_index(key), input_index(key)]
-        return e
-
-    @staticmethod
-    def input_index(key: str) -> int:
-        """Input index j of transfer key ij (y -> 0, z -> 1)."""
-        return input_index(key)
+        return force_input_matrix(self.compliance)
 
     @property
     def order(self) -> int:
@@ -387,50 +327,45 @@ class Model:
     def from_dict(cls, d: Mapping[str, Any], source: str = "<dict>", name: str = "") -> "Model":
         """Validate and normalise a model-file dictionary (see the module docstring for the rules)."""
         src = source
-        d = _obj(d, src, "")
-        fmt = _get(d, "format", src, "")
+        d = as_object(d, src, "")
+        fmt = get_key(d, "format", src, "")
         if fmt != FORMAT:
-            raise _err(src, "format", f"expected {FORMAT!r}, got {fmt!r} (not a piezo_uio model file)")
-        ver = _get(d, "version", src, "")
+            raise field_error(src, "format", f"expected {FORMAT!r}, got {fmt!r} (not a piezo_uio model file)")
+        ver = get_key(d, "version", src, "")
         if isinstance(ver, bool) or not isinstance(ver, int) or ver not in VERSIONS:
-            raise _err(src, "version", f"unsupported version {ver!r} (this piezo_uio reads "
+            raise field_error(src, "version", f"unsupported version {ver!r} (this piezo_uio reads "
                        f"{', '.join(map(str, VERSIONS))})")
-        ts = _number(_get(d, "sample_time", src, ""), src, "sample_time")
+        ts = number(get_key(d, "sample_time", src, ""), src, "sample_time")
         if ts <= 0.0:
-            raise _err(src, "sample_time", f"must be > 0, got {ts!r}")
-        units = _obj(_get(d, "units", src, ""), src, "units")
+            raise field_error(src, "sample_time", f"must be > 0, got {ts!r}")
+        units = as_object(get_key(d, "units", src, ""), src, "units")
         for k, v in UNITS.items():
-            got = _get(units, k, src, "units")
+            got = get_key(units, k, src, "units")
             if got != v:
-                raise _err(
+                raise field_error(
                     src, f"units.{k}", f"expected {v!r}, got {got!r} (piezo_uio works in s, V, um, mN)"
                 )
         for k in units:
             if k not in UNITS:
-                raise _err(src, f"units.{k}", "unexpected unit key")
+                raise field_error(src, f"units.{k}", "unexpected unit key")
 
-        dyn_d = _obj(_get(d, "dynamics", src, ""), src, "dynamics")
-        _keys_exact(dyn_d, src, "dynamics")
+        dyn_d = as_object(get_key(d, "dynamics", src, ""), src, "dynamics")
+        only_transfer_keys(dyn_d, src, "dynamics")
         dynamics = {}
         for key in TRANSFERS:
             path = f"dynamics.{key}"
-            tr = _get(dyn_d, key, src, "dynamics")
-            num = _vector(_get(tr, "num", src, path), src, f"{path}.num")
-            den = _vector(_get(tr, "den", src, path), src, f"{path}.den")
+            tr = get_key(dyn_d, key, src, "dynamics")
+            num = vector(get_key(tr, "num", src, path), src, f"{path}.num")
+            den = vector(get_key(tr, "den", src, path), src, f"{path}.den")
             dynamics[key] = _check_transfer(Transfer(num, den), src, path)
 
-        compliance = _matrix22(_get(d, "compliance", src, ""), src, "compliance")
+        compliance = _matrix22(get_key(d, "compliance", src, ""), src, "compliance")
 
-        hyst_d = _obj(_get(d, "hysteresis", src, ""), src, "hysteresis")
-        _keys_exact(hyst_d, src, "hysteresis")
-        hysteresis = {}
-        for key in TRANSFERS:
-            path = f"hysteresis.{key}"
-            hysteresis[key] = parse_hysteresis(_get(hyst_d, key, src, "hysteresis"), src, path, version=ver)
+        hysteresis = parse_hysteresis_section(get_key(d, "hysteresis", src, ""), src, "hysteresis", version=ver)
         vrange = None
         if "voltage_range" in d:
             if ver < 2:
-                raise _err(src, "voltage_range", "needs a version 2 model file")
+                raise field_error(src, "voltage_range", "needs a version 2 model file")
             vrange = _voltage_range(d["voltage_range"], src, "voltage_range")
 
         # normalisation: D_ij / g, Gamma_ij * g
@@ -451,7 +386,7 @@ class Model:
                     key,
                 )
         for key in TRANSFERS:
-            _check_pi(hysteresis[key], src, f"hysteresis.{key}")
+            check_params(hysteresis[key], src, f"hysteresis.{key}")
 
         metadata = {k: copy.deepcopy(v) for k, v in d.items() if k not in _RESERVED and k != _NOTE}
         if note:
@@ -478,7 +413,7 @@ class Model:
         voltage_range: Mapping[str, Any] | None = None,
     ) -> "Model":
         """Model from python values: dynamics {key: (num, den)}, hysteresis {key: (thresholds,
-        weights)} (a classical PI) or {key: a parameter object of piezo_uio.hysteresis.operators, or its
+        weights)} (a classical PI) or {key: a parameter object of piezo_uio.model.hysteresis_params, or its
         model-file dict}; validated and normalised exactly like a file."""
 
         def hyst(v):
@@ -555,17 +490,3 @@ class Model:
             raise ModelError(f"{src}: cannot save: {e}") from None
         with AtomicWriter(path, "w", error=ModelError, verb="save", fsync=True) as f:
             f.write(text)
-
-
-def load_model(spec) -> Model:
-    """A model from a file path, or the built-in model for the string "paper" (a Model passes through).
-
-    "paper" always means the built-in model; write ./paper to load a file of that name.
-    """
-    if isinstance(spec, Model):
-        return spec
-    if isinstance(spec, str) and spec == "paper":
-        from piezo_uio.model.paper import paper_model
-
-        return paper_model()
-    return Model.load(spec)

@@ -44,20 +44,20 @@ so the 0.1 Hz of the paper's Fig. 3 only matters for the dynamics) is
 and q = 0.845 makes H nearly the same at A = 5 V and A = 10 V. c = 0.180 gives about 15 % for the
 direct transfers (yy, zz); c = 0.015 gives about 2 % for the cross transfers (yz, zy: "almost
 linear" in the paper). The weights are then scaled so that the slope of the line through the two
-turning points of the periodic +-10 V loop, computed by running the reference PI
-(``piezo_uio.reference.plant``) on the turning points (exact by rate independence), is 1: after the fold
+turning points of the periodic +-10 V loop is 1. From rest, the turning points 0 -> +A -> -A -> +A
+(by rate independence exactly what a sampled sine gives at its peaks) leave every play at
+s_k = +-(A - r_k)+, so the slope is sum_k w_k (A - r_k)+ / A: after the fold
 of the DC gain at load time that slope equals the DC gain of Eq. 5 (5.52, -0.325, -0.0713, 4.98 um/V),
 and the cross transfers' weights carry the negative sign of their static gain (a PI negative as a
-whole, see ``piezo_uio.model.model``). ``describe()`` returns a table of the achieved figures, computed on
-simulated loops of the loaded model.
+whole, see ``piezo_uio.model.model``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from piezo_uio.model.model import FORMAT, TRANSFERS, UNITS, VERSION, Model
-from piezo_uio.reference.plant import ReferencePI, loop_metrics
+from piezo_uio.model.conventions import TRANSFERS, UNITS
+from piezo_uio.model.model import FORMAT, VERSION, Model
 
 __all__ = [
     "EQ5_AS_PRINTED",
@@ -68,7 +68,6 @@ __all__ = [
     "PI_SHAPE",
     "paper_dict",
     "paper_model",
-    "describe",
 ]
 
 SAMPLE_TIME = 5e-05  # [s], the paper's Ts = 50 us
@@ -100,13 +99,16 @@ SOURCE = (
 
 
 def _major_loop_slope(thresholds, weights, amplitude: float = MAX_VOLTAGE) -> float:
-    """Slope of the line through the turning points of the periodic +-A loop, by simulation.
+    """Slope of the line through the turning points of the periodic +-A loop of a classical PI.
 
-    By rate independence the turning-point sequence 0 -> +A -> -A -> +A gives exactly the values a
-    sampled sine gives at its peaks.
+    From rest, the turning points +A, -A, +A leave play k at (A - r_k)+, -(A - r_k)+, (A - r_k)+, so
+    the two turning points are -G and +G with G = sum_k w_k (A - r_k)+ (summed in hysteron order, as
+    the PI's output is) and the slope is G / A.
     """
-    g = ReferencePI(thresholds, weights).run([amplitude, -amplitude, amplitude])
-    return (g[2] - g[1]) / (2.0 * amplitude)
+    total = 0.0
+    for r, w in zip(np.asarray(thresholds, dtype=np.float64).tolist(), np.asarray(weights, dtype=np.float64).tolist()):
+        total += w * max(amplitude - r, 0.0)
+    return total / amplitude
 
 
 def _unit_pi(key: str):
@@ -138,25 +140,3 @@ def paper_dict() -> dict:
 def paper_model() -> Model:
     """The built-in model "paper" (normalised on load; ``metadata["normalisation"]`` holds the DC gains)."""
     return Model.from_dict(paper_dict(), source="paper", name="paper")
-
-
-def describe(model: Model | None = None) -> str:
-    """A short table of the achieved static gain and hysteresis (+-5 V and +-10 V loops) per transfer."""
-    m = paper_model() if model is None else model
-    lines = [
-        f"model {m.name or '<model>'}: PI figures on the periodic loop of a sine (quasi-static)",
-        "key   static gain [um/V]   hysteresis +-5 V   hysteresis +-10 V",
-    ]
-    for key in TRANSFERS:
-        pi = m.hysteresis[key]
-        h5 = loop_metrics(pi.thresholds, pi.weights, 5.0)
-        h10 = loop_metrics(pi.thresholds, pi.weights, 10.0)
-        lines.append(
-            f"{key}    {h10['slope']:>14.4f}   {100 * h5['hysteresis']:>14.2f} %"
-            f"   {100 * h10['hysteresis']:>15.2f} %"
-        )
-    return "\n".join(lines)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    print(describe())

@@ -27,6 +27,8 @@ import numpy as np
 import scipy.linalg
 
 from piezo_uio.errors import ModelError
+from piezo_uio.model.conventions import TRANSFERS, output_index
+from piezo_uio.model.conventions import force_input_matrix as _force_input_matrix
 
 __all__ = [
     "TRANSFERS",
@@ -39,11 +41,6 @@ __all__ = [
     "discretize",
     "frequency_response",
 ]
-
-TRANSFERS = ("yy", "yz", "zy", "zz")
-#: Output row (0 = y, 1 = z) and input column (0 = Uy/Fy, 1 = Uz/Fz) of each transfer key.
-_ROW = {"yy": 0, "yz": 0, "zy": 1, "zz": 1}
-_COL = {"yy": 0, "yz": 1, "zy": 0, "zz": 1}
 
 #: Relative pole separation below which the modal form is considered ill-conditioned.
 _REPEATED_POLE_TOL = 1e-6
@@ -211,24 +208,19 @@ def realize(model) -> ContinuousRealization:
         sl = slice(i, i + m)
         A[sl, sl] = Ab
         B[sl, t] = bb
-        C[_ROW[key], sl] = cb
+        C[output_index(key), sl] = cb
         slices.append(sl)
         i += m
     return ContinuousRealization(A=A, B=B, C=C, blocks=tuple(slices))
 
 
 def force_input_matrix(model) -> np.ndarray:
-    """``E`` (4 x 2): ``v_ij = Gamma_ij - s_ij F_j`` (the model's own ``force_input_matrix`` if it has one)."""
-    own = getattr(model, "force_input_matrix", None)
-    if own is not None and not callable(own):
-        return np.array(own, dtype=float)
+    """``E`` (4 x 2) of ``model.compliance``: ``v_ij = Gamma_ij - s_ij F_j`` (see
+    :func:`piezo_uio.model.conventions.force_input_matrix`)."""
     s = np.asarray(model.compliance, dtype=float)
     if s.shape != (2, 2) or not np.all(np.isfinite(s)):
         raise ModelError("compliance: must be a finite 2x2 array [um/mN]")
-    E = np.zeros((4, 2))
-    for t, key in enumerate(TRANSFERS):
-        E[t, _COL[key]] = -s[_ROW[key], _COL[key]]
-    return E
+    return _force_input_matrix(s)
 
 
 def _zoh(A, B, Ts):

@@ -960,7 +960,7 @@ def design_observer(model, method="auto", bandwidth=None, noise_rms=0.005, filte
     if method not in METHODS + ("auto",):
         raise DesignError(f"method must be one of {METHODS + ('auto',)}, got {method!r}")
     if isinstance(model, (str, os.PathLike)):
-        from piezo_uio.model.model import load_model
+        from piezo_uio.model.loader import load_model
 
         model = load_model(model)
     if not (noise_rms is not None and noise_rms > 0 and math.isfinite(noise_rms)):

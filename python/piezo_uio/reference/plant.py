@@ -36,7 +36,8 @@ import numpy as np
 from scipy import linalg
 
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.model.model import TRANSFERS, Model, input_index
+from piezo_uio.model.conventions import TRANSFERS, input_index
+from piezo_uio.model.model import Model
 
 __all__ = [
     "play",
@@ -311,9 +312,10 @@ class ReferencePlant:
         self.reset()
 
     def _new_pis(self):
-        from piezo_uio.hysteresis.operators import build_operator, is_classical_pi
+        from piezo_uio.hysteresis.front_end import build_operator
+        from piezo_uio.model.hysteresis_params import is_classical_pi
 
-        # a classical PI through ReferencePI; every other kind (and creep) through piezo_uio.hysteresis.operators
+        # a classical PI through ReferencePI; every other kind (and creep) through piezo_uio.hysteresis
         return {
             key: (ReferencePI(p.thresholds, p.weights) if is_classical_pi(p)
                   else build_operator(p, self.sample_time, f"hysteresis.{key}"))

@@ -50,7 +50,7 @@ import numpy as np
 import scipy.integrate
 import scipy.signal
 
-from piezo_uio.model.model import TRANSFERS, input_index, output_index
+from piezo_uio.model.conventions import TRANSFERS, input_index, output_index
 
 __all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "bouc_wen", "calibration_signals", "validation_signals",
            "write_lab_logs", "end_to_end", "LOG_NAMES", "VALIDATION_NAMES"]

@@ -248,7 +248,7 @@ def main(argv=None):
     import argparse
     import ast
 
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import METHODS, design_observer
 
     p = argparse.ArgumentParser(prog="python -m piezo_uio.sim.scenarios", description=main.__doc__)
