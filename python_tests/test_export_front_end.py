@@ -56,6 +56,7 @@ def v2_observer(tmp_path_factory):
     obs = design_observer(model, method="uio")
     obs.model = copy.deepcopy(obs.model)
     obs.model["hysteresis"] = v2_model()
+    obs.model["version"] = 2  # (kinds and creep: a version 2 model)
     path = tmp_path_factory.mktemp("obs") / "observer_v2.json"
     obs.save(path)
     return model, load_observer(path), path
@@ -165,7 +166,7 @@ def test_v2_header_refuses_a_bad_front_end(v2_observer):
         render_header(obs, front_end=bad)
     broken = copy.deepcopy(obs)
     broken.model["hysteresis"]["yy"]["creep"]["time_constants"][1] = -1.0
-    with pytest.raises(ModelError, match=r"observer: model\.hysteresis\.yy\.creep\.time_constants\[1\]"):
+    with pytest.raises(ModelError, match=r"observer: model: hysteresis\.yy\.creep\.time_constants\[1\]"):
         render_header(broken)
     json.dumps(broken.model)  # (still a plain model dict)
 

@@ -13,10 +13,11 @@ import pytest
 
 from piezo_uio import _core
 from piezo_uio.errors import ModelError
+from piezo_uio.model.hysteresis_params import parse_hysteresis
 from piezo_uio.model.loader import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.reference.observer import ReferenceObserver
-from piezo_uio.runtime.front_end import core_front_end, front_end_spec, is_classical_pi, model_front_end, transfer_spec
+from piezo_uio.runtime.front_end import core_front_end, front_end_spec, is_classical_pi, model_front_end
 from piezo_uio.runtime.plant import STATUS_VOLTAGE_HELD, Estimator, Plant
 from sizes import n_samples
 
@@ -287,7 +288,7 @@ def test_version1_entries_and_classical_detection():
     ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [1] * 5, "gains": [1] * 5}},
      "hysteresis.yy.creep.time_constants"),
     ({"kind": "pi", "thresholds": [0], "weights": [1], "creep": {"time_constants": [1], "gains": [1, 2]}},
-     "hysteresis.yy.creep.gains"),
+     "hysteresis.yy.creep"),
     ({"kind": "maxwell", "thresholds": [0], "weights": [1]}, "hysteresis.yy.kind"),
     ({"kind": "preisach", "weights": [1]}, "hysteresis.yy.edges"),
     ({"kind": "everett", "edges": [0, 1, 2], "weights": [1] * 4}, "hysteresis.yy.weights"),
@@ -297,8 +298,8 @@ def test_version1_entries_and_classical_detection():
 ])
 def test_bad_entries_name_the_parameter(entry, where):
     with pytest.raises(ModelError) as exc:
-        transfer_spec(entry, "hysteresis.yy")
-    assert str(exc.value).startswith(where + ":")
+        parse_hysteresis(entry, "model.json", "hysteresis.yy")
+    assert str(exc.value).startswith(f"model.json: {where}:")
 
 
 def test_core_refuses_bad_dicts_with_the_transfer_named():
@@ -322,12 +323,13 @@ def test_model_front_end_applies_the_dc_normalisation():
     d["dynamics"] = {k: dict(v) for k, v in d["dynamics"].items()}
     d["dynamics"]["yy"]["num"] = [2.0 * x for x in d["dynamics"]["yy"]["num"]]  # D_yy(0) = 2
     d["hysteresis"] = v2_model()
+    d["version"] = 2  # (kinds and creep: a version 2 file)
     spec = model_front_end(d)
     base = front_end_spec(v2_model())
-    assert np.allclose(spec["yy"]["weights"], 2.0 * base["yy"]["weights"], rtol=1e-15)
-    assert spec["yy"]["creep"]["gains"].tolist() == base["yy"]["creep"]["gains"].tolist()  # relative: unscaled
-    assert np.array_equal(spec["zz"]["weights"], base["zz"]["weights"])
-    assert np.array_equal(spec["zy"]["poly"], base["zy"]["poly"])
+    assert np.allclose(spec["yy"].weights, 2.0 * base["yy"].weights, rtol=1e-15)
+    assert spec["yy"].creep.gains.tolist() == base["yy"].creep.gains.tolist()  # relative: unscaled
+    assert np.array_equal(spec["zz"].weights, base["zz"].weights)
+    assert np.array_equal(spec["zy"].poly, base["zy"].poly)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -63,13 +63,13 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import AtomicWriter
+from piezo_uio.model.conventions import CELL_KINDS, KIND_CODE, RUNTIME_INPUTS, TRANSFERS
 from piezo_uio.runtime.front_end import front_end_spec, is_classical_pi, model_front_end
 
 __all__ = ["export_header", "render_header", "SCALARS", "BASES"]
 
 SCALARS = ("float", "double")
 BASES = ("design", "schur")
-NU = 6
 NAMESPACE = "piezo_uio_params"
 #: Gains with at most this many entries are written in full in the comments; larger ones by shape.
 _GAIN_COMMENT_MAX = 64
@@ -196,14 +196,10 @@ def _pi_params(observer):
     return pis
 
 
-_KIND_CODE = {"pi": 1, "api": 2, "preisach": 3, "everett": 4}  # piezo_uio::HysteresisKind
-_CELL_KINDS = ("preisach", "everett")
-
-
 def _front_end(observer, front_end):
     """The front end to export: ``front_end`` (a hysteresis section) or the observer's model's."""
     if front_end is not None:
-        return front_end_spec(front_end, "front_end")
+        return front_end_spec(front_end, "export_header", "front_end")
     if not isinstance(observer.model, dict) or "hysteresis" not in observer.model:
         raise PiezoUIOError("observer: model: hysteresis missing (the PI front end is needed)")
     return model_front_end(observer.model, "observer: model")
@@ -211,40 +207,38 @@ def _front_end(observer, front_end):
 
 def _general_front_end_lines(spec, scalar: str, Ts: float):
     """(kNh, kPiCount, thresholds, weights, lines of the general front end) of a version 2 front end."""
-    from piezo_uio.model.model import TRANSFERS
-
     entries = [spec[k] for k in TRANSFERS]
-    pi_like = [e for e in entries if e["kind"] not in _CELL_KINDS]
-    nh = max((e["thresholds"].size for e in pi_like), default=0)
-    counts = [e["thresholds"].size if e["kind"] not in _CELL_KINDS else 0 for e in entries]
+    pi_like = [e for e in entries if e.kind not in CELL_KINDS]
+    nh = max((e.thresholds.size for e in pi_like), default=0)
+    counts = [e.thresholds.size if e.kind not in CELL_KINDS else 0 for e in entries]
     thr = np.zeros((4, max(nh, 1)))
     wts = np.zeros((4, max(nh, 1)))
     for t, e in enumerate(entries):
-        if e["kind"] not in _CELL_KINDS:
-            r, w = e["thresholds"], e["weights"]
+        if e.kind not in CELL_KINDS:
+            r, w = e.thresholds, e.weights
             thr[t, : r.size] = r
             thr[t, r.size:] = r[-1]
             wts[t, : w.size] = w
     npc, cells, edges, mu, linear = _cell_arrays(entries, "preisach")
-    nc = max((e["creep"]["time_constants"].size for e in entries if e.get("creep")), default=0)
+    nc = max((len(e.creep) for e in entries if e.creep is not None), default=0)
     poly = np.zeros((4, 3))
     rate = np.zeros((4, nc))
     cgain = np.zeros((4, nc))
     npoly, ncreep = [0] * 4, [0] * 4
     for t, e in enumerate(entries):
-        if e["kind"] == "api":
-            npoly[t] = e["poly"].size
-            poly[t, : npoly[t]] = e["poly"]
-        if e.get("creep"):
-            tau = e["creep"]["time_constants"]
+        if e.kind == "api":
+            npoly[t] = e.poly.size
+            poly[t, : npoly[t]] = e.poly
+        if e.creep is not None:
+            tau = e.creep.time_constants
             ncreep[t] = tau.size
             rate[t, : tau.size] = -np.expm1(-Ts / tau)  # b_m = 1 - exp(-Ts / tau_m), accurate for tau >> Ts
-            cgain[t, : tau.size] = e["creep"]["gains"]
+            cgain[t, : tau.size] = e.creep.gains
     L = [
         "",
         "//! The general front end (model file version 2, docs/hysteresis.md), per transfer yy, yz, zy, zz.",
         "#define PIEZO_UIO_PARAMS_HAS_FRONT_END 1",
-        "inline constexpr int kFeKind[4] = {" + ", ".join(str(_KIND_CODE[e["kind"]]) for e in entries)
+        "inline constexpr int kFeKind[4] = {" + ", ".join(str(KIND_CODE[e.kind]) for e in entries)
         + "};  //!< 1 pi, 2 api, 3 preisach, 4 everett (piezo_uio::HysteresisKind)",
         f"inline constexpr int kNp = {npc};  //!< Preisach cells of the largest Preisach transfer (0: none)",
         f"inline constexpr int kNc = {nc};  //!< creep modes of the transfer with most (0: no creep)",
@@ -270,19 +264,19 @@ def _general_front_end_lines(spec, scalar: str, Ts: float):
 def _cell_arrays(entries, kind: str):
     """(N, cells (4,), edges (4, N + 1), weights (4, N (N + 1) / 2), linear (4,)) of the transfers of a cell
     kind (preisach, everett), N the largest grid (0: none); rows padded (edges repeat the last, never read)."""
-    n_max = max((e["edges"].size - 1 for e in entries if e["kind"] == kind), default=0)
+    n_max = max((e.cells for e in entries if e.kind == kind), default=0)
     edges = np.zeros((4, n_max + 1))
     mu = np.zeros((4, n_max * (n_max + 1) // 2))
     linear = np.zeros(4)
     cells = [0] * 4
     for t, e in enumerate(entries):
-        if e["kind"] == kind:
-            n = e["edges"].size - 1
+        if e.kind == kind:
+            n = e.cells
             cells[t] = n
-            edges[t, : n + 1] = e["edges"]
-            edges[t, n + 1:] = e["edges"][-1]
-            mu[t, : n * (n + 1) // 2] = e["weights"]
-            linear[t] = e.get("linear", 0.0)
+            edges[t, : n + 1] = e.edges
+            edges[t, n + 1:] = e.edges[-1]
+            mu[t, : n * (n + 1) // 2] = e.weights
+            linear[t] = e.linear
     return n_max, cells, edges, mu, linear
 
 
@@ -338,9 +332,9 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
         raise PiezoUIOError("observer: Ao is empty (nw = 0): nothing to export")
     nout = 4 + nx
     Ao = _check_matrix("Ao", Ao, (nw, nw))
-    Bo = _check_matrix("Bo", observer.Bo, (nw, NU))
+    Bo = _check_matrix("Bo", observer.Bo, (nw, RUNTIME_INPUTS))
     Co = _check_matrix("Co", observer.Co, (nout, nw))
-    Do = _check_matrix("Do", observer.Do, (nout, NU))
+    Do = _check_matrix("Do", observer.Do, (nout, RUNTIME_INPUTS))
     Cp = _check_matrix("Cp", observer.Cp, (2, nw))
     Dp = _check_matrix("Dp", observer.Dp, (2, 4))
     Ts = float(observer.Ts)
@@ -392,7 +386,7 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     L.append(f"inline constexpr double kTs = {repr(Ts)};  //!< sample time [s]")
     L.append(f"inline constexpr int kNw = {nw};  //!< observer internal states")
     L.append(f"inline constexpr int kNx = {nx};  //!< model states (x_hat rows of Co, Do)")
-    L.append(f"inline constexpr int kNu = {NU};  //!< runtime inputs [y, z, g_yy, g_yz, g_zy, g_zz]")
+    L.append(f"inline constexpr int kNu = {RUNTIME_INPUTS};  //!< runtime inputs [y, z, g_yy, g_yz, g_zy, g_zz]")
     L.append(f"inline constexpr int kNout = {nout};  //!< outputs [Fy, Fz, y, z, x_hat]")
     L.append(f"inline constexpr int kNh = {nh};  //!< hysterons of the largest PI")
     L.append("")

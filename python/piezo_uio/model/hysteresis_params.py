@@ -205,7 +205,7 @@ class EverettParams(PreisachParams):
     kind = "everett"
 
 
-HYSTERESIS_TYPES = (PIParams, APIParams, PreisachParams)  #: (APIParams and EverettParams are subclasses)
+HYSTERESIS_TYPES = (PIParams, APIParams, PreisachParams)  #: (EverettParams is a PreisachParams)
 
 
 def is_classical_pi(p) -> bool:

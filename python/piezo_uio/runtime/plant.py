@@ -24,7 +24,8 @@ import numpy as np
 
 from piezo_uio import _core
 from piezo_uio.errors import ModelError, PiezoUIOError
-from piezo_uio.model.model import TRANSFERS, Model
+from piezo_uio.model.conventions import TRANSFERS
+from piezo_uio.model.model import Model
 from piezo_uio.model.realization import discretize
 from piezo_uio.runtime.front_end import (
     core_transfers,
@@ -35,18 +36,12 @@ from piezo_uio.runtime.front_end import (
     model_front_end,
 )
 
-__all__ = ["Plant", "Estimator", "EstimateChunk", "STATUS_VOLTAGE_HELD", "STATUS_MEASUREMENT_PREDICTED"]
+__all__ = ["Plant", "Estimator", "EstimateChunk", "STATUS_VOLTAGE_HELD", "STATUS_MEASUREMENT_PREDICTED",
+           "STATUS_FORCE_HELD"]
 
 STATUS_VOLTAGE_HELD = 1  #: U[k] was not finite: the last finite U was used
-STATUS_MEASUREMENT_PREDICTED = 2  #: delta[k] was not finite: the observer's prediction was used
+STATUS_MEASUREMENT_PREDICTED = 2  #: (estimator) delta[k] was not finite: the observer's prediction was used
 STATUS_FORCE_HELD = 4  #: (plant) F[k] was not finite: the last finite F was used
-
-
-def _pi_list(model: Model) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [
-        (np.asarray(model.hysteresis[k].thresholds, float), np.asarray(model.hysteresis[k].weights, float))
-        for k in TRANSFERS
-    ]
 
 
 def _general_fits(spec: dict) -> bool:
@@ -56,8 +51,16 @@ def _general_fits(spec: dict) -> bool:
             and nev <= _core.GENERAL_EVERETT_CELLS and nc <= _core.MAX_CREEP_MODES)
 
 
-def _spec_pi_list(spec: dict) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(np.asarray(spec[k]["thresholds"], float), np.asarray(spec[k]["weights"], float)) for k in TRANSFERS]
+def _pi_list(spec: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(thresholds, weights) per transfer of a classical-PI front end: what the paper runtime takes."""
+    return [(np.asarray(spec[k].thresholds, float), np.asarray(spec[k].weights, float)) for k in TRANSFERS]
+
+
+def _observer_model(observer) -> Model:
+    """The observer's model as a typed Model (an observer file's model section is read once, here)."""
+    if isinstance(observer.model, Model):
+        return observer.model
+    return Model.from_dict(observer.model, source="observer file: model")
 
 
 def _pick(scalar: str, fits: bool, fixed, fixed_float, dynamic, what: str):
@@ -95,10 +98,10 @@ class Plant:
         self.model = model
         self.discrete = discretize(model)
         d = self.discrete
-        spec = model_front_end(model) if front_end is None else front_end_spec(front_end, "front_end")
+        spec = model_front_end(model) if front_end is None else front_end_spec(front_end, "Plant", "front_end")
         self.front_end = spec
         if is_classical_pi(spec):
-            pis = _pi_list(model) if front_end is None else _spec_pi_list(spec)
+            pis = _pi_list(spec)
             fits = d.n <= _core.PAPER_STATES and max(r.size for r, _ in pis) <= _core.PAPER_HYSTERONS
             cls = _pick(scalar, fits, _core.PlantPaper, _core.PlantPaperFloat, _core.PlantDynamic, "Plant")
             self._core = cls(d.Ad, d.Bd, d.C, d.E, pis)
@@ -117,7 +120,8 @@ class Plant:
         return delta
 
     def step(self, Uy: float, Uz: float, Fy: float = 0.0, Fz: float = 0.0) -> tuple[float, float, int]:
-        """One sample -> (y, z, status)."""
+        """One sample -> (y, z, status): status bits STATUS_VOLTAGE_HELD (a non-finite U) and
+        STATUS_FORCE_HELD (a non-finite F), 0 for a sample run as given."""
         return self._core.step(Uy, Uz, Fy, Fz)
 
     def reset(self) -> None:
@@ -153,20 +157,17 @@ class Estimator:
 
         if not isinstance(observer, Observer):
             raise PiezoUIOError("Estimator(observer): expected a piezo_uio.observer.design.Observer")
-        if front_end is not None:
-            spec = front_end_spec(front_end, "front_end")
+        if front_end is not None:  # (the observer's model is not needed: the front end is this one)
+            spec = front_end_spec(front_end, "Estimator", "front_end")
         else:
-            spec = model_front_end(model if model is not None else observer.model, "observer file: model")
+            if model is None:
+                model = _observer_model(observer)
+            spec = model_front_end(model)
         self.front_end = spec
         nw, nx = observer.Ao.shape[0], observer.nx
         o = observer
         if is_classical_pi(spec):
-            if front_end is not None:  # (the observer's model is not needed: the PIs are the spec's)
-                pis = _spec_pi_list(spec)
-            else:
-                if model is None:
-                    model = Model.from_dict(observer.model, source="observer file: model")
-                pis = _pi_list(model)
+            pis = _pi_list(spec)
             fits = (
                 nw <= _core.PAPER_OBSERVER_STATES
                 and nx <= _core.PAPER_STATES
@@ -175,7 +176,6 @@ class Estimator:
             cls = _pick(scalar, fits, _core.ObserverPaper, _core.ObserverPaperFloat, _core.ObserverDynamic, "Estimator")
             self._core = cls(o.Ao, o.Bo, o.Co, o.Do, o.Cp, o.Dp, pis)
         else:
-            # (the model is not needed: the linear part is the observer's, the front end the spec)
             fits = nw <= _core.PAPER_OBSERVER_STATES and nx <= _core.PAPER_STATES and _general_fits(spec)
             cls = _pick(scalar, fits, _core.ObserverGeneral, _core.ObserverGeneralFloat, _core.ObserverGeneral,
                         "Estimator")
