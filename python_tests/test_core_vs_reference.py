@@ -10,7 +10,7 @@ from piezo_uio import _core
 from piezo_uio.model.loader import load_model
 from piezo_uio.model.model import TRANSFERS
 from piezo_uio.reference.plant import ReferencePI, ReferencePlant
-from piezo_uio.runtime.plant import Plant
+from piezo_uio.runtime.plant import STATUS_FORCE_HELD, STATUS_VOLTAGE_HELD, Plant
 from sizes import n_samples
 
 N = n_samples()  # issue 2: >= 1e5 samples (pytest --full; 1e4 in the quick run)
@@ -113,6 +113,14 @@ def test_plant_state_carries_over_between_calls(paper):
     p = Plant(paper)
     parts = np.vstack([p.simulate(U[:7000], F[:7000]), p.simulate(U[7000:], F[7000:])])
     np.testing.assert_array_equal(parts, whole)  # same operations in the same order: bit for bit
+
+
+def test_plant_step_reports_held_inputs(paper):
+    p = Plant(paper)
+    p.step(1.0, 2.0, 0.5, 0.25)
+    assert p.step(1.0, 2.0, 0.5, 0.25)[2] == 0
+    assert p.step(1.0, 2.0, float("nan"), 0.25)[2] == STATUS_FORCE_HELD
+    assert p.step(float("inf"), 2.0, 0.5, 0.25)[2] == STATUS_VOLTAGE_HELD
 
 
 def test_plant_rejects_bad_shapes(paper):

@@ -213,6 +213,22 @@ def test_build_normalises_like_a_file():
     assert m == Model.from_dict(good_dict())
 
 
+@pytest.mark.parametrize("amplitude", [10.0, 5.0, 3.2])
+def test_paper_loop_slope_closed_form_matches_the_reference_pi(amplitude):
+    """The major-loop chord slope of the paper's PIs, sum_k w_k (A - r_k)+ / A, is what the reference PI
+    gives on the turning points +A, -A, +A (paper weights and random ones of both signs)."""
+    from piezo_uio.model.paper import PI_SHAPE, THRESHOLDS, _major_loop_slope
+    from piezo_uio.reference.plant import ReferencePI
+
+    rng = np.random.default_rng(3)
+    shapes = [np.concatenate([[1.0], c * q ** np.arange(len(THRESHOLDS) - 1)]) for c, q in PI_SHAPE.values()]
+    shapes += [rng.uniform(0.0, 1.0, len(THRESHOLDS)), -rng.uniform(0.0, 2.0, len(THRESHOLDS))]
+    for w in shapes:
+        g = ReferencePI(THRESHOLDS, w).run([amplitude, -amplitude, amplitude])
+        simulated = (g[2] - g[1]) / (2.0 * amplitude)
+        assert abs(_major_loop_slope(THRESHOLDS, w, amplitude) - simulated) <= 1e-12 * abs(simulated)
+
+
 def test_paper_dict_is_as_printed():
     d = paper_dict()
     assert d["dynamics"]["yy"]["num"] == [683.8, 4.377e7, 1.641e11]
