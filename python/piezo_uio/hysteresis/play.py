@@ -13,7 +13,7 @@ import numpy as np
 
 from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.base import OperatorBase, as_input, held_input
-from piezo_uio.model.hysteresis_params import APIParams, PIParams, check_params
+from piezo_uio.model.hysteresis_params import PIParams, check_params
 
 __all__ = ["play_outputs", "PIOperator", "APIOperator"]
 
@@ -62,8 +62,10 @@ def play_outputs(u, thresholds, initial=None) -> np.ndarray:
 class PIOperator(OperatorBase):
     """g[k] = sum_i w_i s_i[k] (Eq. 6-7), plays from 0."""
 
+    kind = "pi"
+
     def __init__(self, params: PIParams):
-        check_params(params, "<operator>", "pi")
+        check_params(params, "<operator>", self.kind)
         self.params = params
         self.reset()
 
@@ -82,12 +84,10 @@ class PIOperator(OperatorBase):
 
 
 class APIOperator(PIOperator):
-    """g[k] = sum_i w_i s_i[k] + sum_p a_p u[k]^p (a non-finite u holds the polynomial's last value)."""
+    """g[k] = sum_i w_i s_i[k] + sum_p a_p u[k]^p (a non-finite u holds the polynomial's last value);
+    ``params`` an APIParams."""
 
-    def __init__(self, params: APIParams):
-        check_params(params, "<operator>", "api")
-        self.params = params
-        self.reset()
+    kind = "api"
 
     def reset(self) -> None:
         super().reset()
