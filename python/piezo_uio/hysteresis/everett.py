@@ -177,9 +177,9 @@ def _update(m, C, x, cap, E1, book=None) -> None:
 
 
 def _everett_trace_loop(u, tables: _EverettTables, memory: "_EverettMemory", events: bool = False):
-    """The per-sample form of :func:`everett_trace` (the test of its vectorised form). One pass of the everett memory over u (clipped; non-finite samples hold), from ``memory``
-    (updated in place). Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is
-    F[k] = frozen[k] + sign[k] E(a[k], b[k]) (a rise from the minimum P = m_{n-1}: a = x, b = P,
+    """The per-sample form of :func:`everett_trace` (the test of its vectorised form). One pass of the
+    everett memory over u (clipped; non-finite samples hold), from ``memory`` (updated in place).
+    Returns (frozen (N,), a (N,), b (N,), sign (N,)): the output is F[k] = frozen[k] + sign[k] E(a[k], b[k]) (a rise from the minimum P = m_{n-1}: a = x, b = P,
     sign +1; a fall from the maximum P: a = P, b = x, sign -1; n = 0: sign 0).
 
     With ``events=True`` it also returns (event_level, event_parent, event_a, event_b, event_sign,
