@@ -293,8 +293,7 @@ _OPTIONAL = {"pi": (), "api": (), "preisach": ("linear",), "everett": ("linear",
 def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hysteresis",
                      version: int = 2):
     """Parameter object from a model-file dictionary (version 1: {"thresholds", "weights"} = pi)."""
-    if not isinstance(d, Mapping):
-        raise field_error(src, path, f"expected a JSON object, got {type(d).__name__}")
+    as_object(d, src, path)
     if version == 1:
         kind = "pi"
         allowed = ("thresholds", "weights")
