@@ -53,6 +53,28 @@ __all__ = [
     "scaled",
 ]
 
+
+def _freeze(params, *names) -> None:
+    """Store the named fields of a frozen parameter dataclass as read-only float64 arrays (at least 1-D)."""
+    for name in names:
+        object.__setattr__(params, name, frozen_array(np.atleast_1d(getattr(params, name))))
+
+
+def _same_fields(a, b, names) -> bool:
+    """The named fields of ``a`` and ``b`` equal: arrays element for element, creep both None or equal."""
+    for name in names:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, np.ndarray):
+            same = np.array_equal(x, y)
+        elif x is None or y is None:  # (creep: optional)
+            same = x is None and y is None
+        else:
+            same = x == y
+        if not same:
+            return False
+    return True
+
+
 @dataclass(frozen=True, eq=False)
 class CreepParams:
     """Creep modes after the hysteresis: z_m = a_m z_m + (1 - a_m) h, g = h + sum c_m z_m,
@@ -62,8 +84,7 @@ class CreepParams:
     gains: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "time_constants", frozen_array(np.atleast_1d(self.time_constants)))
-        object.__setattr__(self, "gains", frozen_array(np.atleast_1d(self.gains)))
+        _freeze(self, "time_constants", "gains")
 
     def __len__(self) -> int:
         return int(self.time_constants.size)
@@ -71,8 +92,7 @@ class CreepParams:
     def __eq__(self, other):
         if not isinstance(other, CreepParams):
             return NotImplemented
-        return np.array_equal(self.time_constants, other.time_constants) and np.array_equal(
-            self.gains, other.gains)
+        return _same_fields(self, other, ("time_constants", "gains"))
 
     __hash__ = None
 
@@ -83,12 +103,6 @@ class CreepParams:
     def static_factor(self) -> float:
         """1 + sum c_m: the static gain of the transfer relative to that of h."""
         return 1.0 + float(np.sum(self.gains))
-
-
-def _creep_eq(a, b) -> bool:
-    if a is None or b is None:
-        return a is None and b is None
-    return a == b
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,8 +117,7 @@ class PIParams:
     kind = "pi"
 
     def __post_init__(self):
-        object.__setattr__(self, "thresholds", frozen_array(np.atleast_1d(self.thresholds)))
-        object.__setattr__(self, "weights", frozen_array(np.atleast_1d(self.weights)))
+        _freeze(self, "thresholds", "weights")
 
     def __len__(self) -> int:
         return int(self.thresholds.size)
@@ -112,8 +125,7 @@ class PIParams:
     def __eq__(self, other):
         if not isinstance(other, PIParams) or isinstance(other, APIParams) != isinstance(self, APIParams):
             return NotImplemented
-        return (np.array_equal(self.thresholds, other.thresholds)
-                and np.array_equal(self.weights, other.weights) and _creep_eq(self.creep, other.creep))
+        return _same_fields(self, other, ("thresholds", "weights", "creep"))
 
     __hash__ = None
 
@@ -135,9 +147,7 @@ class APIParams:
     kind = "api"
 
     def __post_init__(self):
-        object.__setattr__(self, "thresholds", frozen_array(np.atleast_1d(self.thresholds)))
-        object.__setattr__(self, "weights", frozen_array(np.atleast_1d(self.weights)))
-        object.__setattr__(self, "poly", frozen_array(np.atleast_1d(self.poly)))
+        _freeze(self, "thresholds", "weights", "poly")
 
     def __len__(self) -> int:
         return int(self.thresholds.size)
@@ -145,9 +155,7 @@ class APIParams:
     def __eq__(self, other):
         if not isinstance(other, APIParams):
             return NotImplemented
-        return (np.array_equal(self.thresholds, other.thresholds)
-                and np.array_equal(self.weights, other.weights) and np.array_equal(self.poly, other.poly)
-                and _creep_eq(self.creep, other.creep))
+        return _same_fields(self, other, ("thresholds", "weights", "poly", "creep"))
 
     __hash__ = None
 
@@ -170,8 +178,7 @@ class PreisachParams:
     kind = "preisach"
 
     def __post_init__(self):
-        object.__setattr__(self, "edges", frozen_array(np.atleast_1d(self.edges)))
-        object.__setattr__(self, "weights", frozen_array(np.atleast_1d(self.weights)))
+        _freeze(self, "edges", "weights")
         object.__setattr__(self, "linear", float(self.linear))
 
     @property
@@ -186,8 +193,7 @@ class PreisachParams:
             return NotImplemented
         if type(self) is not type(other):
             return False
-        return (np.array_equal(self.edges, other.edges) and np.array_equal(self.weights, other.weights)
-                and self.linear == other.linear and _creep_eq(self.creep, other.creep))
+        return _same_fields(self, other, ("edges", "weights", "linear", "creep"))
 
     __hash__ = None
 
