@@ -22,6 +22,7 @@ from piezo_uio.model.hysteresis_params import (
     PreisachParams,
     check_params,
     parse_hysteresis,
+    parse_hysteresis_section,
 )
 
 __all__ = ["build_operator", "FrontEnd", "front_end", "sequential_reference"]
@@ -51,8 +52,9 @@ class FrontEnd:
     """The four operators of a model: ``run(U (N, 2)) -> g (N, 4)`` = [Gamma_yy(Uy), Gamma_yz(Uz),
     Gamma_zy(Uy), Gamma_zz(Uz)]; state carries over between calls, ``reset()`` to rest."""
 
-    def __init__(self, hysteresis: Mapping[str, Any], sample_time: float):
-        self.ops = [build_operator(hysteresis[k], sample_time, f"hysteresis.{k}") for k in TRANSFERS]
+    def __init__(self, hysteresis: Mapping[str, Any], sample_time: float, source: str = "<front end>"):
+        params = parse_hysteresis_section(hysteresis, source)
+        self.ops = [build_operator(params[k], sample_time, source) for k in TRANSFERS]
 
     def reset(self) -> None:
         for op in self.ops:

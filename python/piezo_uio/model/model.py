@@ -217,6 +217,13 @@ def _voltage_range(x, src, path) -> dict:
     return out
 
 
+def _sample_time(x, src) -> float:
+    ts = number(x, src, "sample_time")
+    if ts <= 0.0:
+        raise field_error(src, "sample_time", f"must be > 0, got {ts!r}")
+    return ts
+
+
 def _is_normalised(tr: Transfer) -> bool:
     return abs(tr.dc_gain - 1.0) <= DC_GAIN_TOLERANCE
 
@@ -252,10 +259,7 @@ class Model:
 
     def __post_init__(self):
         src = self.name or "<model>"
-        ts = number(self.sample_time, src, "sample_time")
-        if ts <= 0.0:
-            raise field_error(src, "sample_time", f"must be > 0, got {ts!r}")
-        object.__setattr__(self, "sample_time", ts)
+        object.__setattr__(self, "sample_time", _sample_time(self.sample_time, src))
         dyn, hyst = {}, {}
         for part, store, cls in (("dynamics", dyn, (Transfer,)), ("hysteresis", hyst, HYSTERESIS_TYPES)):
             given = as_object(getattr(self, part), src, part)
@@ -335,9 +339,7 @@ class Model:
         if isinstance(ver, bool) or not isinstance(ver, int) or ver not in VERSIONS:
             raise field_error(src, "version", f"unsupported version {ver!r} (this piezo_uio reads "
                        f"{', '.join(map(str, VERSIONS))})")
-        ts = number(get_key(d, "sample_time", src, ""), src, "sample_time")
-        if ts <= 0.0:
-            raise field_error(src, "sample_time", f"must be > 0, got {ts!r}")
+        ts = _sample_time(get_key(d, "sample_time", src, ""), src)
         units = as_object(get_key(d, "units", src, ""), src, "units")
         for k, v in UNITS.items():
             got = get_key(units, k, src, "units")
