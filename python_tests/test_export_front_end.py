@@ -19,7 +19,8 @@ import pytest
 
 from piezo_uio.errors import ModelError
 from piezo_uio.export.header import export_header, render_header
-from piezo_uio.model.model import Model, load_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import Model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.observer.file import load_observer, observer_from_dict
 from piezo_uio.runtime.plant import Estimator, Plant

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from piezo_uio.errors import ModelError
-from piezo_uio.model.model import TRANSFERS, UNITS, Model, Transfer, input_index, load_model
+from piezo_uio.model.conventions import input_index
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import TRANSFERS, UNITS, Model, Transfer
 from piezo_uio.model.paper import paper_dict, paper_model
 
 
@@ -103,7 +105,6 @@ def test_load_model_paper():
 def test_force_input_matrix_and_indices():
     m = Model.from_dict(good_dict())
     assert m.force_input_matrix.tolist() == [[-0.8, 0.0], [0.0, -0.03], [-0.02, 0.0], [0.0, -1.0]]
-    assert [m.input_index(k) for k in TRANSFERS] == [0, 1, 0, 1]
     assert [input_index(k) for k in TRANSFERS] == [0, 1, 0, 1]
     with pytest.raises(ModelError, match="unknown transfer key 'xy'"):
         input_index("xy")
@@ -210,6 +211,22 @@ def test_build_normalises_like_a_file():
         name="built",
     )
     assert m == Model.from_dict(good_dict())
+
+
+@pytest.mark.parametrize("amplitude", [10.0, 5.0, 3.2])
+def test_paper_loop_slope_closed_form_matches_the_reference_pi(amplitude):
+    """The major-loop chord slope of the paper's PIs, sum_k w_k (A - r_k)+ / A, is what the reference PI
+    gives on the turning points +A, -A, +A (paper weights and random ones of both signs)."""
+    from piezo_uio.model.paper import PI_SHAPE, THRESHOLDS, _major_loop_slope
+    from piezo_uio.reference.plant import ReferencePI
+
+    rng = np.random.default_rng(3)
+    shapes = [np.concatenate([[1.0], c * q ** np.arange(len(THRESHOLDS) - 1)]) for c, q in PI_SHAPE.values()]
+    shapes += [rng.uniform(0.0, 1.0, len(THRESHOLDS)), -rng.uniform(0.0, 2.0, len(THRESHOLDS))]
+    for w in shapes:
+        g = ReferencePI(THRESHOLDS, w).run([amplitude, -amplitude, amplitude])
+        simulated = (g[2] - g[1]) / (2.0 * amplitude)
+        assert abs(_major_loop_slope(THRESHOLDS, w, amplitude) - simulated) <= 1e-12 * abs(simulated)
 
 
 def test_paper_dict_is_as_printed():

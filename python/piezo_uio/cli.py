@@ -75,7 +75,7 @@ class _NamingFile:
 
 
 def _load_model(spec: str):
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
 
     with _NamingFile(spec):
         return load_model(spec)

@@ -25,13 +25,13 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.jsonfile import json_ready
-from piezo_uio.hysteresis.operators import hysteresis_to_dict
 from piezo_uio.identification.checks import LOG_NAMES, check_logs
 from piezo_uio.identification.compliance import fit_compliance
 from piezo_uio.identification.figures import write_figures
 from piezo_uio.identification.hysteresis_fit import dynamics_filter, fit_hysteresis, parse_classes
 from piezo_uio.identification.selection import select_dynamics
 from piezo_uio.identification.steps import check_method
+from piezo_uio.model.hysteresis_params import hysteresis_to_dict
 from piezo_uio.model.model import Model
 
 __all__ = ["identify_model", "identify_from_chunks"]

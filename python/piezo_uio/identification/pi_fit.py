@@ -23,8 +23,9 @@ import scipy.optimize
 
 from piezo_uio import _core
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.operators import PIParams, play_outputs
+from piezo_uio.hysteresis.play import play_outputs
 from piezo_uio.identification.hysteresis_fit import DEFAULT_PI_SIZE, pi_thresholds
+from piezo_uio.model.hysteresis_params import PIParams
 
 __all__ = ["PIFit", "default_thresholds", "fit_prandtl_ishlinskii"]
 

@@ -61,7 +61,8 @@ import os
 import numpy as np
 
 from piezo_uio.errors import DesignError
-from piezo_uio.model.model import Model, load_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import Model
 from piezo_uio.model.realization import discretize
 from piezo_uio.observer.advice import kalman_alternative, what_works
 from piezo_uio.observer.figures import design_report, pole_rows

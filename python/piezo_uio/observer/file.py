@@ -24,16 +24,15 @@ import numpy as np
 
 from piezo_uio.errors import DesignError, ModelError
 from piezo_uio.files.jsonfile import json_ready, load_json, save_json
+from piezo_uio.model.conventions import RUNTIME_INPUTS
 from piezo_uio.model.model import Model
 from piezo_uio.observer.structure import spectral_radius
 
-__all__ = ["FORMAT", "VERSION", "METHODS", "RUNTIME_INPUTS", "Observer", "observer_from_dict", "load_observer"]
+__all__ = ["FORMAT", "VERSION", "METHODS", "Observer", "observer_from_dict", "load_observer"]
 
 FORMAT = "piezo_uio.observer"
 VERSION = 1
 METHODS = ("uio", "inverse", "kalman")
-#: The runtime form's input u[k] = [y, z, g_yy, g_yz, g_zy, g_zz]: two displacements, four Gamma outputs.
-RUNTIME_INPUTS = 6
 
 
 @dataclass

@@ -11,8 +11,8 @@ import numpy as np
 import scipy.linalg
 
 from piezo_uio.errors import DesignError
+from piezo_uio.model.conventions import RUNTIME_INPUTS
 from piezo_uio.observer.figures import force_bandwidth
-from piezo_uio.observer.file import RUNTIME_INPUTS
 from piezo_uio.observer.structure import spectral_radius
 
 __all__ = ["place_lambda", "compose_inverse", "kalman_augmented", "kalman_gain", "compose_kalman", "tune_kalman"]

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from piezo_uio.hysteresis.operators import front_end
+from piezo_uio.hysteresis.front_end import front_end
 from piezo_uio.model.realization import TRANSFERS
 from piezo_uio.runtime.plant import Estimator, Plant
 
@@ -233,7 +233,7 @@ def main(argv=None):
     import argparse
     import ast
 
-    from piezo_uio.model.model import load_model
+    from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import METHODS, design_observer
 
     p = argparse.ArgumentParser(prog="python -m piezo_uio.sim.scenarios", description=main.__doc__)
