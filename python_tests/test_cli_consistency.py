@@ -121,7 +121,7 @@ def test_unstable_report_says_so_first():
 def _small_logs(tmp_path, names=("a", "b")):
     import numpy as np
 
-    from piezo_uio.logs.logio import LogChunk, write_log_csv
+    from piezo_uio.logs import LogChunk, write_log_csv
     from piezo_uio.model.model import load_model
     from piezo_uio.sim import scenarios
 

@@ -1,4 +1,4 @@
-"""The compiled CSV block parser (``_core.parse_csv_block``) against the slow path of piezo_uio.logs.logio.
+"""The compiled CSV block parser (``_core.parse_csv_block``) against the slow path of piezo_uio.logs.csv_reader.
 
 Tolerance everywhere: none. The compiled parser must give the slow path's numbers bit for bit (Python's
 ``float()`` of the cell text is correctly rounded, and so must be the parser), so values are compared as
@@ -16,9 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from piezo_uio import _core
+from piezo_uio import _core, logs
 from piezo_uio.errors import LogError
-from piezo_uio.logs import logio
+from piezo_uio.logs import csv_reader, schema
+from piezo_uio.logs.blocks import PendingError
 from sizes import n_examples
 
 # examples per property: 20 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000 for a
@@ -26,7 +27,7 @@ from sizes import n_examples
 N_EXAMPLES = n_examples(full=200, quick=20)
 SETTINGS = settings(max_examples=N_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                              HealthCheck.too_slow])
-ALL = logio.ALL_COLUMNS
+ALL = schema.ALL_COLUMNS
 parse_csv_block = _core.parse_csv_block
 
 
@@ -35,11 +36,11 @@ def hdir(tmp_path_factory):
     return tmp_path_factory.mktemp("cparser")
 
 
-def source(directory, fields, delimiter=",", columns=None) -> logio._CsvSource:
+def source(directory, fields, delimiter=",", columns=None) -> csv_reader.CsvSource:
     """A _CsvSource whose header is ``fields`` (it has read the header; its file is closed again)."""
     p = directory / "header.csv"
     p.write_bytes((delimiter.join(fields) + "\n").encode())
-    src = logio._CsvSource(str(p), logio.parse_column_map(columns), 1 << 16)
+    src = csv_reader.CsvSource(str(p), logs.parse_column_map(columns), 1 << 16)
     src.f.close()
     return src
 
@@ -58,7 +59,7 @@ def slow(src, block: bytes) -> np.ndarray | None:
     when it reports an error."""
     try:
         raw = src._parse_slow(block, 1)
-    except logio._Pending:
+    except PendingError:
         return None
     F = raw.F if raw.F is not None else np.full((len(raw), 2), np.nan)
     return np.column_stack([raw.t, raw.U, raw.delta, F])
@@ -74,7 +75,7 @@ def assert_same(a: np.ndarray, b: np.ndarray) -> None:
 
 
 # ------------------------------------------------------------------------------------ generated blocks
-ASCII_NUM = re.compile(logio._NUM_RE.pattern.replace(r"\d", "[0-9]"), re.ASCII)  # \d is Unicode in Python
+ASCII_NUM = re.compile(csv_reader._NUM_RE.pattern.replace(r"\d", "[0-9]"), re.ASCII)  # \d is Unicode in Python
 SPECIAL = ["inf", "-inf", "+inf", "Inf", "INF", "infinity", "-Infinity", "+INFINITY", "nan", "NaN", "-nan", "+NAN",
            "nan(123)", "NaN(abc_XYZ_09)", "nan()", "-nan(x)"]
 floats = st.one_of(
@@ -138,7 +139,7 @@ def blocks(draw, max_rows: int = 30):
     delimiter = draw(st.sampled_from([",", ";", "\t"]))
     force = draw(st.sampled_from([(), ("Fy",), ("Fz",), ("Fy", "Fz")]))
     extra = [f"x{i}" for i in range(draw(st.integers(0, 3)))]
-    fields = draw(st.permutations(list(logio.REQUIRED) + list(force) + extra))
+    fields = draw(st.permutations(list(logs.REQUIRED) + list(force) + extra))
     eol = draw(st.sampled_from(["\n", "\r\n", "mixed"]))
     lines = []
     for _ in range(draw(st.integers(1, max_rows))):
@@ -168,7 +169,7 @@ def test_generated_blocks_match_the_slow_path_bit_for_bit(hdir, case):
 def test_any_cell_matches_the_slow_path_grammar(hdir, text):
     """One wanted cell: the compiled parser accepts an ASCII cell exactly when the slow path does (and
     gives its number); a non-ASCII cell is always refused (the slow path's \\d also takes other digits)."""
-    src = source(hdir, list(logio.REQUIRED))
+    src = source(hdir, list(logs.REQUIRED))
     block = ("0," + text + ",0,0,0\n").encode("utf-8")
     want = slow(src, block)
     got = compiled(src, block)
@@ -266,14 +267,14 @@ NOT_SIMPLE = {
 
 @pytest.mark.parametrize("name", sorted(NOT_SIMPLE))
 def test_blocks_not_in_the_simple_form_are_refused(hdir, name):
-    src = source(hdir, list(logio.REQUIRED) + ["x"])
+    src = source(hdir, list(logs.REQUIRED) + ["x"])
     for threads in (1, 2):
         assert compiled(src, NOT_SIMPLE[name], threads) is None
         assert compiled(src, NOT_SIMPLE[name], threads, pad=False) is None
 
 
 def test_unwanted_cells_are_only_counted(hdir):
-    src = source(hdir, ["x"] + list(logio.REQUIRED) + ["y2"])
+    src = source(hdir, ["x"] + list(logs.REQUIRED) + ["y2"])
     junk = ["1.2.3", "\x00", "\u00e9", "#", " ", "", "nan(", "0x10", "\t", "\ufeff"]
     block = "".join(f"{j},{k},1.5,-2,.5,5.,{j}\n" for k, j in enumerate(junk)).replace("\n#,", "\nx#,")
     block = block.replace(",\t\n", ",\t\r\n")
@@ -286,9 +287,9 @@ def test_column_mapping_reading_one_field_twice(hdir):
     # issue 13: a mapping that reads one file column in two roles (Uy=y: the file's y as Uy and as y) is
     # refused by the reader, naming the column
     with pytest.raises(LogError, match="'y' would be read as both"):
-        source(hdir, list(logio.REQUIRED), columns={"Uy": "y"})
+        source(hdir, list(logs.REQUIRED), columns={"Uy": "y"})
     # the compiled parser itself still fills two outputs from one field with the slow path's numbers
-    src = source(hdir, list(logio.REQUIRED))
+    src = source(hdir, list(logs.REQUIRED))
     src.col_fields = [0, 3, 2, 3, 4, -1, -1]
     block = b"0,9,1,2.5,3\n1,9,1,-7,3\n"
     got = compiled(src, block)
@@ -351,7 +352,7 @@ def mixed_log(n: int, comments: bool) -> str:
 def read_everything(path, compiled_on: bool, monkeypatch, **kw):
     """(("ok", chunk, info, stats, warnings) or ("error", message), blocks the compiled parser took)."""
     calls = {"arrays": 0}
-    real = logio._compiled_csv_parser()
+    real = csv_reader._compiled_csv_parser()
     assert real is not None
 
     def counting(*args):
@@ -359,9 +360,9 @@ def read_everything(path, compiled_on: bool, monkeypatch, **kw):
         calls["arrays"] += a is not None
         return a
 
-    monkeypatch.setattr(logio, "_compiled_csv_parser", (lambda: counting) if compiled_on else (lambda: None))
+    monkeypatch.setattr(csv_reader, "_compiled_csv_parser", (lambda: counting) if compiled_on else (lambda: None))
     try:
-        with logio.LogReader(path, **kw) as r:
+        with logs.LogReader(path, **kw) as r:
             ch = r.read_all()
             result = ("ok", ch, r.info, r.stats, r.warnings)
     except LogError as exc:

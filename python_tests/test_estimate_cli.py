@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from piezo_uio.cli import main
-from piezo_uio.logs.logio import LogChunk, write_log_csv, write_npy
+from piezo_uio.logs import LogChunk, write_log_csv, write_npy
 from piezo_uio.model.model import load_model
 from piezo_uio.sim import scenarios
 

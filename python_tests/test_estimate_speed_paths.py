@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from piezo_uio import _core
+from piezo_uio import _core, logs
 from piezo_uio.errors import LogError
-from piezo_uio.logs import logio
+from piezo_uio.logs import blocks, direct_io
 from piezo_uio.observer.design import design_observer
 from piezo_uio.pipeline.estimate import ErrorAccumulator, estimate_log
 from piezo_uio.runtime.plant import Estimator
@@ -64,7 +64,7 @@ def test_compiled_formatter_matches_format_csv_block(digits):
             X = np.stack([v, v[::-1], rng.permutation(v), v * 3], axis=1)
             t = rng.permutation(v)
             valid = rng.integers(0, 2, n).astype(bool)
-            want = logio.format_csv_block([t, X], [12, digits], [valid])
+            want = logs.format_csv_block([t, X], [12, digits], [valid])
             for threads in (1, 2, 3):
                 got = b"".join(_core.format_estimate_csv(t, [X[:, :2], X[:, 2:]], valid.view(np.uint8), 12, digits,
                                                          threads))
@@ -91,7 +91,7 @@ def test_compiled_formatter_matches_format_csv_block_fuzz(digits, values):
     X = np.stack([v, -v[::-1]], axis=1)
     valid = np.arange(len(v)) % 3 != 0
     with np.errstate(all="ignore"):
-        want = logio.format_csv_block([v, X], [12, digits], [valid])
+        want = logs.format_csv_block([v, X], [12, digits], [valid])
     rows = np.column_stack([v, X, valid.astype(float)])
     assert b"".join(_core.format_estimate_rows(rows, 12, digits, 1)) == want
 
@@ -100,7 +100,7 @@ def test_compiled_formatter_small_and_empty():
     t = np.array([0.0, 5e-05, 0.1])
     X = np.array([[1.5, -0.000125730221], [np.nan, 1e-7], [-0.0, 3.0]])
     valid = np.array([1, 0, 1], np.uint8)
-    want = logio.format_csv_block([t, X], [12, 9], [valid])
+    want = logs.format_csv_block([t, X], [12, 9], [valid])
     assert b"".join(_core.format_estimate_csv(t, [X], valid, 12, 9, 2)) == want
     assert b"".join(_core.format_estimate_csv(t[:0], [X[:0]], valid[:0], 12, 9, 2)) == b""
     with pytest.raises(ValueError):
@@ -145,7 +145,7 @@ def _reference(observer, t, U, delta, F, states, chunk):
         sl = slice(s, s + chunk)
         r = est.run(U[sl], delta[sl], with_state=states)
         rest = np.concatenate([r.F_hat, r.delta_hat] + ([r.x_hat] if states else []), axis=1)
-        text.append(logio.format_csv_block([t[sl], rest], [12, 9], [r.valid]))
+        text.append(logs.format_csv_block([t[sl], rest], [12, 9], [r.valid]))
         blocks.append(np.column_stack([t[sl], rest, r.valid.astype(float)]))
         err = r.F_hat - F[sl]
         ok = r.valid[:, None] & np.isfinite(err)
@@ -153,7 +153,7 @@ def _reference(observer, t, U, delta, F, states, chunk):
         acc.n += ok.sum(axis=0)
         acc.sq += np.sum(e * e, axis=0)
         acc.max = np.maximum(acc.max, np.max(np.abs(e), axis=0))
-    header = ",".join(logio.estimate_header(observer.nx if states else 0)) + "\n"
+    header = ",".join(logs.estimate_header(observer.nx if states else 0)) + "\n"
     return header.encode() + b"".join(text), np.concatenate(blocks), acc.result()
 
 
@@ -172,9 +172,9 @@ def test_estimate_log_matches_sequential_reference(tmp_path, observer, states, w
     the default (direct I/O on Linux; this output fits in one staging buffer), direct I/O with 64 KB
     staging buffers (many hand-overs, carried tails, two I/O threads), and the page-cache writer."""
     if writer == "small-buffers":
-        monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+        monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 16 * 4096)
     elif writer == "page-cache":
-        monkeypatch.setattr(logio, "_direct_io", lambda: False)
+        monkeypatch.setattr(direct_io, "supported", lambda: False)
     rng = np.random.default_rng(1)
     n = 12_000
     t, U, delta, F = _log(rng, n)
@@ -265,7 +265,7 @@ def test_run_rows_into_buffers_and_strided_inputs(observer):
 
 def test_estimate_writer_non_flag_valid_falls_back(tmp_path):
     out = tmp_path / "w.csv"
-    with logio.EstimateWriter(str(out), 0) as w:
+    with logs.EstimateWriter(str(out), 0) as w:
         w.write(np.array([0.0, 1.0]), np.zeros((2, 2)), np.ones((2, 2)), None, np.array([2, 1]))
     assert out.read_text().splitlines()[1:] == ["0,0,0,1,1,2", "1,0,0,1,1,1"]
 
@@ -277,9 +277,9 @@ def test_write_rows_valid_other_than_0_1_is_written_as_1(tmp_path):
     rows[:, 0] = np.arange(4) * 5e-5
     rows[:, -1] = [2.0, np.nan, 0.0, 0.5]
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
-    with logio.EstimateWriter(str(a), 0) as w:
+    with logs.EstimateWriter(str(a), 0) as w:
         w.write_rows(rows)
-    with logio.EstimateWriter(str(b), 0) as w:
+    with logs.EstimateWriter(str(b), 0) as w:
         w.write(rows[:, 0], rows[:, 1:3], rows[:, 3:5], None, rows[:, -1] != 0)
     assert a.read_bytes() == b.read_bytes()
     assert [line.rsplit(",", 1)[1] for line in a.read_text().splitlines()[1:]] == ["1", "1", "0", "1"]
@@ -300,10 +300,10 @@ def test_block_summary_matches_numpy():
             a[k, 1] = np.nan
         prev = float(rng.choice([np.nan, a[0, 0] - 0.7, a[0, 0] + 0.1]))
         F = a[:, 5:7] if trial % 3 else None
-        raw = logio._Raw(a[:, 0], a[:, 1:3], a[:, 3:5], F, None)
-        got = (*logio._interval_range(raw, None if np.isnan(prev) else prev), *logio._summary(raw)[2:])
-        assert logio._summary(raw) is logio._summary(raw)  # computed once per block
-        np.testing.assert_array_equal(np.array(logio._summary(raw), dtype=float),
+        raw = blocks.RawBlock(a[:, 0], a[:, 1:3], a[:, 3:5], F, None)
+        got = (*blocks.interval_range(raw, None if np.isnan(prev) else prev), *blocks.block_summary(raw)[2:])
+        assert blocks.block_summary(raw) is blocks.block_summary(raw)  # computed once per block
+        np.testing.assert_array_equal(np.array(blocks.block_summary(raw), dtype=float),
                                       np.array(_core.block_summary(a[:, 0], a[:, 1:3], a[:, 3:5], F), dtype=float))
         t = a[:, 0]
         d = np.diff(np.concatenate([[prev], t])) if np.isfinite(prev) else np.diff(t)
@@ -323,7 +323,7 @@ def test_block_summary_matches_numpy():
 
 def test_buffer_pool_reuses_only_free_buffers():
     """A buffer comes back from the pool only when no view of it is alive anywhere."""
-    pool = logio.BufferPool(3)
+    pool = logs.BufferPool(3)
     a = pool.get(10)
     assert a.shape == (10, 3)
     view = a[2:5, 1]  # a chunk handed on (queue, writer thread, caller)
@@ -337,7 +337,7 @@ def test_buffer_pool_reuses_only_free_buffers():
     big = pool.get(50, 64)  # the free buffers are too small: one of them is dropped, a new one made
     assert big.shape == (64, 3)
     assert len(pool._bufs) <= 2
-    flags = logio.BufferPool(0, np.uint8).get(5)
+    flags = logs.BufferPool(0, np.uint8).get(5)
     assert flags.shape == (5,) and flags.dtype == np.uint8
 
 
@@ -347,7 +347,7 @@ def _long_rows(n=40_000, k=4, seed=6):
 
 
 def _write_in_blocks(path, rows, block=3000):
-    with logio.EstimateWriter(str(path), rows.shape[1] - 6) as w:
+    with logs.EstimateWriter(str(path), rows.shape[1] - 6) as w:
         for s in range(0, len(rows), block):
             w.write_rows(rows[s:s + block])
     return w
@@ -357,30 +357,30 @@ def test_write_behind_long_output_is_intact_and_errors_name_the_file(tmp_path, m
     """With direct I/O unavailable (the page-cache path): an output longer than the write-behind threshold
     (handed to the disk and dropped from the page cache as it goes) reads back byte for byte; a failing
     sync_file_range is a LogError naming the file, and no output is left."""
-    monkeypatch.setattr(logio, "_direct_io", lambda: False)
-    monkeypatch.setattr(logio._WriteBehind, "START", 1 << 20)
-    monkeypatch.setattr(logio._WriteBehind, "STEP", 1 << 18)
-    monkeypatch.setattr(logio._WriteBehind, "KEEP", 1 << 19)
+    monkeypatch.setattr(direct_io, "supported", lambda: False)
+    monkeypatch.setattr(direct_io.WriteBehind, "START", 1 << 20)
+    monkeypatch.setattr(direct_io.WriteBehind, "STEP", 1 << 18)
+    monkeypatch.setattr(direct_io.WriteBehind, "KEEP", 1 << 19)
     rows = _long_rows()
     out = tmp_path / "big.npy"
     w = _write_in_blocks(out, rows)
-    assert isinstance(w._out, logio._WriteBehind)
-    if logio._sync_file_range() is not None:
+    assert isinstance(w._out, direct_io.WriteBehind)
+    if direct_io.sync_file_range() is not None:
         assert w._out.dropped > 0  # the write-behind did run
     np.testing.assert_array_equal(np.load(out), rows)
     csv_out = tmp_path / "big.csv"
     _write_in_blocks(csv_out, rows)
     assert csv_out.read_bytes().count(b"\n") == len(rows) + 1
-    if logio._sync_file_range() is None:
+    if direct_io.sync_file_range() is None:
         pytest.skip("no sync_file_range here (not Linux): the write-behind is off")
-    monkeypatch.setattr(logio, "_sync_file_range", lambda: (lambda fd, a, b, c: -1))
+    monkeypatch.setattr(direct_io, "sync_file_range", lambda: (lambda fd, a, b, c: -1))
     bad = tmp_path / "bad.npy"
     with pytest.raises(LogError, match=r"bad\.npy: cannot write"):
         _write_in_blocks(bad, rows)
     assert not bad.exists() and not [p for p in os.listdir(tmp_path) if p.startswith(".bad")]
 
 
-needs_direct = pytest.mark.skipif(not logio._direct_io(), reason="direct I/O (O_DIRECT, os.pwrite) is Linux only")
+needs_direct = pytest.mark.skipif(not direct_io.supported(), reason="direct I/O (O_DIRECT, os.pwrite) is Linux only")
 
 
 @needs_direct
@@ -390,12 +390,12 @@ def test_direct_writer_output_is_the_page_cache_output(tmp_path, monkeypatch, n)
     unaligned tail) writes the same bytes as the page-cache path, for npy and CSV, lengths from less than
     one buffer to many buffers plus a partial one."""
     rows = _long_rows(n, k=12)
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 16 * 4096)
     for ext in ("npy", "csv"):
         direct = _write_in_blocks(tmp_path / f"d.{ext}", rows, block=2999)
-        assert isinstance(direct._out, logio._DirectWriter)
+        assert isinstance(direct._out, direct_io.DirectWriter)
         with monkeypatch.context() as m:
-            m.setattr(logio, "_direct_io", lambda: False)
+            m.setattr(direct_io, "supported", lambda: False)
             _write_in_blocks(tmp_path / f"c.{ext}", rows, block=2999)
         assert (tmp_path / f"d.{ext}").read_bytes() == (tmp_path / f"c.{ext}").read_bytes()
         size = (tmp_path / f"d.{ext}").stat().st_size
@@ -414,10 +414,10 @@ def test_direct_writer_falls_back_when_direct_writes_are_refused(tmp_path, monke
     import fcntl
 
     rows = _long_rows(20_000)
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
-    monkeypatch.setattr(logio._WriteBehind, "START", 1 << 18)
-    monkeypatch.setattr(logio._WriteBehind, "STEP", 1 << 16)
-    monkeypatch.setattr(logio._WriteBehind, "KEEP", 1 << 17)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 8 * 4096)
+    monkeypatch.setattr(direct_io.WriteBehind, "START", 1 << 18)
+    monkeypatch.setattr(direct_io.WriteBehind, "STEP", 1 << 16)
+    monkeypatch.setattr(direct_io.WriteBehind, "KEEP", 1 << 17)
     real = os.pwrite
 
     def pwrite(fd, data, offset):
@@ -428,7 +428,7 @@ def test_direct_writer_falls_back_when_direct_writes_are_refused(tmp_path, monke
     monkeypatch.setattr(os, "pwrite", pwrite)
     w = _write_in_blocks(tmp_path / "f.npy", rows)
     assert w._out.direct_bytes == 0 and w._out.written == (tmp_path / "f.npy").stat().st_size
-    if logio._sync_file_range() is not None:
+    if direct_io.sync_file_range() is not None:
         assert w._out._behind.dropped > 0
     np.testing.assert_array_equal(np.load(tmp_path / "f.npy"), rows)
 
@@ -439,7 +439,7 @@ def test_direct_writer_failure_names_the_file_and_leaves_nothing(tmp_path, monke
     """A write failing in the I/O thread (disk full at the first, a middle, or the final write) is a LogError
     naming the file, raised by a later write or at the end; no output and no temporary file is left."""
     rows = _long_rows(30_000)
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 8 * 4096)
     real, calls = os.pwrite, [0]
     if fail_at == "last":  # count the writes of a good run first
         monkeypatch.setattr(os, "pwrite", lambda fd, data, offset: (calls.__setitem__(0, calls[0] + 1),
@@ -466,7 +466,7 @@ def test_direct_writer_failure_names_the_file_and_leaves_nothing(tmp_path, monke
 def test_direct_writer_unexpected_failure_is_a_log_error_not_a_hang(tmp_path, monkeypatch):
     """Any exception in the I/O thread (not only an OSError) returns its buffer and comes out as a LogError
     naming the file, instead of leaving the writer waiting for a buffer."""
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 8 * 4096)
 
     def pwrite(fd, data, offset):
         raise RuntimeError("boom")
@@ -483,11 +483,11 @@ def test_direct_writer_abort_leaves_nothing_and_stops_its_threads(tmp_path, monk
     the file is not written further, and the I/O threads end."""
     import threading
 
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 8 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 8 * 4096)
     rows = _long_rows(30_000)
     before = {t.ident for t in threading.enumerate()}
     with pytest.raises(KeyboardInterrupt):
-        with logio.EstimateWriter(str(tmp_path / "cut.csv"), 0) as w:
+        with logs.EstimateWriter(str(tmp_path / "cut.csv"), 0) as w:
             w.write_rows(rows)
             assert w._out._started  # buffers were handed to the I/O threads
             raise KeyboardInterrupt
@@ -502,12 +502,12 @@ def test_rows_computed_in_place_are_the_written_rows(tmp_path, monkeypatch, k):
     rooms end short of a buffer's end and rows carry over), mixed with write_rows, give the file write_rows
     alone gives; a room never holds more than asked, and reserving and committing are checked."""
     rows = _long_rows(9_001, k=k + 4)  # t, F_hat, delta_hat, k states, valid
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 16 * 4096)
     want = tmp_path / "want.npy"
     _write_in_blocks(want, rows, block=777)
     got = tmp_path / "got.npy"
     sizes = []
-    with logio.EstimateWriter(str(got), k) as w:
+    with logs.EstimateWriter(str(got), k) as w:
         assert w.in_place
         s, i = 0, 0
         while s < len(rows):
@@ -526,7 +526,7 @@ def test_rows_computed_in_place_are_the_written_rows(tmp_path, monkeypatch, k):
                 s += m
             i += 1
         with pytest.raises(ValueError, match="commit"):
-            w._out.commit(logio._DirectWriter.BUFFER + 1)
+            w._out.commit(direct_io.DirectWriter.BUFFER + 1)
         mv, m = w._out.reserve(8 * rows.shape[1], 3)
         mv.release()
         with pytest.raises(ValueError, match="room reserved is"):
@@ -535,10 +535,10 @@ def test_rows_computed_in_place_are_the_written_rows(tmp_path, monkeypatch, k):
         with pytest.raises(ValueError, match="room reserved is 0 B"):
             w._out.commit(8)  # a room is committed once
         with pytest.raises(ValueError, match="reserve"):
-            w._out.reserve(logio._DirectWriter.BUFFER, 1)
+            w._out.reserve(direct_io.DirectWriter.BUFFER, 1)
     assert got.read_bytes() == want.read_bytes()
     assert any(m < n for m, n in zip(sizes, [1, 500, 3000, 7] * len(sizes)))  # some rooms were short
-    with logio.EstimateWriter(str(tmp_path / "t.csv"), k) as w:
+    with logs.EstimateWriter(str(tmp_path / "t.csv"), k) as w:
         assert not w.in_place  # text is formatted, not computed in place
         with pytest.raises(RuntimeError, match="in place"):
             w.rows_room(10)
@@ -561,7 +561,7 @@ def test_failure_while_a_room_is_filled_leaves_nothing(tmp_path, observer, monke
         return real(self, *a, **kw)
 
     monkeypatch.setattr(Estimator, "run_rows", run_rows)
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 16 * 4096)
     with pytest.raises(RuntimeError, match="observer failed"):
         estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "out.npy"), quiet=True, chunk_size=4096)
     assert sorted(os.listdir(tmp_path)) == ["log.npy"]
@@ -570,7 +570,7 @@ def test_failure_while_a_room_is_filled_leaves_nothing(tmp_path, observer, monke
 def test_npy_output_with_plot_and_summary_in_parts(tmp_path, observer, monkeypatch):
     """The binary output's rows computed in parts (small staging buffers): the summary's error sums and the
     plot's decimated series are those of the CSV run over the same log."""
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 16 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 16 * 4096)
     rng = np.random.default_rng(8)
     t, U, delta, F = _log(rng, 30_000)
     np.save(tmp_path / "log.npy", np.column_stack([t, U, delta, F]))
@@ -580,7 +580,7 @@ def test_npy_output_with_plot_and_summary_in_parts(tmp_path, observer, monkeypat
     monkeypatch.setattr(plots, "save_estimate_plot", lambda path, *arrays, **kw: seen.append(arrays))
     a = estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "a.npy"), plot=str(tmp_path / "a.png"),
                      quiet=True, chunk_size=5000)
-    monkeypatch.setattr(logio, "_direct_io", lambda: False)  # the copying path (page-cache writer)
+    monkeypatch.setattr(direct_io, "supported", lambda: False)  # the copying path (page-cache writer)
     b = estimate_log(observer, str(tmp_path / "log.npy"), str(tmp_path / "b.npy"), plot=str(tmp_path / "b.png"),
                      quiet=True, chunk_size=5000)
     assert (tmp_path / "a.npy").read_bytes() == (tmp_path / "b.npy").read_bytes()
@@ -598,7 +598,7 @@ def test_direct_writes_refused_while_both_io_threads_write(tmp_path, monkeypatch
     import fcntl
     import time
 
-    monkeypatch.setattr(logio._DirectWriter, "BUFFER", 2 * 4096)
+    monkeypatch.setattr(direct_io.DirectWriter, "BUFFER", 2 * 4096)
     real = os.pwrite
 
     def pwrite(fd, data, offset):

@@ -64,7 +64,7 @@ def test_excitation_cli_bad_option_writes_nothing(tmp_path, capsys):
 
 
 def _Chunk(U, delta, Ts=TS):
-    from piezo_uio.logs.logio import LogChunk
+    from piezo_uio.logs import LogChunk
 
     return LogChunk(t=np.arange(U.shape[0]) * Ts, U=U, delta=delta, F=None, first_row=0)
 
@@ -87,7 +87,7 @@ def test_quasistatic_check_accepts_any_slow_excitation_and_refuses_fast_ones():
 
 
 def test_estimate_warns_once_when_a_log_leaves_the_calibrated_range(tmp_path):
-    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.logs import write_csv_atomic
     from piezo_uio.model.model import Model
     from piezo_uio.model.paper import paper_model
     from piezo_uio.observer.design import design_observer

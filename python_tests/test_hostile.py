@@ -606,7 +606,7 @@ def test_mat_v5_with_a_1gb_bomb_variable_is_read_within_bounded_memory(ws):
     # which Linux carries over the fork and exec)
     if not os.path.exists("/proc/self/status"):
         pytest.skip("needs /proc/self/status for the peak memory")
-    code = ("from piezo_uio.logs.logio import read_log; c = read_log('bomb.mat'); "
+    code = ("from piezo_uio.logs import read_log; c = read_log('bomb.mat'); "
             "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
             "print(len(c), hwm)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=300)

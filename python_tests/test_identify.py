@@ -14,7 +14,7 @@ from piezo_uio.identification.identify import (
     identify_from_chunks,
     identify_model,
 )
-from piezo_uio.logs.logio import LogChunk, write_log_csv
+from piezo_uio.logs import LogChunk, write_log_csv
 from piezo_uio.model.model import TRANSFERS
 from piezo_uio.model.paper import paper_model
 from piezo_uio.runtime.plant import Plant
@@ -178,7 +178,7 @@ def test_short_step_log_is_refused(tmp_path):
     p = tmp_path / "short.csv"
     write_log_csv(p, c)
     from piezo_uio.identification.identify import check_step_log
-    from piezo_uio.logs.logio import read_log
+    from piezo_uio.logs import read_log
 
     with pytest.raises(LogError, match="ms after the step"):
         check_step_log(read_log(p), "y", str(p))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from piezo_uio.logs.logio import read_log
+from piezo_uio.logs import read_log
 from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, EverettPreisach, LabPlant, bouc_wen, end_to_end, log_creep
 
 

@@ -1,4 +1,4 @@
-"""Tests of piezo_uio.logs.logio: log reading (CSV, .mat v5 / v7.3, .npy), checks, errors and writing."""
+"""Tests of piezo_uio.logs: log reading (CSV, .mat v5 / v7.3, .npy), checks, errors and writing."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from piezo_uio import logs
 from piezo_uio.errors import LogError
-from piezo_uio.logs import logio
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "t,Uy,Uz,y,z"
@@ -42,7 +42,7 @@ def csv_text(n: int = 10, **kw) -> str:
 
 def raises(path: Path, *parts: str, **kw) -> str:
     with pytest.raises(LogError) as info:
-        logio.read_log(path, **kw)
+        logs.read_log(path, **kw)
     msg = str(info.value)
     assert "\n" not in msg
     assert str(path) in msg
@@ -54,7 +54,7 @@ def raises(path: Path, *parts: str, **kw) -> str:
 # ------------------------------------------------------------------------------------------- reading
 def test_basic_csv_shapes_and_values(tmp_path):
     p = write(tmp_path / "a.csv", csv_text(10, force=True))
-    with logio.open_log(p) as r:
+    with logs.open_log(p) as r:
         assert r.info.format == "csv"
         assert r.info.has_force
         assert r.info.sample_time == pytest.approx(1e-3)
@@ -70,13 +70,13 @@ def test_basic_csv_shapes_and_values(tmp_path):
 
 
 def test_no_force_columns_gives_none(tmp_path):
-    ch = logio.read_log(write(tmp_path / "a.csv", csv_text(5)))
+    ch = logs.read_log(write(tmp_path / "a.csv", csv_text(5)))
     assert ch.F is None
 
 
 def test_one_force_column_other_is_nan(tmp_path):
     text = "t,Uy,Uz,y,z,Fz\n" + "\n".join(r + ",1.5" for r in rows(4)) + "\n"
-    ch = logio.read_log(write(tmp_path / "a.csv", text))
+    ch = logs.read_log(write(tmp_path / "a.csv", text))
     assert np.isnan(ch.F[:, 0]).all() and (ch.F[:, 1] == 1.5).all()
 
 
@@ -84,19 +84,19 @@ def test_comments_before_and_after_header_blank_lines_bom_crlf(tmp_path):
     body = rows(6)
     text = ("\ufeff# exported by a script\n#\n\n" + HEADER + "\n# units: s, V, um\n" + body[0] + "\n\n"
             + body[1] + "\n# a comment in the middle\n" + "\n".join(body[2:]) + "\n# the end\n")
-    ch = logio.read_log(write(tmp_path / "a.csv", text))
-    ref = logio.read_log(write(tmp_path / "b.csv", csv_text(6)))
+    ch = logs.read_log(write(tmp_path / "a.csv", text))
+    ref = logs.read_log(write(tmp_path / "b.csv", csv_text(6)))
     np.testing.assert_array_equal(ch.t, ref.t)
     np.testing.assert_array_equal(ch.U, ref.U)
     assert list(ch.lines) == [6, 8, 10, 11, 12, 13]
-    crlf = logio.read_log(write(tmp_path / "c.csv", text.replace("\n", "\r\n")))
+    crlf = logs.read_log(write(tmp_path / "c.csv", text.replace("\n", "\r\n")))
     np.testing.assert_array_equal(crlf.delta, ref.delta)
     assert list(crlf.lines) == [6, 8, 10, 11, 12, 13]
 
 
 def test_no_trailing_newline_spaces_quotes_and_extra_columns(tmp_path):
     text = 'note, t ,Uy,Uz,y,z,other\n"a", 0 ,1,2,3,4,x\nb,0.001,1, 2 ,"3",4,y'
-    ch = logio.read_log(write(tmp_path / "a.csv", text))
+    ch = logs.read_log(write(tmp_path / "a.csv", text))
     np.testing.assert_array_equal(ch.t, [0.0, 0.001])
     np.testing.assert_array_equal(ch.delta, [[3, 4], [3, 4]])
 
@@ -104,14 +104,14 @@ def test_no_trailing_newline_spaces_quotes_and_extra_columns(tmp_path):
 def test_semicolon_and_tab_delimiters(tmp_path):
     for d, name in ((";", "s.csv"), ("\t", "t.tsv")):
         text = csv_text(5).replace(",", d)
-        ch = logio.read_log(write(tmp_path / name, text))
+        ch = logs.read_log(write(tmp_path / name, text))
         assert ch.t.shape == (5,)
 
 
 def test_nan_inf_empty_cells_are_invalid_samples_not_errors(tmp_path):
     text = (HEADER + ",Fy,Fz\n0,1,2,3,4,5,6\n0.001,nan,2,3,4,,6\n0.002,1,inf,3,4,5,6\n"
             "0.003,1,2,,4,5,-inf\n0.004,1,2,3,NaN,5,6\n0.005,1,2,3,4,5,6\n")
-    with logio.open_log(write(tmp_path / "a.csv", text)) as r:
+    with logs.open_log(write(tmp_path / "a.csv", text)) as r:
         ch = r.read_all()
     assert list(ch.valid) == [True, False, False, False, False, True]
     assert np.isnan(ch.U[1, 0]) and np.isposinf(ch.U[2, 1]) and np.isnan(ch.delta[3, 0])
@@ -123,8 +123,8 @@ def test_nan_inf_empty_cells_are_invalid_samples_not_errors(tmp_path):
 def test_voltage_beyond_10V_is_a_warning_not_an_error(tmp_path, caplog):
     text = HEADER + "\n0,1,2,3,4\n0.001,10.5,2,3,4\n0.002,1,-12,3,4\n0.003,-11,2,3,4\n"
     p = write(tmp_path / "a.csv", text)
-    with caplog.at_level(logging.WARNING, logger="piezo_uio.logs.logio"):
-        with logio.open_log(p) as r:
+    with caplog.at_level(logging.WARNING, logger="piezo_uio.logs.reader"):
+        with logs.open_log(p) as r:
             r.read_all()
     assert r.stats.over_voltage == {"Uy": 2, "Uz": 1}
     assert r.stats.max_abs_voltage == {"Uy": 11.0, "Uz": 12.0}
@@ -138,17 +138,17 @@ def test_gzip_csv(tmp_path):
     p = tmp_path / "a.csv.gz"
     with gzip.open(p, "wt") as f:
         f.write(csv_text(20))
-    ch = logio.read_log(p)
-    ref = logio.read_log(write(tmp_path / "a.csv", csv_text(20)))
+    ch = logs.read_log(p)
+    ref = logs.read_log(write(tmp_path / "a.csv", csv_text(20)))
     np.testing.assert_array_equal(ch.U, ref.U)
 
 
 # ----------------------------------------------------------------------------------- column mapping
 def test_parse_column_map():
-    assert logio.parse_column_map("y=disp_y,Uy=V1") == {"y": "disp_y", "Uy": "V1"}
-    assert logio.parse_column_map(" y = disp y , Fz=F2 ") == {"y": "disp y", "Fz": "F2"}
-    assert logio.parse_column_map("") == {} and logio.parse_column_map(None) == {}
-    assert logio.parse_column_map({"z": "dz"}) == {"z": "dz"}
+    assert logs.parse_column_map("y=disp_y,Uy=V1") == {"y": "disp_y", "Uy": "V1"}
+    assert logs.parse_column_map(" y = disp y , Fz=F2 ") == {"y": "disp y", "Fz": "F2"}
+    assert logs.parse_column_map("") == {} and logs.parse_column_map(None) == {}
+    assert logs.parse_column_map({"z": "dz"}) == {"z": "dz"}
 
 
 @pytest.mark.parametrize("text, part", [
@@ -164,7 +164,7 @@ def test_parse_column_map():
 ])
 def test_parse_column_map_errors(text, part):
     with pytest.raises(LogError) as info:
-        logio.parse_column_map(text)
+        logs.parse_column_map(text)
     assert part in str(info.value)
 
 
@@ -172,10 +172,10 @@ def test_column_mapping_is_applied(tmp_path):
     text = "time,V1,V2,disp_y,disp_z,y\n" + "\n".join(rows(5)) + "\n".replace("\n", "")
     text = "time,V1,V2,disp_y,disp_z,y\n" + "\n".join(r + ",99" for r in rows(5)) + "\n"
     p = write(tmp_path / "a.csv", text)
-    ch = logio.read_log(p, columns="t=time,Uy=V1,Uz=V2,y=disp_y,z=disp_z")
-    ref = logio.read_log(write(tmp_path / "b.csv", csv_text(5)))
+    ch = logs.read_log(p, columns="t=time,Uy=V1,Uz=V2,y=disp_y,z=disp_z")
+    ref = logs.read_log(write(tmp_path / "b.csv", csv_text(5)))
     np.testing.assert_array_equal(ch.delta, ref.delta)
-    with logio.open_log(p, columns={"t": "time", "Uy": "V1", "Uz": "V2", "y": "disp_y", "z": "disp_z"}) as r:
+    with logs.open_log(p, columns={"t": "time", "Uy": "V1", "Uz": "V2", "y": "disp_y", "z": "disp_z"}) as r:
         assert r.info.columns["y"] == "disp_y"
 
 
@@ -218,31 +218,31 @@ def test_sample_time_mismatch_names_both_values(tmp_path):
     msg = raises(p, "0.001 s", "0.00101 s", expected_ts=1.01e-3)
     assert "resample" in msg
     # within 0.1 %: accepted
-    assert logio.read_log(p, expected_ts=1.0005e-3).t.shape == (50,)
+    assert logs.read_log(p, expected_ts=1.0005e-3).t.shape == (50,)
 
 
 def test_resample_onto_expected_grid(tmp_path):
     p = write(tmp_path / "a.csv", csv_text(11, ts=1e-3))
-    with logio.open_log(p, expected_ts=5e-4, resample=True) as r:
+    with logs.open_log(p, expected_ts=5e-4, resample=True) as r:
         assert r.info.resampled and r.info.sample_time == 5e-4 and r.info.raw_sample_time == pytest.approx(1e-3)
         ch = r.read_all()
     assert ch.lines is None
     assert ch.t.shape == (21,)
     np.testing.assert_allclose(ch.t, np.arange(21) * 5e-4, rtol=0, atol=1e-15)
-    ref = logio.read_log(p)
+    ref = logs.read_log(p)
     np.testing.assert_array_equal(ch.U[::2], ref.U)  # grid points on samples copy them
     np.testing.assert_allclose(ch.U[1::2], 0.5 * (ref.U[:-1] + ref.U[1:]), rtol=1e-12)
 
 
 def test_resample_streams_with_small_chunks(tmp_path):
     p = write(tmp_path / "a.csv", csv_text(400, ts=1e-3))
-    whole = logio.read_log(p, expected_ts=3e-4, resample=True)
-    with logio.open_log(p, expected_ts=3e-4, resample=True, chunk_size=7) as r:
+    whole = logs.read_log(p, expected_ts=3e-4, resample=True)
+    with logs.open_log(p, expected_ts=3e-4, resample=True, chunk_size=7) as r:
         parts = list(r.iter_chunks())
     assert all(len(c) <= 7 for c in parts)
     np.testing.assert_array_equal(np.concatenate([c.t for c in parts]), whole.t)
     np.testing.assert_array_equal(np.concatenate([c.delta for c in parts]), whole.delta)
-    r2 = logio.LogReader(p, expected_ts=3e-4, resample=True, chunk_size=5, _block_bytes=13)
+    r2 = logs.LogReader(p, expected_ts=3e-4, resample=True, chunk_size=5, _block_bytes=13)
     np.testing.assert_array_equal(r2.read_all().U, whole.U)
 
 
@@ -252,7 +252,7 @@ def test_resample_marks_gaps_and_invalid_neighbours_nan(tmp_path):
     lines[1] = lines[1].split(",")[0] + ",nan,0,0,0"
     p = write(tmp_path / "a.csv", HEADER + "\n" + "\n".join(lines) + "\n")
     raises(p, "sample interval")  # without resampling the gap is an error
-    ch = logio.read_log(p, expected_ts=1e-3, resample=True)
+    ch = logs.read_log(p, expected_ts=1e-3, resample=True)
     assert ch.t.shape == (10,)
     assert list(ch.valid) == [True, False, True, True, False, False, False, True, True, True]
 
@@ -261,7 +261,7 @@ def test_ts_estimate_is_precise_with_quantised_absolute_time(tmp_path):
     t0 = 1.7e9  # absolute (unix) time stamps: each interval is quantised to 2.4e-7 s
     t = t0 + np.arange(5000) * 5e-5
     text = HEADER + "\n" + "\n".join(f"{float(x)!r},0,0,0,0" for x in t) + "\n"
-    with logio.open_log(write(tmp_path / "a.csv", text), expected_ts=5e-5) as r:
+    with logs.open_log(write(tmp_path / "a.csv", text), expected_ts=5e-5) as r:
         assert r.info.raw_sample_time == pytest.approx(5e-5, rel=1e-5)
 
 
@@ -269,7 +269,7 @@ def test_unknown_format_missing_file_directory(tmp_path):
     raises(write(tmp_path / "a.xlsx", b"PK\x03\x04junk"), "unknown log format", "'.xlsx'")
     raises(tmp_path / "nope.csv", "cannot open")
     with pytest.raises(LogError, match="directory"):
-        logio.read_log(tmp_path)
+        logs.read_log(tmp_path)
     raises(write(tmp_path / "bad.npy", b"\x93NUMPY garbage"), "not a readable .npy")
     raises(write(tmp_path / "bad.mat", b"MATLAB 5.0 MAT-file garbage" + b"\0" * 200), "not a readable MATLAB")
 
@@ -277,9 +277,9 @@ def test_unknown_format_missing_file_directory(tmp_path):
 def test_bad_arguments_are_value_errors(tmp_path):
     p = write(tmp_path / "a.csv", csv_text(5))
     with pytest.raises(ValueError):
-        logio.open_log(p, chunk_size=0)
+        logs.open_log(p, chunk_size=0)
     with pytest.raises(ValueError):
-        logio.open_log(p, expected_ts=-1.0)
+        logs.open_log(p, expected_ts=-1.0)
 
 
 # --------------------------------------------------------------------------- formats give one answer
@@ -317,7 +317,7 @@ def test_csv_mat_v5_mat_v73_npy_give_identical_arrays(tmp_path):
     import scipy.io
 
     cols = _reference_data()
-    csv_ch = logio.read_log(_write_csv(tmp_path / "a.csv", cols))
+    csv_ch = logs.read_log(_write_csv(tmp_path / "a.csv", cols))
     p5 = tmp_path / "a5.mat"
     scipy.io.savemat(p5, {k: v[:, None] for k, v in cols.items()})  # column vectors
     p5r = tmp_path / "a5r.mat"
@@ -327,7 +327,7 @@ def test_csv_mat_v5_mat_v73_npy_give_identical_arrays(tmp_path):
     p73 = _write_mat73(tmp_path / "a73.mat", cols)
     p73r = _write_mat73(tmp_path / "a73r.mat", cols, column_vectors=False)
     pn = tmp_path / "a.npy"
-    logio.write_npy(pn, csv_ch)
+    logs.write_npy(pn, csv_ch)
     rs = np.empty(len(cols["t"]), dtype=[(k, "<f8") for k in cols])
     for k, v in cols.items():
         rs[k] = v
@@ -335,7 +335,7 @@ def test_csv_mat_v5_mat_v73_npy_give_identical_arrays(tmp_path):
     np.save(ps, rs)
     expect_fmt = {p5: "mat-v5", p5r: "mat-v5", p5z: "mat-v5", p73: "mat-v7.3", p73r: "mat-v7.3", pn: "npy", ps: "npy"}
     for p, fmt in expect_fmt.items():
-        with logio.open_log(p, chunk_size=100) as r:
+        with logs.open_log(p, chunk_size=100) as r:
             assert r.info.format == fmt
             ch = r.read_all()
         for a, b in ((ch.t, csv_ch.t), (ch.U, csv_ch.U), (ch.delta, csv_ch.delta), (ch.F, csv_ch.F)):
@@ -352,7 +352,7 @@ def test_mat_v5_other_numeric_types_and_extra_variables(tmp_path):
     scipy.io.savemat(p, {"t": np.arange(n) * 0.5, "Uy": np.arange(n, dtype=np.int16), "Uz": np.ones(n, np.float32) / 3,
                          "y": np.arange(n, dtype=np.uint8), "z": np.zeros(n, bool), "note": "text",
                          "cfg": {"a": 1}, "cells": np.array([1, "x"], dtype=object)}, do_compression=True)
-    ch = logio.read_log(p)
+    ch = logs.read_log(p)
     np.testing.assert_array_equal(ch.U[:, 0], np.arange(n))
     np.testing.assert_array_equal(ch.U[:, 1], np.float32(1 / 3))
     assert ch.delta.dtype == np.float64 and ch.F is None
@@ -406,7 +406,7 @@ def test_mat_column_mapping(tmp_path):
     renamed = {("disp_y" if k == "y" else k): v for k, v in cols.items()}
     p = tmp_path / "m.mat"
     scipy.io.savemat(p, renamed)
-    ch = logio.read_log(p, columns="y=disp_y")
+    ch = logs.read_log(p, columns="y=disp_y")
     np.testing.assert_array_equal(ch.delta[:, 0], cols["y"])
 
 
@@ -417,7 +417,7 @@ def test_npy_layout_errors(tmp_path):
     np.save(p, np.zeros((10, 5)))
     raises(p, "column mapping", columns="y=q")
     np.save(p, np.c_[np.arange(10) * 1e-3, np.zeros((10, 4))])
-    assert logio.read_log(p).t.shape == (10,)
+    assert logs.read_log(p).t.shape == (10,)
 
 
 # ---------------------------------------------------------------------------------- chunked reading
@@ -445,9 +445,9 @@ def _messy_csv(n=120, bad_line=None):
 def test_chunked_equals_whole(tmp_path, chunk_size, block_bytes):
     text, lines = _messy_csv()
     p = write(tmp_path / "a.csv", text)
-    whole = logio.LogReader(p, chunk_size=10**7, _block_bytes=10**7).read_all()
+    whole = logs.LogReader(p, chunk_size=10**7, _block_bytes=10**7).read_all()
     assert list(whole.lines) == lines
-    r = logio.LogReader(p, chunk_size=chunk_size, _block_bytes=block_bytes)
+    r = logs.LogReader(p, chunk_size=chunk_size, _block_bytes=block_bytes)
     parts = list(r.iter_chunks())
     assert all(1 <= len(c) <= chunk_size for c in parts)
     assert [c.first_row for c in parts] == list(np.cumsum([0] + [len(c) for c in parts[:-1]]))
@@ -467,7 +467,7 @@ def test_error_line_is_right_whatever_the_chunking(tmp_path, block_bytes, chunk_
         if block_bytes is not None and block_bytes <= 100 and bad > 1000:
             continue  # tiny blocks on a long file: slow and covered by the small cases
         with pytest.raises(LogError) as info:
-            r = logio.LogReader(p, chunk_size=chunk_size, _block_bytes=block_bytes)
+            r = logs.LogReader(p, chunk_size=chunk_size, _block_bytes=block_bytes)
             for _ in r.iter_chunks():
                 pass
         assert f"line {bad}:" in str(info.value), str(info.value)
@@ -480,7 +480,7 @@ def test_time_error_at_a_chunk_boundary(tmp_path):
     p = write(tmp_path / "a.csv", text)
     for cs, bb in ((1, 1), (20, 7), (21, 50), (5, None)):
         with pytest.raises(LogError, match="line 22, column t: time repeats"):
-            logio.LogReader(p, chunk_size=cs, _block_bytes=bb).read_all()
+            logs.LogReader(p, chunk_size=cs, _block_bytes=bb).read_all()
 
 
 def test_first_error_in_file_order_is_reported(tmp_path):
@@ -490,7 +490,7 @@ def test_first_error_in_file_order_is_reported(tmp_path):
     p = write(tmp_path / "a.csv", HEADER + "\n" + "\n".join(body) + "\n")
     for cs, bb in ((1, 1), (3, 30), (1000, None)):
         with pytest.raises(LogError, match="line 7"):
-            logio.LogReader(p, chunk_size=cs, _block_bytes=bb).read_all()
+            logs.LogReader(p, chunk_size=cs, _block_bytes=bb).read_all()
 
 
 def _load_tool():
@@ -510,7 +510,7 @@ def test_streaming_a_long_csv_in_chunks(tmp_path):
     tracemalloc.start()
     try:
         total = 0
-        with logio.open_log(p, chunk_size=cs, expected_ts=5e-5) as r:
+        with logs.open_log(p, chunk_size=cs, expected_ts=5e-5) as r:
             for ch in r.iter_chunks():
                 assert len(ch) <= cs
                 assert ch.first_row == total
@@ -534,7 +534,7 @@ def test_tool_writes_npy_and_benches(tmp_path, capsys):
     assert "M samples/s" in out
     arr = np.load(p)
     assert arr.shape == (30000, 7)
-    ch = logio.read_log(p)
+    ch = logs.read_log(p)
     assert ch.F is not None and ch.t[1] == 5e-5
 
 
@@ -542,19 +542,19 @@ def test_tool_writes_npy_and_benches(tmp_path, capsys):
 def test_atomic_writer_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out.csv"
     with pytest.raises(RuntimeError):
-        with logio.AtomicWriter(target) as f:
+        with logs.AtomicWriter(target) as f:
             f.write("partial\n")
             raise RuntimeError("boom")
     assert not target.exists()
     assert os.listdir(tmp_path) == []
     target.write_text("old\n")
     with pytest.raises(KeyboardInterrupt):
-        with logio.AtomicWriter(target, "wb") as f:
+        with logs.AtomicWriter(target, "wb") as f:
             f.write(b"new")
             raise KeyboardInterrupt
     assert target.read_text() == "old\n"
     assert os.listdir(tmp_path) == ["out.csv"]
-    with logio.AtomicWriter(target) as f:
+    with logs.AtomicWriter(target) as f:
         f.write("new\n")
     assert target.read_text() == "new\n"
     assert os.listdir(tmp_path) == ["out.csv"]
@@ -562,7 +562,7 @@ def test_atomic_writer_leaves_nothing_on_failure(tmp_path):
 
 def test_atomic_writer_unwritable_directory_is_a_log_error(tmp_path):
     with pytest.raises(LogError, match="cannot write"):
-        with logio.AtomicWriter(tmp_path / "no" / "such" / "dir.csv") as f:
+        with logs.AtomicWriter(tmp_path / "no" / "such" / "dir.csv") as f:
             f.write("x")
 
 
@@ -574,9 +574,9 @@ def test_write_csv_atomic_failure_in_the_middle(tmp_path):
         raise LogError("bad input found late")
 
     with pytest.raises(LogError):
-        logio.write_csv_atomic(target, ["a", "b"], chunks())
+        logs.write_csv_atomic(target, ["a", "b"], chunks())
     assert os.listdir(tmp_path) == []
-    assert logio.write_csv_atomic(target, ["a", "b"], [np.ones((3, 2)), np.zeros((1, 2))]) == 4
+    assert logs.write_csv_atomic(target, ["a", "b"], [np.ones((3, 2)), np.zeros((1, 2))]) == 4
     assert target.read_text().splitlines() == ["a,b", "1,1", "1,1", "1,1", "0,0"]
 
 
@@ -592,12 +592,12 @@ def test_estimate_writer_columns_and_values(tmp_path):
     F[3] = np.nan
     x[500, 2] = np.inf
     p = tmp_path / "est.csv"
-    with logio.EstimateWriter(p, nx, comments=["model: paper"]) as w:
+    with logs.EstimateWriter(p, nx, comments=["model: paper"]) as w:
         w.write(t[:400], F[:400], d[:400], x[:400], valid[:400])
         w.write(t[400:], F[400:], d[400:], x[400:], valid[400:], block_rows=77)
     text = p.read_text().splitlines()
     assert text[0] == "# model: paper"
-    assert text[1].split(",") == logio.estimate_header(nx)
+    assert text[1].split(",") == logs.estimate_header(nx)
     assert text[1].startswith("t,Fy_hat,Fz_hat,y_hat,z_hat,x1,") and text[1].endswith(",x12,valid")
     back = np.array([[float(v) for v in line.split(",")] for line in text[2:]])
     assert back.shape == (n, 5 + nx + 1)
@@ -610,7 +610,7 @@ def test_estimate_writer_columns_and_values(tmp_path):
 def test_estimate_writer_failure_leaves_no_file(tmp_path):
     p = tmp_path / "est.csv"
     with pytest.raises(LogError):
-        with logio.EstimateWriter(p, 2) as w:
+        with logs.EstimateWriter(p, 2) as w:
             w.write(np.zeros(3), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)), np.ones(3))
             raise LogError("late error")
     assert os.listdir(tmp_path) == []
@@ -622,7 +622,7 @@ def test_format_csv_block_matches_printf_g():
                         [0.0, -0.0, 1.0, -1.0, 9.9999999995, 0.999999999951, 1e-310, 5e-324, 1.7976931348623157e308,
                          123456789.0, 1e100, 1e-100, np.nan, np.inf, -np.inf, 100.0, 0.1]])
     for digits in (1, 6, 9, 12, 15):
-        text = logio.format_csv_block([v[:, None]], digits).decode()
+        text = logs.format_csv_block([v[:, None]], digits).decode()
         got = text.split("\n")[:-1]
         assert len(got) == v.size
         back = np.array([float(s) for s in got])
@@ -638,28 +638,28 @@ def test_format_csv_block_matches_printf_g():
         bad = [(s, x) for s, x, k, u in zip(got, v, sig, usual) if u and k > digits]
         assert not bad, bad[:5]
     with pytest.raises(ValueError):
-        logio.format_csv_block([v[:, None]], 16)
+        logs.format_csv_block([v[:, None]], 16)
 
 
 def test_write_log_csv_is_exact_and_npy_roundtrip(tmp_path):
     cols = _reference_data(500)
-    src = logio.read_log(_write_csv(tmp_path / "a.csv", cols))
-    logio.write_log_csv(tmp_path / "b.csv", src)
-    again = logio.read_log(tmp_path / "b.csv")
+    src = logs.read_log(_write_csv(tmp_path / "a.csv", cols))
+    logs.write_log_csv(tmp_path / "b.csv", src)
+    again = logs.read_log(tmp_path / "b.csv")
     assert again.U.tobytes() == src.U.tobytes() and again.F.tobytes() == src.F.tobytes()
-    with logio.open_log(tmp_path / "a.csv", chunk_size=64) as r:
-        logio.write_npy(tmp_path / "c.npy", r.iter_chunks())
-    npy = logio.read_log(tmp_path / "c.npy")
+    with logs.open_log(tmp_path / "a.csv", chunk_size=64) as r:
+        logs.write_npy(tmp_path / "c.npy", r.iter_chunks())
+    npy = logs.read_log(tmp_path / "c.npy")
     assert npy.delta.tobytes() == src.delta.tobytes()
 
 
 # ----------------------------------------------------------------------------------------- progress
 def test_progress_is_quiet_without_a_terminal():
-    bar = logio.progress(100, "reading", quiet=False)  # pytest captures stderr: not a terminal
+    bar = logs.progress(100, "reading", quiet=False)  # pytest captures stderr: not a terminal
     assert bar.disable
     bar.update(10)
     bar.close()
-    bar = logio.progress(100, "reading", quiet=True)
+    bar = logs.progress(100, "reading", quiet=True)
     assert bar.disable
     bar.close()
 

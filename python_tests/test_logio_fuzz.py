@@ -1,4 +1,4 @@
-"""Fuzzing of piezo_uio.logs.logio (hypothesis): no input crashes the readers, and valid logs round-trip."""
+"""Fuzzing of the log readers of piezo_uio.logs (hypothesis): no input crashes the readers, and valid logs round-trip."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from piezo_uio.errors import LogError
-from piezo_uio.logs import logio
+from piezo_uio.logs import LogChunk, LogReader, csv_reader, open_log, write_log_csv, write_npy
 from sizes import n_examples
 
 # examples per property: 20 in the quick run, 200 under pytest --full; LOGIO_FUZZ_EXAMPLES=2000 for a
@@ -32,7 +32,7 @@ def fuzzdir(tmp_path_factory):
 def outcome(path, **kw):
     """('ok', arrays...) or ('error', message): anything else (another exception) fails the test."""
     try:
-        r = logio.LogReader(path, **kw)
+        r = LogReader(path, **kw)
         ch = r.read_all()
     except LogError as exc:
         msg = str(exc)
@@ -113,7 +113,7 @@ def test_cell_grammar_matches_the_fast_parser(cell):
         fast = math.nan if value is None else value
     except pa.ArrowInvalid:
         fast = None
-    slow = logio._cell_value(cell)
+    slow = csv_reader._cell_value(cell)
     if fast is None or slow is None:
         assert fast is None and slow is None, (cell, fast, slow)
     else:
@@ -134,7 +134,7 @@ def logs(draw):
     column = st.lists(st.one_of(finite, any_float), min_size=n, max_size=n)
     cols = [np.array(draw(column)) for _ in range(6 if force else 4)]
     F = np.c_[cols[4], cols[5]] if force else None
-    return logio.LogChunk(t=t, U=np.c_[cols[0], cols[1]], delta=np.c_[cols[2], cols[3]], F=F, first_row=0)
+    return LogChunk(t=t, U=np.c_[cols[0], cols[1]], delta=np.c_[cols[2], cols[3]], F=F, first_row=0)
 
 
 def same(a, b):
@@ -149,10 +149,10 @@ def same(a, b):
 @given(log=logs())
 def test_valid_logs_round_trip_csv_and_npy(fuzzdir, log):
     pc, pn = fuzzdir / "rt.csv", fuzzdir / "rt.npy"
-    logio.write_log_csv(pc, log)
-    logio.write_npy(pn, log)
+    write_log_csv(pc, log)
+    write_npy(pn, log)
     for p in (pc, pn):
-        with logio.open_log(p, chunk_size=7) as r:
+        with open_log(p, chunk_size=7) as r:
             back = r.read_all()
         assert same(back.t, log.t) and same(back.U, log.U) and same(back.delta, log.delta) and same(back.F, log.F)
         assert r.stats.n_invalid == int((~log.valid).sum())
@@ -166,7 +166,7 @@ def test_mutated_npy_and_mat_only_log_errors(fuzzdir, log, seed):
 
     rng = np.random.default_rng(seed)
     pn, pm = fuzzdir / "m.npy", fuzzdir / "m.mat"
-    logio.write_npy(pn, log)
+    write_npy(pn, log)
     scipy.io.savemat(pm, {"t": log.t, "Uy": log.U[:, 0], "Uz": log.U[:, 1], "y": log.delta[:, 0],
                           "z": log.delta[:, 1]})
     for p in (pn, pm):

@@ -135,7 +135,7 @@ def test_estimate_cli_runs_a_preisach_creep_model(tmp_path, capsys):
     simulated with the same model, so the force estimate stays near the true force (the observer's
     transient and 5 nm of noise: 0.5 mN after the first 50 ms)."""
     from piezo_uio.cli import main
-    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.logs import write_csv_atomic
     from piezo_uio.runtime.plant import Plant
 
     m = _v2_model("preisach")

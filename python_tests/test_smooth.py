@@ -10,7 +10,7 @@ import pytest
 import scipy.linalg
 
 from piezo_uio.cli import main
-from piezo_uio.logs.logio import LogChunk, write_log_csv
+from piezo_uio.logs import LogChunk, write_log_csv
 from piezo_uio.model.model import load_model
 from piezo_uio.observer.design import design_observer
 from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
@@ -179,7 +179,7 @@ def test_chunked_log_equals_the_in_memory_smoother(tmp_path, paper, observers, m
     delta = lab["delta"].copy()
     delta[[10, 999, 1000, 3001]] = np.nan
     log = tmp_path / "log.npy"
-    from piezo_uio.logs.logio import write_npy
+    from piezo_uio.logs import write_npy
 
     write_npy(log, LogChunk(t=sc["t"], U=sc["U"], delta=delta, F=sc["F"], first_row=0))
     monkeypatch.setattr(smooth, "BLOCK", 777)

@@ -46,7 +46,7 @@ PERTURBED = {
 def run_pipeline(logs, plant, hysteresis="auto", truth=False, echo=print, python_front_end=False) -> dict:
     from piezo_uio.errors import DesignError
     from piezo_uio.identification.identify import identify_model
-    from piezo_uio.logs.logio import read_log
+    from piezo_uio.logs import read_log
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.labsim import LOG_NAMES, VALIDATION_NAMES, _step_times

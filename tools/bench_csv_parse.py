@@ -6,8 +6,8 @@
 
 Prints ns/row of ``_core.parse_csv_block`` over all data lines of the file as one block (the file read
 into memory first; threads=1 and threads=2, interleaved, best of --reps: the speed of a shared machine
-drifts), then the seconds of ``logio.read_log`` (best of --reps // 3 runs) with the compiled parser and
-with it disabled (pyarrow, as before it).
+drifts), then the seconds of ``piezo_uio.logs.read_log`` (best of --reps // 3 runs) with the compiled parser
+and with it disabled (pyarrow then parses the blocks).
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ from pathlib import Path
 
 try:
     from piezo_uio import _core
-    from piezo_uio.logs import logio
+    from piezo_uio.logs import csv_reader, read_log
 except ImportError:  # run from a source checkout: tools/ next to python/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
     from piezo_uio import _core
-    from piezo_uio.logs import logio
+    from piezo_uio.logs import csv_reader, read_log
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reps", type=int, default=15)
     args = ap.parse_args(argv)
     ba = bytearray(Path(args.log).read_bytes())
-    src = logio._CsvSource(args.log, {}, 1 << 16)  # for the header: delimiter, fields, columns
+    src = csv_reader.CsvSource(args.log, {}, 1 << 16)  # for the header: delimiter, fields, columns
     src.f.close()
     lo = src.header_end
     best = {1: float("inf"), 2: float("inf")}
@@ -51,17 +51,17 @@ def main(argv: list[str] | None = None) -> int:
     for threads, dt in best.items():
         print(f"parse_csv_block, {n} rows of {wanted} numbers, threads={threads}: {dt * 1e9 / n:.1f} ns/row "
               f"(best of {args.reps})")
-    real = logio._compiled_csv_parser
+    real = csv_reader._compiled_csv_parser
     runs = max(1, args.reps // 3)
     for label, parser in (("with the compiled parser", real), ("without it (pyarrow)", lambda: None)):
-        logio._compiled_csv_parser = parser
+        csv_reader._compiled_csv_parser = parser
         dt = float("inf")
         for _ in range(runs):
             t0 = time.perf_counter()
-            ch = logio.read_log(args.log)
+            ch = read_log(args.log)
             dt = min(dt, time.perf_counter() - t0)
         print(f"read_log {label}: {dt:.3f} s = {len(ch) / dt / 1e6:.2f} M rows/s (best of {runs})")
-    logio._compiled_csv_parser = real
+    csv_reader._compiled_csv_parser = real
     return 0
 
 

@@ -149,7 +149,7 @@ def main(argv=None) -> int:
                 zz = zlib.compress(_mat_element(name, n, col.astype("<f8").tobytes()), 1)
                 f.write(struct.pack("<II", 15, len(zz)) + zz)
         size = os.path.getsize(path)
-        code = _HWM + "from piezo_uio.logs.logio import read_log; print(len(read_log('bomb.mat')))"
+        code = _HWM + "from piezo_uio.logs import read_log; print(len(read_log('bomb.mat')))"
         rc, dt, peak, err = _run([sys.executable, "-c", code], d)
         print(f".mat v5, {size / 1e6:.1f} MB with a variable inflating to {8 * n_bomb / 1e9:.2f} GB: exit {rc} in "
               f"{dt:.2f} s, peak RSS {peak / 1024:.0f} MB{': ' + err if rc else ''}")

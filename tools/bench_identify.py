@@ -28,7 +28,7 @@ import numpy as np
 
 
 def _paper_chunks():
-    from piezo_uio.logs.logio import LogChunk
+    from piezo_uio.logs import LogChunk
     from piezo_uio.model.paper import paper_model
     from piezo_uio.runtime.plant import Plant
 

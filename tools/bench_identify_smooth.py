@@ -24,7 +24,7 @@ import numpy as np
 
 def lab_case(out, seed, cutoff):
     from piezo_uio.identification.identify import identify_model
-    from piezo_uio.logs.logio import read_log
+    from piezo_uio.logs import read_log
     from piezo_uio.observer.design import DesignError, design_observer
     from piezo_uio.pipeline.smooth import SmootherModel, smooth_arrays
     from piezo_uio.runtime.plant import Estimator

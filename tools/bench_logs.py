@@ -11,7 +11,7 @@ output file renamed into place (interpreter start-up and the design excluded). E
 --repeat times and the fastest run is reported (the others are printed too): on a shared machine, or a
 virtual machine whose memory pages are slow the first time they are touched, the later runs are the
 machine's steady state. The CPU column is the process's CPU time (all threads: reading, the observer and
-the writer overlap in threads). Writing --write-mb (1 GB by default) to the output directory the three ways logio can
+the writer overlap in threads). Writing --write-mb (1 GB by default) to the output directory the three ways an output can go
 (page cache, write-behind, direct I/O; GB/s to the disk, fsync included, and the whole machine's CPU
 seconds per GB) is printed as context: the npy cases write
 48 B (without states) or 144 B (with) per sample, CSV about 80 / 227 B; the two '(discarded)' cases
@@ -45,22 +45,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CHILD = r"""
 import resource, sys, time, json
 from piezo_uio.observer.design import design_observer
+from piezo_uio.logs import direct_io, estimate_output
 from piezo_uio.pipeline.estimate import estimate_log
 obs = design_observer("paper")
 log, out, states, discard = sys.argv[1], sys.argv[2], sys.argv[3] == "1", sys.argv[4] == "1"
 if sys.argv[5] == "1":  # --write-behind: the page-cache writer instead of direct I/O
-    import piezo_uio.logs.logio as L
-
-    L._direct_io = lambda: False
-if discard and sys.argv[5] != "1" and __import__("piezo_uio.logs.logio").logio._direct_io():
+    direct_io.supported = lambda: False
+if discard and sys.argv[5] != "1" and direct_io.supported():
     # the output formatted (or, binary, computed in place) into the staging buffers as usual, but the
     # buffers are not written to the file: the software without the disk
-    import piezo_uio.logs.logio as L
-
-    L._DirectWriter._pwrite = lambda self, mv, offset, n, start=0: None
+    direct_io.DirectWriter._pwrite = lambda self, mv, offset, n, start=0: None
 elif discard:  # no staging writer: the output formatted as usual but written nowhere
-    import piezo_uio.logs.logio as L
-
     class _Null:
         def write(self, b):
             return memoryview(b).nbytes
@@ -78,8 +73,8 @@ elif discard:  # no staging writer: the output formatted as usual but written no
         def __exit__(self, *exc):
             return False
 
-    L.AtomicWriter = _NullAtomic
-    L._direct_io = lambda: False  # no file: written straight to _Null
+    estimate_output.AtomicWriter = _NullAtomic
+    direct_io.supported = lambda: False  # no file: written straight to _Null
 t0, c0 = time.perf_counter(), time.process_time()
 res = estimate_log(obs, log, out, quiet=True, states=states)
 dt, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -117,25 +112,25 @@ def _busy_cpu_seconds() -> float | None:
 
 def write_modes(directory: str, total: int = 1 << 30) -> dict[str, tuple[float, float]]:
     """Writing ``total`` bytes (a reused 8 MB block) to a new file in ``directory`` the three ways the
-    estimate output can go: through the page cache as it is ("page cache"), with logio's write-behind
-    ("write-behind", the fallback), and with logio's direct-I/O writer ("direct", the default on Linux).
+    estimate output can go: through the page cache as it is ("page cache"), with the write-behind
+    ("write-behind", the fallback), and with the direct-I/O writer ("direct", the default on Linux).
     Returns {mode: (GB/s, CPU seconds per GB)}: the whole machine's busy CPU time (/proc/stat), so that
     the kernel's writeback threads count too; this process's CPU time where /proc/stat is missing."""
     sys.path.insert(0, os.path.join(HERE, os.pardir, "python"))
-    from piezo_uio.logs import logio
+    from piezo_uio.logs import direct_io
 
     block = os.urandom(1 << 20) * 8
     count = max(1, total // len(block))
     total = count * len(block)  # whole blocks
     out = {}
     for mode in ("page cache", "write-behind", "direct"):
-        if mode == "direct" and not logio._direct_io():
+        if mode == "direct" and not direct_io.supported():
             continue
         path = os.path.join(directory, "bandwidth.bin")
         b0, r0, t0 = _busy_cpu_seconds(), resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         with open(path, "wb") as f:
-            sink = (logio._DirectWriter(f, path) if mode == "direct" else
-                    logio._WriteBehind(f, path) if mode == "write-behind" else None)
+            sink = (direct_io.DirectWriter(f, path) if mode == "direct" else
+                    direct_io.WriteBehind(f, path) if mode == "write-behind" else None)
             for _ in range(count):
                 f.write(block) if sink is None else sink.write(block)
             if sink is not None:

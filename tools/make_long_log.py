@@ -7,7 +7,7 @@
 Signals (Ts = --ts, 20 kHz by default): Uy, Uz sums of slow sines (+-8 V); y, z a first-order-lagged,
 cross-coupled response to them (um) plus 5 nm RMS noise; with --force, Fy, Fz smooth pushes (mN).
 Each --nan-gap START:DURATION (s) replaces y, z by NaN there (invalid samples). Written chunk by chunk
-(constant memory) and atomically. --bench then reads the file back with piezo_uio.logs.logio.open_log and
+(constant memory) and atomically. --bench then reads the file back with piezo_uio.logs.open_log and
 prints the throughput in samples/s (--bench-only reads an existing file without writing it).
 """
 
@@ -21,14 +21,16 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from piezo_uio.logs import logio
+    from piezo_uio import logs
+    from piezo_uio.errors import LogError
 except ImportError:  # run from a source checkout: tools/ next to python/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
-    from piezo_uio.logs import logio
+    from piezo_uio import logs
+    from piezo_uio.errors import LogError
 
 
 def synth_chunk(start: int, n: int, ts: float, force: bool, gaps: list[tuple[float, float]],
-                rng: np.random.Generator) -> logio.LogChunk:
+                rng: np.random.Generator) -> logs.LogChunk:
     """Samples start .. start+n-1 of the synthetic log (deterministic in start, except the noise)."""
     t = (start + np.arange(n)) * ts
     w = 2 * np.pi
@@ -50,7 +52,7 @@ def synth_chunk(start: int, n: int, ts: float, force: bool, gaps: list[tuple[flo
         sel = (t >= g0) & (t < g0 + glen)
         y[sel] = np.nan
         z[sel] = np.nan
-    return logio.LogChunk(t=t, U=np.c_[uy, uz], delta=np.c_[y, z], F=F, first_row=start)
+    return logs.LogChunk(t=t, U=np.c_[uy, uz], delta=np.c_[y, z], F=F, first_row=start)
 
 
 def generate(path: str, samples: int, fmt: str, ts: float, force: bool, gaps: list[tuple[float, float]],
@@ -58,23 +60,23 @@ def generate(path: str, samples: int, fmt: str, ts: float, force: bool, gaps: li
     rng = np.random.default_rng(seed)
     chunks = (synth_chunk(s, min(chunk, samples - s), ts, force, gaps, rng) for s in range(0, samples, chunk))
     if fmt == "npy":
-        logio.write_npy(path, chunks)
+        logs.write_npy(path, chunks)
         return
-    names = list(logio.REQUIRED) + (list(logio.OPTIONAL) if force else [])
-    with logio.AtomicWriter(path, "wb") as f:
+    names = list(logs.REQUIRED) + (list(logs.OPTIONAL) if force else [])
+    with logs.AtomicWriter(path, "wb") as f:
         f.write((f"# synthetic log: {samples} samples, Ts = {ts:g} s\n" + ",".join(names) + "\n").encode())
         for ch in chunks:
             rest = [ch.U, ch.delta] + ([ch.F] if ch.F is not None else [])
             for s in range(0, len(ch), 65536):
                 e = s + 65536
-                f.write(logio.format_csv_block([ch.t[s:e]] + [a[s:e] for a in rest], [12, 9, 9, 9][: 1 + len(rest)]))
+                f.write(logs.format_csv_block([ch.t[s:e]] + [a[s:e] for a in rest], [12, 9, 9, 9][: 1 + len(rest)]))
 
 
 def bench(path: str, chunk_size: int) -> float:
     t0 = time.perf_counter()
     n = 0
     invalid = 0
-    with logio.open_log(path, chunk_size=chunk_size) as reader:
+    with logs.open_log(path, chunk_size=chunk_size) as reader:
         for ch in reader.iter_chunks():
             n += len(ch)
             invalid += int(len(ch) - np.count_nonzero(ch.valid))
@@ -113,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"({args.samples / dt / 1e6:.2f} M samples/s)")
         if args.bench or args.bench_only:
             bench(args.output, args.chunk_size)
-    except logio.LogError as exc:
+    except LogError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

@@ -90,23 +90,23 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.logs import logio
+    from piezo_uio.logs import LogChunk, read_log, write_csv_atomic, write_npy
     from piezo_uio.runtime.plant import Plant
 
     fmt = output_format(args.output, "table")
     _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
     model = _load_model(args.model)
-    log = logio.read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
-                         expected_ts=model.sample_time)
+    log = read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
+                   expected_ts=model.sample_time)
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     with _About(args.model):
         delta = Plant(model).simulate(U, F)
     if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
-        logio.write_npy(args.output, logio.LogChunk(log.t, U, delta, F, 0))
+        write_npy(args.output, LogChunk(log.t, U, delta, F, 0))
     else:
         cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
-        logio.write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
+        write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
     if not args.quiet:
         _echo(f"simulate: {len(log.t)} samples -> {args.output}")
     return 0

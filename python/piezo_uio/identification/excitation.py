@@ -133,7 +133,7 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
     """Write the profiles as CSV (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a
     folder (every profile, ``NAME.csv``) or a file ending in .csv (the one named by ``profile``,
     default quasistatic_y). Returns the paths written."""
-    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.logs import write_csv_atomic
 
     Ts = options.get("sample_time", DEFAULTS["sample_time"])
     if profile is not None and profile.replace("-", "_") not in PROFILES:

@@ -1,6 +1,6 @@
 """Identification of the 2-DoF piezo model from calibration logs (paper Sections 3.1-3.3).
 
-Three experiments, six logs (CSV / .mat / .npy, read with :func:`piezo_uio.logs.logio.read_log`):
+Three experiments, six logs (CSV / .mat / .npy, read with :func:`piezo_uio.logs.read_log`):
 
 * **step-y, step-z** -- a voltage step (the paper uses 5 V) on one input, the other at 0 V, from rest.
   Gives D(s): the direct and the cross transfer of the excited input (step-y: D_yy from y, D_zy from z).
@@ -1083,7 +1083,7 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     step fit of both estimators and the one chosen, the PI fit (RMS in % of range, offset, weights) and
     the compliance with its standard error; with ``report_dir`` it also lists the PNGs written there
     (Fig. 2-style step responses, Fig. 3-style loops, the push fit). Every log problem is a LogError
-    naming the file. ``columns``: a column mapping for logio (e.g. "y=disp_y").
+    naming the file. ``columns``: a column mapping for the log reader (e.g. "y=disp_y").
 
     ``order`` None (default) compares the orders 3 and 4; ``method`` "auto" (default) compares ARMAX,
     output error and the per-transfer better of both; the candidate kept is the best fit among those
@@ -1091,7 +1091,7 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     candidate is ``report["selection"]``). ``report["warnings"]`` says when the model written is not
     invertible (and what works) or the chosen fit sits on a bound of its parametrisation.
     """
-    from piezo_uio.logs.logio import read_log
+    from piezo_uio.logs import read_log
 
     paths = dict(zip(_LOG_NAMES, (step_y, step_z, sine_y, sine_z, push_y, push_z)))
     chunks = {}

@@ -1,6 +1,6 @@
 """Run a designed observer over lab logs: streaming, summaries, plots, many logs in parallel.
 
-:func:`estimate_log` streams one log (CSV, .mat, .npy; see :mod:`piezo_uio.logs.logio`) through the C++
+:func:`estimate_log` streams one log (CSV, .mat, .npy; see :mod:`piezo_uio.logs`) through the C++
 observer in chunks (memory bounded by the chunk size, whatever the log's length), writes the estimate CSV
 (``t, Fy_hat, Fz_hat, y_hat, z_hat, x1..xn, valid``) atomically, and returns a summary: samples, invalid
 samples, duration, and per-axis max / RMS error when the log has reference forces Fy, Fz.
@@ -19,7 +19,7 @@ import numpy as np
 
 from piezo_uio.errors import LogError, PiezoUIOError
 from piezo_uio.limits import INPUT_LIMIT
-from piezo_uio.logs import logio
+from piezo_uio.logs import AtomicWriter, BufferPool, EstimateWriter, open_log, progress
 
 __all__ = ["estimate_log", "estimate_logs", "estimate_outputs", "ErrorAccumulator", "VoltageRange"]
 
@@ -133,8 +133,8 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
     from piezo_uio.runtime.plant import Estimator
 
     est = Estimator(observer)
-    with logio.open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
-                        chunk_size=chunk_size) as reader:
+    with open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
+                  chunk_size=chunk_size) as reader:
         info = reader.info
         acc = ErrorAccumulator() if info.has_force else None
         buf = _PlotBuffer(info.n_samples or info.n_samples_estimate) if plot else None
@@ -142,13 +142,13 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
         # Three stages overlap: the reader (the CSV parsers run without the GIL) runs ahead in a thread, the
         # observer runs here (C++, GIL released), the writer formats and writes in another thread (C++
         # formatter, GIL released); the order of the output and of the errors is the sequential one.
-        with logio.EstimateWriter(output, est.nx if states else 0) as writer, \
-                logio.progress(info.n_samples or info.n_samples_estimate, _log_name(log_path), quiet) as bar, \
+        with EstimateWriter(output, est.nx if states else 0) as writer, \
+                progress(info.n_samples or info.n_samples_estimate, _log_name(log_path), quiet) as bar, \
                 _Ahead(reader.iter_chunks()) as chunks, _OrderedWriter() as out:
             # output rows and status flags in reused buffers (a buffer is reused once the writer is done
             # with it and no view of it is left); the error sums are accumulated by run_rows
-            row_pool = logio.BufferPool(len(writer.columns))
-            status_pool = logio.BufferPool(0, np.uint8)
+            row_pool = BufferPool(len(writer.columns))
+            status_pool = BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
             n_flagged = 0  # samples the observer did not take as measured (status != 0): the invalid ones
             in_place = writer.in_place
@@ -348,7 +348,7 @@ def _finite_json(obj):
 
 def _write_json_atomic(path: str, data) -> None:
     text = json.dumps(_finite_json(data), indent=2, allow_nan=False)
-    with logio.AtomicWriter(path, "w") as f:
+    with AtomicWriter(path, "w") as f:
         f.write(text)
         f.write("\n")
 

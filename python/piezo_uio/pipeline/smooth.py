@@ -46,7 +46,7 @@ import numpy as np
 import scipy.linalg
 
 from piezo_uio.errors import DesignError, PiezoUIOError
-from piezo_uio.logs import logio
+from piezo_uio.logs import EstimateWriter, open_log, progress
 
 __all__ = ["SmootherModel", "smoother_model", "smooth_arrays", "smooth_log"]
 
@@ -218,13 +218,13 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     except OSError:
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as fh, logio.open_log(log_path, columns=columns, expected_ts=sm.Ts,
-                                                       resample=resample, chunk_size=chunk_size) as reader:
+        with os.fdopen(fd, "wb") as fh, open_log(log_path, columns=columns, expected_ts=sm.Ts,
+                                                 resample=resample, chunk_size=chunk_size) as reader:
             info = reader.info
             has_force = info.has_force
             n = 0
-            with logio.progress(info.n_samples or info.n_samples_estimate,
-                                os.path.basename(log_path) + " (forward)", quiet) as bar:
+            with progress(info.n_samples or info.n_samples_estimate,
+                          os.path.basename(log_path) + " (forward)", quiet) as bar:
                 for chunk in reader.iter_chunks():
                     ch = est.run(chunk.U, chunk.delta)
                     blk = np.zeros((len(chunk), width))
@@ -244,13 +244,13 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             raise PiezoUIOError(f"{log_path}: no samples to smooth")
         sfd = os.open(tmp, os.O_RDWR)
         store = _FileStore(sfd, n, width)
-        with logio.progress(n, os.path.basename(log_path) + " (backward)", quiet) as bar:
+        with progress(n, os.path.basename(log_path) + " (backward)", quiet) as bar:
             _backward(sm, store, bar)
         # output pass (forward order); reference forces read again for the error figures
         acc = ErrorAccumulator() if has_force else None
         buf = _PlotBuffer(n) if plot else None
         nx = sm.n
-        with logio.EstimateWriter(output, nx if states else 0) as writer:
+        with EstimateWriter(output, nx if states else 0) as writer:
             for k in range(0, n, BLOCK):
                 blk = store.read(k, min(n, k + BLOCK))
                 F_s, d_s, x_s = _rows(sm, blk)

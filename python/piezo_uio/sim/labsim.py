@@ -462,7 +462,7 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
     logs' voltage step times are written as a ``# step_times: ...`` comment. ``signal_options`` go to
     :func:`calibration_signals` (e.g. sine_frequency, sine_periods for shorter logs).
     """
-    from piezo_uio.logs.logio import write_csv_atomic
+    from piezo_uio.logs import write_csv_atomic
 
     plant = LabPlant() if plant is None else plant
     Ts = plant.sample_time
@@ -514,7 +514,7 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
     """
     from piezo_uio import plots
     from piezo_uio.identification.identify import format_identification_report, identify_model
-    from piezo_uio.logs.logio import read_log
+    from piezo_uio.logs import read_log
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Estimator
     from piezo_uio.sim.scenarios import metrics
