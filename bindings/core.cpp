@@ -59,7 +59,7 @@ inline std::uint64_t nonfinite_bits(double x) noexcept {
   return (b & 0x7ff0000000000000ULL) == 0x7ff0000000000000ULL;
 }
 
-// One pass over a log block for the reader's checks (piezo_uio.logs.logio.LogReader): the smallest and
+// One pass over a log block for the reader's checks (piezo_uio.logs.reader.LogReader): the smallest and
 // largest sample interval within the block (inf / -inf for one sample; NaN when an interval is not a
 // number, i.e. some t is NaN or two are infinite), whether U, delta and F are all finite, and the
 // smallest and largest voltage. The detailed (rare) paths that locate an error stay in numpy.

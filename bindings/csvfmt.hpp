@@ -12,7 +12,7 @@
 #include <string>
 
 // ------------------------------------------------------------------------------------------------
-// Estimate CSV formatting (the text of piezo_uio.logs.logio.format_csv_block, without numpy / pyarrow):
+// Estimate CSV formatting (the text of piezo_uio.logs.writers.format_csv_block, without numpy / pyarrow):
 // each value rounded as round_significant(x, digits) does (same floating-point operations), then
 // written in its shortest round-trip form in pyarrow's layout: fixed notation for decimal exponents
 // -6..9, else d.ddde+XX / d.ddde-X; "nan", "inf", "-inf"; "-0" for negative zero.

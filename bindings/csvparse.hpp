@@ -1,6 +1,6 @@
-// piezo_uio._core.parse_csv_block: the compiled parser of the simple CSV blocks of logio._CsvSource.
+// piezo_uio._core.parse_csv_block: the compiled parser of the simple CSV blocks of logs.csv_reader.CsvSource.
 //
-// It accepts exactly what the slow path (logio._CsvSource._parse_slow with _cell_value) accepts in a
+// It accepts exactly what the slow path (CsvSource._parse_slow with _cell_value) accepts in a
 // block of plain data rows, and gives the same numbers bit for bit; on anything else it returns None and
 // the caller falls back (pyarrow, then the slow path, which finds the line and column of a problem). So
 // the parser never has to be right about an error, only about refusing: every check below refuses.
@@ -33,7 +33,7 @@ namespace csvparse {
 
 namespace py = pybind11;
 
-constexpr int kCols = 7;  // t, Uy, Uz, y, z, Fy, Fz (logio.ALL_COLUMNS)
+constexpr int kCols = 7;  // t, Uy, Uz, y, z, Fy, Fz (piezo_uio.logs.schema.ALL_COLUMNS)
 
 // 10^0 .. 10^22: every one exact in a double (the limit of Clinger's fast path)
 constexpr double kPow10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
@@ -138,7 +138,7 @@ inline const char* digits(const char* p, const char* safe, std::uint64_t* m, int
 
 // One wanted cell starting at p (the field's first byte). On success returns the byte after the cell (the
 // delimiter, '\n', or the '\r' of a CRLF) and sets *v (*empty: the cell was empty, NaN); nullptr when the
-// cell does not match logio._NUM_RE after stripping spaces and tabs (or is blank). The grammar:
+// cell does not match csv_reader._NUM_RE after stripping spaces and tabs (or is blank). The grammar:
 //   [+-]? ( (\d+\.?\d* | \.\d+) ([eE][+-]?\d+)? | inf | infinity | nan (\([A-Za-z0-9_]*\))? )
 [[gnu::always_inline]] inline const char* parse_cell(const char* p, const char* safe, char delim, double* v, bool* empty) {
   *empty = false;

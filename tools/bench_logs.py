@@ -64,6 +64,8 @@ elif discard:  # no staging writer: the output formatted as usual but written no
             return 0
 
     class _NullAtomic:
+        in_place = False  # a file, as far as EstimateWriter is concerned
+
         def __init__(self, *a, **k):
             pass
 

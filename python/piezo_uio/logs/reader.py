@@ -110,7 +110,7 @@ class LogReader:
             sample_time=ts, raw_sample_time=ts_raw, t_start=self._t0, has_force=src.has_force,
             columns=dict(src.columns), resampled=self._resample,
         )
-        # check the window now, so that errors near the start surface at open time
+        # check the window here, so that errors near the start surface at open time
         self._head = [self._check(r) for r in head]
         if pending is not None:
             raise pending
@@ -302,7 +302,7 @@ class LogReader:
 def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
              expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
              chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED) -> LogReader:
-    """Open a log (CSV, .mat v5/v7.3, .npy by extension) for streaming; see the module documentation.
+    """Open a log (CSV, .mat v5/v7.3, .npy by extension) for streaming (see :mod:`piezo_uio.logs.reader`).
 
     required: the columns that must exist (default t, Uy, Uz, y, z); a missing non-required one reads as
     NaN (e.g. ``required=("t", "Uy", "Uz")`` for the input of ``simulate``, which has no y, z).
