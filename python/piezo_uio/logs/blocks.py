@@ -4,6 +4,7 @@
 :class:`ArraySource` streams column vectors (.mat, structured .npy) block by block; :class:`BufferPool`
 reuses the big block buffers. A source's ``blocks()`` yields RawBlocks and raises :class:`PendingError`
 when it finds an error after rows that are still to be checked (the first error in file order wins).
+:func:`os_error` and :func:`shorten` give the readers' and writers' messages their one form.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from piezo_uio.errors import LogError
 
 __all__ = ["quiet_fp", "RawBlock", "block_summary", "interval_range", "empty_block", "column_views",
-           "PendingError", "shorten", "ArraySource", "BufferPool"]
+           "PendingError", "os_error", "shorten", "ArraySource", "BufferPool"]
 
 
 def quiet_fp(func: Any) -> Any:
@@ -117,6 +118,11 @@ class PendingError(Exception):
         super().__init__(str(error))
         self.error = error
         self.raw = raw
+
+
+def os_error(path: str, verb: str, exc: OSError) -> LogError:
+    """The one-line error of a failed file operation: ``<path>: cannot <verb>: <reason>``."""
+    return LogError(f"{path}: cannot {verb}: {exc.strerror or exc}")
 
 
 def shorten(text: str, n: int = 40) -> str:

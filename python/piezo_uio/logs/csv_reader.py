@@ -34,7 +34,7 @@ import numpy as np
 
 from piezo_uio.errors import LogError
 from piezo_uio.limits import MAX_LINE_BYTES
-from piezo_uio.logs.blocks import BufferPool, PendingError, RawBlock, column_views, empty_block, shorten
+from piezo_uio.logs.blocks import BufferPool, PendingError, RawBlock, column_views, empty_block, os_error, shorten
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
 
@@ -96,7 +96,7 @@ class CsvSource:
                 self.f = open(path, "rb", buffering=0)
                 self.size = os.fstat(self.f.fileno()).st_size
         except OSError as exc:
-            raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+            raise os_error(path, "open", exc) from None
         self.block_bytes = max(1, int(block_bytes))
         self.ba = bytearray(max(self.block_bytes, 1 << 16) + (1 << 16))
         self.lo = 0

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from piezo_uio.errors import LogError
+from piezo_uio.logs.blocks import os_error
 
 __all__ = ["sync_file_range", "WriteBehind", "supported", "DirectWriter"]
 
@@ -266,7 +267,7 @@ class DirectWriter:
         if isinstance(exc, LogError):
             raise exc
         if isinstance(exc, OSError):
-            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}")
+            raise os_error(self.path, "write", exc)
         raise LogError(f"{self.path}: cannot write: {type(exc).__name__}: {exc}")
 
     def _stop_thread(self) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from piezo_uio.errors import LogError
 from piezo_uio.logs import direct_io
+from piezo_uio.logs.blocks import os_error
 from piezo_uio.logs.writers import NPY_HEADER_BYTES, AtomicWriter, format_csv_block, write_npy_header
 
 __all__ = ["ESTIMATE_COLUMNS", "estimate_header", "EstimateWriter"]
@@ -198,7 +199,7 @@ class EstimateWriter:
                     try:
                         write_npy_header(self._f, self.rows, len(self.columns))
                     except OSError as e:
-                        raise LogError(f"{self.path}: cannot write: {e.strerror or e}") from None
+                        raise os_error(self.path, "write", e) from None
             except BaseException:
                 self._atomic.__exit__(*sys.exc_info())
                 raise
@@ -225,13 +226,13 @@ class _PlainWriter:
         try:
             self.f.write(data)
         except OSError as exc:
-            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+            raise os_error(self.path, "write", exc) from None
 
     def finish(self) -> None:
         try:
             self.f.flush()
         except OSError as exc:
-            raise LogError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
+            raise os_error(self.path, "write", exc) from None
 
     def abort(self) -> None:
         pass

@@ -12,6 +12,7 @@ import os
 from typing import Any, Mapping, Sequence
 
 from piezo_uio.errors import LogError
+from piezo_uio.logs.blocks import os_error
 from piezo_uio.logs.csv_reader import CsvSource
 from piezo_uio.logs.mat5 import open_mat5
 from piezo_uio.logs.mat73 import open_mat73
@@ -46,7 +47,7 @@ def detect_format(path: str) -> str:
         with open(path, "rb") as f:
             head = f.read(4096)
     except OSError as exc:
-        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+        raise os_error(path, "open", exc) from None
     if head.startswith(b"\x93NUMPY"):
         return "npy"
     if head.startswith(b"MATLAB") or head[512:520] == _HDF5_SIGNATURE:
@@ -59,7 +60,7 @@ def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int, required: 
         with open(path, "rb") as f:
             head = f.read(1024)
     except OSError as exc:
-        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+        raise os_error(path, "open", exc) from None
     if _is_hdf5(head):
         return open_mat73(path, mapping, block_rows, required)
     return open_mat5(path, mapping, block_rows, required)

@@ -17,7 +17,7 @@ from typing import IO, Iterator, Mapping, Sequence
 import numpy as np
 
 from piezo_uio.errors import LogError
-from piezo_uio.logs.blocks import ArraySource, BufferPool, RawBlock, shorten
+from piezo_uio.logs.blocks import ArraySource, BufferPool, RawBlock, os_error, shorten
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.schema import NPY_COLUMNS, REQUIRED
 
@@ -107,7 +107,7 @@ class _NpyBlocks:
             self.f: IO[bytes] | None = open(path, "rb", buffering=0)
             self.f.seek(offset)
         except OSError as exc:
-            raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+            raise os_error(path, "open", exc) from None
 
     def blocks(self) -> Iterator[RawBlock]:
         try:
@@ -126,7 +126,7 @@ class _NpyBlocks:
                 blk = buf[:rows]
                 yield RawBlock(blk[:, 0], blk[:, 1:3], blk[:, 3:5], blk[:, 5:7] if self.has_force else None, None)
         except OSError as exc:
-            raise LogError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+            raise os_error(self.path, "read", exc) from None
         finally:
             self.close()
 
