@@ -2,8 +2,9 @@
 
 :class:`RawBlock` is a block of samples before the reader's checks (a :class:`LogChunk` after them);
 :class:`ArraySource` streams column vectors (.mat, structured .npy) block by block; :class:`BufferPool`
-reuses the big block buffers. A source's ``blocks()`` yields RawBlocks and raises :class:`PendingError`
-when it finds an error after rows that are still to be checked (the first error in file order wins).
+reuses the big block buffers. A source (:class:`LogSource`: one per format) yields RawBlocks from
+``blocks()`` and raises :class:`PendingError` when it finds an error after rows that are still to be
+checked (the first error in file order wins).
 :func:`os_error` and :func:`shorten` give the readers' and writers' messages their one form.
 """
 
@@ -13,14 +14,14 @@ import functools
 import math
 import sys
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Iterator, Protocol
 
 import numpy as np
 
 from piezo_uio.errors import LogError
 
 __all__ = ["quiet_fp", "RawBlock", "block_summary", "interval_range", "empty_block", "column_views",
-           "PendingError", "os_error", "shorten", "ArraySource", "BufferPool"]
+           "PendingError", "os_error", "shorten", "LogSource", "ArraySource", "BufferPool"]
 
 
 def quiet_fp(func: Any) -> Any:
@@ -128,6 +129,19 @@ def os_error(path: str, verb: str, exc: OSError) -> LogError:
 def shorten(text: str, n: int = 40) -> str:
     """``text`` cut to ``n`` characters (ending with "...") for an error message."""
     return text if len(text) <= n else text[: n - 3] + "..."
+
+
+class LogSource(Protocol):
+    """What a format's reader is: the file's format name, ``columns`` (canonical name -> name in the file),
+    whether it has a force column, its blocks in file order (once) and ``close``."""
+
+    format: str
+    columns: dict[str, str]
+    has_force: bool
+
+    def blocks(self) -> Iterator[RawBlock]: ...
+
+    def close(self) -> None: ...
 
 
 class ArraySource:

@@ -207,6 +207,17 @@ class CsvSource:
     def close(self) -> None:
         self.f.close()
 
+    def estimated_rows(self, no_error: bool) -> int:
+        """The data rows of the file: the rows parsed so far when the whole file is parsed (and ``no_error``:
+        none stopped the parsing), else those extrapolated over the file's size by the bytes per row so far
+        (the rows so far when the size is unknown: standard input, .gz)."""
+        rows, used = self.rows_parsed, self.bytes_parsed
+        if self.eof and self.lo == self.n and no_error:
+            return rows
+        if self.size and rows:
+            return rows + int(max(0, self.size - self.header_end - used) / (used / rows))
+        return rows
+
     def blocks(self) -> Iterator[RawBlock]:
         """Yield parsed blocks; raise PendingError(error, rows before it) on the first bad line."""
         any_rows = False

@@ -9,10 +9,10 @@ Another extension is read by its magic bytes.
 from __future__ import annotations
 
 import os
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 from piezo_uio.errors import LogError
-from piezo_uio.logs.blocks import os_error
+from piezo_uio.logs.blocks import LogSource, os_error
 from piezo_uio.logs.csv_reader import CsvSource
 from piezo_uio.logs.mat5 import open_mat5
 from piezo_uio.logs.mat73 import open_mat73
@@ -55,7 +55,7 @@ def detect_format(path: str) -> str:
     raise LogError(f"{path}: unknown log format {ext or '(no extension)'!r} (expected .csv, .mat or .npy)")
 
 
-def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int, required: Sequence[str]) -> Any:
+def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int, required: Sequence[str]) -> LogSource:
     try:
         with open(path, "rb") as f:
             head = f.read(1024)
@@ -67,10 +67,9 @@ def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int, required: 
 
 
 def open_source(path: str, mapping: Mapping[str, str], chunk_size: int, block_bytes: int | None = None,
-                required: Sequence[str] = REQUIRED) -> Any:
-    """The source of the log at ``path``: an object with ``format``, ``columns`` (canonical -> name in the
-    file), ``has_force``, ``blocks()`` (an iterator of :class:`~piezo_uio.logs.blocks.RawBlock`), ``close()``
-    and, except CSV, ``n`` (the sample count).
+                required: Sequence[str] = REQUIRED) -> LogSource:
+    """The source of the log at ``path`` (:class:`~piezo_uio.logs.blocks.LogSource`; except CSV, ``n`` is
+    its sample count).
 
     Blocks hold about ``chunk_size`` samples; ``block_bytes`` (CSV bytes, or samples for the other
     formats) fixes their size instead (tests cut files at every position with it).

@@ -94,14 +94,7 @@ class LogReader:
         ts = sample_time(self.path, ts_raw, expected_ts, ts_tolerance, resample)
         self._resample = bool(resample)
         if src.format == "csv":
-            n_exact = None
-            rows, used = src.rows_parsed, src.bytes_parsed
-            if src.eof and src.lo == src.n and pending is None:
-                est = rows
-            elif src.size and rows:
-                est = rows + int(max(0, src.size - src.header_end - used) / (used / rows))
-            else:
-                est = rows
+            n_exact, est = None, src.estimated_rows(pending is None)
         else:
             n_exact = est = src.n
         self._t0 = float(t[0])
