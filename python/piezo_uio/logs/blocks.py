@@ -65,6 +65,12 @@ class RawBlock:
         return f"sample {base_row + i + 1}"
 
     @staticmethod
+    def of_rows(rows: np.ndarray, force: bool) -> "RawBlock":
+        """The block whose t, U, delta (and F when ``force``) are column views of ``rows``, a (n, 5) or
+        (n, 7) array with the columns t, Uy, Uz, y, z[, Fy, Fz] (:data:`~piezo_uio.logs.schema.ALL_COLUMNS`)."""
+        return RawBlock(rows[:, 0], rows[:, 1:3], rows[:, 3:5], rows[:, 5:7] if force else None, None)
+
+    @staticmethod
     def concat(parts: list["RawBlock"]) -> "RawBlock":
         if len(parts) == 1:
             return parts[0]

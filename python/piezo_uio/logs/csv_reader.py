@@ -199,7 +199,7 @@ class CsvSource:
         self.has_force = "Fy" in self.columns or "Fz" in self.columns
         self.n_fields = len(self.names)
         self.col_fields = [self.col_index.get(c, -1) for c in ALL_COLUMNS]  # for _core.parse_csv_block
-        self.pool = BufferPool(7)  # the compiled parser's output blocks
+        self.pool = BufferPool(len(ALL_COLUMNS))  # the compiled parser's output blocks
         self._rows_hint = 0  # rows of a pool buffer: room above the largest block so far
         self.header_end = self.consumed
 
@@ -295,7 +295,7 @@ class CsvSource:
             return None
         if a.shape[0] > self._rows_hint:  # room for 25 % more, in whole 4096-row steps (few reallocations)
             self._rows_hint = -(-int(a.shape[0] * 1.25) // 4096) * 4096
-        return RawBlock(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7] if self.has_force else None, None)
+        return RawBlock.of_rows(a, self.has_force)
 
     def _parse_arrow(self, lo: int, end: int) -> RawBlock | None:
         try:

@@ -128,7 +128,8 @@ class EstimateWriter:
     def in_place(self) -> bool:
         """Rows can be computed straight into the output's buffers (:meth:`rows_room`, :meth:`commit_rows`):
         the binary format written by the staging writer (Linux) on a little-endian machine."""
-        return self.binary and isinstance(getattr(self, "_out", None), direct_io.DirectWriter) and sys.byteorder == "little"
+        return (self.binary and isinstance(getattr(self, "_out", None), direct_io.DirectWriter)
+                and sys.byteorder == "little")
 
     def rows_room(self, want: int) -> np.ndarray:
         """An (m, 6 + n_states) float64 array, 1 <= m <= ``want``, inside the output's staging buffer (only
@@ -170,11 +171,11 @@ class EstimateWriter:
             if isinstance(self._out, direct_io.DirectWriter):
                 # into the staging buffers directly, one formatting thread (no copy of the text)
                 k = rows.shape[1]
-                one = _core.estimate_rows_capacity(1, k, 1)
-                row_max = _core.estimate_rows_capacity(2, k, 1) - one
+                one_row = _core.estimate_rows_capacity(1, k, 1)  # bytes the formatter wants for one row
+                row_max = _core.estimate_rows_capacity(2, k, 1) - one_row  # for each further row
                 t_digits, digits = self.t_digits, self.digits
                 self._out.write_formatted(lambda b, o: _core.format_estimate_rows(b, t_digits, digits, 1, o),
-                                          rows, row_max, one - row_max)
+                                          rows, row_max, one_row - row_max)
                 self.rows += n
                 return
             for s in range(0, n, block_rows):

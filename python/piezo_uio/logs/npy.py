@@ -123,8 +123,7 @@ class _NpyBlocks:
                             raise LogError(f"{self.path}: cannot read: the file ends at sample {start + got // (8 * self.k)}"
                                            f" of {self.n} (truncated)")
                         got += r
-                blk = buf[:rows]
-                yield RawBlock(blk[:, 0], blk[:, 1:3], blk[:, 3:5], blk[:, 5:7] if self.has_force else None, None)
+                yield RawBlock.of_rows(buf[:rows], self.has_force)
         except OSError as exc:
             raise os_error(self.path, "read", exc) from None
         finally:
