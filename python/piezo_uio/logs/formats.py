@@ -23,9 +23,11 @@ __all__ = ["detect_format", "open_source"]
 
 _CSV_EXT = {".csv", ".txt", ".dat", ".tsv"}
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"  # at byte 0, or at 512 after a MATLAB v7.3 file's user block
+_CSV_ROW_BYTES = 48  # a CSV row's size as first guessed for the first block (the blocks then measure it)
 
 
 def _is_hdf5(head: bytes) -> bool:
+    """Whether the first bytes ``head`` of a .mat file are those of an HDF5 file (MATLAB v7.3)."""
     return head[512:520] == _HDF5_SIGNATURE or head[:8] == _HDF5_SIGNATURE
 
 
@@ -56,6 +58,7 @@ def detect_format(path: str) -> str:
 
 
 def _open_mat(path: str, mapping: Mapping[str, str], block_rows: int, required: Sequence[str]) -> LogSource:
+    """The source of a .mat log: v7.3 when it is an HDF5 file, else v5."""
     try:
         with open(path, "rb") as f:
             head = f.read(1024)
@@ -76,7 +79,7 @@ def open_source(path: str, mapping: Mapping[str, str], chunk_size: int, block_by
     """
     fmt = detect_format(path)
     if fmt == "csv":
-        bb = block_bytes or max(1 << 16, min(chunk_size * 48, 1 << 26))
+        bb = block_bytes or max(1 << 16, min(chunk_size * _CSV_ROW_BYTES, 1 << 26))
         return CsvSource(path, mapping, bb, None if block_bytes else chunk_size, required)
     block_rows = block_bytes or max(chunk_size, 1 << 16)
     if fmt == "npy":
