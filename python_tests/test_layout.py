@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
+import tempfile
 
 import pytest
 
@@ -53,3 +54,14 @@ def test_the_tool_sees_a_circle_hidden_in_a_function(graph_tool, tmp_path):
     fig = graph_tool.figures(tmp_path, max_lines=600)
     assert fig["circles"] == [["piezo_uio.a", "piezo_uio.sub.b"]]
     assert fig["production_imports_reference"] == ["piezo_uio.c"]
+
+
+def test_an_observer_file_reaches_the_runtime_without_going_back_up():
+    # tools/call_path.py: the calls that go from a module into one that imports it, traced while an
+    # observer file is loaded and a log estimated (piezo-uio estimate OBS LOG); the target is at most one
+    spec = importlib.util.spec_from_file_location("call_path", TOOL.with_name("call_path.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with tempfile.TemporaryDirectory() as d:
+        calls = mod.trace(mod.observer_path(d))
+    assert len(calls) <= 1, calls
