@@ -62,6 +62,30 @@ def _save(fig, path: str, layout: bool = True) -> str:
     return path
 
 
+def save_compliance_fit(path: str, pushes: dict[str, tuple[np.ndarray, np.ndarray]], compliance: np.ndarray,
+                        offsets: np.ndarray) -> str:
+    """The push logs against the fitted compliance: ``pushes['y']`` is (Fy (N,) [mN], delta (N, 2) [um])
+    of the push in y, likewise 'z'; ``compliance`` s (2, 2) [um/mN]; ``offsets`` (2, 2) [um], the
+    displacement at zero force of each push log and output."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
+    for li, ax in enumerate("yz"):
+        F, delta = pushes[ax]
+        for i, out in enumerate("yz"):
+            a = axes[li, i]
+            a.plot(F, delta[:, i] - offsets[li, i], color="0.6", lw=0.8, label="measured")
+            # the fit as the straight line it is (delta = -s F over the pushed range), not a curve drawn
+            # from the noisy measured forces
+            f_line = np.array([np.min(F), np.max(F)])
+            a.plot(f_line, -compliance[i, li] * f_line, color="C2", lw=1.2,
+                   label=f"fit: s_{out}{'yz'[li]} = {compliance[i, li]:.4g} um/mN")
+            a.set_xlabel(f"F{ax} [mN], force sensor (reference)")
+            a.set_ylabel(f"{out} [um]")
+            a.grid(True, alpha=0.3)
+            a.legend(fontsize=8)
+    fig.suptitle("Compliance from the push logs")
+    return _save(fig, path)
+
+
 def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarray], amplitude: float,
                         measured: dict[str, np.ndarray] | None = None, title: str = "",
                         zoom_s: float | None = None, reference_gains: dict[str, float] | None = None,

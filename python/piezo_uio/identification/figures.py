@@ -59,23 +59,7 @@ def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[st
     files.append(plots.save_hysteresis_loops(os.path.join(report_dir, "identify_hysteresis.png"), U, mod,
                                              measured=meas, title="Hysteresis: measured and identified PI"))
     # pushes
-    plt = plots.plt
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
-    S = comp["compliance"]
-    for li, ax in enumerate("yz"):
-        ch = chunks[f"push_{ax}"]
-        for i, out in enumerate("yz"):
-            a = axes[li, i]
-            a.plot(ch.F[:, li], ch.delta[:, i] - comp["offsets"][li, i], color="0.6", lw=0.8, label="measured")
-            # the fit as the straight line it is (delta = -s F over the pushed range), not a curve drawn
-            # from the noisy measured forces
-            f_line = np.array([np.min(ch.F[:, li]), np.max(ch.F[:, li])])
-            a.plot(f_line, -S[i, li] * f_line, color="C2", lw=1.2,
-                   label=f"fit: s_{out}{'yz'[li]} = {S[i, li]:.4g} um/mN")
-            a.set_xlabel(f"F{ax} [mN], force sensor (reference)")
-            a.set_ylabel(f"{out} [um]")
-            a.grid(True, alpha=0.3)
-            a.legend(fontsize=8)
-    fig.suptitle("Compliance from the push logs")
-    files.append(plots._save(fig, os.path.join(report_dir, "identify_compliance.png")))
+    pushes = {ax: (chunks[f"push_{ax}"].F[:, li], chunks[f"push_{ax}"].delta) for li, ax in enumerate("yz")}
+    files.append(plots.save_compliance_fit(os.path.join(report_dir, "identify_compliance.png"), pushes,
+                                           comp["compliance"], comp["offsets"]))
     return files
