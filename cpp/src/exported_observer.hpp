@@ -101,10 +101,11 @@ ConfigStatus configure_exported_front_end(FE& fe) noexcept {
 template <int R, int C>
 using RowMajorMap = Eigen::Map<const Eigen::Matrix<Scalar, R, C, (C == 1 ? Eigen::ColMajor : Eigen::RowMajor)>>;
 
-//! Configure `obs` from the exported parameters and reset it (design time; no heap: fixed sizes and
-//! maps over the constexpr arrays). Returns the first status that is not Ok.
+//! Configure the matrices of `obs` (an Observer owning them) from the exported arrays (design time; no
+//! heap: fixed sizes and maps over the constexpr arrays). flash_observer.hpp overloads it for the
+//! storage that reads them in place.
 template <typename Obs>
-ConfigStatus configure_exported(Obs& obs) noexcept {
+ConfigStatus configure_exported_matrices(Obs& obs) noexcept {
   constexpr int kNout = 4 + kNx;
   const RowMajorMap<kNw, kNw> ao(params::kAo);
   const RowMajorMap<kNw, 6> bo(params::kBo);
@@ -113,7 +114,14 @@ ConfigStatus configure_exported(Obs& obs) noexcept {
   const RowMajorMap<2, kNw> cp(params::kCp);
   const RowMajorMap<2, 4> dp(params::kDp);
   constexpr int kRows = Obs::StateVector::RowsAtCompileTime == 0 ? 4 : kNout;
-  ConfigStatus s = obs.configure(ao, bo, co.template topRows<kRows>(), d_o.template topRows<kRows>(), cp, dp);
+  return obs.configure(ao, bo, co.template topRows<kRows>(), d_o.template topRows<kRows>(), cp, dp);
+}
+
+//! Configure `obs` (its matrices and its front end) from the exported parameters and reset it (design
+//! time, no heap). Returns the first status that is not Ok.
+template <typename Obs>
+ConfigStatus configure_exported(Obs& obs) noexcept {
+  ConfigStatus s = configure_exported_matrices(obs);
   if (s != ConfigStatus::Ok) return s;
   s = configure_exported_front_end(obs.hysteresis());
   if (s != ConfigStatus::Ok) return s;

@@ -1,19 +1,16 @@
 // piezo_uio: the observer runtime with its matrices read in place from the exported constexpr arrays
 // (flash on a microcontroller) instead of copied into the object (RAM), for the C API.
 //
-// piezo_uio::Observer owns its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars, 2.9 KB for the
-// paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with the PI states
-// and the stack. FlashObserver keeps in RAM only what changes (w, PI play states) and the front-end
-// parameters (HysteresisMatrix, or the general FrontEnd of a model file version 2 header: Preisach
-// prefix table, creep rates; from the core), and performs exactly Observer::step's arithmetic and its
-// non-finite-input policy (docs/ARCHITECTURE.md "Observer runtime"):
-//   u[k] = [y, z, g]  (a non-finite (y, z) is replaced by Cp w[k] + Dp g[k]; a non-finite U holds g),
-//   out[k] = [Co; Do] rows 0-3 applied to (w[k], u[k]),   w[k+1] = Ao w[k] + Bo u[k].
-// The two products of the update are done as one: [w[k+1]; out[k]] = [Ao Bo; Cf Df] [w[k]; u[k]] with
-// the stacked (nw + 4) x (nw + 6) matrix built at compile time from the exported arrays (flash),
-// column-major where Eigen vectorises (SIMD over rows: the host) and row-major otherwise (one dot
-// product per row in a register: Cortex-M4F). cpp/tests/test_c_api.cpp checks it against
-// piezo_uio::Observer step for step.
+// piezo_uio::Observer with OwnedMatrices holds its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars,
+// 2.9 KB for the paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with
+// the PI states and the stack. FlashObserver is the same piezo_uio::Observer (its step, its non-finite
+// input policy: docs/ARCHITECTURE.md "Observer runtime") over another storage, FlashMatrices: the
+// stacked (nw + 4) x (nw + 6) matrix [Ao Bo; Cf Df] built at compile time from the exported arrays
+// (flash), column-major where Eigen vectorises (SIMD over rows: the host) and row-major otherwise (one
+// dot product per row in a register: Cortex-M4F). In RAM stay only what changes (w, u, the outputs, the
+// PI play states) and the front-end parameters (HysteresisMatrix, or the general front end of a model
+// file version 2 header with its Preisach tables in flash). cpp/tests/test_c_api.cpp checks it against
+// piezo_uio::Observer with OwnedMatrices step for step.
 //
 // SparseFlashObserver (when the parameter header defines PIEZO_UIO_PARAMS_HAS_SPARSE, i.e. carries the
 // CSR kSp* of the stacked matrix, as `piezo-uio export-header` writes it) does the same step with the
@@ -499,97 +496,52 @@ class BasicFlashFrontEnd {
   bool configured_{false};
 };
 
+//! configure_exported_front_end (exported_observer.hpp) for the flash front end: from its own tables.
+template <int NH, int NP, int NC, int NE>
+ConfigStatus configure_exported_front_end(BasicFlashFrontEnd<NH, NP, NC, NE>& fe) noexcept {
+  return fe.configure();
+}
+
 //! The front end of the exported header (sizes kNh, kNp, kNc, kNe; a template so that the kinds of size
 //! 0 are discarded by if constexpr).
 using FlashFrontEnd = BasicFlashFrontEnd<kNh, kNp, kNc, kNe>;
 #endif
 
-//! Dense = true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.
+//! The exported design as an Observer storage (observer.hpp, OwnedMatrices has the interface): the
+//! stacked matrix, Cp and Dp read in place from the constexpr arrays (flash), nothing in RAM. Dense =
+//! true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.
 template <bool Dense>
-class BasicFlashObserver {
+class FlashMatrices {
  public:
-  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
-  using InputVector = Eigen::Matrix<Scalar, 6, 1>;
-  using InternalVector = Eigen::Matrix<Scalar, kNw, 1>;
-  //! The classical PI matrix, or the general front end of a model file version 2 header (with the
-  //! Preisach tables in flash).
-#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
-  using Hysteresis = FlashFrontEnd;
-#else
-  using Hysteresis = ExportedFrontEnd;
-#endif
+  static constexpr int kRows = flash_detail::kRows;
+  static constexpr int kCols = flash_detail::kCols;
 
-  //! Validate the exported parameters and configure the front end (design time). Returns Ok or why.
-  ConfigStatus configure() noexcept {
-    configured_ = false;
-    if (!values_finite() || !detail::all_finite(cp()) || !detail::all_finite(dp())) return ConfigStatus::NonFinite;
-#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
-    const ConfigStatus s = gamma_.configure();
-#else
-    const ConfigStatus s = configure_exported_front_end(gamma_);
-#endif
-    if (s != ConfigStatus::Ok) return s;
-    reset();
-    configured_ = true;
-    return ConfigStatus::Ok;
+  //! Check the exported values (design time): Ok, or NonFinite.
+  static ConfigStatus configure() noexcept {
+    return values_finite() && detail::all_finite(cp()) && detail::all_finite(dp()) ? ConfigStatus::Ok
+                                                                                     : ConfigStatus::NonFinite;
   }
+  static constexpr Eigen::Index padded_size() noexcept { return kNw; }
+  static constexpr Eigen::Index internal_size() noexcept { return kNw; }
+  static constexpr Eigen::Index model_order() noexcept { return 0; }
+  static RowMajorMap<2, kNw> cp() noexcept { return RowMajorMap<2, kNw>(params::kCp); }
+  static RowMajorMap<2, 4> dp() noexcept { return RowMajorMap<2, 4>(params::kDp); }
 
-  bool configured() const noexcept { return configured_; }
-
-  //! One sample, as Observer::step: U [V], delta [um] -> force() [mN], displacement() [um].
-  StepStatus step(Scalar uy, Scalar uz, Scalar y, Scalar z) noexcept {
-    if (!configured_) return StepStatus::NotConfigured;
-    StepStatus status = StepStatus::Ok;
-    if (detail::usable(uy) && detail::usable(uz)) {  // |U| beyond kInputLimit: as non-finite
-      gamma_.step(uy, uz);
-    } else {
-      gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
-      status |= StepStatus::VoltageHeld;
+  //! res = S wu = [w[k+1]; out[k]].
+  template <typename DX, typename DY>
+  static void product(const Eigen::MatrixBase<DX>& wu, Eigen::MatrixBase<DY>& res) noexcept {
+#if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
+    if constexpr (!Dense) {
+      flash_detail::sparse_product(wu.derived().data(), res.derived().data(),
+                                   std::make_index_sequence<flash_detail::kRows>{});
+      return;
     }
-    auto u = wu_.template tail<6>();
-    const auto w = wu_.template head<kNw>();
-    u.template tail<4>() = gamma_.output();
-    if (detail::usable(y) && detail::usable(z)) {
-      u(0) = y;
-      u(1) = z;
-    } else {
-      u.template head<2>().noalias() = cp() * w;
-      u.template head<2>().noalias() += dp() * gamma_.output();
-      status |= StepStatus::MeasurementPredicted;
-    }
-    product();  // res_ = S wu_ = [w[k+1]; out[k]]
-    if (!detail::sum_finite(res_)) {
-      // as Observer::step: the update would overflow; redo it with the prediction, else restart from 0
-      status |= StepStatus::Overflow | StepStatus::MeasurementPredicted;
-      u.template head<2>().noalias() = cp() * w;
-      u.template head<2>().noalias() += dp() * gamma_.output();
-      product();
-      if (!detail::sum_finite(res_)) {
-        wu_.setZero();
-        res_.setZero();
-        return status;
-      }
-    }
-    wu_.template head<kNw>() = res_.template head<kNw>();
-    return status;
-  }
-
-  Vector2 force() const noexcept { return res_.template segment<2>(kNw); }
-  Vector2 displacement() const noexcept { return res_.template segment<2>(kNw + 2); }
-  //! The internal state w[k+1].
-  InternalVector internal_state() const noexcept { return wu_.template head<kNw>(); }
-
-  void reset() noexcept {
-    gamma_.reset();
-    wu_.setZero();
-    res_.setZero();
+#endif
+    res.derived().noalias() = stacked() * wu;
   }
 
  private:
-  template <int R, int C>
-  using CMap = Eigen::Map<const Eigen::Matrix<Scalar, R, C, Eigen::RowMajor>>;
-  using Stacked = Eigen::Matrix<Scalar, flash_detail::kRows, flash_detail::kCols,
-                                flash_detail::kColMajor ? Eigen::ColMajor : Eigen::RowMajor>;
+  using Stacked = Eigen::Matrix<Scalar, kRows, kCols, flash_detail::kColMajor ? Eigen::ColMajor : Eigen::RowMajor>;
   static Eigen::Map<const Stacked> stacked() noexcept { return Eigen::Map<const Stacked>(flash_detail::kStacked.v); }
   static bool values_finite() noexcept {
 #if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
@@ -598,23 +550,26 @@ class BasicFlashObserver {
 #endif
     return detail::all_finite(stacked());
   }
-  void product() noexcept {
-#if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
-    if constexpr (!Dense) {
-      flash_detail::sparse_product(wu_.data(), res_.data(), std::make_index_sequence<flash_detail::kRows>{});
-      return;
-    }
-#endif
-    res_.noalias() = stacked() * wu_;
-  }
-  static CMap<2, kNw> cp() noexcept { return CMap<2, kNw>(params::kCp); }
-  static CMap<2, 4> dp() noexcept { return CMap<2, 4>(params::kDp); }
-
-  Hysteresis gamma_;
-  Eigen::Matrix<Scalar, flash_detail::kCols, 1> wu_{Eigen::Matrix<Scalar, flash_detail::kCols, 1>::Zero()};  //!< [w[k]; u[k]]
-  Eigen::Matrix<Scalar, flash_detail::kRows, 1> res_{Eigen::Matrix<Scalar, flash_detail::kRows, 1>::Zero()};  //!< [w[k+1]; out[k]]
-  bool configured_{false};
 };
+
+//! The front end of the flash observer: the classical PI matrix, or the general front end of a model
+//! file version 2 header (with the Preisach tables in flash).
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+using FlashHysteresis = FlashFrontEnd;
+#else
+using FlashHysteresis = ExportedFrontEnd;
+#endif
+
+//! configure_exported (exported_observer.hpp) on a flash storage: its values checked, nothing copied.
+template <typename FE, bool Dense>
+ConfigStatus configure_exported_matrices(Observer<Scalar, kNw, 0, kNh, FE, FlashMatrices<Dense>>& obs) noexcept {
+  return obs.configure();
+}
+
+//! piezo_uio::Observer over the exported design in flash: in RAM only what changes (w, u, the outputs,
+//! the front end's states) and the front-end parameters. Configured by configure_exported().
+template <bool Dense>
+using BasicFlashObserver = Observer<Scalar, kNw, 0, kNh, FlashHysteresis, FlashMatrices<Dense>>;
 
 //! The dense step (all (nw + 4) x (nw + 6) entries; SIMD over rows on the host).
 using FlashObserver = BasicFlashObserver<true>;

@@ -56,7 +56,7 @@ int piezo_uio_init(piezo_uio_ctx** ctx) {
   *ctx = nullptr;
   for (auto& slot : g_pool) {
     if (slot.in_use) continue;
-    if (slot.obs.configure() != pu::ConfigStatus::Ok) return PIEZO_UIO_CONFIG_FAILED;
+    if (ex::configure_exported(slot.obs) != pu::ConfigStatus::Ok) return PIEZO_UIO_CONFIG_FAILED;
     slot.in_use = true;
     *ctx = &slot;
     return PIEZO_UIO_OK;

@@ -82,8 +82,8 @@ TEST_CASE("SparseFlashObserver (the C API's step) equals the dense FlashObserver
   namespace ex = piezo_uio::exported;
   ex::FlashObserver dense;
   ex::SparseFlashObserver sparse;
-  REQUIRE(dense.configure() == piezo_uio::ConfigStatus::Ok);
-  REQUIRE(sparse.configure() == piezo_uio::ConfigStatus::Ok);
+  REQUIRE(ex::configure_exported(dense) == piezo_uio::ConfigStatus::Ok);
+  REQUIRE(ex::configure_exported(sparse) == piezo_uio::ConfigStatus::Ok);
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> volt(-6.0, 6.0), disp(-3.0, 3.0), coin(0.0, 1.0);
   for (int k = 0; k < 3000; ++k) {
