@@ -1,5 +1,5 @@
-// The estimate CSV formatter of piezo_uio._core (included by core.cpp), in its own file so that it can
-// change without touching the bindings.
+// The estimate CSV formatter of piezo_uio._core (included by log_kernels.cpp), in its own file so that
+// it can change without touching the bindings.
 #pragma once
 
 #include <algorithm>
@@ -20,7 +20,7 @@
 // rounded() has one fast path, taken by nearly every value of an estimate (normal, not within 1e-13 of a
 // power of ten, fixed notation, the rounded integer of exactly `digits` digits): no loop, no call, and with
 // SIMD no branch on the digits or the layout; everything else goes through rounded_slow(), the
-// straightforward version (the former code).
+// straightforward version.
 
 // The fast path's digits and layout: with AVX-512 IFMA (and VBMI, VL, BW), with AVX2, or portable (SWAR in
 // 64-bit words). -march=native picks the first the machine has; CSVFMT_NO_SIMD forces the portable one.
@@ -83,7 +83,7 @@ struct Tables {
       while (e0 < 308 && pk(e0 + 1) <= lo2) ++e0;
       B.e0 = e0;
       B.thr = e0 < 308 ? bits_of(pk(e0 + 1)) : ~std::uint64_t{0};
-      // the band p(k) * (1 - 1e-13) < ax < p(k) * (1 + 1e-13) of the former loop version (the same double
+      // the band p(k) * (1 - 1e-13) < ax < p(k) * (1 + 1e-13) (the same double
       // operations); at most one power of ten (e0 or e0 + 1) is that close to a binade of width 2
       for (int k = e0; k <= e0 + 1 && k <= 308; ++k) {
         const double blo = pk(k) * (1 - 1e-13), bhi = pk(k) * (1 + 1e-13);
