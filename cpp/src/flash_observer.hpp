@@ -228,7 +228,7 @@ static_assert(preisach_params_valid(),
               "exported Preisach parameters: cells in 1..kNp, finite strictly increasing edges, finite weights");
 
 //! Centres, initial counters and prefix tables of the exported Preisach transfers (one slot each),
-//! computed by the compiler with exactly the arithmetic of Preisach::configure (in Scalar): they live in
+//! computed by the compiler with Preisach::configure's detail::preisach_tables (in Scalar): they live in
 //! flash, so a Preisach transfer needs only its counters in RAM (the core's Preisach keeps its table in
 //! the object).
 struct PreisachTables {
@@ -244,22 +244,7 @@ constexpr PreisachTables make_preisach_tables() {
     const int n = params::kPreisachCells[t] < 1 ? 0 : (params::kPreisachCells[t] > kNp ? kNp : params::kPreisachCells[t]);
     const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
     const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
-    for (int i = 0; i < n; ++i) {
-      const Scalar ci = (e[i] + e[i + 1]) / Scalar(2);
-      tb.c[sl][i] = ci;
-      int k0 = 0;
-      for (int j = 0; j <= i; ++j) k0 += ((e[j] + e[j + 1]) / Scalar(2) < -ci) ? 1 : 0;
-      tb.k0[sl][i] = k0;
-      const int row = i * (i + 1) / 2, off = i * (i + 3) / 2;
-      Scalar base(0);
-      for (int m = 0; m < k0; ++m) base += w[row + m];
-      Scalar acc(0);
-      tb.q[sl][off] = -base;
-      for (int m = 1; m <= i + 1; ++m) {
-        acc += w[row + m - 1];
-        tb.q[sl][off + m] = acc - base;
-      }
-    }
+    detail::preisach_tables<Scalar, Scalar>(e, w, n, tb.c[sl], tb.k0[sl], tb.q[sl]);
   }
   return tb;
 }

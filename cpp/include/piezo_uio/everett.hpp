@@ -212,17 +212,8 @@ class EverettPreisach {
     const int ni = static_cast<int>(n);
     for (int i = 0; i <= ni; ++i) e_(i) = static_cast<Scalar>(edges(i));
     using Acc = decltype(typename D2::Scalar(0) + Scalar(0));
-    const auto& ev = edges.derived();
-    const auto& wv = weights.derived();
-    struct Idx1 {
-      const D1& v;
-      Acc operator[](int i) const { return static_cast<Acc>(v(i)); }
-    };
-    struct Idx2 {
-      const D2& v;
-      Acc operator[](int i) const { return static_cast<Acc>(v(i)); }
-    };
-    detail::everett_tables<Acc>(Idx1{ev}, Idx2{wv}, ni, h_.data(), c_.data(), d_.data(), md_.data());
+    detail::everett_tables<Acc>(detail::Indexed<D1, Acc>{edges.derived()}, detail::Indexed<D2, Acc>{weights.derived()},
+                                ni, h_.data(), c_.data(), d_.data(), md_.data());
     n_ = n;
     cap_ = ni + kEverettExtra;
     linear_ = static_cast<Scalar>(linear);

@@ -11,6 +11,30 @@
 namespace piezo_uio {
 namespace detail {
 
+//! The prefix form of n cells from edges e (n + 1) and weights w (flat, i = 0..n-1, j = 0..i):
+//! centres c[i] = (e_i + e_{i+1}) / 2 and initial counters k0[i] = #{j <= i : c_j < -c_i} in In, the
+//! prefix table q (row i at i (i + 3) / 2: Q_i(m) = P_i(m) - P_i(k0[i]), m = 0..i + 1) summed in Acc,
+//! stored in Scalar. constexpr: also run by the compiler for the tables in flash.
+template <typename In, typename Acc, typename Scalar, typename E, typename W>
+constexpr void preisach_tables(const E& e, const W& w, int n, Scalar* c, int* k0, Scalar* q) {
+  for (int i = 0; i < n; ++i) {
+    const In ci = (static_cast<In>(e[i]) + static_cast<In>(e[i + 1])) / In(2);
+    c[i] = static_cast<Scalar>(ci);
+    int k = 0;
+    for (int j = 0; j <= i; ++j) k += ((static_cast<In>(e[j]) + static_cast<In>(e[j + 1])) / In(2) < -ci) ? 1 : 0;
+    k0[i] = k;
+    const int row = i * (i + 1) / 2, off = i * (i + 3) / 2;
+    Acc base(0);
+    for (int m = 0; m < k; ++m) base += static_cast<Acc>(w[row + m]);
+    Acc acc(0);
+    q[off] = static_cast<Scalar>(-base);
+    for (int m = 1; m <= i + 1; ++m) {
+      acc += static_cast<Acc>(w[row + m - 1]);
+      q[off + m] = static_cast<Scalar>(acc - base);
+    }
+  }
+}
+
 //! One Preisach update in the prefix form (Preisach::step_finite; also used on tables in flash by
 //! cpp/src/flash_observer.hpp): centres c[n] (increasing), table q (row i at i (i + 3) / 2, i + 2
 //! entries), counters k[n] updated in place; returns g = sum_i q_i(k_i). Two passes over the n rows.
@@ -76,28 +100,13 @@ class Preisach {
     clear(NP == Eigen::Dynamic ? n : NP);
     n_ = n;
     linear_ = static_cast<Scalar>(linear);
+    // centres and initial counters in the parameters' precision (as the reference), prefix sums in the
+    // wider of the parameters' and the operator's precision (double for double)
     using In = typename D1::Scalar;
-    // prefix sums in the wider of the parameters' and the operator's precision (double for double)
     using Acc = decltype(typename D2::Scalar(0) + Scalar(0));
-    for (Eigen::Index i = 0; i < n; ++i) {
-      const In ci = (edges(i) + edges(i + 1)) / In(2);
-      c_(i) = static_cast<Scalar>(ci);
-      // initial counter: #{j <= i : c_j < -c_i} (in the parameters' precision, as the reference)
-      int k0 = 0;
-      for (Eigen::Index j = 0; j <= i; ++j) k0 += ((edges(j) + edges(j + 1)) / In(2) < -ci) ? 1 : 0;
-      k0_(i) = k0;
-      // prefix sums of row i, relative to the initial state
-      Acc base(0);
-      const Eigen::Index row = i * (i + 1) / 2;  // first weight of row i
-      for (int m = 0; m < k0; ++m) base += static_cast<Acc>(weights(row + m));
-      Acc acc(0);
-      const Eigen::Index off = i * (i + 3) / 2;
-      q_(off) = static_cast<Scalar>(-base);
-      for (Eigen::Index m = 1; m <= i + 1; ++m) {
-        acc += static_cast<Acc>(weights(row + m - 1));
-        q_(off + m) = static_cast<Scalar>(acc - base);
-      }
-    }
+    detail::preisach_tables<In, Acc>(detail::Indexed<D1, In>{edges.derived()},
+                                     detail::Indexed<D2, typename D2::Scalar>{weights.derived()},
+                                     static_cast<int>(n), c_.data(), k0_.data(), q_.data());
     reset();
     configured_ = true;
     return ConfigStatus::Ok;

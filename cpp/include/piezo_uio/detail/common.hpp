@@ -106,6 +106,14 @@ inline ConfigStatus check_cell_grid(const Eigen::MatrixBase<D1>& edges, const Ei
   return ConfigStatus::Ok;
 }
 
+//! v(i) of an Eigen vector expression as v[i], cast to T: the table builders (preisach_tables,
+//! everett_tables) take it or a plain array (the tables the compiler builds for flash).
+template <typename D, typename T>
+struct Indexed {
+  const D& v;
+  constexpr T operator[](int i) const { return static_cast<T>(v(i)); }
+};
+
 //! Resize a dynamic matrix (design time only); a fixed-size one must already have the size.
 template <typename M>
 inline bool fit(M& m, Eigen::Index rows, Eigen::Index cols) {
