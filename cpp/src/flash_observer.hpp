@@ -191,37 +191,46 @@ inline void sparse_product(const Scalar* x, Scalar* y, std::index_sequence<R...>
 constexpr int kNpT = kNp > 0 ? kNp : 1;             //!< (storage of at least one cell)
 constexpr int kTable = kNpT * (kNpT + 3) / 2;       //!< prefix-table entries of one transfer
 
-constexpr int count_preisach() {
+//! Transfers u < end of the given kind: the slot of transfer `end` in that kind's tables, or (end = 4)
+//! how many slots there are.
+constexpr int transfers_of(HysteresisKind kind, int end = 4) {
   int n = 0;
-  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
+  for (int u = 0; u < end; ++u) n += params::kFeKind[u] == static_cast<int>(kind) ? 1 : 0;
   return n;
 }
-constexpr int kPreisachTransfers = count_preisach();
-constexpr int kSlots = kPreisachTransfers > 0 ? kPreisachTransfers : 1;
-//! Slot of transfer t in the tables (-1: not a Preisach transfer).
-constexpr int preisach_slot(int t) {
-  int s = 0;
-  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
-  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? s : -1;
+//! Slot of transfer t in the tables of its kind (-1: t is of another kind).
+constexpr int slot_of(HysteresisKind kind, int t) {
+  return params::kFeKind[t] == static_cast<int>(kind) ? transfers_of(kind, t) : -1;
 }
+//! Cells of a transfer, clamped to 0..nmax (the tables of a refused count stay empty).
+constexpr int clamped_cells(int n, int nmax) { return n < 1 ? 0 : (n > nmax ? nmax : n); }
+
+constexpr int kPreisachTransfers = transfers_of(HysteresisKind::Preisach);
+constexpr int kSlots = kPreisachTransfers > 0 ? kPreisachTransfers : 1;
+constexpr int preisach_slot(int t) { return slot_of(HysteresisKind::Preisach, t); }
 
 constexpr bool finite_value(Scalar x) { return x == x && x - x == Scalar(0); }
+
+//! A cell grid of n cells in 1..nmax: edges e[0..n] finite and strictly increasing, n (n + 1) / 2
+//! finite weights w.
+constexpr bool cell_grid_valid(int n, int nmax, const Scalar* e, const Scalar* w) {
+  if (n < 1 || n > nmax) return false;
+  for (int i = 0; i <= n; ++i)
+    if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
+  for (int i = 0; i < n * (n + 1) / 2; ++i)
+    if (!finite_value(w[i])) return false;
+  return true;
+}
 
 //! The exported Preisach parameters are valid (checked by the compiler: the arrays of edges and weights
 //! are then only read at compile time and not linked into the firmware): cell counts in 1..kNp, edges
 //! finite and strictly increasing, weights finite.
 constexpr bool preisach_params_valid() {
-  for (int t = 0; t < 4; ++t) {
-    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Preisach)) continue;
-    const int n = params::kPreisachCells[t];
-    if (n < 1 || n > kNp) return false;
-    const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
-    const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
-    for (int i = 0; i <= n; ++i)
-      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
-    for (int i = 0; i < n * (n + 1) / 2; ++i)
-      if (!finite_value(w[i])) return false;
-  }
+  for (int t = 0; t < 4; ++t)
+    if (preisach_slot(t) >= 0 &&
+        !cell_grid_valid(params::kPreisachCells[t], kNp, params::kPreisachEdges + t * (kNp + 1),
+                         params::kPreisachWeights + t * (kNp * (kNp + 1) / 2)))
+      return false;
   return true;
 }
 static_assert(preisach_params_valid(),
@@ -241,7 +250,7 @@ constexpr PreisachTables make_preisach_tables() {
   for (int t = 0; t < 4; ++t) {
     const int sl = preisach_slot(t);
     if (sl < 0) continue;
-    const int n = params::kPreisachCells[t] < 1 ? 0 : (params::kPreisachCells[t] > kNp ? kNp : params::kPreisachCells[t]);
+    const int n = clamped_cells(params::kPreisachCells[t], kNp);
     const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
     const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
     detail::preisach_tables<Scalar, Scalar>(e, w, n, tb.c[sl], tb.k0[sl], tb.q[sl]);
@@ -253,40 +262,24 @@ inline constexpr PreisachTables kPreisach = make_preisach_tables();
 // ---- everett transfers: the Everett-function tables in flash, only the turning points in RAM ----------
 #if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
 constexpr int kNeT = kNe > 0 ? kNe : 1;
-constexpr int count_everett() {
-  int n = 0;
-  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
-  return n;
-}
-constexpr int kEverettTransfers = count_everett();
+constexpr int kEverettTransfers = transfers_of(HysteresisKind::Everett);
 constexpr int kEvSlots = kEverettTransfers > 0 ? kEverettTransfers : 1;
-//! Slot of transfer t in the everett tables (-1: not an everett transfer).
-constexpr int everett_slot(int t) {
-  int s = 0;
-  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
-  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? s : -1;
-}
+constexpr int everett_slot(int t) { return slot_of(HysteresisKind::Everett, t); }
 constexpr bool everett_params_valid() {
-  for (int t = 0; t < 4; ++t) {
-    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Everett)) continue;
-    const int n = params::kEverettCells[t];
-    if (n < 1 || n > kNe) return false;
-    const Scalar* e = params::kEverettEdges + t * (kNe + 1);
-    const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
-    for (int i = 0; i <= n; ++i)
-      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
-    for (int i = 0; i < n * (n + 1) / 2; ++i)
-      if (!finite_value(w[i])) return false;
-    if (!finite_value(params::kEverettLinear[t])) return false;
-  }
+  for (int t = 0; t < 4; ++t)
+    if (everett_slot(t) >= 0 &&
+        (!cell_grid_valid(params::kEverettCells[t], kNe, params::kEverettEdges + t * (kNe + 1),
+                          params::kEverettWeights + t * (kNe * (kNe + 1) / 2)) ||
+         !finite_value(params::kEverettLinear[t])))
+      return false;
   return true;
 }
 static_assert(everett_params_valid(),
               "exported everett parameters: cells in 1..kNe, finite strictly increasing edges, finite weights");
 
 //! Edges, widths, the off-diagonal prefix table C(p, q), the diagonal prefix sums and masses of the
-//! exported everett transfers (one slot each), computed by the compiler with exactly the arithmetic of
-//! EverettPreisach::configure (detail::everett_tables in Scalar): flash, not RAM.
+//! exported everett transfers (one slot each), computed by the compiler with
+//! EverettPreisach::configure's detail::everett_tables (in Scalar): flash, not RAM.
 struct EverettFlashTables {
   Scalar e[kEvSlots][kNeT + 1];
   Scalar h[kEvSlots][kNeT];
@@ -299,7 +292,7 @@ constexpr EverettFlashTables make_everett_tables() {
   for (int t = 0; t < 4; ++t) {
     const int sl = everett_slot(t);
     if (sl < 0) continue;
-    const int n = params::kEverettCells[t] < 1 ? 0 : (params::kEverettCells[t] > kNe ? kNe : params::kEverettCells[t]);
+    const int n = clamped_cells(params::kEverettCells[t], kNe);
     const Scalar* e = params::kEverettEdges + t * (kNe + 1);
     const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
     for (int i = 0; i <= n; ++i) tb.e[sl][i] = e[i];
