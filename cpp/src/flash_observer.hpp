@@ -374,11 +374,9 @@ class BasicFlashFrontEnd {
 
   //! One sample: U = (Uy, Uz) [V] -> g [um]; a non-finite U_j holds its transfers (creep runs on).
   const Vector4& step(Scalar uy, Scalar uz) noexcept {
-    const bool fy = detail::finite(uy), fz = detail::finite(uz);
-    g_(0) = fy ? step_finite(0, uy) : finish(0);
-    g_(1) = fz ? step_finite(1, uz) : finish(1);
-    g_(2) = fy ? step_finite(2, uy) : finish(2);
-    g_(3) = fz ? step_finite(3, uz) : finish(3);
+    detail::step_transfers(
+        g_, uy, uz, [this](int t, Scalar u) noexcept { return step_finite(t, u); },
+        [this](int t) noexcept { return finish(t); });
     return g_;
   }
   const Vector4& hold() noexcept {

@@ -30,6 +30,18 @@ enum class HysteresisKind : std::uint8_t {
 namespace detail {
 //! Placeholder for an operator kind a fixed-size build leaves out (size 0): no storage.
 struct Absent {};
+
+//! One sample of the four transfers of a front end (FrontEnd; the flash one of cpp/src/flash_observer.hpp):
+//! transfer t (kYY..kZZ) is driven by U_{input_of(t)}, g(t) = step(t, u) when that input is finite, else
+//! hold(t) (the transfer holds, its creep runs on).
+template <typename Vec4, typename Scalar, typename Step, typename Hold>
+EIGEN_ALWAYS_INLINE void step_transfers(Vec4& g, Scalar uy, Scalar uz, Step&& step, Hold&& hold) noexcept {
+  const bool fy = finite(uy), fz = finite(uz);
+  g(0) = fy ? step(0, uy) : hold(0);
+  g(1) = fz ? step(1, uz) : hold(1);
+  g(2) = fy ? step(2, uy) : hold(2);
+  g(3) = fz ? step(3, uz) : hold(3);
+}
 }  // namespace detail
 
 //! One transfer's operator: h = H(u) of the configured kind, then g = creep(h) when creep is configured.
@@ -270,11 +282,9 @@ class FrontEnd {
 
   //! One sample: U = (Uy, Uz) [V] -> g [um]. Never throws, never allocates.
   const Vector4& step(Scalar uy, Scalar uz) noexcept {
-    const bool fy = detail::finite(uy), fz = detail::finite(uz);
-    g_(0) = fy ? op_[0].step_finite(uy) : op_[0].hold();
-    g_(1) = fz ? op_[1].step_finite(uz) : op_[1].hold();
-    g_(2) = fy ? op_[2].step_finite(uy) : op_[2].hold();
-    g_(3) = fz ? op_[3].step_finite(uz) : op_[3].hold();
+    detail::step_transfers(
+        g_, uy, uz, [this](int t, Scalar u) noexcept { return op_[t].step_finite(u); },
+        [this](int t) noexcept { return op_[t].hold(); });
     return g_;
   }
 
