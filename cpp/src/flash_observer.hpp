@@ -1,19 +1,16 @@
 // piezo_uio: the observer runtime with its matrices read in place from the exported constexpr arrays
 // (flash on a microcontroller) instead of copied into the object (RAM), for the C API.
 //
-// piezo_uio::Observer owns its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars, 2.9 KB for the
-// paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with the PI states
-// and the stack. FlashObserver keeps in RAM only what changes (w, PI play states) and the front-end
-// parameters (HysteresisMatrix, or the general FrontEnd of a model file version 2 header: Preisach
-// prefix table, creep rates; from the core), and performs exactly Observer::step's arithmetic and its
-// non-finite-input policy (docs/ARCHITECTURE.md "Observer runtime"):
-//   u[k] = [y, z, g]  (a non-finite (y, z) is replaced by Cp w[k] + Dp g[k]; a non-finite U holds g),
-//   out[k] = [Co; Do] rows 0-3 applied to (w[k], u[k]),   w[k+1] = Ao w[k] + Bo u[k].
-// The two products of the update are done as one: [w[k+1]; out[k]] = [Ao Bo; Cf Df] [w[k]; u[k]] with
-// the stacked (nw + 4) x (nw + 6) matrix built at compile time from the exported arrays (flash),
-// column-major where Eigen vectorises (SIMD over rows: the host) and row-major otherwise (one dot
-// product per row in a register: Cortex-M4F). cpp/tests/test_c_api.cpp checks it against
-// piezo_uio::Observer step for step.
+// piezo_uio::Observer with OwnedMatrices holds its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars,
+// 2.9 KB for the paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with
+// the PI states and the stack. FlashObserver is the same piezo_uio::Observer (its step, its non-finite
+// input policy: docs/ARCHITECTURE.md "Observer runtime") over another storage, FlashMatrices: the
+// stacked (nw + 4) x (nw + 6) matrix [Ao Bo; Cf Df] built at compile time from the exported arrays
+// (flash), column-major where Eigen vectorises (SIMD over rows: the host) and row-major otherwise (one
+// dot product per row in a register: Cortex-M4F). In RAM stay only what changes (w, u, the outputs, the
+// PI play states) and the front-end parameters (HysteresisMatrix, or the general front end of a model
+// file version 2 header with its Preisach tables in flash). cpp/tests/test_c_api.cpp checks it against
+// piezo_uio::Observer with OwnedMatrices step for step.
 //
 // SparseFlashObserver (when the parameter header defines PIEZO_UIO_PARAMS_HAS_SPARSE, i.e. carries the
 // CSR kSp* of the stacked matrix, as `piezo-uio export-header` writes it) does the same step with the
@@ -194,44 +191,53 @@ inline void sparse_product(const Scalar* x, Scalar* y, std::index_sequence<R...>
 constexpr int kNpT = kNp > 0 ? kNp : 1;             //!< (storage of at least one cell)
 constexpr int kTable = kNpT * (kNpT + 3) / 2;       //!< prefix-table entries of one transfer
 
-constexpr int count_preisach() {
+//! Transfers u < end of the given kind: the slot of transfer `end` in that kind's tables, or (end = 4)
+//! how many slots there are.
+constexpr int transfers_of(HysteresisKind kind, int end = 4) {
   int n = 0;
-  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
+  for (int u = 0; u < end; ++u) n += params::kFeKind[u] == static_cast<int>(kind) ? 1 : 0;
   return n;
 }
-constexpr int kPreisachTransfers = count_preisach();
-constexpr int kSlots = kPreisachTransfers > 0 ? kPreisachTransfers : 1;
-//! Slot of transfer t in the tables (-1: not a Preisach transfer).
-constexpr int preisach_slot(int t) {
-  int s = 0;
-  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Preisach) ? 1 : 0;
-  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Preisach) ? s : -1;
+//! Slot of transfer t in the tables of its kind (-1: t is of another kind).
+constexpr int slot_of(HysteresisKind kind, int t) {
+  return params::kFeKind[t] == static_cast<int>(kind) ? transfers_of(kind, t) : -1;
 }
+//! Cells of a transfer, clamped to 0..nmax (the tables of a refused count stay empty).
+constexpr int clamped_cells(int n, int nmax) { return n < 1 ? 0 : (n > nmax ? nmax : n); }
+
+constexpr int kPreisachTransfers = transfers_of(HysteresisKind::Preisach);
+constexpr int kSlots = kPreisachTransfers > 0 ? kPreisachTransfers : 1;
+constexpr int preisach_slot(int t) { return slot_of(HysteresisKind::Preisach, t); }
 
 constexpr bool finite_value(Scalar x) { return x == x && x - x == Scalar(0); }
+
+//! A cell grid of n cells in 1..nmax: edges e[0..n] finite and strictly increasing, n (n + 1) / 2
+//! finite weights w.
+constexpr bool cell_grid_valid(int n, int nmax, const Scalar* e, const Scalar* w) {
+  if (n < 1 || n > nmax) return false;
+  for (int i = 0; i <= n; ++i)
+    if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
+  for (int i = 0; i < n * (n + 1) / 2; ++i)
+    if (!finite_value(w[i])) return false;
+  return true;
+}
 
 //! The exported Preisach parameters are valid (checked by the compiler: the arrays of edges and weights
 //! are then only read at compile time and not linked into the firmware): cell counts in 1..kNp, edges
 //! finite and strictly increasing, weights finite.
 constexpr bool preisach_params_valid() {
-  for (int t = 0; t < 4; ++t) {
-    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Preisach)) continue;
-    const int n = params::kPreisachCells[t];
-    if (n < 1 || n > kNp) return false;
-    const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
-    const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
-    for (int i = 0; i <= n; ++i)
-      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
-    for (int i = 0; i < n * (n + 1) / 2; ++i)
-      if (!finite_value(w[i])) return false;
-  }
+  for (int t = 0; t < 4; ++t)
+    if (preisach_slot(t) >= 0 &&
+        !cell_grid_valid(params::kPreisachCells[t], kNp, params::kPreisachEdges + t * (kNp + 1),
+                         params::kPreisachWeights + t * (kNp * (kNp + 1) / 2)))
+      return false;
   return true;
 }
 static_assert(preisach_params_valid(),
               "exported Preisach parameters: cells in 1..kNp, finite strictly increasing edges, finite weights");
 
 //! Centres, initial counters and prefix tables of the exported Preisach transfers (one slot each),
-//! computed by the compiler with exactly the arithmetic of Preisach::configure (in Scalar): they live in
+//! computed by the compiler with Preisach::configure's detail::preisach_tables (in Scalar): they live in
 //! flash, so a Preisach transfer needs only its counters in RAM (the core's Preisach keeps its table in
 //! the object).
 struct PreisachTables {
@@ -244,25 +250,10 @@ constexpr PreisachTables make_preisach_tables() {
   for (int t = 0; t < 4; ++t) {
     const int sl = preisach_slot(t);
     if (sl < 0) continue;
-    const int n = params::kPreisachCells[t] < 1 ? 0 : (params::kPreisachCells[t] > kNp ? kNp : params::kPreisachCells[t]);
+    const int n = clamped_cells(params::kPreisachCells[t], kNp);
     const Scalar* e = params::kPreisachEdges + t * (kNp + 1);
     const Scalar* w = params::kPreisachWeights + t * (kNp * (kNp + 1) / 2);
-    for (int i = 0; i < n; ++i) {
-      const Scalar ci = (e[i] + e[i + 1]) / Scalar(2);
-      tb.c[sl][i] = ci;
-      int k0 = 0;
-      for (int j = 0; j <= i; ++j) k0 += ((e[j] + e[j + 1]) / Scalar(2) < -ci) ? 1 : 0;
-      tb.k0[sl][i] = k0;
-      const int row = i * (i + 1) / 2, off = i * (i + 3) / 2;
-      Scalar base(0);
-      for (int m = 0; m < k0; ++m) base += w[row + m];
-      Scalar acc(0);
-      tb.q[sl][off] = -base;
-      for (int m = 1; m <= i + 1; ++m) {
-        acc += w[row + m - 1];
-        tb.q[sl][off + m] = acc - base;
-      }
-    }
+    detail::preisach_tables<Scalar, Scalar>(e, w, n, tb.c[sl], tb.k0[sl], tb.q[sl]);
   }
   return tb;
 }
@@ -271,40 +262,24 @@ inline constexpr PreisachTables kPreisach = make_preisach_tables();
 // ---- everett transfers: the Everett-function tables in flash, only the turning points in RAM ----------
 #if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
 constexpr int kNeT = kNe > 0 ? kNe : 1;
-constexpr int count_everett() {
-  int n = 0;
-  for (int t = 0; t < 4; ++t) n += params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
-  return n;
-}
-constexpr int kEverettTransfers = count_everett();
+constexpr int kEverettTransfers = transfers_of(HysteresisKind::Everett);
 constexpr int kEvSlots = kEverettTransfers > 0 ? kEverettTransfers : 1;
-//! Slot of transfer t in the everett tables (-1: not an everett transfer).
-constexpr int everett_slot(int t) {
-  int s = 0;
-  for (int u = 0; u < t; ++u) s += params::kFeKind[u] == static_cast<int>(HysteresisKind::Everett) ? 1 : 0;
-  return params::kFeKind[t] == static_cast<int>(HysteresisKind::Everett) ? s : -1;
-}
+constexpr int everett_slot(int t) { return slot_of(HysteresisKind::Everett, t); }
 constexpr bool everett_params_valid() {
-  for (int t = 0; t < 4; ++t) {
-    if (params::kFeKind[t] != static_cast<int>(HysteresisKind::Everett)) continue;
-    const int n = params::kEverettCells[t];
-    if (n < 1 || n > kNe) return false;
-    const Scalar* e = params::kEverettEdges + t * (kNe + 1);
-    const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
-    for (int i = 0; i <= n; ++i)
-      if (!finite_value(e[i]) || (i > 0 && !(e[i] > e[i - 1]))) return false;
-    for (int i = 0; i < n * (n + 1) / 2; ++i)
-      if (!finite_value(w[i])) return false;
-    if (!finite_value(params::kEverettLinear[t])) return false;
-  }
+  for (int t = 0; t < 4; ++t)
+    if (everett_slot(t) >= 0 &&
+        (!cell_grid_valid(params::kEverettCells[t], kNe, params::kEverettEdges + t * (kNe + 1),
+                          params::kEverettWeights + t * (kNe * (kNe + 1) / 2)) ||
+         !finite_value(params::kEverettLinear[t])))
+      return false;
   return true;
 }
 static_assert(everett_params_valid(),
               "exported everett parameters: cells in 1..kNe, finite strictly increasing edges, finite weights");
 
 //! Edges, widths, the off-diagonal prefix table C(p, q), the diagonal prefix sums and masses of the
-//! exported everett transfers (one slot each), computed by the compiler with exactly the arithmetic of
-//! EverettPreisach::configure (detail::everett_tables in Scalar): flash, not RAM.
+//! exported everett transfers (one slot each), computed by the compiler with
+//! EverettPreisach::configure's detail::everett_tables (in Scalar): flash, not RAM.
 struct EverettFlashTables {
   Scalar e[kEvSlots][kNeT + 1];
   Scalar h[kEvSlots][kNeT];
@@ -317,7 +292,7 @@ constexpr EverettFlashTables make_everett_tables() {
   for (int t = 0; t < 4; ++t) {
     const int sl = everett_slot(t);
     if (sl < 0) continue;
-    const int n = params::kEverettCells[t] < 1 ? 0 : (params::kEverettCells[t] > kNe ? kNe : params::kEverettCells[t]);
+    const int n = clamped_cells(params::kEverettCells[t], kNe);
     const Scalar* e = params::kEverettEdges + t * (kNe + 1);
     const Scalar* w = params::kEverettWeights + t * (kNe * (kNe + 1) / 2);
     for (int i = 0; i <= n; ++i) tb.e[sl][i] = e[i];
@@ -399,11 +374,9 @@ class BasicFlashFrontEnd {
 
   //! One sample: U = (Uy, Uz) [V] -> g [um]; a non-finite U_j holds its transfers (creep runs on).
   const Vector4& step(Scalar uy, Scalar uz) noexcept {
-    const bool fy = detail::finite(uy), fz = detail::finite(uz);
-    g_(0) = fy ? step_finite(0, uy) : finish(0);
-    g_(1) = fz ? step_finite(1, uz) : finish(1);
-    g_(2) = fy ? step_finite(2, uy) : finish(2);
-    g_(3) = fz ? step_finite(3, uz) : finish(3);
+    detail::step_transfers(
+        g_, uy, uz, [this](int t, Scalar u) noexcept { return step_finite(t, u); },
+        [this](int t) noexcept { return finish(t); });
     return g_;
   }
   const Vector4& hold() noexcept {
@@ -499,97 +472,52 @@ class BasicFlashFrontEnd {
   bool configured_{false};
 };
 
+//! configure_exported_front_end (exported_observer.hpp) for the flash front end: from its own tables.
+template <int NH, int NP, int NC, int NE>
+ConfigStatus configure_exported_front_end(BasicFlashFrontEnd<NH, NP, NC, NE>& fe) noexcept {
+  return fe.configure();
+}
+
 //! The front end of the exported header (sizes kNh, kNp, kNc, kNe; a template so that the kinds of size
 //! 0 are discarded by if constexpr).
 using FlashFrontEnd = BasicFlashFrontEnd<kNh, kNp, kNc, kNe>;
 #endif
 
-//! Dense = true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.
+//! The exported design as an Observer storage (observer.hpp, OwnedMatrices has the interface): the
+//! stacked matrix, Cp and Dp read in place from the constexpr arrays (flash), nothing in RAM. Dense =
+//! true: the stacked product over all entries (Eigen); false: over the header's nonzeros only.
 template <bool Dense>
-class BasicFlashObserver {
+class FlashMatrices {
  public:
-  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
-  using InputVector = Eigen::Matrix<Scalar, 6, 1>;
-  using InternalVector = Eigen::Matrix<Scalar, kNw, 1>;
-  //! The classical PI matrix, or the general front end of a model file version 2 header (with the
-  //! Preisach tables in flash).
-#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
-  using Hysteresis = FlashFrontEnd;
-#else
-  using Hysteresis = ExportedFrontEnd;
-#endif
+  static constexpr int kRows = flash_detail::kRows;
+  static constexpr int kCols = flash_detail::kCols;
 
-  //! Validate the exported parameters and configure the front end (design time). Returns Ok or why.
-  ConfigStatus configure() noexcept {
-    configured_ = false;
-    if (!values_finite() || !detail::all_finite(cp()) || !detail::all_finite(dp())) return ConfigStatus::NonFinite;
-#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
-    const ConfigStatus s = gamma_.configure();
-#else
-    const ConfigStatus s = configure_exported_front_end(gamma_);
-#endif
-    if (s != ConfigStatus::Ok) return s;
-    reset();
-    configured_ = true;
-    return ConfigStatus::Ok;
+  //! Check the exported values (design time): Ok, or NonFinite.
+  static ConfigStatus configure() noexcept {
+    return values_finite() && detail::all_finite(cp()) && detail::all_finite(dp()) ? ConfigStatus::Ok
+                                                                                     : ConfigStatus::NonFinite;
   }
+  static constexpr Eigen::Index padded_size() noexcept { return kNw; }
+  static constexpr Eigen::Index internal_size() noexcept { return kNw; }
+  static constexpr Eigen::Index model_order() noexcept { return 0; }
+  static RowMajorMap<2, kNw> cp() noexcept { return RowMajorMap<2, kNw>(params::kCp); }
+  static RowMajorMap<2, 4> dp() noexcept { return RowMajorMap<2, 4>(params::kDp); }
 
-  bool configured() const noexcept { return configured_; }
-
-  //! One sample, as Observer::step: U [V], delta [um] -> force() [mN], displacement() [um].
-  StepStatus step(Scalar uy, Scalar uz, Scalar y, Scalar z) noexcept {
-    if (!configured_) return StepStatus::NotConfigured;
-    StepStatus status = StepStatus::Ok;
-    if (detail::usable(uy) && detail::usable(uz)) {  // |U| beyond kInputLimit: as non-finite
-      gamma_.step(uy, uz);
-    } else {
-      gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
-      status |= StepStatus::VoltageHeld;
+  //! res = S wu = [w[k+1]; out[k]].
+  template <typename DX, typename DY>
+  static void product(const Eigen::MatrixBase<DX>& wu, Eigen::MatrixBase<DY>& res) noexcept {
+#if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
+    if constexpr (!Dense) {
+      flash_detail::sparse_product(wu.derived().data(), res.derived().data(),
+                                   std::make_index_sequence<flash_detail::kRows>{});
+      return;
     }
-    auto u = wu_.template tail<6>();
-    const auto w = wu_.template head<kNw>();
-    u.template tail<4>() = gamma_.output();
-    if (detail::usable(y) && detail::usable(z)) {
-      u(0) = y;
-      u(1) = z;
-    } else {
-      u.template head<2>().noalias() = cp() * w;
-      u.template head<2>().noalias() += dp() * gamma_.output();
-      status |= StepStatus::MeasurementPredicted;
-    }
-    product();  // res_ = S wu_ = [w[k+1]; out[k]]
-    if (!detail::sum_finite(res_)) {
-      // as Observer::step: the update would overflow; redo it with the prediction, else restart from 0
-      status |= StepStatus::Overflow | StepStatus::MeasurementPredicted;
-      u.template head<2>().noalias() = cp() * w;
-      u.template head<2>().noalias() += dp() * gamma_.output();
-      product();
-      if (!detail::sum_finite(res_)) {
-        wu_.setZero();
-        res_.setZero();
-        return status;
-      }
-    }
-    wu_.template head<kNw>() = res_.template head<kNw>();
-    return status;
-  }
-
-  Vector2 force() const noexcept { return res_.template segment<2>(kNw); }
-  Vector2 displacement() const noexcept { return res_.template segment<2>(kNw + 2); }
-  //! The internal state w[k+1].
-  InternalVector internal_state() const noexcept { return wu_.template head<kNw>(); }
-
-  void reset() noexcept {
-    gamma_.reset();
-    wu_.setZero();
-    res_.setZero();
+#endif
+    res.derived().noalias() = stacked() * wu;
   }
 
  private:
-  template <int R, int C>
-  using CMap = Eigen::Map<const Eigen::Matrix<Scalar, R, C, Eigen::RowMajor>>;
-  using Stacked = Eigen::Matrix<Scalar, flash_detail::kRows, flash_detail::kCols,
-                                flash_detail::kColMajor ? Eigen::ColMajor : Eigen::RowMajor>;
+  using Stacked = Eigen::Matrix<Scalar, kRows, kCols, flash_detail::kColMajor ? Eigen::ColMajor : Eigen::RowMajor>;
   static Eigen::Map<const Stacked> stacked() noexcept { return Eigen::Map<const Stacked>(flash_detail::kStacked.v); }
   static bool values_finite() noexcept {
 #if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
@@ -598,23 +526,26 @@ class BasicFlashObserver {
 #endif
     return detail::all_finite(stacked());
   }
-  void product() noexcept {
-#if defined(PIEZO_UIO_PARAMS_HAS_SPARSE)
-    if constexpr (!Dense) {
-      flash_detail::sparse_product(wu_.data(), res_.data(), std::make_index_sequence<flash_detail::kRows>{});
-      return;
-    }
-#endif
-    res_.noalias() = stacked() * wu_;
-  }
-  static CMap<2, kNw> cp() noexcept { return CMap<2, kNw>(params::kCp); }
-  static CMap<2, 4> dp() noexcept { return CMap<2, 4>(params::kDp); }
-
-  Hysteresis gamma_;
-  Eigen::Matrix<Scalar, flash_detail::kCols, 1> wu_{Eigen::Matrix<Scalar, flash_detail::kCols, 1>::Zero()};  //!< [w[k]; u[k]]
-  Eigen::Matrix<Scalar, flash_detail::kRows, 1> res_{Eigen::Matrix<Scalar, flash_detail::kRows, 1>::Zero()};  //!< [w[k+1]; out[k]]
-  bool configured_{false};
 };
+
+//! The front end of the flash observer: the classical PI matrix, or the general front end of a model
+//! file version 2 header (with the Preisach tables in flash).
+#if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
+using FlashHysteresis = FlashFrontEnd;
+#else
+using FlashHysteresis = ExportedFrontEnd;
+#endif
+
+//! configure_exported (exported_observer.hpp) on a flash storage: its values checked, nothing copied.
+template <typename FE, bool Dense>
+ConfigStatus configure_exported_matrices(Observer<Scalar, kNw, 0, kNh, FE, FlashMatrices<Dense>>& obs) noexcept {
+  return obs.configure();
+}
+
+//! piezo_uio::Observer over the exported design in flash: in RAM only what changes (w, u, the outputs,
+//! the front end's states) and the front-end parameters. Configured by configure_exported().
+template <bool Dense>
+using BasicFlashObserver = Observer<Scalar, kNw, 0, kNh, FlashHysteresis, FlashMatrices<Dense>>;
 
 //! The dense step (all (nw + 4) x (nw + 6) entries; SIMD over rows on the host).
 using FlashObserver = BasicFlashObserver<true>;
