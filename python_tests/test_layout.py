@@ -57,11 +57,13 @@ def test_the_tool_sees_a_circle_hidden_in_a_function(graph_tool, tmp_path):
 
 
 def test_an_observer_file_reaches_the_runtime_without_going_back_up():
-    # tools/call_path.py: the calls that go from a module into one that imports it, traced while an
-    # observer file is loaded and a log estimated (piezo-uio estimate OBS LOG); the target is at most one
+    # tools/call_path.py: the calls that go from a module into one that imports it, or back into a module
+    # further down the stack, traced while an observer file is loaded and a log estimated (piezo-uio
+    # estimate OBS LOG); the layout's target is at most one of the first kind
     spec = importlib.util.spec_from_file_location("call_path", TOOL.with_name("call_path.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     with tempfile.TemporaryDirectory() as d:
         calls = mod.trace(mod.observer_path(d))
-    assert len(calls) <= 1, calls
+    assert len([c for c in calls if c[0] == "up"]) <= 1, calls
+    assert calls == [], calls  # none of either kind on this path today

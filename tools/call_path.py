@@ -3,8 +3,9 @@
 
 Traces every call between the package's modules (``sys.setprofile``) while one path runs, and counts the
 calls that go *up*: from a module into one that imports it (directly or through others), which only a
-callback, an object handed down or an import circle allows. A layout that reads like the data path has
-none or one. Paths:
+callback, an object handed down or an import circle allows; and the re-entries: calls from another
+module back into one that is already further down the stack (set-up going back and forth). A layout that
+reads like the data path has none or one. Paths:
 
 * ``observer``: an observer file loaded and a short log estimated (``load_observer`` ->
   ``estimate_log`` -> ``Estimator``), the path of ``piezo-uio estimate OBS LOG``;
@@ -50,8 +51,12 @@ def _importers(edges: dict[str, set[str]]) -> dict[str, set[str]]:
     return up
 
 
-def trace(run) -> list[tuple[str, str, str]]:
-    """The distinct upward calls (caller, callee, function) while ``run()`` runs."""
+def trace(run) -> list[tuple[str, str, str, str]]:
+    """The distinct upward calls and re-entries (kind, caller, callee, function) while ``run()`` runs.
+
+    ``up``: the callee's module imports the caller's; ``re-entry``: a call from another module back
+    into a module that is already further down the stack (set-up going back and forth between two
+    modules, e.g. a parser and the module that called it)."""
     edges, _ = import_graph.graph()
     importers = _importers(edges)
     root = str(import_graph.ROOT) + os.sep
@@ -75,7 +80,15 @@ def trace(run) -> list[tuple[str, str, str]]:
             back = back.f_back
         caller = module_of(back.f_code.co_filename)
         if callee and caller and callee != caller and callee in importers.get(caller, ()):
-            found.setdefault((caller, callee, frame.f_code.co_name), None)
+            found.setdefault(("up", caller, callee, frame.f_code.co_name), None)
+        if callee and caller and callee != caller:  # back and forth: callee already on the stack below
+            outer = back.f_back
+            while outer is not None:
+                m = module_of(outer.f_code.co_filename) if outer.f_code.co_name != "wrapper" else None
+                if m == callee:
+                    found.setdefault(("re-entry", caller, callee, frame.f_code.co_name), None)
+                    break
+                outer = outer.f_back
 
     sys.setprofile(profile)
     try:
@@ -137,9 +150,11 @@ def main(argv=None) -> int:
     for name in a.paths or DEFAULT_PATHS:
         with tempfile.TemporaryDirectory() as d:
             calls = trace(PATHS[name](d))
-        print(f"{name}: {len(calls)} distinct call(s) back up the import graph")
-        for caller, callee, fn in calls:
-            print(f"  {caller} -> {callee}: {fn}")
+        up = [c for c in calls if c[0] == "up"]
+        print(f"{name}: {len(up)} distinct call(s) back up the import graph, "
+              f"{len(calls) - len(up)} re-entr{'y' if len(calls) - len(up) == 1 else 'ies'}")
+        for kind, caller, callee, fn in calls:
+            print(f"  {kind:8s} {caller} -> {callee}: {fn}")
     return 0
 
 

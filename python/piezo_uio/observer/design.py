@@ -70,9 +70,8 @@ from piezo_uio.observer.file import METHODS, Observer
 from piezo_uio.observer.force_filter import force_filter
 from piezo_uio.observer.methods import (
     compose_inverse,
-    compose_kalman,
     kalman_augmented,
-    kalman_gain,
+    kalman_filter,
     place_lambda,
     tune_kalman,
 )
@@ -198,7 +197,7 @@ def design_observer(model, method="auto", bandwidth=None, noise_rms=0.005, filte
             extra["injection_poles"] = pole_rows(np.linalg.eigvals(lam), plant.Ts)
     else:
         fm = defaults["force_model"] if force_model is None else force_model
-        Aa, Ba, Ca, na = kalman_augmented(plant, fm)
+        Aa, Ba, Ca, _force_states = kalman_augmented(plant, fm)
         try:
             check_detectable(Aa, Ca)
         except DesignError as exc:
@@ -214,18 +213,12 @@ def design_observer(model, method="auto", bandwidth=None, noise_rms=0.005, filte
             raise DesignError(f"bandwidth must be a positive number of Hz below the Nyquist frequency "
                               f"{0.5 / plant.Ts:g} Hz, got {bw_req!r}")
 
-        def build(q):
-            Q = np.zeros_like(Aa)
-            Q[:n, :n] = qx * np.eye(n)
-            Q[n + na - 2:, n + na - 2:] = np.diag(np.broadcast_to(q, (2,)))
-            L, _ = kalman_gain(Aa, Ca, Q, R)
-            return L, Q, compose_kalman(plant, Aa, Ba, Ca, L)
-
+        augmented = (Aa, Ba, Ca)
         try:
-            q = tune_kalman(build, plant, bw_req)
+            q = tune_kalman(plant, augmented, qx, R, bw_req)
         except DesignError as exc:
             raise DesignError(f"{exc}{kalman_alternative(model, noise_rms, outside, design_observer)}") from None
-        L, Q, (Ao, Bo, Co, Do, Cp, Dp) = build(q)
+        L, Q, (Ao, Bo, Co, Do, Cp, Dp) = kalman_filter(plant, augmented, qx, q, R)
         gains = {"L": L, "Aa": Aa, "Ba": Ba, "Ca": Ca, "Q": Q, "R": R, "force_model": fm,
                  "q_force": np.asarray(q), "q_state": qx, "M": M,
                  "definitions": "xa = [x, F] (random walk) or [x, F, Fdot]; w = xa[k|k-1]; "

@@ -142,17 +142,31 @@ def compose_kalman(plant, Aa, Ba, Ca, L):
     return Ao, Bo, Co, Do, Cp, Dp
 
 
-def tune_kalman(build, plant, bw_req):
-    """Per-axis force process noise (q_Fy, q_Fz) such that each axis' -3 dB force bandwidth is
-    ``bw_req`` Hz: a secant iteration on log(bandwidth) against log(q), axis by axis (the axes are
-    nearly decoupled), stopped at 0.1 % relative bandwidth error.
+def kalman_filter(plant, augmented, q_state, q_force, R):
+    """The steady-state Kalman filter of the augmented model ``augmented = (Aa, Ba, Ca)``
+    (:func:`kalman_augmented`): process noise q_state [um^2] on each plant state and ``q_force``
+    (q_Fy, q_Fz) on the last two augmented states (the force, or its rate), measurement noise R (2, 2).
+    Returns (L, Q, runtime form)."""
+    Aa, Ba, Ca = augmented
+    n = plant.n
+    Q = np.zeros_like(Aa)
+    Q[:n, :n] = q_state * np.eye(n)
+    Q[-2:, -2:] = np.diag(np.broadcast_to(q_force, (2,)))
+    L, _ = kalman_gain(Aa, Ca, Q, R)
+    return L, Q, compose_kalman(plant, Aa, Ba, Ca, L)
+
+
+def tune_kalman(plant, augmented, q_state, R, bw_req):
+    """Per-axis force process noise (q_Fy, q_Fz) of :func:`kalman_filter` such that each axis' -3 dB
+    force bandwidth is ``bw_req`` Hz: a secant iteration on log(bandwidth) against log(q), axis by axis
+    (the axes are nearly decoupled), stopped at 0.1 % relative bandwidth error.
     """
     nyq = 0.5 / plant.Ts
     if not (bw_req is not None and 0 < bw_req < 0.5 * nyq):
         raise DesignError(f"bandwidth must be in (0, {0.5 * nyq:g}) Hz for the Kalman filter, got {bw_req!r}")
 
     def bw_of(logq):
-        _, _, mats = build(10.0 ** logq)
+        _, _, mats = kalman_filter(plant, augmented, q_state, 10.0 ** logq, R)
         if spectral_radius(mats[0]) >= 1.0:
             raise DesignError("Kalman filter: unstable steady-state filter (numerical failure)")
         return np.log10(np.asarray(force_bandwidth(mats[:4], plant)))
