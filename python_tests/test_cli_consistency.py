@@ -165,3 +165,24 @@ def test_many_logs_behave_like_one(tmp_path, capsys):
     assert len(lines["1"]) == 2 and [ln.replace("out1", "outN") for ln in lines["1"]] == \
         [ln.replace("out2", "outN") for ln in lines["2"]]
     assert lines["1"][0].split(" -> ")[0] == one_line[0].split(" -> ")[0]
+
+
+def test_option_choices_are_the_modules_vocabularies():
+    # the command line spells its choices out so that `piezo-uio --help` imports nothing heavy; each list
+    # must be the vocabulary of the module that owns the rule
+    from piezo_uio.export.header import SCALARS
+    from piezo_uio.identification.excitation import PROFILES
+    from piezo_uio.identification.steps import METHODS as STEP_ESTIMATORS
+    from piezo_uio.observer.file import METHODS
+
+    def choices(command: str, option: str):
+        for a in _subparsers(_parser())[command]._actions:
+            if option in a.option_strings:
+                return list(a.choices)
+        raise AssertionError(f"{command} has no {option}")
+
+    assert choices("design", "--method") == ["auto", *METHODS]
+    assert choices("estimate", "--method") == ["auto", *METHODS]
+    assert choices("identify", "--method") == list(STEP_ESTIMATORS)
+    assert choices("excitation", "--profile") == [p.replace("_", "-") for p in PROFILES]
+    assert choices("export-header", "--scalar") == list(SCALARS)
