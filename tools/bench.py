@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Speed of the observer step (issue 6), all on one input: the paper model's default "uio" design and a
+"""Speed of the observer step, all on one input: the paper model's default "uio" design and a
 log of voltage steps, pushes and 5 nm noise (1e6 samples at 20 kHz).
 
     python3 tools/bench.py [--json] [--samples N] [--keep DIR]

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Accuracy benchmark of issue 12: identify -> design -> estimate with default options on a lab-like
+"""Accuracy benchmark: identify -> design -> estimate with default options on a lab-like
 plant that the tests do not tune to, and the issue's target figures.
 
 The plant is :class:`piezo_uio.sim.labsim.LabPlant` with perturbed parameters (different dynamics,

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Time and memory of the tool on hostile inputs (issue 13's targets), each run as the CLI does it.
+"""Time and memory of the tool on hostile inputs (the targets of docs/robustness.md), each run as the CLI does it.
 
     python3 tools/bench_hostile.py [--dir DIR] [--nul-gb 2] [--bomb-gb 1] [--keep]
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Issue 12 (identify / design / smoother side): identify -> design -> estimate with the default options on
+"""Identify, design and smoother accuracy: identify -> design -> estimate with the default options on
 lab-simulator logs of several seeds and sensor cut-offs, causal observer beside ``estimate --smooth``.
 
     PYTHONPATH=python python3 tools/bench_identify_smooth.py [--seeds 0 1 2] [--cutoffs 1500 1200] [--out DIR]

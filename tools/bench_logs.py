@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""End-to-end log processing benchmark (issue 5): samples per second of `estimate` from CSV and from the
+"""End-to-end log processing benchmark: samples per second of `estimate` from CSV and from the
 binary .npy format, and the peak memory of each run.
 
     python3 tools/bench_logs.py [--samples 2000000] [--repeat 3] [--json]
@@ -18,12 +18,12 @@ seconds per GB) is printed as context: the npy cases write
 produce the output as usual (formatted, or for npy computed in place, into the direct writer's staging
 buffers) but do not write the buffers to the file: the software's own throughput, for when the disk is
 the limit.
-A run has fixed costs (threads, first use of its buffers: ~0.1 s on the development VM) that weigh on the
+A run has fixed costs (threads, first use of its buffers: ~0.1 s) that weigh on the
 default 2 M samples (0.2-1 s per run); --samples 20000000 shows the rate of a long log.
 Targets: >= 2 M samples/s from CSV, >= 10 M samples/s from binary, <= 1 GB.
 
 --warm-gb N first touches (and frees) N GB of memory. On a virtual machine whose host backs guest memory
-lazily (as on the development VM: --warm-gb 8 touched 8 GB in 21 s there, ~10 us per 4 KB page, and a new
+lazily (--warm-gb 8 once touched 8 GB in 21 s, ~10 us per 4 KB page, and a new
 1 GB file was written at 0.3-0.5 GB/s against 3-4 GB/s into pages touched before), the output files' page-cache
 pages are then pages the guest has touched already, and the figures show the software and not the
 hypervisor. On a physical machine it changes nothing; the default is 0 (measure the machine as it is).

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Firmware check (issue 6): the C API + the paper's observer in float
+# Firmware check: the C API + the paper's observer in float
 #  1. built for a Cortex-M4F (arm-none-eabi-g++, newlib nano, -Os): flash <= 16 KB, RAM <= 4 KB
 #     (data + bss, the reserved stack included; the worst stack path of main + the sample interrupt,
 #     from -fcallgraph-info, must fit the reservation), no malloc / free / new / delete in the link;
 #  2. the replay built for 32-bit ARM Linux (arm-linux-gnueabihf-g++ -static) and run under qemu-arm
 #     on a 10 s log (200k samples: voltage steps, pushes, 5 nm noise, from the paper model through
 #     piezo_uio.Plant): float estimate vs the x86 double estimate (piezo_uio.Estimator) <= 1e-3 mN.
-# Two front ends (issue 12), each checked as above: FRONT_END=pi (the paper's classical PI observer) and
+# Three front ends, each checked as above: FRONT_END=pi (the paper's classical PI observer) and
 # FRONT_END=preisach (the same observer on a model file version 2 front end: 20-cell Preisach with 2
 # creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); FRONT_END=everett
 # (the same with 20 everett cells: continuous Preisach, its Everett-function tables in flash); default all
@@ -15,7 +15,7 @@
 # build (-Os, counted with qemu-arm -singlestep -d exec over 1000 steps, without I/O: an estimate of
 # the Cortex-M4F step, not a hardware measurement) and that count at 168 MHz, 1 cycle per instruction.
 # One line per front end "firmware[KIND]: flash=N ram=N malloc=none float_vs_double_mN=X
-# step_insns=N step_us_at_168MHz=X"; the last line is the paper's, in the format of issue 6:
+# step_insns=N step_us_at_168MHz=X"; the last line is the paper's, in the summary format:
 # "firmware: flash=N ram=N malloc=none float_vs_double_mN=X". Exit 1 when a target is missed. Installs
 # the Debian cross tools when missing (needs root, as on CI).
 #   tools/firmware_check.sh [--keep DIR]       (DIR keeps the work files; default: a temporary dir)

@@ -1,4 +1,4 @@
-// Hostile samples through the C API (issue 13): one huge but finite sample (3e38 in the float build,
+// Hostile samples through the C API (docs/robustness.md): one huge but finite sample (3e38 in the float build,
 // 1e308 / 1.7e308 in the double build) in any input is invalid like a NaN (flagged, voltage held or
 // displacement predicted): the outputs stay finite, and afterwards the context runs exactly as a twin
 // context that got NaN at that sample. Built twice: with PIEZO_UIO_DOUBLE and without (float).

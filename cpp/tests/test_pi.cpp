@@ -120,7 +120,7 @@ static void check_round_trip(double sign, std::uint32_t seed) {
   const auto u = test_util::random_signal(rng, 20000, 10.0);
   double worst = 0;
   for (double x : u) worst = std::max(worst, std::abs(inv.step(fwd.step(x)) - x));
-  CHECK(worst < 1e-9);  // issue 2: forward-then-inverse returns the input within 1e-9 V
+  CHECK(worst < 1e-9);  // forward-then-inverse returns the input within 1e-9 V
   fwd.reset();
   inv.reset();
   for (int k = 0; k < 4000; ++k) {  // sine with decaying amplitude: nested minor loops
