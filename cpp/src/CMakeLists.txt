@@ -1,4 +1,4 @@
-# The compiled parts for firmware (issue 6): the C API built for one exported observer, the replay and
+# The compiled parts for firmware: the C API built for one exported observer, the replay and
 # the step benchmark. Enabled by -DPIEZO_UIO_BUILD_C_API=ON with
 # -DPIEZO_UIO_PARAMS_HEADER=/path/observer_params.hpp (from `piezo-uio export-header`);
 # -DPIEZO_UIO_C_DOUBLE=ON when that header was exported with --scalar double.

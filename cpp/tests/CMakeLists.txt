@@ -39,7 +39,7 @@ target_link_libraries(piezo_uio_noexcept PRIVATE piezo_uio::piezo_uio)
 target_compile_options(piezo_uio_noexcept PRIVATE ${PIEZO_UIO_WARNINGS} -fno-exceptions -fno-rtti)
 add_test(NAME piezo_uio_noexcept COMMAND piezo_uio_noexcept)
 
-# The C API (cpp/src/piezo_uio_c.h, issue 6) on the host, with a hand-written parameter fixture; the C
+# The C API (cpp/src/piezo_uio_c.h) on the host, with a hand-written parameter fixture; the C
 # translation unit checks that the header is valid C. No heap: EIGEN_RUNTIME_NO_MALLOC without NDEBUG.
 enable_language(C)
 # One target of the C API tests (the C++ and the C translation unit) in the double build, with the
@@ -57,7 +57,7 @@ function(piezo_uio_c_api_test name params)
 endfunction()
 piezo_uio_c_api_test(piezo_uio_c_api_tests c_api_test_params.hpp)
 
-# Hostile samples through the C API (issue 13): 1.7e308 / 1e308 in the double build (the target above
+# Hostile samples through the C API: 1.7e308 / 1e308 in the double build (the target above
 # includes test_c_api_overflow.cpp too), 3e38 in this float build of the same fixture.
 target_sources(piezo_uio_c_api_tests PRIVATE test_c_api_overflow.cpp)
 add_executable(piezo_uio_c_api_float_tests test_main.cpp test_c_api_overflow.cpp ${PROJECT_SOURCE_DIR}/cpp/src/piezo_uio_c.cpp)
