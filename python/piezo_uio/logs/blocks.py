@@ -139,11 +139,15 @@ def shorten(text: str, n: int = 40) -> str:
 
 class LogSource(Protocol):
     """What a format's reader is: the file's format name, ``columns`` (canonical name -> name in the file),
-    whether it has a force column, its blocks in file order (once) and ``close``."""
+    whether it has a force column, ``factors`` and ``units`` (canonical name -> the factor to the canonical
+    unit, the unit the file gives; see :mod:`~piezo_uio.logs.units`), its blocks in file order (once) and
+    ``close``."""
 
     format: str
     columns: dict[str, str]
     has_force: bool
+    factors: dict[str, float]
+    units: dict[str, str]
 
     def blocks(self) -> Iterator[RawBlock]: ...
 
@@ -163,6 +167,9 @@ class ArraySource:
         self.has_force = "Fy" in names or "Fz" in names
         self.block_rows = max(1, int(block_rows))
         self.closer = closer
+        self.factors: dict[str, float] = {}  # canonical -> factor to its unit (logs.units.scale_blocks)
+        self.units: dict[str, str] = {}  # canonical -> the unit the file gives
+        self.positional = False  # the columns are taken by position (a matrix): the reader checks the order
         lengths = {c: int(v.shape[0]) for c, v in columns.items()}
         if len(set(lengths.values())) > 1:
             shown = ", ".join(f"{names[c]} ({n})" for c, n in lengths.items())

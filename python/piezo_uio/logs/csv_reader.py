@@ -37,6 +37,7 @@ from piezo_uio.limits import MAX_LINE_BYTES
 from piezo_uio.logs.blocks import BufferPool, PendingError, RawBlock, column_views, empty_block, os_error, shorten
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
+from piezo_uio.logs.units import split_unit, unit_factor
 
 __all__ = ["CsvSource"]
 
@@ -46,6 +47,9 @@ _NUM_RE = re.compile(  # ASCII digits only (re.ASCII: "\d" would match full-widt
     r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:inf|infinity)|(?i:nan)(?:\([A-Za-z0-9_]*\))?)",
     re.ASCII,
 )
+
+
+_UNIT_CELL = re.compile(r"[\[(]?\s*[A-Za-z\u00b5\u03bc]{1,8}\s*[\])]?")  # a unit row's t cell: s, [s], (ms)
 
 
 def _cell_value(text: str) -> float | None:
@@ -162,13 +166,14 @@ class CsvSource:
                 return -1
             self._fill(off + max(1 << 16, off // 2))
 
-    def _read_header(self, mapping: Mapping[str, str], required: Sequence[str] = REQUIRED) -> None:
-        first = True
+    def _next_line(self, first: bool = False) -> tuple[bytes, int] | None:
+        """The next line that is not a comment or blank (without its line end) and its number; None at
+        the end of the file. ``first``: a UTF-8 byte order mark is dropped."""
         while True:
             end = self._line_end(self.lo)
             if end < 0:
                 if self.lo == self.n:
-                    raise LogError(f"{self.path}: empty file (no header row)")
+                    return None
                 end = self.n
             raw = bytes(self.ba[self.lo:end])
             self.consumed += min(end + 1, self.n) - self.lo
@@ -182,7 +187,13 @@ class CsvSource:
                 raw = raw[:-1]
             if not raw or raw[:1] == b"#":
                 continue
-            break
+            return raw, lineno
+
+    def _read_header(self, mapping: Mapping[str, str], required: Sequence[str] = REQUIRED) -> None:
+        line = self._next_line(first=True)
+        if line is None:
+            raise LogError(f"{self.path}: empty file (no header row)")
+        raw, lineno = line
         if b"\x00" in raw:
             raise LogError(f"{self.path}: line {lineno}: not a text CSV file (binary data in the header)")
         text = raw.decode("utf-8", errors="replace")
@@ -191,17 +202,72 @@ class CsvSource:
             names = next(csv.reader([text], delimiter=self.delimiter))
         except (csv.Error, StopIteration) as exc:
             raise LogError(f"{self.path}: line {lineno}: malformed header row ({exc})") from None
-        self.names = [n.strip() for n in names]
+        full = [n.strip() for n in names]
+        # "y [mm]" / "y (mm)": the name and its unit (a --columns value naming the whole header cell wins)
+        split = [(n, None) if n in mapping.values() else split_unit(n) for n in full]
+        self.names = [n for n, _ in split]
         self.header_line = lineno
         where = f"{self.path}: line {lineno} (header)"
         self.col_index = resolve_columns(self.names, mapping, where, required)
-        self.columns = {c: self.names[i] for c, i in self.col_index.items()}
+        self.columns = {c: full[i] for c, i in self.col_index.items()}
         self.has_force = "Fy" in self.columns or "Fz" in self.columns
         self.n_fields = len(self.names)
+        units = {c: split[i][1] for c, i in self.col_index.items() if split[i][1]}
+        self._unit_row(units)
+        self.units = {c: u for c, u in units.items() if u}
+        self.factors = {c: unit_factor(u, c, f"{self.path}: line {lineno}, column {self.columns[c]}")
+                        for c, u in self.units.items()}
         self.col_fields = [self.col_index.get(c, -1) for c in ALL_COLUMNS]  # for _core.parse_csv_block
         self.pool = BufferPool(len(ALL_COLUMNS))  # the compiled parser's output blocks
         self._rows_hint = 0  # rows of a pool buffer: room above the largest block so far
         self.header_end = self.consumed
+
+    def _peek_lines(self, k: int) -> list[tuple[bytes, int, int]]:
+        """Up to ``k`` next lines that are not comments or blank, without consuming them: (bytes, line
+        number, buffer index after the line), looked for in the next 64 KiB only."""
+        self._fill(1 << 16)
+        out: list[tuple[bytes, int, int]] = []
+        pos, lineno = self.lo, self.line_no
+        while len(out) < k and pos < self.n:
+            end = self.ba.find(b"\n", pos, self.n)
+            stop = self.n if end < 0 else end + 1
+            if end < 0 and not self.eof:
+                break
+            raw = bytes(self.ba[pos:stop]).rstrip(b"\r\n")
+            if raw and raw[:1] != b"#":
+                out.append((raw, lineno, stop))
+            pos, lineno = stop, lineno + 1
+        return out
+
+    def _unit_row(self, units: dict[str, str | None]) -> None:
+        """Read a unit row under the header (a row whose t cell is a unit, not a number: ``s;V;V;um;um``)
+        into ``units``, and find whether the data use decimal commas (``;`` or tab between the columns
+        and a digit, comma, digit in the first data row); the data rows are left unread."""
+        lines = self._peek_lines(2)
+        self.decimal_comma = False
+        if not lines:
+            return
+        raw, lineno, stop = lines[0]
+        try:
+            cells = next(csv.reader([raw.decode("utf-8", errors="replace")], delimiter=self.delimiter))
+        except (csv.Error, StopIteration):
+            cells = []
+        t_cell = cells[self.col_index["t"]].strip() if len(cells) == self.n_fields else "0"
+        if _UNIT_CELL.fullmatch(t_cell) and _cell_value(t_cell) is None:
+            for c, i in self.col_index.items():
+                u = cells[i].strip().strip("[]()").strip()
+                if u and units.get(c) and u != units[c]:
+                    raise LogError(f"{self.path}: line {lineno}, column {self.columns[c]}: unit {u!r} in the "
+                                   f"unit row, {units[c]!r} in the header")
+                if u:
+                    units[c] = u
+            self.consumed += stop - self.lo
+            self.line_no = lineno + 1
+            self.lo = stop
+            self.header_end = self.consumed
+            lines = lines[1:]
+        if lines:
+            self.decimal_comma = self.delimiter != "," and re.search(rb"\d,\d", lines[0][0]) is not None
 
     # -- blocks
     def close(self) -> None:
@@ -319,6 +385,7 @@ class CsvSource:
                     column_types={v: pa.float64() for v in wanted.values()},
                     null_values=[""],
                     strings_can_be_null=False,
+                    decimal_point="," if self.decimal_comma else ".",
                 ),
             )
         except (pa.ArrowException, ValueError):
@@ -345,6 +412,18 @@ class CsvSource:
                 target[off:off + k] = vals
                 off += k
         return raw
+
+    def _number_hint(self, cell: str) -> str:
+        """Why a cell may not be a number in this file: a decimal comma in a file whose columns are
+        separated by commas, or a decimal point in a file written with decimal commas."""
+        if self.decimal_comma and "." in cell:
+            return " (this file writes decimal commas: '.' is not accepted in its numbers)"
+        if re.fullmatch(r"\s*[+-]?\d*,\d+\s*", cell):
+            if self.delimiter != ",":
+                return " (a decimal comma: decimal commas are read when the first data row has them)"
+            return (" (a decimal comma: separate the columns with ';' or tabs to use decimal commas, or "
+                    "write '.' as the decimal point)")
+        return ""
 
     def _parse_slow(self, block: bytes, first_line: int) -> RawBlock:
         order = [c for c in ALL_COLUMNS if c in self.col_index]
@@ -379,11 +458,14 @@ class CsvSource:
                 break
             row = []
             for i, canon in wanted:
-                value = _cell_value(fields[i])
+                cell = fields[i]
+                if self.decimal_comma:
+                    cell = "x" if "." in cell else cell.replace(",", ".")
+                value = _cell_value(cell)
                 if value is None:
                     error = LogError(
-                        f"{self.path}: line {lineno}, column {self.names[i]}: not a number: "
-                        f"{shorten(fields[i])!r}"
+                        f"{self.path}: line {lineno}, column {self.columns.get(canon, self.names[i])}: not a "
+                        f"number: {shorten(fields[i])!r}{self._number_hint(fields[i])}"
                     )
                     break
                 row.append(value)

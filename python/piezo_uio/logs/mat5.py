@@ -20,7 +20,9 @@ from piezo_uio.errors import LogError
 from piezo_uio.limits import MAT5_MAX_BYTES
 from piezo_uio.logs.blocks import ArraySource, shorten
 from piezo_uio.logs.columns import resolve_columns
+from piezo_uio.logs.mat_structs import matrix_signals, struct_signals
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
+from piezo_uio.logs.signals import signal_source
 
 __all__ = ["open_mat5"]
 
@@ -177,8 +179,10 @@ class _Inflater:
         return element
 
 
-def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
-    """Names of all variables, and the wanted ones (numeric arrays, or a string naming their type).
+def _read_mat5(path: str, wanted: set[str], heads: dict[str, "_MatrixHeader"] | None = None
+               ) -> tuple[list[str], dict[str, Any]]:
+    """Names of all variables, and the wanted ones (numeric arrays, or a string naming their type);
+    ``heads`` (when given) receives every variable's header.
 
     Read element by element; of a compressed element only its header is inflated until its name, class
     and dimensions are known; a wanted variable is inflated only when its declared size fits
@@ -236,6 +240,8 @@ def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
                 continue
             head = _matrix_header(element, 8, len(element), bo)
             names.append(head.name)
+            if heads is not None:
+                heads.setdefault(head.name, head)
             if head.name in wanted and head.name not in found:
                 kind = head.not_real_numeric()
                 if kind is not None:
@@ -256,19 +262,61 @@ def _read_mat5(path: str, wanted: set[str]) -> tuple[list[str], dict[str, Any]]:
     return names, found
 
 
-def open_mat5(path: str, mapping: Mapping[str, str], block_rows: int,
-              required: Sequence[str] = REQUIRED) -> ArraySource:
-    """The source of a MATLAB v5 log (read whole, handed on in blocks of ``block_rows`` samples)."""
-    wanted = {mapping.get(c, c) for c in ALL_COLUMNS}
+def _load(path: str, wanted: set[str], heads: dict[str, _MatrixHeader] | None = None
+          ) -> tuple[list[str], dict[str, Any]]:
     try:
-        found, data = _read_mat5(path, wanted)
+        return _read_mat5(path, wanted, heads)
     except _Mat5Error as exc:
         raise LogError(f"{path}: not a readable MATLAB .mat file ({exc})") from None
     except (OSError, ValueError, MemoryError) as exc:
         raise LogError(f"{path}: not a readable MATLAB .mat file ({shorten(str(exc), 80)})") from None
+
+
+def _lab_source(path: str, heads: dict[str, _MatrixHeader], mapping: Mapping[str, str], block_rows: int,
+                required: Sequence[str]) -> ArraySource | None:
+    """The source of a ControlDesk / Simulink struct or a single N x 5 / N x 7 matrix (see
+    :mod:`~piezo_uio.logs.mat_structs`), or None when the file has neither."""
+    structs = [h.name for h in heads.values() if h.cls == 2]
+    if structs:
+        if os.path.getsize(path) > MAT5_MAX_BYTES:
+            raise LogError(f"{path}: a MATLAB v5 recording larger than {MAT5_MAX_BYTES >> 20} MiB; export it "
+                           "as MDF4 or .mat v7.3")
+        import scipy.io
+
+        try:
+            data = scipy.io.loadmat(path, variable_names=structs, simplify_cells=True)
+        except Exception as exc:  # a struct the strict parser let through but scipy cannot read
+            raise LogError(f"{path}: not a readable MATLAB struct ({type(exc).__name__}: "
+                           f"{shorten(str(exc), 80)})") from None
+        signals, times = struct_signals(data, path)
+        if signals:
+            return signal_source(path, "mat-v5", signals, mapping, block_rows, required, times=times)
+    mats = [h for h in heads.values() if h.not_real_numeric() is None and len(h.dims) == 2
+            and (h.dims[1] in (5, 7) or h.dims[0] in (5, 7)) and min(h.dims) > 1]
+    if len(mats) == 1:
+        data = _load(path, {mats[0].name})[1][mats[0].name]
+        src = signal_source(path, "mat-v5", matrix_signals(mats[0].name, data), mapping, block_rows, required)
+        src.positional = not mapping
+        return src
+    return None
+
+
+def open_mat5(path: str, mapping: Mapping[str, str], block_rows: int,
+              required: Sequence[str] = REQUIRED) -> ArraySource:
+    """The source of a MATLAB v5 log (read whole, handed on in blocks of ``block_rows`` samples): one
+    vector per column, else a ControlDesk / Simulink struct or one N x 5 / N x 7 matrix."""
+    wanted = {mapping.get(c, c) for c in ALL_COLUMNS}
+    heads: dict[str, _MatrixHeader] = {}
+    found, data = _load(path, wanted, heads)
+    try:
+        idx = resolve_columns(found, mapping, path, required)
+    except LogError:
+        src = _lab_source(path, heads, mapping, block_rows, required)
+        if src is None:
+            raise
+        return src
     for name, value in data.items():
         if isinstance(value, str):
             raise LogError(f"{path}: variable {name!r} is not a real numeric vector ({value})")
-    idx = resolve_columns(found, mapping, path, required)
     vecs = {c: _as_vector(data[found[i]], found[i], path) for c, i in idx.items()}
     return ArraySource(path, "mat-v5", vecs, {c: found[i] for c, i in idx.items()}, block_rows)

@@ -15,7 +15,7 @@ from piezo_uio.logs.blocks import ArraySource, shorten
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.schema import REQUIRED
 
-__all__ = ["open_mat73"]
+__all__ = ["open_mat73", "H5Vector"]
 
 
 def open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
@@ -43,7 +43,7 @@ def open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
                 raise LogError(f"{path}: variable {found[i]!r} is not a real numeric vector (type {ds.dtype})")
             if ds.ndim > 2 or (ds.ndim == 2 and min(ds.shape) != 1):
                 raise LogError(f"{path}: variable {found[i]!r} is not a vector (shape {ds.shape[::-1]})")
-            vecs[c] = _H5Vector(ds)
+            vecs[c] = H5Vector(ds)
         return ArraySource(path, "mat-v7.3", vecs, {c: found[i] for c, i in idx.items()}, block_rows,
                             closer=h5.close)
     except LogError:
@@ -58,7 +58,7 @@ def open_mat73(path: str, mapping: Mapping[str, str], block_rows: int,
         raise
 
 
-class _H5Vector:
+class H5Vector:
     """A row or column HDF5 dataset seen as a 1-D vector (sliced lazily)."""
 
     def __init__(self, ds: Any):

@@ -85,7 +85,9 @@ def open_npy(path: str, mapping: Mapping[str, str], block_rows: int,
         del arr
         return src
     vecs = {c: arr[:, j] for j, c in enumerate(NPY_COLUMNS[: arr.shape[1]])}
-    return ArraySource(path, "npy", vecs, {c: c for c in vecs}, block_rows, release=_mmap_releaser(arr))
+    src = ArraySource(path, "npy", vecs, {c: c for c in vecs}, block_rows, release=_mmap_releaser(arr))
+    src.positional = True
+    return src
 
 
 class _NpyBlocks:
@@ -102,6 +104,9 @@ class _NpyBlocks:
         self.block_rows = max(1, int(block_rows))
         self.columns = {c: c for c in NPY_COLUMNS[:k]}
         self.has_force = k == 7
+        self.factors: dict[str, float] = {}
+        self.units: dict[str, str] = {}
+        self.positional = True
         self.pool = BufferPool(k)
         try:
             self.f: IO[bytes] | None = open(path, "rb", buffering=0)

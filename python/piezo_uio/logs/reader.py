@@ -33,6 +33,7 @@ from piezo_uio.logs.columns import parse_column_map
 from piezo_uio.logs.formats import open_source
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED, VOLTAGE_LIMIT, LogChunk, LogInfo, LogStats
 from piezo_uio.logs.timebase import TS_WINDOW, estimate_ts, resample, sample_time, time_error
+from piezo_uio.logs.units import implausible, order_warnings, scale_blocks
 
 __all__ = ["LogReader", "open_log", "read_log"]
 
@@ -77,7 +78,8 @@ class LogReader:
             raise LogError(f"{self.path}: cannot open: no such file")
         self._src = open_source(self.path, mapping, self.chunk_size, _block_bytes, required)
         self._t_name = self._src.columns.get("t", "t")
-        self._blocks = self._src.blocks()
+        self._blocks = scale_blocks(self._src.blocks(), self._src.factors)
+        self._notes: list[str] = []
         try:
             self._open(expected_ts, ts_tolerance, resample)
         except BaseException:
@@ -101,8 +103,11 @@ class LogReader:
         self.info = LogInfo(
             path=self.path, format=src.format, n_samples=n_exact, n_samples_estimate=int(est),
             sample_time=ts, raw_sample_time=ts_raw, t_start=self._t0, has_force=src.has_force,
-            columns=dict(src.columns), resampled=self._resample,
+            columns=dict(src.columns), resampled=self._resample, units=dict(src.units),
         )
+        self._notes = implausible(head, src.columns, src.units, self.path)
+        if getattr(src, "positional", False):
+            self._notes += order_warnings(head, self.path)
         # check the window here, so that errors near the start surface at open time
         self._head = [self._check(r) for r in head]
         if pending is not None:
@@ -199,8 +204,9 @@ class LogReader:
 
     @property
     def warnings(self) -> list[str]:
-        """One-line warnings (voltages beyond +-10 V) for the samples read so far."""
-        out = []
+        """One-line warnings (implausible magnitudes without a unit, columns read by position that look
+        out of order, voltages beyond +-10 V) for the samples read so far."""
+        out = list(self._notes)
         for canon in ("Uy", "Uz"):
             k = self.stats.over_voltage.get(canon)
             if k:

@@ -62,7 +62,8 @@ class LogInfo:
     format: "csv", "mat-v5", "mat-v7.3" or "npy"; n_samples: exact count, or None for CSV before the end
     (``n_samples_estimate`` is then from the file size); sample_time: of the data as yielded (the expected
     one when resampled); raw_sample_time: estimated from the file; columns: canonical name -> name in the
-    file for every column found; has_force: whether Fy or Fz exists.
+    file for every column found; has_force: whether Fy or Fz exists; units: canonical name -> the unit
+    the file gives for it (the values are converted to s, V, um, mN).
     """
 
     path: str
@@ -75,6 +76,7 @@ class LogInfo:
     has_force: bool
     columns: dict[str, str]
     resampled: bool = False
+    units: dict[str, str] = field(default_factory=dict)  #: canonical -> unit given by the file (converted)
 
 
 @dataclass

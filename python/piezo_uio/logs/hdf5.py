@@ -1,0 +1,82 @@
+"""The HDF5 log reader (``.h5``, ``.hdf5``, ``.hdf``): named numeric datasets, at the top level or in
+groups, read in blocks with h5py.
+
+Each 1-D (or n x 1 / 1 x n) real dataset is a signal named by its path (``rig/sensors/y``), matched by
+its last component (:mod:`~piezo_uio.logs.signals`); its unit is the dataset's ``unit`` or ``units``
+attribute when it has one. The time is a dataset ``t`` or ``time``. Datasets of other shapes and types
+are not signals (a 2-D table is not read by position). Every block is sliced from the datasets when it is
+needed: memory stays at a few blocks.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+from piezo_uio.errors import LogError
+from piezo_uio.logs.blocks import ArraySource, shorten
+from piezo_uio.logs.mat73 import H5Vector
+from piezo_uio.logs.schema import REQUIRED
+from piezo_uio.logs.signals import Signal, signal_source
+
+__all__ = ["open_hdf5", "h5_signals"]
+
+_MAX_OBJECTS = 100_000  # objects visited in a file (a hostile file with millions of groups stays bounded)
+
+
+def _text(value: Any) -> str | None:
+    if value is None:
+        return None
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if hasattr(value, "shape") and getattr(value, "size", 0) == 1:
+        return _text(value.reshape(-1)[0])
+    return str(value)
+
+
+def h5_signals(h5: Any, path: str) -> list[Signal]:
+    """The signals of an open h5py file: every real numeric vector dataset, by its path."""
+    import h5py
+
+    out: list[Signal] = []
+    count = 0
+
+    def visit(name: str, obj: Any) -> None:
+        nonlocal count
+        count += 1
+        if count > _MAX_OBJECTS:
+            raise LogError(f"{path}: more than {_MAX_OBJECTS} objects in the HDF5 file")
+        if not isinstance(obj, h5py.Dataset) or name.split("/")[-1].startswith("#"):
+            return
+        shape = obj.shape
+        if shape is None or len(shape) == 0 or len(shape) > 2 or (len(shape) == 2 and min(shape) != 1):
+            return
+        if obj.dtype.kind not in "biuf":
+            return
+        attrs = obj.attrs
+        unit = _text(attrs.get("unit", attrs.get("units", attrs.get("Unit"))))
+        out.append(Signal(name, H5Vector(obj), unit))
+
+    h5.visititems(visit)
+    return out
+
+
+def open_hdf5(path: str, mapping: Mapping[str, str], block_rows: int,
+              required: Sequence[str] = REQUIRED) -> ArraySource:
+    """The source of an HDF5 log (blocks of ``block_rows`` samples)."""
+    import h5py
+
+    try:
+        h5 = h5py.File(path, "r")
+    except Exception as exc:
+        raise LogError(f"{path}: not a readable HDF5 file ({shorten(str(exc), 80)})") from None
+    try:
+        return signal_source(path, "hdf5", h5_signals(h5, path), mapping, block_rows, required, closer=h5.close)
+    except LogError:
+        h5.close()
+        raise
+    except Exception as exc:  # whatever a corrupt HDF5 file makes h5py raise: one line naming the file
+        h5.close()
+        raise LogError(f"{path}: not a readable HDF5 log ({type(exc).__name__}: {shorten(str(exc), 80)})") from None
+    except BaseException:
+        h5.close()
+        raise
