@@ -6,7 +6,7 @@
     piezo-uio design MODEL -o OBS.json [...]        observer gains and the design report
     piezo-uio estimate OBS|MODEL LOG... -o OUT      force and state estimates
     piezo-uio export-header OBS|MODEL -o H.hpp      constexpr parameters for a firmware build
-    piezo-uio excitation -o DIR|FILE                the recommended calibration voltage profiles (CSV)
+    piezo-uio excitation -o DIR|FILE                the recommended calibration voltage profiles (CSV, .mat, ...)
 
 MODEL is a model file or ``paper`` (the built-in model); where an observer is expected, a model designs
 the default observer on the fly. ``-v`` / ``-q`` go before or after the command. Errors are one line on
@@ -86,7 +86,8 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.logs import LogChunk, read_log, write_csv_atomic, write_npy
+    from piezo_uio.logs import LogChunk, read_log, write_npy
+    from piezo_uio.logs.table_writer import write_table
     from piezo_uio.runtime.plant import Plant
 
     fmt = output_format(args.output, "table")
@@ -102,7 +103,7 @@ def cmd_simulate(args) -> int:
         write_npy(args.output, LogChunk(log.t, U, delta, F, 0))
     else:
         cols = [log.t, U[:, 0], U[:, 1], F[:, 0], F[:, 1], delta[:, 0], delta[:, 1]]
-        write_csv_atomic(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
+        write_table(args.output, ["t", "Uy", "Uz", "Fy", "Fz", "y", "z"], [np.column_stack(cols)])
     if not args.quiet:
         _echo(f"simulate: {len(log.t)} samples -> {args.output}")
     return 0
@@ -286,7 +287,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("model", help="model file, or 'paper'")
     s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy; '-': CSV on stdin)")
     s.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="output log t, Uy, Uz, Fy, Fz, y, z: .csv/.txt/.dat or .npy by extension; '-': CSV on stdout")
+                   help="output log t, Uy, Uz, Fy, Fz, y, z: .csv/.txt/.dat, .npy, .mat or .parquet by extension; "
+                        "'-': CSV on stdout")
     s.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     s.set_defaults(func=cmd_simulate)
 
@@ -312,7 +314,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("observer", metavar="OBS|MODEL",
                    help="observer file, or model file / 'paper' (designed now)")
     e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy; '-': CSV on stdin)")
-    e.add_argument("-o", "--output", metavar="OUT", help="output for one log: .csv or .npy by extension, '-': CSV on stdout (no default: -o or --out-dir)")
+    e.add_argument("-o", "--output", metavar="OUT", help="output for one log: .csv, .npy, .mat or .parquet by extension, '-': CSV on stdout "
+                        "(no default: -o or --out-dir)")
     e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
     e.add_argument("--summary", metavar="S.json",
                    help="JSON summary, errors if the log has Fy, Fz (default: none)")
@@ -353,10 +356,11 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     i.set_defaults(func=cmd_identify)
 
-    c = add("excitation", help="write the recommended calibration voltage profiles as CSV "
-                       "(docs/calibration.md)")
+    c = add("excitation", help="write the recommended calibration voltage profiles (CSV, .npy, .mat, .parquet; "
+                       "docs/calibration.md)")
     c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
-                   help="a folder (every profile, NAME.csv) or a file ending in .csv (one profile)")
+                   help="a folder (every profile, NAME.csv) or one profile's file by extension: .csv, .npy, "
+                        ".mat (the columns and a From Workspace matrix [t Uy Uz] named as the profile), .parquet")
     c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z"],
                    help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
     c.add_argument("--sample-time", type=float, default=5e-5, help="sample time [s] (default %(default)s)")

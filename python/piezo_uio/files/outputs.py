@@ -20,7 +20,7 @@ __all__ = ["output_format", "check_paths", "FORMATS"]
 
 #: Extensions (lower case) accepted for each kind of output, and the format each one means.
 FORMATS: Mapping[str, Mapping[str, str]] = {
-    "table": {".csv": "csv", ".txt": "csv", ".dat": "csv", ".npy": "npy"},
+    "table": {".csv": "csv", ".txt": "csv", ".dat": "csv", ".npy": "npy", ".mat": "mat", ".parquet": "parquet"},
     "json": {".json": "json"},
     "header": {".h": "header", ".hpp": "header", ".hh": "header", ".hxx": "header"},
     "plot": {".png": "png", ".pdf": "pdf", ".svg": "svg"},

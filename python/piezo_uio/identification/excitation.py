@@ -13,7 +13,8 @@ Six profiles, one per calibration log that ``piezo-uio identify`` reads (U (N, 2
 * ``push_y`` / ``push_z``: U = 0 for the push protocol (slow pushes with the reference force sensor,
   levels in the file's comment).
 
-:func:`write_profiles` writes them as CSV (t, Uy, Uz) atomically.
+:func:`write_profiles` writes them as CSV (t, Uy, Uz), .npy, .mat (From Workspace ready) or .parquet,
+atomically.
 """
 
 from __future__ import annotations
@@ -133,17 +134,23 @@ def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DE
 
 
 def write_profiles(output: str, profile: str | None = None, digits: int = 10, **options) -> list[str]:
-    """Write the profiles as CSV (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a
-    folder (every profile, ``NAME.csv``) or a file ending in .csv (the one named by ``profile``,
-    default quasistatic_y). Returns the paths written."""
-    from piezo_uio.logs import write_csv_atomic
+    """Write the profiles (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a folder
+    (every profile, ``NAME.csv``) or one file by its extension, ``.csv``, ``.npy``, ``.mat`` or
+    ``.parquet`` (the profile named by ``profile``, default quasistatic_y). A ``.mat`` file holds the
+    columns as variables and, for a Simulink From Workspace block, the matrix ``[t Uy Uz]`` named as the
+    profile (``quasistatic_y``). Another extension is refused. Returns the paths written."""
+    from piezo_uio.logs.table_writer import TABLE_EXTENSIONS, write_table
 
     Ts = options.get("sample_time", DEFAULTS["sample_time"])
     if profile is not None and profile.replace("-", "_") not in PROFILES:
         raise PiezoUIOError(f"excitation: unknown profile {profile!r} (expected one of "
                             f"{', '.join(p.replace('_', '-') for p in PROFILES)})")
+    ext = os.path.splitext(str(output))[1].lower()
+    single = ext in TABLE_EXTENSIONS
+    if ext and not single and not os.path.isdir(output):
+        raise PiezoUIOError(f"-o {output}: unknown output extension {ext!r} (expected a folder, or a file "
+                            f"ending in {', '.join(sorted(TABLE_EXTENSIONS))})")
     table = profiles(**options)
-    single = str(output).lower().endswith(".csv")
     if single:
         names = [(profile or "quasistatic_y").replace("-", "_")]
         paths = [str(output)]
@@ -163,6 +170,7 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
         if F is not None:
             cols += [F[:, 0], F[:, 1]]
             header += ["Fy", "Fz"]
-        write_csv_atomic(path, header, [np.column_stack(cols)], digits=digits,
-                         comments=[f"piezo_uio excitation: {name}", comment])
+        write_table(path, header, [np.column_stack(cols)], digits=digits,
+                    comments=[f"piezo_uio excitation: {name}", comment],
+                    extra={name: np.column_stack([t, U])})
     return paths

@@ -4,7 +4,9 @@ chunk and atomically by :class:`EstimateWriter`.
 As CSV (values rounded to 9 significant digits, t to 12: the text of
 :func:`~piezo_uio.logs.writers.format_csv_block`, which the compiled formatter ``_core.format_estimate_csv``
 / ``format_estimate_rows`` writes for 1..12 digits) or, for a ``.npy`` path, in the binary format
-(:meth:`EstimateWriter.write_rows` writes the rows of ``Estimator.run_rows`` as they are). The bytes reach
+(:meth:`EstimateWriter.write_rows` writes the rows of ``Estimator.run_rows`` as they are); a ``.mat``
+or ``.parquet`` path is written as a temporary .npy next to it, converted at the end
+(:func:`~piezo_uio.logs.table_writer.convert_npy`) and removed. The bytes reach
 the disk through :mod:`~piezo_uio.logs.direct_io` (a file), or are written in order (standard output, a
 device, a FIFO).
 """
@@ -20,6 +22,7 @@ import numpy as np
 from piezo_uio.errors import LogError
 from piezo_uio.logs import direct_io
 from piezo_uio.logs.blocks import os_error
+from piezo_uio.logs.table_writer import convert_npy, table_format
 from piezo_uio.logs.writers import NPY_HEADER_BYTES, AtomicWriter, format_csv_block, write_npy_header
 
 __all__ = ["ESTIMATE_COLUMNS", "estimate_header", "EstimateWriter"]
@@ -53,18 +56,31 @@ class EstimateWriter:
     def __init__(self, path: str | os.PathLike[str], n_states: int, digits: int = 9, t_digits: int = 12,
                  comments: Sequence[str] = ()):
         self.path = os.fspath(path)
+        self.target = self.path  # the output; a .mat or .parquet one is staged as a .npy at self.path
+        self.staged = table_format(self.path) in ("mat", "parquet")
         self.n_states = int(n_states)
         self.digits = int(digits)
         self.t_digits = int(t_digits)
         self.comments = list(comments)
         self.columns = estimate_header(self.n_states)
-        self.binary = self.path.lower().endswith(".npy")
+        self.binary = self.staged or self.path.lower().endswith(".npy")
         self.rows = 0
         self._atomic = AtomicWriter(self.path, "wb")
         self._f: IO[bytes] | None = None
         self._text = bytearray()  # the compiled formatter's output buffer (write_rows)
 
     def __enter__(self) -> "EstimateWriter":
+        if self.staged:
+            self.path = _staging_path(self.target)
+            self._atomic = AtomicWriter(self.path, "wb")
+            try:
+                return self._enter()
+            except BaseException:
+                _remove(self.path)
+                raise
+        return self._enter()
+
+    def _enter(self) -> "EstimateWriter":
         self._f = self._atomic.__enter__()
         try:
             # every byte goes through self._out: direct (uncached) I/O in its own thread where it works,
@@ -193,6 +209,15 @@ class EstimateWriter:
                    rows[:, -1] != 0, block_rows)
 
     def __exit__(self, *exc: Any) -> None:
+        try:
+            self._exit(*exc)
+            if self.staged and exc[0] is None:
+                convert_npy(self.path, self.target, self.columns)
+        finally:
+            if self.staged:
+                _remove(self.path)
+
+    def _exit(self, *exc: Any) -> None:
         if exc[0] is None:
             try:
                 self._out.finish()
@@ -207,6 +232,26 @@ class EstimateWriter:
         else:
             self._out.abort()
         self._atomic.__exit__(*exc)
+
+
+def _remove(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _staging_path(target: str) -> str:
+    """A new temporary .npy next to ``target`` (its rows before they are written as .mat / .parquet)."""
+    import tempfile
+
+    real = os.path.realpath(target)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(real) + ".", suffix=".npy", dir=os.path.dirname(real))
+    except OSError as exc:
+        raise os_error(target, "write", exc) from None
+    os.close(fd)
+    return tmp
 
 
 def _seekable(f: Any) -> bool:
