@@ -16,11 +16,13 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from piezo_uio.errors import LogError
-from piezo_uio.logs.blocks import ArraySource, shorten
+from piezo_uio.logs.blocks import ArraySource, os_error, shorten
 from piezo_uio.logs.schema import REQUIRED
 from piezo_uio.logs.signals import ChunkedVector, Signal, signal_source
 
 __all__ = ["open_mdf"]
+
+_FRAGMENT_BYTES = 8 << 20  # asammdf reads a group's records in fragments of this size (memory per signal)
 
 
 def _import_asammdf(path: str) -> Any:
@@ -52,10 +54,25 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
     """The source of an MDF log (blocks of ``block_rows`` samples)."""
     asammdf = _import_asammdf(path)
     try:
-        mdf = asammdf.MDF(path)
-    except Exception as exc:
-        raise LogError(f"{path}: not a readable MDF file ({shorten(str(exc) or type(exc).__name__, 80)})") from None
+        stream = open(path, "rb")
+    except OSError as exc:
+        raise os_error(path, "open", exc) from None
     try:
+        # from an open file, not a path: asammdf then reads the records it needs instead of memory-mapping
+        # the whole file (whose pages would all become resident as the log is read)
+        mdf = asammdf.MDF(stream)
+    except Exception as exc:
+        stream.close()
+        raise LogError(f"{path}: not a readable MDF file ({shorten(str(exc) or type(exc).__name__, 80)})") from None
+
+    def close() -> None:
+        try:
+            mdf.close()
+        finally:
+            stream.close()
+
+    try:
+        mdf.configure(read_fragment_size=_FRAGMENT_BYTES)
         signals: list[Signal] = []
         times: dict[str, Signal] = {}
         for g, group in enumerate(mdf.groups):
@@ -79,10 +96,10 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
 
                 signals.append(Signal(ch.name, ChunkedVector(chunks_i, n, f"{path}: signal {ch.name}"),
                                       ch.unit or None, base))
-        return signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=mdf.close)
+        return signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=close)
     except LogError:
-        mdf.close()
+        close()
         raise
     except Exception as exc:  # a corrupt file: one line naming it
-        mdf.close()
+        close()
         raise LogError(f"{path}: not a readable MDF log ({type(exc).__name__}: {shorten(str(exc), 80)})") from None

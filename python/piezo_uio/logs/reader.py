@@ -1,9 +1,11 @@
 """Reading a log: :func:`open_log` / :class:`LogReader` stream it in checked chunks, :func:`read_log` reads it whole.
 
-Formats: CSV, MATLAB .mat (v5 and v7.3) and the binary .npy (:mod:`~piezo_uio.logs.formats` chooses
-the reader; each format's rules are in its module). The columns and units are those of
-:mod:`~piezo_uio.logs.schema`; a column mapping (:mod:`~piezo_uio.logs.columns`) reads other names. The
-time base is checked, or the log resampled, as :mod:`~piezo_uio.logs.timebase` says.
+Formats: CSV, MATLAB .mat (v5 and v7.3; ControlDesk and Simulink structs), the binary .npy, MDF4, TDMS,
+HDF5, Parquet and Feather (:mod:`~piezo_uio.logs.formats` chooses the reader; each format's rules are in
+its module). The columns and units are those of :mod:`~piezo_uio.logs.schema`; a column mapping
+(:mod:`~piezo_uio.logs.columns`, :mod:`~piezo_uio.logs.signals`) reads other names; units the file gives
+are converted (:mod:`~piezo_uio.logs.units`, once per block, before any check). The time base is
+checked, or the log resampled, as :mod:`~piezo_uio.logs.timebase` says.
 
 NaN, inf or empty cells in U, y, z, F are invalid samples, counted in ``LogReader.stats``; a non-finite t
 is an error. Voltages beyond +-10 V are a warning, collected in ``LogReader.warnings`` (and logged to the
@@ -301,7 +303,8 @@ class LogReader:
 def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
              expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
              chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED) -> LogReader:
-    """Open a log (CSV, .mat v5/v7.3, .npy by extension) for streaming (see :mod:`piezo_uio.logs.reader`).
+    """Open a log (CSV, .mat, .npy, MDF4, TDMS, HDF5, Parquet, Feather) for streaming (see
+    :mod:`piezo_uio.logs.reader`).
 
     required: the columns that must exist (default t, Uy, Uz, y, z); a missing non-required one reads as
     NaN (e.g. ``required=("t", "Uy", "Uz")`` for the input of ``simulate``, which has no y, z).
