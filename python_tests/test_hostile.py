@@ -835,7 +835,7 @@ def test_output_format_follows_the_extension(ws, capsys):
 @pytest.mark.parametrize("args,name", [
     (["simulate", "paper", "good.csv", "-o", "x.xyz"], "x.xyz"),
     (["simulate", "paper", "good.csv", "-o", "x.npz"], "x.npz"),
-    (["estimate", "obs.json", "good.csv", "-o", "x.parquet"], "x.parquet"),
+    (["estimate", "obs.json", "good.csv", "-o", "x.xlsx"], "x.xlsx"),
     (["estimate", "obs.json", "good.csv", "-o", "e.csv", "--summary", "s.txt"], "s.txt"),
     (["estimate", "obs.json", "good.csv", "-o", "e.csv", "--plot", "p.jpg2"], "p.jpg2"),
     (["design", "paper", "-o", "o.yaml"], "o.yaml"),

@@ -360,3 +360,21 @@ def test_renamed_files_and_unknown_extensions_refused(tmp_path, ref):
     logs.read_log(r)  # by content
     r.write_text("hello\n")
     _raises(r, "unknown log format '.xyz'", ".mf4", ".tdms", ".parquet")
+
+
+def test_npy_columns_by_index_and_csv_headers_by_path(tmp_path, ref):
+    cols, reference = ref
+    order = ("t", "z", "y", "Uz", "Uy", "Fz", "Fy")
+    p = tmp_path / "o.npy"
+    np.save(p, np.column_stack([cols[c] for c in order]))
+    with logs.open_log(p, columns={c: f"data:{order.index(c) + 1}" for c in COLS}) as r:
+        r.read_all()
+        assert not any("read by position" in w for w in r.warnings)
+    _same(p, reference, columns={c: f"data:{order.index(c) + 1}" for c in COLS})
+    # a CSV exported with ControlDesk paths (and other case) as its header
+    named = {(c if c == "t" else f'"Model Root"/"Plant IO"/"{c.upper() if c in ("y", "z") else c}"'): cols[c]
+             for c in COLS}
+    _same(_csv(tmp_path / "cd.csv", named), reference)
+    two = dict(named)
+    two["Rig/Uy"] = cols["Uy"]
+    _raises(_csv(tmp_path / "two.csv", two), "'Uy' (for Uy) matches 2 columns", "'Rig/Uy'")

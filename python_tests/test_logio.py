@@ -415,7 +415,7 @@ def test_npy_layout_errors(tmp_path):
     np.save(p, np.zeros((10, 6)))
     raises(p, "(n, 5) or (n, 7)", "(10, 6)")
     np.save(p, np.zeros((10, 5)))
-    raises(p, "column mapping", columns="y=q")
+    raises(p, "missing signal(s) q (for y)", "data:1", columns="y=q")  # a plain array maps by column: data:k
     np.save(p, np.c_[np.arange(10) * 1e-3, np.zeros((10, 4))])
     assert logs.read_log(p).t.shape == (10,)
 

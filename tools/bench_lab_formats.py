@@ -27,9 +27,9 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "python"))
 
 import numpy as np  # noqa: E402
+
 from bench_logs import _run  # noqa: E402
 from make_long_log import synth_chunk  # noqa: E402
-
 from piezo_uio import logs  # noqa: E402
 
 NAMES = ("Uy", "Uz", "y", "z")

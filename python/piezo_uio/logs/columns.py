@@ -1,7 +1,9 @@
 """The column map: which column of a log file holds which canonical column (:mod:`piezo_uio.logs.schema`).
 
 A mapping is given as ``"y=disp_y,Uy=V1"`` or a dict (canonical name -> name in the file); a column not
-mapped is looked for under its canonical name. One file column may take one role only.
+mapped is looked for under its canonical name. A name matches a column of that name, else one whose
+last path component (:func:`leaf`) is the same: ``Uy`` finds ``"Model Root"/"Plant IO"/"Uy"`` or ``uy``;
+two such columns are refused, listing them. One file column may take one role only.
 """
 
 from __future__ import annotations
@@ -11,7 +13,15 @@ from typing import Mapping, Sequence
 from piezo_uio.errors import LogError
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
 
-__all__ = ["parse_column_map", "resolve_columns"]
+__all__ = ["parse_column_map", "resolve_columns", "leaf"]
+
+
+def leaf(name: str) -> str:
+    """The last path component of a column or signal name, quotes and spaces stripped, case folded:
+    ``'"Model Root"/"Plant IO"/"Uy"'`` -> ``"uy"``. Names that are equal here match (when no name matches
+    exactly)."""
+    part = name.replace("\\", "/").rstrip("/").split("/")[-1]
+    return part.strip().strip("\"'").strip().casefold()
 
 
 def parse_column_map(text: str | Mapping[str, str] | None) -> dict[str, str]:
@@ -55,13 +65,21 @@ def resolve_columns(found: Sequence[str], mapping: Mapping[str, str], where: str
                     required: Sequence[str] = REQUIRED) -> dict[str, int]:
     """Canonical name -> index into ``found``; LogError naming what is missing and what was found."""
     index: dict[str, list[int]] = {}
+    by_leaf: dict[str, list[int]] = {}
     for i, name in enumerate(found):
         index.setdefault(name, []).append(i)
+        by_leaf.setdefault(leaf(name), []).append(i)
     result: dict[str, int] = {}
     missing = []
     for canon in ALL_COLUMNS:
         name = mapping.get(canon, canon)
         hits = index.get(name, [])
+        if not hits:  # a path ("Model Root/Plant IO/Uy"), another case, quotes: by the last component
+            hits = by_leaf.get(leaf(name), [])
+            if len(hits) > 1:
+                shown = ", ".join(repr(found[i]) for i in hits[:10])
+                raise LogError(f"{where}: {name!r} (for {canon}) matches {len(hits)} columns: {shown}; choose "
+                               f"one with --columns {canon}=FULL_NAME")
         if len(hits) > 1:
             raise LogError(f"{where}: column {name!r} appears {len(hits)} times")
         if hits:

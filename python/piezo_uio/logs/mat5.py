@@ -20,9 +20,9 @@ from piezo_uio.errors import LogError
 from piezo_uio.limits import MAT5_MAX_BYTES
 from piezo_uio.logs.blocks import ArraySource, shorten
 from piezo_uio.logs.columns import resolve_columns
-from piezo_uio.logs.mat_structs import matrix_signals, struct_signals
+from piezo_uio.logs.mat_structs import struct_signals
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
-from piezo_uio.logs.signals import signal_source
+from piezo_uio.logs.signals import matrix_signals, signal_source
 
 __all__ = ["open_mat5"]
 

@@ -7,8 +7,8 @@
 * Simulink To Workspace / logging "Structure With Time": ``time`` and ``signals(k).values`` with
   ``label`` (else ``blockName``); a signal with m > 1 columns gives ``LABEL:1`` .. ``LABEL:m``; also
   named ``VAR.signals(k)`` (``VAR.signals(k):j``).
-* A numeric matrix with 5 or 7 columns: the columns ``VAR:1`` .. ``VAR:k``, read by position in the
-  order t, Uy, Uz, y, z[, Fy, Fz] unless ``--columns`` names them (``y=data:4``).
+
+(A numeric matrix with 5 or 7 columns is read by :func:`piezo_uio.logs.signals.matrix_signals`.)
 
 The variables are loaded with ``scipy.io.loadmat`` (whole, within the MAT v5 size bound) once the strict
 parser of :mod:`~piezo_uio.logs.mat5` has checked the file's element structure.
@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from piezo_uio.errors import LogError
-from piezo_uio.logs.schema import ALL_COLUMNS
 from piezo_uio.logs.signals import Signal
 
-__all__ = ["struct_signals", "matrix_signals"]
+__all__ = ["struct_signals"]
 
 
 def _text(v: Any) -> str:
@@ -118,12 +117,3 @@ def struct_signals(data: dict, path: str) -> tuple[list[Signal], dict[str, Signa
         signals += s
         times.update(tb)
     return signals, times
-
-
-def matrix_signals(var: str, arr: np.ndarray) -> list[Signal]:
-    """The columns of an N x 5 / N x 7 matrix ``var`` as signals ``var:1`` .. ``var:k``, answering by
-    default to the canonical names in the documented order."""
-    if arr.ndim == 2 and arr.shape[1] not in (5, 7) and arr.shape[0] in (5, 7):
-        arr = arr.T  # a k x N matrix (one row per signal)
-    return [Signal(f"{var}:{j + 1}", np.ascontiguousarray(arr[:, j], dtype=np.float64),
-                   aliases=(ALL_COLUMNS[j],)) for j in range(arr.shape[1])]

@@ -20,6 +20,7 @@ from piezo_uio.errors import LogError
 from piezo_uio.logs.blocks import ArraySource, BufferPool, RawBlock, os_error, shorten
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.schema import NPY_COLUMNS, REQUIRED
+from piezo_uio.logs.signals import matrix_signals, signal_source
 
 __all__ = ["open_npy"]
 
@@ -76,8 +77,10 @@ def open_npy(path: str, mapping: Mapping[str, str], block_rows: int,
             f"{path}: a .npy log must be a real (n, 5) or (n, 7) array with columns "
             f"{', '.join(NPY_COLUMNS)} (got shape {arr.shape}, type {arr.dtype})"
         )
-    if mapping:
-        raise LogError(f"{path}: a column mapping cannot be used with a plain (n, k) .npy log")
+    if mapping:  # the columns named data:1 .. data:k (as a .mat matrix's), mapped by --columns
+        src = signal_source(path, "npy", matrix_signals("data", arr), mapping, block_rows, required)
+        src.release = _mmap_releaser(arr)
+        return src
     if arr.dtype == np.float64 and arr.flags.c_contiguous and isinstance(arr, np.memmap):
         # the common case (what write_npy and estimate write): read blocks with readinto into reused
         # buffers; the columns are views of them (no copies, no page faults of a mapping)

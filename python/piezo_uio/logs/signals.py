@@ -24,10 +24,11 @@ import numpy as np
 
 from piezo_uio.errors import LogError
 from piezo_uio.logs.blocks import ArraySource
+from piezo_uio.logs.columns import leaf
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED
 from piezo_uio.logs.units import unit_factor
 
-__all__ = ["Signal", "leaf", "signal_source", "match", "ChunkedVector", "Ramp", "ramp"]
+__all__ = ["Signal", "signal_source", "match", "matrix_signals", "ChunkedVector", "Ramp", "ramp"]
 
 _TIME_NAMES = ("t", "time")
 
@@ -43,13 +44,6 @@ class Signal:
     unit: str | None = None
     timebase: str | None = None
     aliases: tuple[str, ...] = field(default_factory=tuple)
-
-
-def leaf(name: str) -> str:
-    """The last path component of a signal name, quotes and spaces stripped, case folded:
-    ``'"Model Root"/"Plant IO"/"Uy"'`` -> ``"uy"``."""
-    part = name.replace("\\", "/").rstrip("/").split("/")[-1]
-    return part.strip().strip("\"'").strip().casefold()
 
 
 def match(signals: Sequence[Signal], wanted: str, canon: str, where: str) -> Signal | None:
@@ -171,3 +165,12 @@ class Ramp:
     def __getitem__(self, sl: slice) -> np.ndarray:
         start, stop, _ = sl.indices(self.shape[0])
         return self.t0 + np.arange(start, stop, dtype=np.float64) * self.dt
+
+
+def matrix_signals(var: str, arr: Any) -> list[Signal]:
+    """The columns of an N x 5 / N x 7 matrix ``var`` (a .mat variable; ``data`` for a .npy array) as
+    signals ``var:1`` .. ``var:k``, answering by default to the canonical names in the documented order
+    t, Uy, Uz, y, z[, Fy, Fz]."""
+    if arr.ndim == 2 and arr.shape[1] not in (5, 7) and arr.shape[0] in (5, 7):
+        arr = arr.T  # a k x N matrix (one row per signal)
+    return [Signal(f"{var}:{j + 1}", arr[:, j], aliases=(ALL_COLUMNS[j],)) for j in range(arr.shape[1])]
