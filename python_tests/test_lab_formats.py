@@ -378,3 +378,18 @@ def test_npy_columns_by_index_and_csv_headers_by_path(tmp_path, ref):
     two = dict(named)
     two["Rig/Uy"] = cols["Uy"]
     _raises(_csv(tmp_path / "two.csv", two), "'Uy' (for Uy) matches 2 columns", "'Rig/Uy'")
+
+
+def test_mat73_struct_of_vectors(tmp_path, ref):
+    import h5py
+
+    cols, reference = ref
+    p = tmp_path / "s73.mat"
+    with h5py.File(p, "w", userblock_size=512) as f:  # MATLAB's layout of a 1x1 struct `rec` of n x 1 columns
+        g = f.create_group("rec")
+        g.attrs["MATLAB_class"] = np.bytes_("struct")
+        for c in COLS:
+            g.create_dataset(c, data=cols[c][None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+    with open(p, "r+b") as f:
+        f.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: test HDF5 schema 1.00 .".ljust(116))
+    _same(p, reference, "mat-v7.3")

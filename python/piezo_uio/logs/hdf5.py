@@ -10,15 +10,16 @@ needed: memory stays at a few blocks.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
 
 from piezo_uio.errors import LogError
 from piezo_uio.logs.blocks import ArraySource, shorten
-from piezo_uio.logs.mat73 import H5Vector
 from piezo_uio.logs.schema import REQUIRED
 from piezo_uio.logs.signals import Signal, signal_source
 
-__all__ = ["open_hdf5", "h5_signals"]
+__all__ = ["open_hdf5", "h5_signals", "h5_source", "H5Vector"]
 
 _MAX_OBJECTS = 100_000  # objects visited in a file (a hostile file with millions of groups stays bounded)
 
@@ -60,23 +61,48 @@ def h5_signals(h5: Any, path: str) -> list[Signal]:
     return out
 
 
-def open_hdf5(path: str, mapping: Mapping[str, str], block_rows: int,
-              required: Sequence[str] = REQUIRED) -> ArraySource:
-    """The source of an HDF5 log (blocks of ``block_rows`` samples)."""
+def h5_source(path: str, what: str, build: Callable[[Any], ArraySource]) -> ArraySource:
+    """``build(h5)`` on the HDF5 file ``path`` opened with h5py (closed again unless the source keeps it);
+    whatever a corrupt or hostile file makes h5py raise is one LogError naming the file (``what``: the
+    kind of file, for the message)."""
     import h5py
 
     try:
         h5 = h5py.File(path, "r")
     except Exception as exc:
-        raise LogError(f"{path}: not a readable HDF5 file ({shorten(str(exc), 80)})") from None
+        raise LogError(f"{path}: not a readable {what} file ({shorten(str(exc), 80)})") from None
     try:
-        return signal_source(path, "hdf5", h5_signals(h5, path), mapping, block_rows, required, closer=h5.close)
+        return build(h5)
     except LogError:
         h5.close()
         raise
     except Exception as exc:  # whatever a corrupt HDF5 file makes h5py raise: one line naming the file
         h5.close()
-        raise LogError(f"{path}: not a readable HDF5 log ({type(exc).__name__}: {shorten(str(exc), 80)})") from None
+        raise LogError(f"{path}: not a readable {what} log ({type(exc).__name__}: {shorten(str(exc), 80)})") from None
     except BaseException:
         h5.close()
         raise
+
+
+def open_hdf5(path: str, mapping: Mapping[str, str], block_rows: int,
+              required: Sequence[str] = REQUIRED) -> ArraySource:
+    """The source of an HDF5 log (blocks of ``block_rows`` samples)."""
+    return h5_source(path, "HDF5", lambda h5: signal_source(path, "hdf5", h5_signals(h5, path), mapping, block_rows,
+                                                            required, closer=h5.close))
+
+
+class H5Vector:
+    """A row or column HDF5 dataset seen as a 1-D vector (sliced lazily)."""
+
+    def __init__(self, ds: Any):
+        self.ds = ds
+        self.axis = 0 if ds.ndim == 1 or ds.shape[0] != 1 else 1
+        self.shape = (int(ds.shape[self.axis]) if ds.ndim else 1,)
+
+    def __getitem__(self, sl: slice) -> np.ndarray:
+        if self.ds.ndim == 0:
+            return np.asarray(self.ds[()], dtype=np.float64).reshape(1)[sl]
+        if self.ds.ndim == 1:
+            return np.asarray(self.ds[sl], dtype=np.float64)
+        sel = (sl, 0) if self.axis == 0 else (0, sl)
+        return np.asarray(self.ds[sel], dtype=np.float64)
