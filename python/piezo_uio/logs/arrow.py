@@ -65,7 +65,7 @@ def open_arrow(path: str, fmt: str, mapping: Mapping[str, str], block_rows: int,
             schema, n = pf.schema_arrow, pf.metadata.num_rows
             pf.close()
         else:
-            source = pa.memory_map(path, "r")
+            source = pa.OSFile(path, "r")  # (not a memory map: its pages would all become resident)
             closers.append(source.close)
             reader = pa.ipc.open_file(source)
             schema = reader.schema

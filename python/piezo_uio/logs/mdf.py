@@ -4,7 +4,8 @@ Every channel that is not a master (time) channel is a signal named as the file 
 writes paths: ``Model Root/Plant IO/Uy``, matched by the last component), with its unit; its time base
 is the master channel of its channel group. The signals a log uses must share one group's time base;
 a log that spreads them over several groups is refused naming the groups (export them onto one raster).
-Each channel is read in the chunks asammdf hands out (``iter_get``), so memory stays at a few blocks.
+A group's records are read once, in fragments of 8 MB, and each channel's samples taken out of them
+(asammdf ``get(data=fragment)``), so memory stays at a few blocks.
 
 asammdf is an optional dependency: ``pip install 'piezo_uio[lab]'``.
 """
@@ -40,13 +41,56 @@ def _group_name(mdf: Any, g: int) -> str:
     return f"group {g} ({name})" if name else f"group {g}"
 
 
-def _samples(mdf: Any, g: int, i: int) -> Iterator[Any]:
-    """The samples of channel ``i`` of group ``g`` in asammdf's chunks (conversions applied); invalid
-    samples (MDF4 invalidation bits) are NaN."""
-    for samples, invalid in mdf.iter_get(group=g, index=i, samples_only=True, raw=False):
-        if invalid is not None and np.any(invalid):
-            samples = np.where(invalid, np.nan, np.asarray(samples, dtype=np.float64))
-        yield samples
+def _clean(samples: Any, invalid: Any) -> Any:
+    """Invalid samples (MDF4 invalidation bits) as NaN."""
+    if invalid is not None and np.any(invalid):
+        return np.where(invalid, np.nan, np.asarray(samples, dtype=np.float64))
+    return samples
+
+
+class _Group:
+    """One channel group's records, read once fragment by fragment and shared by its channels: each
+    channel takes its samples out of the fragments in turn, and a fragment is dropped when every channel
+    being read has taken its samples (the channels of a log are read in step, block by block). Where
+    asammdf has no fragment reader (``_load_data``) each channel iterates the records itself
+    (``iter_get``: the same numbers, one pass over the records per channel)."""
+
+    def __init__(self, mdf: Any, g: int):
+        self.mdf, self.g = mdf, g
+        inner = getattr(mdf, "_mdf", None)
+        self.load = getattr(inner, "_load_data", None)
+        self.it: Iterator[Any] | None = None
+        self.fragments: list[Any] = []  # fragments still needed by some channel
+        self.first = 0  # index of self.fragments[0]
+        self.pos: dict[int, int] = {}  # channel to be read -> index of its next fragment
+
+    def want(self, i: int) -> None:
+        """Channel ``i`` will be read (fragments are kept until every such channel has read them)."""
+        self.pos[i] = 0
+
+    def samples(self, i: int) -> Iterator[Any]:
+        if self.load is None or i not in self.pos:
+            for samples, invalid in self.mdf.iter_get(group=self.g, index=i, samples_only=True, raw=False):
+                yield _clean(samples, invalid)
+            return
+        while True:
+            k = self.pos[i]
+            while k - self.first >= len(self.fragments):
+                if self.it is None:
+                    self.it = iter(self.load(self.mdf.groups[self.g]))
+                try:
+                    self.fragments.append(next(self.it))
+                except StopIteration:
+                    return
+            frag = self.fragments[k - self.first]
+            self.pos[i] = k + 1
+            low = min(self.pos.values())
+            while self.first < low:  # every channel has taken this fragment's samples
+                self.fragments.pop(0)
+                self.first += 1
+            samples, invalid = self.mdf.get(group=self.g, index=i, data=frag, samples_only=True, raw=False,
+                                            ignore_invalidation_bits=True)
+            yield _clean(samples, invalid)
 
 
 def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
@@ -75,28 +119,36 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
         mdf.configure(read_fragment_size=_FRAGMENT_BYTES)
         signals: list[Signal] = []
         times: dict[str, Signal] = {}
+        keys: dict[int, tuple[_Group, int]] = {}  # id of a signal's vector -> its group reader and channel
         for g, group in enumerate(mdf.groups):
             n = int(group.channel_group.cycles_nr)
             master = mdf.masters_db.get(g)
             if master is None or n == 0:
                 continue
             base = _group_name(mdf, g)
+            reader = _Group(mdf, g)
 
-            def chunks(g: int = g, i: int = master) -> Any:
-                return _samples(mdf, g, i)
+            def chunks(i: int = master, reader: _Group = reader) -> Any:
+                return reader.samples(i)
 
             tch = group.channels[master]
             times[base] = Signal(tch.name, ChunkedVector(chunks, n, f"{path}: {base} time"), tch.unit or None, base)
+            keys[id(times[base].data)] = (reader, master)
             for i, ch in enumerate(group.channels):
                 if i == master or not ch.name:
                     continue
 
-                def chunks_i(g: int = g, i: int = i) -> Any:
-                    return _samples(mdf, g, i)
+                def chunks_i(i: int = i, reader: _Group = reader) -> Any:
+                    return reader.samples(i)
 
                 signals.append(Signal(ch.name, ChunkedVector(chunks_i, n, f"{path}: signal {ch.name}"),
                                       ch.unit or None, base))
-        return signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=close)
+                keys[id(signals[-1].data)] = (reader, i)
+        src = signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=close)
+        for vec in src.vectors.values():  # the channels the log reads share their groups' fragments
+            reader, i = keys[id(vec)]
+            reader.want(i)
+        return src
     except LogError:
         close()
         raise

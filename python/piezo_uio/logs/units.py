@@ -42,7 +42,7 @@ _FACTORS: Mapping[str, Mapping[str, float]] = {
 _ALIASES = {"sec": "s", "v": "V", "mv": "mV", "n": "N", "mn": "mN", "un": "uN", "micron": "um"}
 _UNIT_SUFFIX = re.compile(r"^(.*?)\s*(?:\[([^\[\]]*)\]|\(([^()]*)\))\s*$")
 # magnitudes (in the canonical unit) beyond which a column without a unit looks like another unit
-_PLAUSIBLE = {"V": (1e-3, 1e3), "um": (1e-3, 1e4)}
+_PLAUSIBLE = {"V": (0.0, 1e3), "um": (1e-3, 1e4)}  # (a voltage near 0 V is a log at rest, not another unit)
 _VOLTAGE_RANGE = 10.0  # V: the drive range of the model (+-10 V)
 
 
@@ -107,8 +107,8 @@ def scale_blocks(blocks: Iterator[RawBlock], factors: Mapping[str, float]) -> It
 def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping[str, str],
                 path: str) -> list[str]:
     """Warnings for columns without a unit in the file whose largest magnitude over ``raws`` (the first
-    samples) is far outside the range a piezo cantilever log has: voltages of mV to kV, displacements of
-    nm to 1 cm. A displacement logged in metres (50e-6 for a 50 um stroke) is the case this catches."""
+    samples) is far outside the range a piezo cantilever log has: voltages up to 1 kV, displacements of
+    1 nm to 1 cm. A displacement logged in metres (50e-6 for a 50 um stroke) is the case this catches."""
     out = []
     for canon in ("Uy", "Uz", "y", "z"):
         if canon not in columns or units.get(canon):
@@ -121,7 +121,7 @@ def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping
         lo, hi = _PLAUSIBLE[q]
         if not math.isfinite(m) or m == 0.0 or lo <= m <= hi:
             continue
-        hint = {"V": "mV" if m > hi else "kV", "um": "m or mm" if m < lo else "nm"}[q]
+        hint = {"V": "mV", "um": "m or mm" if m < lo else "nm"}[q]
         out.append(f"{path}: column {columns[canon]}: no unit given and its largest magnitude {m:.3g} is "
                    f"implausible in {q} (is it in {hint}?); give the unit in the file, e.g. "
                    f"'{canon} [{q}]'")
