@@ -393,3 +393,17 @@ def test_mat73_struct_of_vectors(tmp_path, ref):
     with open(p, "r+b") as f:
         f.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: test HDF5 schema 1.00 .".ljust(116))
     _same(p, reference, "mat-v7.3")
+
+
+def test_tdms_time_channel_and_missing_library(tmp_path, monkeypatch, ref):
+    import sys
+
+    cols, reference = ref
+    nptdms = _need("nptdms")
+    p = tmp_path / "t.tdms"
+    with nptdms.TdmsWriter(p) as w:  # no waveform properties: the time is a channel
+        w.write_segment([nptdms.ChannelObject("Rig", "Time", cols["t"], properties={"unit_string": "s"})] +
+                        [nptdms.ChannelObject("Rig", c, cols[c]) for c in COLS[1:]])
+    _same(p, reference, "tdms")
+    monkeypatch.setitem(sys.modules, "nptdms", None)
+    _raises(p, "t.tdms", "needs npTDMS", "pip install 'piezo_uio[lab]'")
