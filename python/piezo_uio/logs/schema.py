@@ -59,7 +59,7 @@ class LogChunk:
 class LogInfo:
     """What is known about a log after :func:`open_log` (before the data are streamed).
 
-    format: "csv", "mat-v5", "mat-v7.3" or "npy"; n_samples: exact count, or None for CSV before the end
+    format: "csv", "mat-v5", "mat-v7.3", "npy", "mdf", "tdms", "hdf5", "parquet" or "feather"; n_samples: exact count, or None for CSV before the end
     (``n_samples_estimate`` is then from the file size); sample_time: of the data as yielded (the expected
     one when resampled); raw_sample_time: estimated from the file; columns: canonical name -> name in the
     file for every column found; has_force: whether Fy or Fz exists; units: canonical name -> the unit
