@@ -407,3 +407,14 @@ def test_tdms_time_channel_and_missing_library(tmp_path, monkeypatch, ref):
     _same(p, reference, "tdms")
     monkeypatch.setitem(sys.modules, "nptdms", None)
     _raises(p, "t.tdms", "needs npTDMS", "pip install 'piezo_uio[lab]'")
+
+
+def test_mdf4_float32_and_integer_channels_through_asammdf(tmp_path, ref):
+    cols, _ = ref
+    c = dict(cols)
+    c["Uy"] = cols["Uy"].astype(np.float32)  # not a plain float64: decoded by asammdf's get
+    c["Uz"] = np.round(cols["Uz"] * 100).astype(np.int16)
+    ch = logs.read_log(_mdf(tmp_path / "f32.mf4", c))
+    assert ch.U[:, 0].tobytes() == c["Uy"].astype(np.float64).tobytes()
+    assert ch.U[:, 1].tobytes() == c["Uz"].astype(np.float64).tobytes()
+    assert ch.delta.tobytes() == np.c_[cols["y"], cols["z"]].tobytes()  # the float64 ones as they are

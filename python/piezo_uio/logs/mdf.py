@@ -63,6 +63,7 @@ class _Group:
         self.fragments: list[Any] = []  # fragments still needed by some channel
         self.first = 0  # index of self.fragments[0]
         self.pos: dict[int, int] = {}  # channel to be read -> index of its next fragment
+        self.record = 0  # bytes per record (set by _plain)
 
     def want(self, i: int) -> None:
         """Channel ``i`` will be read (fragments are kept until every such channel has read them)."""
@@ -88,9 +89,32 @@ class _Group:
             while self.first < low:  # every channel has taken this fragment's samples
                 self.fragments.pop(0)
                 self.first += 1
+            offset = self._plain(i)
+            data = getattr(frag, "data", None)
+            count = getattr(frag, "record_count", -1)
+            if offset is not None and data is not None and count >= 0 and len(data) == count * self.record:
+                # a little-endian float64 at a fixed place in each record, no conversion, no invalidation
+                # bits: a strided view of the records (what asammdf's get would copy out, byte for byte)
+                yield np.ndarray((count,), dtype="<f8", buffer=data, offset=offset, strides=(self.record,))
+                continue
             samples, invalid = self.mdf.get(group=self.g, index=i, data=frag, samples_only=True, raw=False,
                                             ignore_invalidation_bits=True)
             yield _clean(samples, invalid)
+
+    def _plain(self, i: int) -> int | None:
+        """The byte offset of channel ``i`` in a record when it is a plain little-endian float64 (MDF4 data
+        type 4, 64 bits at bit 0, no conversion; a fixed-length or master channel) in a group without
+        invalidation bytes; else None (asammdf decodes it)."""
+        group = self.mdf.groups[self.g]
+        ch = group.channels[i]
+        cg = group.channel_group
+        if not str(getattr(self.mdf, "version", "")).startswith("4") or getattr(cg, "invalidation_bytes_nr", 1):
+            return None
+        if (ch.data_type, ch.bit_count, ch.bit_offset, ch.conversion, ch.channel_type) not in \
+                ((4, 64, 0, None, 0), (4, 64, 0, None, 2)):
+            return None
+        self.record = int(cg.samples_byte_nr)
+        return int(ch.byte_offset) if ch.byte_offset + 8 <= self.record else None
 
 
 def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
