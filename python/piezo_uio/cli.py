@@ -245,8 +245,7 @@ def cmd_export_header(args) -> int:
 
 
 # ----------------------------------------------------------------------------------------------- main
-_COLUMNS_HELP = ("other column names, e.g. y=disp_y,Uy=V1: a name, a full signal path, a struct field (Uy=rec.Y(3)) "
-                 "or a matrix column (y=data:4) (default: the canonical names, matched by a path's last part)")
+_COLUMNS_HELP = "other names: y=disp_y,Uy=V1, a path, rec.Y(3), data:4 (default: none)"
 
 _VERBOSE_HELP = "notes, e.g. a model's DC normalisation (default: off)"
 _QUIET_HELP = "errors and warnings only (default: off)"
