@@ -11,7 +11,8 @@ extension       what is written
 ==============  ==========================================================================================
 
 ``.mat`` outputs are staged: the rows go to a temporary .npy next to the target first (streamed, any
-length), then each column is written from its memory map, one at a time; the temporary file is removed
+length), then each column is written from its memory map, one at a time (one column in memory); the
+temporary file is removed
 whatever happens. ``extra`` adds variables to a .mat file (``excitation``'s From Workspace matrix).
 """
 
@@ -19,7 +20,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Mapping
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -89,12 +91,30 @@ def convert_npy(src: str, path: str, header: Sequence[str], extra: Mapping[str, 
         if not big:
             import scipy.io
 
-            variables = {h: np.ascontiguousarray(arr[:, j])[:, None] for j, h in enumerate(header)}
-            variables.update(extra or {})
-            scipy.io.savemat(f, variables, do_compression=False, oned_as="column")
+            scipy.io.savemat(f, _Columns(arr, header, extra or {}), do_compression=False, oned_as="column")
         else:
             _write_mat73(f, arr, header, extra or {})
     return n
+
+
+class _Columns(Mapping):
+    """The variables of a .mat file: column j of ``arr`` as ``header[j]`` (an n x 1 array made when it
+    is written, so that one column at a time is in memory), then ``extra``."""
+
+    def __init__(self, arr: np.ndarray, header: Sequence[str], extra: Mapping[str, np.ndarray]):
+        self.arr, self.index, self.extra = arr, {h: j for j, h in enumerate(header)}, extra
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.index:
+            return np.ascontiguousarray(self.arr[:, self.index[name]])[:, None]
+        return np.asarray(self.extra[name])
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self.index
+        yield from (k for k in self.extra if k not in self.index)
+
+    def __len__(self) -> int:
+        return len(self.index) + sum(1 for k in self.extra if k not in self.index)
 
 
 def _write_mat73(f: Any, arr: np.ndarray, header: Sequence[str], extra: Mapping[str, np.ndarray]) -> None:
