@@ -45,6 +45,22 @@ def _values(arrays: Iterator[Any]) -> Iterator[Any]:
         yield a.to_numpy(zero_copy_only=False)
 
 
+class _Batches:
+    """The record batches of a Feather file, each read once for all the columns (they read in step):
+    the last two stay cached."""
+
+    def __init__(self, reader: Any):
+        self.reader = reader
+        self.cache: dict[int, Any] = {}
+
+    def get(self, i: int) -> Any:
+        if i not in self.cache:
+            self.cache[i] = self.reader.get_batch(i)
+            for k in [k for k in self.cache if k < i - 1]:
+                del self.cache[k]
+        return self.cache[i]
+
+
 def open_arrow(path: str, fmt: str, mapping: Mapping[str, str], block_rows: int,
                required: Sequence[str] = REQUIRED) -> ArraySource:
     """The source of a Parquet (``fmt`` "parquet") or Feather / Arrow IPC ("feather") log."""
@@ -70,9 +86,11 @@ def open_arrow(path: str, fmt: str, mapping: Mapping[str, str], block_rows: int,
             reader = pa.ipc.open_file(source)
             schema = reader.schema
 
+            batches = _Batches(reader)
+
             def column(name: str) -> Iterator[Any]:
                 k = schema.get_field_index(name)
-                return _values(reader.get_batch(i).column(k) for i in range(reader.num_record_batches))
+                return _values(batches.get(i).column(k) for i in range(reader.num_record_batches))
 
             n = sum(reader.get_batch(i).num_rows for i in range(reader.num_record_batches))
     except (pa.ArrowException, OSError, ValueError) as exc:
