@@ -1,9 +1,11 @@
 """Reading a log: :func:`open_log` / :class:`LogReader` stream it in checked chunks, :func:`read_log` reads it whole.
 
-Formats: CSV, MATLAB .mat (v5 and v7.3) and the binary .npy (:mod:`~piezo_uio.logs.formats` chooses
-the reader; each format's rules are in its module). The columns and units are those of
-:mod:`~piezo_uio.logs.schema`; a column mapping (:mod:`~piezo_uio.logs.columns`) reads other names. The
-time base is checked, or the log resampled, as :mod:`~piezo_uio.logs.timebase` says.
+Formats: CSV, MATLAB .mat (v5 and v7.3; ControlDesk and Simulink structs), the binary .npy, MDF4, TDMS,
+HDF5, Parquet and Feather (:mod:`~piezo_uio.logs.formats` chooses the reader; each format's rules are in
+its module). The columns and units are those of :mod:`~piezo_uio.logs.schema`; a column mapping
+(:mod:`~piezo_uio.logs.columns`, :mod:`~piezo_uio.logs.signals`) reads other names; units the file gives
+are converted (:mod:`~piezo_uio.logs.units`, once per block, before any check). The time base is
+checked, or the log resampled, as :mod:`~piezo_uio.logs.timebase` says.
 
 NaN, inf or empty cells in U, y, z, F are invalid samples, counted in ``LogReader.stats``; a non-finite t
 is an error. Voltages beyond +-10 V are a warning, collected in ``LogReader.warnings`` (and logged to the
@@ -33,6 +35,7 @@ from piezo_uio.logs.columns import parse_column_map
 from piezo_uio.logs.formats import open_source
 from piezo_uio.logs.schema import ALL_COLUMNS, REQUIRED, VOLTAGE_LIMIT, LogChunk, LogInfo, LogStats
 from piezo_uio.logs.timebase import TS_WINDOW, estimate_ts, resample, sample_time, time_error
+from piezo_uio.logs.units import implausible, order_warnings, scale_blocks
 
 __all__ = ["LogReader", "open_log", "read_log"]
 
@@ -77,7 +80,8 @@ class LogReader:
             raise LogError(f"{self.path}: cannot open: no such file")
         self._src = open_source(self.path, mapping, self.chunk_size, _block_bytes, required)
         self._t_name = self._src.columns.get("t", "t")
-        self._blocks = self._src.blocks()
+        self._blocks = scale_blocks(self._src.blocks(), self._src.factors)
+        self._notes: list[str] = []
         try:
             self._open(expected_ts, ts_tolerance, resample)
         except BaseException:
@@ -101,8 +105,11 @@ class LogReader:
         self.info = LogInfo(
             path=self.path, format=src.format, n_samples=n_exact, n_samples_estimate=int(est),
             sample_time=ts, raw_sample_time=ts_raw, t_start=self._t0, has_force=src.has_force,
-            columns=dict(src.columns), resampled=self._resample,
+            columns=dict(src.columns), resampled=self._resample, units=dict(src.units),
         )
+        self._notes = implausible(head, src.columns, src.units, self.path)
+        if getattr(src, "positional", False):
+            self._notes += order_warnings(head, self.path)
         # check the window here, so that errors near the start surface at open time
         self._head = [self._check(r) for r in head]
         if pending is not None:
@@ -199,8 +206,9 @@ class LogReader:
 
     @property
     def warnings(self) -> list[str]:
-        """One-line warnings (voltages beyond +-10 V) for the samples read so far."""
-        out = []
+        """One-line warnings (implausible magnitudes without a unit, columns read by position that look
+        out of order, voltages beyond +-10 V) for the samples read so far."""
+        out = list(self._notes)
         for canon in ("Uy", "Uz"):
             k = self.stats.over_voltage.get(canon)
             if k:
@@ -295,7 +303,8 @@ class LogReader:
 def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
              expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
              chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED) -> LogReader:
-    """Open a log (CSV, .mat v5/v7.3, .npy by extension) for streaming (see :mod:`piezo_uio.logs.reader`).
+    """Open a log (CSV, .mat, .npy, MDF4, TDMS, HDF5, Parquet, Feather) for streaming (see
+    :mod:`piezo_uio.logs.reader`).
 
     required: the columns that must exist (default t, Uy, Uz, y, z); a missing non-required one reads as
     NaN (e.g. ``required=("t", "Uy", "Uz")`` for the input of ``simulate``, which has no y, z).
