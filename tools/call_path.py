@@ -14,7 +14,9 @@ reads like the data path has none or one. Paths:
 * ``lab`` (about a minute): the lab simulator's end to end, calibration logs -> identify -> design ->
   estimate (``piezo-uio demo``'s last part).
 
-A decorator's wrapper is transparent: the call it forwards counts from the wrapper's caller.
+A decorator's wrapper is transparent: the call it forwards counts from the wrapper's caller; a generator
+resumed by its consumer (a chain of block iterators, each wrapping the one below) is data flowing on, not
+a call.
 
 ``python tools/call_path.py [observer|demo|lab ...]`` (default: observer and demo) prints, per path, the count and each distinct upward
 call (caller module -> callee module: function).
@@ -23,6 +25,7 @@ call (caller module -> callee module: function).
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import tempfile
@@ -33,6 +36,7 @@ sys.path.insert(0, str(HERE))
 import import_graph  # noqa: E402  (the graph of the same tree)
 
 PACKAGE_DIR = import_graph.ROOT / import_graph.PACKAGE
+GENERATOR_FLAGS = inspect.CO_GENERATOR | inspect.CO_COROUTINE | inspect.CO_ASYNC_GENERATOR
 
 
 def _importers(edges: dict[str, set[str]]) -> dict[str, set[str]]:
@@ -74,6 +78,8 @@ def trace(run) -> list[tuple[str, str, str, str]]:
     def profile(frame, event, arg):
         if event != "call" or frame.f_back is None:
             return
+        if frame.f_code.co_flags & GENERATOR_FLAGS and frame.f_lasti > 0:
+            return  # a generator resumed by its consumer: data flowing on, not a call
         callee = module_of(frame.f_code.co_filename)
         back = frame.f_back
         while back.f_code.co_name == "wrapper" and back.f_back is not None:  # a decorator is transparent
