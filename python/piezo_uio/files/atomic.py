@@ -11,10 +11,62 @@ from typing import IO, Any
 
 from piezo_uio.errors import PiezoUIOError
 
-__all__ = ["AtomicWriter", "STDOUT", "output_kind"]
+__all__ = ["AtomicWriter", "STDOUT", "output_kind", "write_target"]
 
 #: The output path that means "standard output" (and, as a log, standard input).
 STDOUT = "-"
+
+_MAX_LINKS = 40  # symbolic links followed for one path, as the kernel (ELOOP)
+
+
+def write_target(path: str | os.PathLike[str], make_dirs: bool = False, verb: str = "write",
+                 _links: int = 0) -> str:
+    """The absolute path of the file that writing ``path`` replaces, resolved the way the kernel
+    resolves it when the file is opened: every folder on the way must exist (``missing/../x.csv`` is
+    not ``x.csv``: the kernel cannot go through ``missing``), a symbolic link is followed even when its
+    target does not exist yet (it is then the target's path that is checked again).
+
+    ``make_dirs``: the missing folders are created by the command (``--out-dir``): they are allowed,
+    but not with ``..`` or ``.`` after a missing one (a path that goes through a folder that does not
+    exist and back). PiezoUIOError naming the path for a missing folder, a name that ends in ``/``, too
+    many links."""
+    p = os.fspath(path)
+    if not p or p.endswith(os.sep) or os.path.basename(p) in (".", ".."):
+        raise PiezoUIOError(f"{p}: cannot {verb}: not a file name")
+    try:
+        os.stat(p)
+        return os.path.realpath(p)  # it exists: every component exists, so realpath is the kernel's answer
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        raise PiezoUIOError(f"{p}: cannot {verb}: {exc.strerror or exc}") from None
+    if os.path.islink(p):  # a dangling link: its target is created, resolved from the link's folder
+        if _links >= _MAX_LINKS:
+            raise PiezoUIOError(f"{p}: cannot {verb}: too many levels of symbolic links")
+        dest = os.path.join(os.path.dirname(p), os.readlink(p))
+        try:
+            return write_target(dest, make_dirs, verb, _links + 1)
+        except PiezoUIOError as exc:
+            if _links:
+                raise
+            raise PiezoUIOError(f"{p} (a symbolic link to) {exc}") from None
+    head, name = os.path.split(p)
+    parts = []  # the missing folders, innermost last
+    while head and not os.path.isdir(head):  # os.path.isdir: the kernel's resolution of the whole string
+        if os.path.islink(head):
+            raise PiezoUIOError(f"{p}: cannot {verb}: {head!r} is a symbolic link to a directory that does "
+                                "not exist")
+        if os.path.lexists(head):
+            raise PiezoUIOError(f"{p}: cannot {verb}: {head!r} is not a directory")
+        head, part = os.path.split(head)
+        parts.append(part)
+    if parts and not make_dirs:
+        missing = os.path.join(head, parts[-1])  # the first folder on the way that does not exist
+        raise PiezoUIOError(f"{p}: cannot {verb}: the directory {missing!r} does not exist")
+    if any(part in (".", "..") for part in parts):
+        raise PiezoUIOError(f"{p}: cannot {verb}: goes through a directory that does not exist and back "
+                            f"('..' after a missing directory)")
+    return os.path.join(os.path.realpath(head or "."), *reversed(parts), name)
 
 
 def output_kind(path: str | os.PathLike[str], verb: str = "write") -> str:
@@ -34,9 +86,7 @@ def output_kind(path: str | os.PathLike[str], verb: str = "write") -> str:
     try:
         st = os.stat(p)
     except FileNotFoundError:
-        real = os.path.realpath(p)
-        if not os.path.isdir(os.path.dirname(real) or "."):
-            raise PiezoUIOError(f"{p}: cannot {verb}: the directory {os.path.dirname(real)!r} does not exist") from None
+        write_target(p, verb=verb)  # a missing folder on the way (or a dangling link into one): refused
         return "atomic"
     except OSError as exc:
         raise PiezoUIOError(f"{p}: cannot {verb}: {exc.strerror or exc}") from None
@@ -51,8 +101,8 @@ def output_kind(path: str | os.PathLike[str], verb: str = "write") -> str:
 
 class AtomicWriter:
     """Context manager writing a file atomically: a temporary file in the same directory, renamed over
-    ``path`` with os.replace when the block ends normally (with the usual permissions, not mkstemp's
-    0600), deleted when it raises (any exception, including KeyboardInterrupt). ``mode`` "w" (text,
+    ``path`` with os.replace when the block ends normally (with the permissions of the file it replaces,
+    or for a new file the usual ones, not mkstemp's 0600), deleted when it raises (any exception, including KeyboardInterrupt). ``mode`` "w" (text,
     UTF-8, newline "\\n") or "wb". Yields the open file object.
 
     Special outputs (see :func:`output_kind`) are never replaced: ``-`` writes to standard output, a
@@ -105,8 +155,18 @@ class AtomicWriter:
             except OSError as exc:
                 raise self._fail(exc) from None
             return self._f
-        target = os.path.realpath(self.path)  # a symbolic link: its target is replaced, the link stays
+        # where the kernel resolves the path (a symbolic link: its target is replaced, the link stays)
+        try:
+            target = write_target(self.path, verb=self.verb)
+        except PiezoUIOError as exc:
+            raise self.error(str(exc)) from None
         self._target = target
+        try:  # an existing file keeps its permissions; a new one gets the usual ones (not mkstemp's 0600)
+            self._mode = stat.S_IMODE(os.stat(target).st_mode)
+        except OSError:
+            umask = os.umask(0)
+            os.umask(umask)
+            self._mode = 0o666 & ~umask
         directory = os.path.dirname(target)
         try:
             fd, self._tmp = tempfile.mkstemp(prefix="." + os.path.basename(target) + ".",
@@ -148,9 +208,7 @@ class AtomicWriter:
                     self._f.flush()
                     os.fsync(self._f.fileno())
                 self._f.close()
-                umask = os.umask(0)
-                os.umask(umask)
-                os.chmod(self._tmp, 0o666 & ~umask)
+                os.chmod(self._tmp, self._mode)
                 os.replace(self._tmp, self._target)
                 self._tmp = None
         except OSError as e:

@@ -4,8 +4,10 @@
   an unknown extension is refused (a ``.npy`` never receives CSV text).
 * :func:`check_paths`: no output is one of the inputs or another output: the *same file*, not just the
   same string (``os.stat`` device and inode for existing files, which catches hard links, symbolic
-  links and ``./`` spellings; the resolved path for names that do not exist yet). Every command calls it
-  with every path it will read and write, generated names included, before it writes anything.
+  links and ``./`` spellings; for names that do not exist yet, the path the write will create,
+  resolved as the kernel resolves it (:func:`~piezo_uio.files.atomic.write_target`: a folder that does
+  not exist cannot be gone through with ``..``, a dangling link leads to its target). Every command
+  calls it with every path it will read and write, generated names included, before it does any work.
 """
 
 from __future__ import annotations
@@ -14,9 +16,13 @@ import os
 from typing import Iterable, Mapping, Sequence
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.files.atomic import STDOUT
+from piezo_uio.files.atomic import STDOUT, write_target
 
-__all__ = ["output_format", "check_paths", "FORMATS"]
+__all__ = ["output_format", "check_paths", "FORMATS", "DIR_OPTIONS"]
+
+#: The outputs generated inside a folder that the command creates (``estimate --out-dir``,
+#: ``identify --report``): their missing folders are allowed (not gone through with ``..``).
+DIR_OPTIONS = frozenset({"--out-dir", "--report"})
 
 #: Extensions (lower case) accepted for each kind of output, and the format each one means.
 FORMATS: Mapping[str, Mapping[str, str]] = {
@@ -58,13 +64,17 @@ def _special(path: str) -> bool:
     return stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISFIFO(mode)
 
 
-def _identity(path: str) -> tuple:
+def _identity(path: str, label: str = "") -> tuple:
     """What makes two paths the same file: (device, inode) of an existing file (links followed), else
-    the resolved absolute path."""
+    the path the write will create (:func:`~piezo_uio.files.atomic.write_target`; PiezoUIOError naming
+    the option for a path no write can take)."""
     try:
         st = os.stat(path)
     except OSError:
-        return ("path", os.path.realpath(path))
+        try:
+            return ("path", write_target(path, make_dirs=label in DIR_OPTIONS))
+        except PiezoUIOError as exc:
+            raise PiezoUIOError(f"{label} {exc}" if label else str(exc)) from None
     return ("inode", st.st_dev, st.st_ino)
 
 
@@ -99,7 +109,7 @@ def check_paths(inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
                 raise PiezoUIOError(f"{label} {p}: standard output is already the output of {stdout_by}")
             stdout_by = label
             continue
-        key = _identity(p)
+        key = _identity(p, label)
         if key in seen_in:
             ilabel, ip = seen_in[key]
             what = "is the input" if os.path.abspath(ip) == os.path.abspath(p) else "is the same file as the input"

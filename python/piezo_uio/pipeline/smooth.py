@@ -45,6 +45,7 @@ from typing import Callable
 import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.files.atomic import output_kind, write_target
 from piezo_uio.logs import EstimateWriter, open_log, progress
 from piezo_uio.observer.smoother import SmootherModel
 from piezo_uio.pipeline.summary import LogTally
@@ -145,11 +146,18 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     sm = SmootherModel(observer)
     est = Estimator(sm.forward, sm.model)
     width = LEAD + sm.na + 2
-    out_dir = os.path.dirname(os.path.abspath(output)) or "."
     sfd = None
-    try:  # next to the output (same file system as the result); a special output (a pipe): the temp dir
+    # next to the file the output replaces (the same file system as the result); a special output
+    # (standard output, a device, a FIFO) or a folder that takes no new file: the temporary folder
+    out_dir = None
+    if output_kind(output) == "atomic":
+        out_dir = os.path.dirname(write_target(output))
+    try:
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp", dir=out_dir)
     except OSError:
+        if out_dir is None:
+            raise PiezoUIOError(f"{output}: cannot create the smoother's temporary file in "
+                                f"{tempfile.gettempdir()!r}") from None
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh, open_log(log_path, columns=columns, expected_ts=sm.Ts,
@@ -194,6 +202,9 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
                     acc.add(np.ascontiguousarray(blk[:, 2:4]), F_s, valid)
                 if buf is not None:
                     buf.add(blk[:, 0], F_s, blk[:, 4:6], d_s, blk[:, 2:4] if has_force else None)
+    except OSError as exc:  # the temporary store (the log and the output name themselves): a full disk
+        raise PiezoUIOError(f"{output}: cannot smooth: the temporary file in "
+                            f"{os.path.dirname(tmp)!r}: {exc.strerror or exc}") from None
     finally:
         if sfd is not None:
             os.close(sfd)
