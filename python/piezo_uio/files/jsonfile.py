@@ -1,8 +1,9 @@
 """The tool's JSON files (model, observer and summary files).
 
 Reading (:func:`load_json`): no content can make a traceback: a size cap, integers of bounded length,
-nesting depth within what the parser handles; every problem is one line naming the file (and the line and
-column where the JSON parser gives one).
+nesting depth of at most :data:`MAX_DEPTH`, no key twice in one object (JSON parsers disagree on which
+one wins: the file is ambiguous); every problem is one line naming the file (and the line and column
+where the JSON parser gives one).
 
 Writing (:func:`json_ready`, :func:`save_json`): one rule for every file the tool writes: arrays become
 nested lists, complex numbers ``[re, im]``, numpy scalars Python numbers, and every non-finite number
@@ -21,10 +22,41 @@ from piezo_uio.errors import ModelError, PiezoUIOError
 from piezo_uio.files.atomic import AtomicWriter
 from piezo_uio.limits import JSON_MAX_BYTES
 
-__all__ = ["load_json", "json_ready", "save_json", "MAX_INT_DIGITS"]
+__all__ = ["load_json", "json_ready", "save_json", "MAX_INT_DIGITS", "MAX_DEPTH"]
 
 #: An integer literal with more digits than this is refused (no parameter needs more than 20).
 MAX_INT_DIGITS = 100
+#: Arrays and objects nested deeper than this are refused (the deepest file the tool writes: 6).
+MAX_DEPTH = 64
+
+
+class _Duplicate(ValueError):
+    pass
+
+
+def _unique_keys(pairs: list) -> dict:
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise _Duplicate(k)
+        out[k] = v
+    return out
+
+
+def _depth_exceeds(obj: Any, limit: int) -> bool:
+    """True when ``obj`` (parsed JSON) nests lists and dicts deeper than ``limit`` (iterative: no
+    recursion, whatever the depth)."""
+    stack = [(obj, 1)]
+    while stack:
+        o, depth = stack.pop()
+        if isinstance(o, dict):
+            o = o.values()
+        elif not isinstance(o, list):
+            continue
+        if depth > limit:
+            return True
+        stack.extend((v, depth + 1) for v in o if isinstance(v, (list, dict)))
+    return False
 
 
 class _TooLong(ValueError):
@@ -61,15 +93,22 @@ def load_json(path: str | os.PathLike[str], error: type[Exception] = ModelError,
     if text.startswith("\ufeff"):
         text = text[1:]
     try:
-        return json.loads(text, parse_int=_parse_int, parse_constant=_parse_constant)
+        data = json.loads(text, parse_int=_parse_int, parse_constant=_parse_constant,
+                          object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise error(f"{src}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from None
     except _TooLong as exc:
         raise error(f"{src}: invalid {what}: {exc}") from None
+    except _Duplicate as exc:
+        raise error(f"{src}: invalid {what}: the key {str(exc)[:80]!r} appears twice in one object "
+                    "(which one counts would be a guess)") from None
     except RecursionError:
         raise error(f"{src}: invalid {what}: JSON nested too deeply") from None
     except (ValueError, OverflowError) as exc:
         raise error(f"{src}: invalid JSON: {str(exc)[:120]}") from None
+    if _depth_exceeds(data, MAX_DEPTH):
+        raise error(f"{src}: invalid {what}: JSON nested deeper than {MAX_DEPTH} levels")
+    return data
 
 
 def json_ready(obj: Any) -> Any:
