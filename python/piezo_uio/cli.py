@@ -86,6 +86,7 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.limits import INPUT_LIMIT
     from piezo_uio.logs import LogChunk, read_log, write_csv_atomic, write_npy
     from piezo_uio.runtime.plant import Plant
 
@@ -97,7 +98,13 @@ def cmd_simulate(args) -> int:
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     with _NamingFile(args.model):
-        delta = Plant(model).simulate(U, F)
+        delta, status = Plant(model).simulate_with_status(U, F)
+    held = int(np.count_nonzero(status))
+    if held:  # (a sample beyond the input limit or not finite: held, as the observers hold it)
+        first = int(np.flatnonzero(status)[0])
+        print(f"piezo-uio: warning: {args.input}: {held} sample(s) with U or F not finite or beyond "
+              f"+-{INPUT_LIMIT:g} (V, mN) held at the last valid value, the first at t = {log.t[first]:g} s",
+              file=sys.stderr)
     if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
         write_npy(args.output, LogChunk(log.t, U, delta, F, 0))
     else:

@@ -3,12 +3,23 @@ treated as invalid. One place, so that the readers, the observers and the docume
 
 from __future__ import annotations
 
-__all__ = ["INPUT_LIMIT", "MAX_LINE_BYTES", "MAT5_MAX_BYTES", "JSON_MAX_BYTES"]
+__all__ = ["INPUT_LIMIT", "MODEL_OUTPUT_LIMIT", "MODEL_VOLTAGE_LIMIT", "MAX_LINE_BYTES", "MAT5_MAX_BYTES",
+           "JSON_MAX_BYTES"]
 
 #: |U| [V] or |y|, |z| [um] beyond this is not a measurement of a piezo actuator (stroke +-50 um, drive
 #: +-10 V to a few 100 V): the observers (C++ ``piezo_uio::kInputLimit``, the C API, the Python
 #: references) treat such a finite sample like a NaN one: voltage held, displacement predicted.
 INPUT_LIMIT = 1e6
+
+#: A model's hysteresis Gamma_ij may reach at most this [um] for any voltage |U| <= INPUT_LIMIT (creep
+#: included): beyond it the products the plant and the observers form (the state, the gains times the
+#: state, the squares of the error sums) can overflow. No piezo model comes near it (a PI of 10 um/V gives
+#: 1e7 um at 1e6 V); the bound only keeps numbers that would end in inf or NaN rows out at load.
+MODEL_OUTPUT_LIMIT = 1e100
+
+#: Thresholds and edges of a hysteresis operator [V] lie within +-this; Everett cells are at least
+#: 1e-12 of this wide relative to their edges (see ``model.hysteresis_params.check_params``).
+MODEL_VOLTAGE_LIMIT = 1e12
 
 #: A CSV log line (header, comment or row) longer than this many bytes (without its line break) is an
 #: error naming the line: a log row is under 200 bytes, so a longer "line" is a file without line

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from piezo_uio.errors import ModelError
+from piezo_uio.limits import INPUT_LIMIT, MODEL_OUTPUT_LIMIT, MODEL_VOLTAGE_LIMIT
 from piezo_uio.model.conventions import KINDS, MAX_CREEP_MODES, MAX_POLY, TRANSFERS
 from piezo_uio.model.fields import (
     as_object,
@@ -289,6 +290,54 @@ def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None
             raise field_error(src, f"{path}.creep.time_constants[{bad[0]}]", f"must be > 0, got {float(tau[bad[0]])!r}")
         if not c.static_factor != 0.0:
             raise field_error(src, f"{path}.creep.gains", "1 + sum(gains) is 0: the transfer would have no static gain")
+    _check_range(p, src, path)
+
+
+def output_bound(p) -> float:
+    """An upper bound of |Gamma(U)| [um] over every input history with |U| <= INPUT_LIMIT (a play
+    operator's output never exceeds the largest |U| it saw), creep included; inf when it overflows."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if isinstance(p, (PIParams, APIParams)):
+            b = float(np.sum(np.abs(p.weights))) * INPUT_LIMIT
+            if isinstance(p, APIParams):
+                powers = INPUT_LIMIT ** np.arange(2, p.poly.size + 2, dtype=np.float64)
+                b += float(np.sum(np.abs(p.poly) * powers))
+        else:
+            b = float(np.sum(np.abs(p.weights))) + abs(p.linear) * INPUT_LIMIT
+        if p.creep is not None:
+            b *= 1.0 + float(np.sum(np.abs(p.creep.gains)))
+    return b if math.isfinite(b) else math.inf
+
+
+def _check_range(p, src, path) -> None:
+    """Thresholds and edges within +-MODEL_VOLTAGE_LIMIT, Everett cells wide enough to divide by, and
+    the output within MODEL_OUTPUT_LIMIT: values whose products overflow are refused here, at load, not
+    left to become inf or NaN at run time."""
+    volts, name = (p.thresholds, "thresholds") if isinstance(p, (PIParams, APIParams)) else (p.edges, "edges")
+    big = np.flatnonzero(np.abs(volts) > MODEL_VOLTAGE_LIMIT)
+    if big.size:
+        raise field_error(src, f"{path}.{name}[{big[0]}]", f"{float(volts[big[0]])!r} V is beyond "
+                          f"+-{MODEL_VOLTAGE_LIMIT:g} V")
+    if isinstance(p, EverettParams):
+        scale = np.maximum(1.0, np.maximum(np.abs(volts[:-1]), np.abs(volts[1:])))
+        narrow = np.flatnonzero(np.diff(volts) < 1e-12 * scale)
+        if narrow.size:
+            i = int(narrow[0])
+            raise field_error(src, f"{path}.edges[{i + 1}]", f"cell {i} from {float(volts[i])!r} to "
+                              f"{float(volts[i + 1])!r} V is narrower than 1e-12 of its edges")
+    b = output_bound(p)
+    if not b <= MODEL_OUTPUT_LIMIT:
+        what = "weights" + (", poly" if isinstance(p, APIParams) else "") + \
+            (", linear" if isinstance(p, (PreisachParams, EverettParams)) else "") + \
+            (", creep gains" if p.creep is not None else "")
+        raise field_error(src, path, f"the output would reach {b:.3g} um at |U| = {INPUT_LIMIT:g} V, beyond "
+                          f"{MODEL_OUTPUT_LIMIT:g} um (its {what} are out of any piezo's range; the "
+                          "products of the plant and observer would overflow)")
+    tau = p.creep.time_constants if p.creep is not None else np.zeros(0)
+    small = np.flatnonzero(tau < 1e-12)
+    if small.size:
+        raise field_error(src, f"{path}.creep.time_constants[{small[0]}]",
+                          f"{float(tau[small[0]])!r} s is below 1e-12 s")
 
 
 _KEYS = {"pi": ("thresholds", "weights"), "api": ("thresholds", "weights", "poly"),
@@ -368,7 +417,13 @@ def hysteresis_to_dict(p, version: int = 2) -> dict:
 
 def scaled(p, gain: float):
     """The operator with its output multiplied by ``gain`` (DC normalisation: weights, poly and Preisach
-    weights scaled; creep gains are relative and stay)."""
+    weights scaled; creep gains are relative and stay). A product that overflows is inf, refused by
+    :func:`check_params` (which names the key)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _scaled(p, gain)
+
+
+def _scaled(p, gain: float):
     if isinstance(p, APIParams):
         return APIParams(p.thresholds, p.weights * gain, p.poly * gain, p.creep)
     if isinstance(p, PIParams):

@@ -24,6 +24,7 @@ import numpy as np
 
 from piezo_uio import _core
 from piezo_uio.errors import ModelError, PiezoUIOError
+from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.model.conventions import TRANSFERS
 from piezo_uio.model.model import Model
 from piezo_uio.model.realization import discretize
@@ -82,6 +83,16 @@ def _as_rows(a, name: str, n: int | None = None, copy: bool = True) -> np.ndarra
     return arr
 
 
+def _beyond_limit_as_nan(a: np.ndarray) -> np.ndarray:
+    """``a``, or a copy of it with every value beyond INPUT_LIMIT replaced by NaN (the caller's array
+    is never changed)."""
+    bad = ~(np.abs(a) <= INPUT_LIMIT)
+    if bad.any():
+        a = a.copy()
+        a[bad] = np.nan
+    return a
+
+
 class Plant:
     """The plant of Eq. 1 in C++: ``simulate(U, F) -> delta``, state kept between calls."""
 
@@ -106,11 +117,23 @@ class Plant:
 
     def simulate(self, U, F=None) -> np.ndarray:
         """U (N, 2) [V], F (N, 2) [mN] or None (zero force) -> delta (N, 2) [um]."""
-        U = _as_rows(U, "U")
+        return self.simulate_with_status(U, F)[0]
+
+    def simulate_with_status(self, U, F=None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`simulate` and the status of each sample (N,) (STATUS_VOLTAGE_HELD, STATUS_FORCE_HELD
+        bits, 0 for a sample run as given). A U or F component beyond ``limits.INPUT_LIMIT`` (1e6 V, mN)
+        is held like a non-finite one, as the observers do: no piezo's drive or force, and the plant's
+        products would overflow. ModelError when the response overflows anyway (it is never returned
+        as inf or NaN rows)."""
+        U = _beyond_limit_as_nan(_as_rows(U, "U"))
         if F is not None:
-            F = _as_rows(F, "F", U.shape[0])
-        delta, _status = self._core.simulate(U, F)
-        return delta
+            F = _beyond_limit_as_nan(_as_rows(F, "F", U.shape[0]))
+        delta, status = self._core.simulate(U, F)
+        bad = np.flatnonzero(~np.all(np.isfinite(delta), axis=1))
+        if bad.size:
+            raise ModelError(f"the simulated displacement overflows at sample {int(bad[0])}: the model's "
+                             "values are too large for these inputs")
+        return delta, np.asarray(status)
 
     def step(self, Uy: float, Uz: float, Fy: float = 0.0, Fz: float = 0.0) -> tuple[float, float, int]:
         """One sample -> (y, z, status): status bits STATUS_VOLTAGE_HELD (a non-finite U) and

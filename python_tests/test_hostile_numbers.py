@@ -1,0 +1,106 @@
+"""Hostile numbers, second round: model values whose products overflow are refused at load (naming the
+file and the key), the plant simulator holds an input beyond the input limit as the observers do and
+never writes inf or NaN rows, the figures of a summary are computed without overflow."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import test_hostile as hostile
+from piezo_uio.errors import ModelError
+from piezo_uio.model.model import Model
+
+obs_file, ws = hostile.obs_file, hostile.ws  # the shared fixtures: the paper's observer, the work folder
+refused, run, rd, wr = hostile.refused, hostile.run, hostile.rd, hostile.wr
+log_arrays, write_csv = hostile.log_arrays, hostile.write_csv
+
+
+def _v2(m):
+    m["version"] = 2
+    return m
+
+
+def _set_yy(m, entry):
+    _v2(m)["hysteresis"]["yy"] = entry
+
+
+#: a change to the model -> the key the error names (each one a model that would end in inf or NaN)
+OVERFLOWING_MODELS = {
+    "a weight near 1e308": (lambda m: m["hysteresis"]["yy"]["weights"].__setitem__(0, 1e308), "hysteresis.yy"),
+    "weights of 1e96": (lambda m: m["hysteresis"]["zz"].__setitem__("weights", [1e96] * 15), "hysteresis.zz"),
+    "a threshold near 1e308": (lambda m: m["hysteresis"]["yy"]["thresholds"].__setitem__(14, 1e308),
+                               "hysteresis.yy.thresholds[14]"),
+    "preisach edges near 1e308": (lambda m: _set_yy(m, {"kind": "preisach", "edges": [-1e308, 0, 1e308],
+                                                        "weights": [1, 1, 1]}), "hysteresis.yy.edges[0]"),
+    "everett edges near 1e308": (lambda m: _set_yy(m, {"kind": "everett", "edges": [-10, 0, 1e308],
+                                                       "weights": [1, 1, 1]}), "hysteresis.yy.edges[2]"),
+    "everett cells of 1e-300 V": (lambda m: _set_yy(m, {"kind": "everett", "edges": [0, 1e-300, 2e-300],
+                                                        "weights": [1, 1, 1]}), "hysteresis.yy.edges[1]"),
+    "a linear term near 1e308": (lambda m: _set_yy(m, {"kind": "everett", "edges": [-10, 0, 10],
+                                                       "weights": [1, 1, 1], "linear": 1e308}), "hysteresis.yy"),
+    "an api polynomial of 1e90": (lambda m: _set_yy(m, {"kind": "api", "thresholds": [0.0], "weights": [1.0],
+                                                        "poly": [0.0, 0.0, 1e90]}), "hysteresis.yy"),
+    "creep gains near 1e308": (lambda m: _v2(m)["hysteresis"]["yy"].__setitem__(
+        "creep", {"time_constants": [1.0], "gains": [1e308]}), "hysteresis.yy"),
+    "a creep time constant of 1e-320 s": (lambda m: _v2(m)["hysteresis"]["yy"].__setitem__(
+        "creep", {"time_constants": [1e-320], "gains": [0.1]}), "hysteresis.yy.creep.time_constants[0]"),
+    "a DC gain that scales the weights beyond": (
+        lambda m: m["dynamics"]["yy"].__setitem__("num", [v * 1e98 for v in m["dynamics"]["yy"]["num"]]),
+        "hysteresis.yy"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OVERFLOWING_MODELS))
+def test_model_values_whose_products_overflow_are_refused_at_load(ws, capsys, case):
+    change, key = OVERFLOWING_MODELS[case]
+    m = json.loads(rd("model.json"))
+    change(m)
+    wr("m.json", json.dumps(m))
+    refused(ws, ["simulate", "m.json", "good.csv", "-o", "s.csv"], capsys, "m.json", key)
+    refused(ws, ["design", "m.json", "-o", "o.json"], capsys, "m.json", key)
+    refused(ws, ["estimate", "m.json", "good.csv", "-o", "e.csv"], capsys, "m.json", key)
+    o = json.loads(rd("obs.json"))  # the same model section in an observer file
+    o["model"] = m
+    wr("o.json", json.dumps(o))
+    refused(ws, ["estimate", "o.json", "good.csv", "-o", "e.csv"], capsys, "o.json", key)
+    refused(ws, ["export-header", "o.json", "-o", "e.hpp", "--scalar", "double"], capsys, "o.json", key)
+
+
+def test_a_plausible_extreme_model_still_loads(ws):
+    m = json.loads(rd("model.json"))
+    m["hysteresis"]["yy"]["weights"] = [1e3] * 15  # 15 mm/V: absurd for a piezo, but computable
+    Model.from_dict(m, source="m.json")
+    _v2(m)["hysteresis"]["zz"]["creep"] = {"time_constants": [1e-6, 1e6], "gains": [10.0, -0.5]}
+    Model.from_dict(m, source="m.json")
+
+
+@pytest.mark.parametrize("col,value", [(1, 1e308), (2, -1e308), (1, 2e6), (5, 1e308)])
+def test_simulate_holds_an_input_beyond_the_limit_and_says_so(ws, capsys, col, value):
+    a = log_arrays(force=True)
+    a[100, col] = value
+    write_csv("big.csv", a, names="t,Uy,Uz,y,z,Fy,Fz")
+    rc, _out, err = run(["simulate", "paper", "big.csv", "-o", "s.csv", "-q"], capsys)
+    assert rc == 0, err
+    out = np.genfromtxt("s.csv", delimiter=",", names=True)
+    assert np.all(np.isfinite(out["y"])) and np.all(np.isfinite(out["z"]))
+    assert "held" in err and "big.csv" in err
+    assert np.max(np.abs(out["y"])) < 100.0  # the paper's stroke, not an overflow
+
+
+def test_plant_simulate_never_returns_non_finite_rows_nor_changes_its_input():
+    from piezo_uio.model.loader import load_model
+    from piezo_uio.runtime.plant import Plant
+
+    model = load_model("paper")
+    U = np.zeros((50, 2))
+    U[10, 0] = 1e308
+    keep = U.copy()
+    delta = Plant(model).simulate(U)
+    assert np.all(np.isfinite(delta))
+    assert np.array_equal(U, keep, equal_nan=True)
+    with pytest.raises(ModelError):
+        Model.from_dict(dict(model.to_dict(), hysteresis={
+            k: {"thresholds": [0.0], "weights": [1e308]} for k in ("yy", "yz", "zy", "zz")}))
