@@ -104,3 +104,55 @@ def test_plant_simulate_never_returns_non_finite_rows_nor_changes_its_input():
     with pytest.raises(ModelError):
         Model.from_dict(dict(model.to_dict(), hysteresis={
             k: {"thresholds": [0.0], "weights": [1e308]} for k in ("yy", "yz", "zy", "zz")}))
+
+
+def _spiked_log(path):
+    """good.csv with reference forces, 4 displacements beyond the input limit and one reference force
+    of 1e308 mN."""
+    a = log_arrays(force=True)
+    a[100:104, 3] = 2e6
+    a[200, 5] = 1e308
+    write_csv(path, a, names="t,Uy,Uz,y,z,Fy,Fz")
+
+
+@pytest.mark.parametrize("smooth", [[], ["--smooth"]])
+@pytest.mark.parametrize("out", ["e.csv", "e.npy"])
+def test_invalid_samples_counted_as_flagged_and_rms_computed_scaled(ws, capsys, smooth, out):
+    _spiked_log("big.csv")
+    rc, _o, err = run(["estimate", "obs.json", "big.csv", "-o", out, "--summary", "s.json", "-q"] + smooth, capsys)
+    assert rc == 0, err
+    s = json.loads(rd("s.json"))
+    assert s["invalid_samples"] == 4
+    fy = s["errors"]["Fy"]
+    assert fy["max_error_mN"] == pytest.approx(1e308)
+    assert fy["rms_error_mN"] == pytest.approx(1e308 / np.sqrt(fy["samples"]), rel=1e-9)  # (not null)
+    assert s["errors"]["Fz"]["rms_error_mN"] < 10.0
+    # -q: errors and warnings only: both warnings on stderr, naming the log
+    lines = err.strip().split("\n")
+    assert any("4 finite sample(s) treated as invalid" in x and "big.csv" in x for x in lines), err
+    assert any("sum of squares of the Fy errors" in x for x in lines), err
+
+
+def test_the_console_line_never_prints_a_300_digit_number(ws, capsys):
+    _spiked_log("big.csv")
+    rc, out, err = run(["estimate", "obs.json", "big.csv", "-o", "e.csv"], capsys)
+    assert rc == 0, err
+    line = [x for x in out.split("\n") if x.startswith("big.csv:")][0]
+    assert "1e+308" in line and len(line) < 200, line
+
+
+def test_error_accumulator_matches_a_scaled_reference():
+    from piezo_uio.pipeline.summary import ErrorAccumulator
+
+    rng = np.random.default_rng(0)
+    F = rng.normal(size=(1000, 2))
+    F_hat = F + rng.normal(size=(1000, 2))
+    F[7, 0] = 3e200
+    acc = ErrorAccumulator()
+    for k in range(0, 1000, 300):
+        acc.add(F[k:k + 300], F_hat[k:k + 300], np.ones(len(F[k:k + 300]), bool))
+    e = (F_hat - F) / 3e200
+    res = acc.result()
+    assert res["Fy"]["rms_error_mN"] == pytest.approx(3e200 * np.sqrt(np.mean(e[:, 0] ** 2)), rel=1e-12)
+    assert res["Fz"]["rms_error_mN"] == pytest.approx(np.sqrt(np.mean((F_hat[:, 1] - F[:, 1]) ** 2)), rel=1e-12)
+    assert len(acc.warnings()) == 1

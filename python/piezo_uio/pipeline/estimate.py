@@ -31,7 +31,7 @@ from piezo_uio.pipeline.outputs import (
 from piezo_uio.pipeline.pool import run_in_workers, run_job, usable_cpus
 from piezo_uio.pipeline.smooth import smooth_log
 from piezo_uio.pipeline.stages import OrderedWriter, ReadAhead
-from piezo_uio.pipeline.summary import LogTally, summary_line, write_summary
+from piezo_uio.pipeline.summary import LogTally, echo_warnings, summary_line, write_summary
 
 __all__ = ["estimate_log", "estimate_logs"]
 
@@ -61,7 +61,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                 progress(info.n_samples or info.n_samples_estimate, log_name(log_path), quiet) as bar, \
                 ReadAhead(reader.iter_chunks()) as chunks, OrderedWriter() as out:
             # output rows and status flags in reused buffers (a buffer is reused once the writer is done
-            # with it and no view of it is left); the error sums are accumulated by run_rows
+            # with it and no view of it is left); the error sums are accumulated by run_rows, per chunk
             row_pool = BufferPool(len(writer.columns))
             status_pool = BufferPool(0, np.uint8)
             err_sums = np.zeros(6)
@@ -74,6 +74,9 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                                                 status=status_pool.get(n, chunk_size),
                                                 F=chunk.F if acc is not None else None, errors=err_sums)
                     tally.add(chunk.U, status)
+                    if acc is not None:  # (per chunk: a sum of squares that overflows is summed again, scaled)
+                        acc.absorb(err_sums, chunk.F, rows[:, 1:3], status == 0)
+                        err_sums[:] = 0.0
                     status = None
                     out.submit(writer.write_rows, rows)
                     if buf is not None:
@@ -92,6 +95,9 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                                             out=room, status=status_pool.get(m, chunk_size),
                                             F=F if acc is not None else None, errors=err_sums)
                     tally.add(chunk.U[part], st)
+                    if acc is not None:
+                        acc.absorb(err_sums, F, rows[:, 1:3], st == 0)
+                        err_sums[:] = 0.0
                     st = None
                     if buf is not None:
                         buf.add(chunk.t[part], rows[:, 1:3], chunk.delta[part], rows[:, 3:5], F)
@@ -99,8 +105,6 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                     writer.commit_rows(m)
                     done += m
                 bar.update(n)
-        if acc is not None:
-            acc.absorb(err_sums)
         result = tally.summary(log_path, output, observer.method, reader.stats, info.sample_time, reader.warnings)
     tally.finish(result, log_path, output, summary, plot, observer.method, echo, quiet)
     return result
@@ -162,10 +166,10 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
         for r in results:
             if "error" in r:
                 echo(f"failed: {r['error']}")
-            elif jobs > 1 and not quiet:
-                for w in r.get("warnings", []):
-                    echo(f"warning: {r['log']}: {w}")
-                echo(summary_line(r, os.path.join(out_dir, r["output"])))
+            elif jobs > 1:
+                echo_warnings(r, r["log"], echo, quiet)
+                if not quiet:
+                    echo(summary_line(r, os.path.join(out_dir, r["output"])))
     if summary:
         write_summary(summary, results)
     if failed:

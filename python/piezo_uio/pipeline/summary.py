@@ -18,42 +18,74 @@ from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.pipeline.outputs import log_name
 
 __all__ = ["PLOT_POINTS", "ErrorAccumulator", "VoltageRange", "PlotBuffer", "LogTally", "write_summary",
-           "summary_line"]
+           "summary_line", "echo_warnings"]
 
 PLOT_POINTS = 20_000  #: at most about this many points per curve in --plot (every k-th sample beyond)
+_AXES = ("Fy", "Fz")
 
 
 @dataclass
 class ErrorAccumulator:
-    """Running per-axis max |error| and RMS error of F_hat against F over valid samples."""
+    """Running per-axis max |error| and RMS error of F_hat against F over valid samples.
+
+    The sum of squares is kept as ``scale**2 * sq`` (per axis): a chunk whose plain sum of squares
+    overflows float64 (errors beyond about 1e154 mN, e.g. a reference force of 1e308) is summed again
+    scaled by its largest error, so that the RMS is the true, finite one; :attr:`scaled` says on which
+    axes that happened (the summary then has a warning)."""
 
     n: np.ndarray = field(default_factory=lambda: np.zeros(2))
     sq: np.ndarray = field(default_factory=lambda: np.zeros(2))
     max: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    scale: np.ndarray = field(default_factory=lambda: np.ones(2))
+    scaled: list = field(default_factory=list)
 
     def add(self, F: np.ndarray, F_hat: np.ndarray, valid: np.ndarray) -> None:
         """Add the samples of one chunk: F, F_hat (n, 2) (any strides), valid (n,) bool or 0/1."""
         from piezo_uio import _core
 
-        n, sq, mx = _core.error_sums(F, F_hat, valid)
-        self.n += n
-        self.sq += sq
-        self.max = np.maximum(self.max, mx)
+        self.absorb(np.concatenate(_core.error_sums(F, F_hat, valid)), F, F_hat, valid)
 
-    def absorb(self, sums: np.ndarray) -> None:
+    def absorb(self, sums: np.ndarray, F=None, F_hat=None, valid=None) -> None:
         """Add sums accumulated elsewhere (``Estimator.run_rows(..., F=, errors=sums)``): the (6,) array
-        [count y, count z, sum of squares y, z, max |error| y, z]."""
+        [count y, count z, sum of squares y, z, max |error| y, z], of the samples F, F_hat (n, 2), valid
+        (n,) when given (needed to sum again, scaled, an axis whose sum of squares overflowed)."""
         self.n += sums[0:2]
-        self.sq += sums[2:4]
         self.max = np.maximum(self.max, sums[4:6])
+        for i in range(2):
+            sq, scale = float(sums[2 + i]), 1.0
+            if not math.isfinite(sq) and math.isfinite(float(sums[4 + i])) and F is not None:
+                sq, scale = _scaled_squares(F[:, i], F_hat[:, i], valid, float(sums[4 + i]))
+                if _AXES[i] not in self.scaled:
+                    self.scaled.append(_AXES[i])
+            self._add_squares(i, sq, scale)
+
+    def _add_squares(self, i: int, sq: float, scale: float) -> None:
+        """sq * scale**2 added to axis i's scale**2 * sq, in the larger of the two scales."""
+        m = max(float(self.scale[i]), scale)
+        self.sq[i] = self.sq[i] * (self.scale[i] / m) ** 2 + sq * (scale / m) ** 2
+        self.scale[i] = m
 
     def result(self) -> dict:
         out = {}
-        for i, ax in enumerate(("Fy", "Fz")):
+        for i, ax in enumerate(_AXES):
             if self.n[i] > 0:
-                out[ax] = {"max_error_mN": float(self.max[i]), "rms_error_mN": float(math.sqrt(self.sq[i] / self.n[i])),
-                           "samples": int(self.n[i])}
+                rms = float(self.scale[i]) * math.sqrt(self.sq[i] / self.n[i])
+                out[ax] = {"max_error_mN": float(self.max[i]), "rms_error_mN": rms, "samples": int(self.n[i])}
         return out
+
+    def warnings(self) -> list[str]:
+        return [f"the sum of squares of the {ax} errors overflows float64 (errors up to "
+                f"{float(self.max[i]):.3g} mN against the reference force): its RMS was summed scaled"
+                for i, ax in enumerate(_AXES) if ax in self.scaled]
+
+
+def _scaled_squares(F, F_hat, valid, largest: float) -> tuple[float, float]:
+    """(sum((e / largest)**2), largest) over the valid samples of one axis: e = F_hat - F."""
+    ok = np.asarray(valid, bool)
+    e = (np.asarray(F_hat, float)[ok] - np.asarray(F, float)[ok])
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = e[np.isfinite(e)] / largest
+    return float(np.dot(e, e)), largest
 
 
 class VoltageRange:
@@ -141,6 +173,8 @@ class LogTally:
         documents its keys). ``stats``: the reader's (samples, invalid samples, duration); ``warnings``:
         the reader's; ``extra``: keys that follow ``method``."""
         warnings = list(warnings) + self.voltages.warnings()
+        if self.errors is not None:
+            warnings += self.errors.warnings()
         if self.flagged > stats.n_invalid:
             # finite but beyond the observer's input bound, or an update that would overflow: invalid too
             warnings.append(f"{self.flagged - stats.n_invalid} finite sample(s) treated as invalid: |U| or |y|, "
@@ -171,10 +205,22 @@ class LogTally:
             save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{result['log']}: {label}")
         if summary:
             write_summary(summary, result)
-        if echo is not None and not quiet:
-            for w in result["warnings"]:
-                echo(f"warning: {log_path}: {w}")
-            echo(summary_line(result, output, note=note))
+        if echo is not None:
+            echo_warnings(result, log_path, echo, quiet)
+            if not quiet:
+                echo(summary_line(result, output, note=note))
+
+
+def echo_warnings(result: dict, log_path: str, echo: Callable[[str], None], quiet: bool) -> None:
+    """The warnings of one log's summary: with the console lines (``echo``), or with ``quiet`` (``-q``:
+    errors and warnings only) on standard error, where the log readers' warnings go too."""
+    import sys
+
+    for w in result.get("warnings", ()):
+        if quiet:
+            print(f"piezo-uio: warning: {log_path}: {w}", file=sys.stderr, flush=True)
+        else:
+            echo(f"warning: {log_path}: {w}")
 
 
 def summary_line(result: dict, output: str | None = None, note: str = "") -> str:
@@ -184,5 +230,13 @@ def summary_line(result: dict, output: str | None = None, note: str = "") -> str
     if note:
         line += f", {note}"
     for ax, e in result.get("errors", {}).items():
-        line += f"; {ax} error max {e['max_error_mN']:.4f} mN, RMS {e['rms_error_mN']:.4f} mN"
+        line += f"; {ax} error max {_mN(e['max_error_mN'])} mN, RMS {_mN(e['rms_error_mN'])} mN"
     return line + f" -> {output if output is not None else result['output']}"
+
+
+def _mN(v) -> str:
+    """A force figure of the console line: 4 decimals, or 4 significant digits beyond 1e6 mN (never a
+    300-digit number), "n/a" for a figure that is not a number."""
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    return f"{v:.4f}" if abs(v) < 1e6 else f"{v:.4g}"
