@@ -17,6 +17,7 @@ from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
 from piezo_uio.identification.excitation import MIN_REST_SAMPLES
 from piezo_uio.identification.hysteresis_fit import rest_samples
+from piezo_uio.limits import INPUT_LIMIT
 
 __all__ = ["LOG_NAMES", "check_step_log", "check_sine_log", "check_push_log", "check_logs"]
 
@@ -44,15 +45,42 @@ def _sample_time(chunk, where) -> float:
 
 
 def _complete(chunk, where, need_force=False):
-    bad = ~chunk.valid
+    """Every sample usable: U, delta (and F for a push log) finite and within INPUT_LIMIT (a value beyond
+    it is no measurement: invalid, as the observers take it), and no displacement spike."""
+    bad = ~(np.abs(chunk.U) <= INPUT_LIMIT).all(axis=1) | ~(np.abs(chunk.delta) <= INPUT_LIMIT).all(axis=1)
     if need_force:
         if chunk.F is None:
             raise LogError(f"{where}: no force columns Fy, Fz: a push log needs the reference force sensor")
-        bad |= ~np.isfinite(chunk.F).all(axis=1)
+        bad |= ~(np.abs(chunk.F) <= INPUT_LIMIT).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise LogError(f"{where}: {int(bad.sum())} invalid (NaN / inf) samples, first at sample {k + 1} "
-                       f"(t = {chunk.t[k]:.6g} s): calibration logs must be complete")
+        raise LogError(f"{where}: {int(bad.sum())} invalid samples (NaN, inf or beyond +-{INPUT_LIMIT:g} V, um, "
+                       f"mN), first at sample {k + 1} (t = {chunk.t[k]:.6g} s): calibration logs must be complete")
+    for i, name in enumerate("yz"):
+        k = _spike(chunk.delta[:, i])
+        if k is not None:
+            raise LogError(f"{where}: {name} at sample {k + 1} (t = {chunk.t[k]:.6g} s) is a spike: "
+                           f"{chunk.delta[k, i]:.6g} um between {chunk.delta[k - 1, i]:.6g} and "
+                           f"{chunk.delta[k + 1, i]:.6g} um, beyond the whole range of the rest of the log; "
+                           "a calibration log must hold measurements only (repair or cut that sample)")
+
+
+_SPIKE_RANGES = 2.0  #: a sample further than this many ranges of the log from both neighbours is a spike
+
+
+def _spike(d: np.ndarray) -> int | None:
+    """The first isolated spike of displacement ``d``: a sample that jumps away from both its neighbours,
+    in the same direction, by more than _SPIKE_RANGES times the range of the log (its 1st to 99th
+    percentile, which one spike cannot move); None when there is none. A step response moves from one
+    level to another and stays (one neighbour follows it): never a spike."""
+    if d.size < 3:
+        return None
+    lo, hi = np.percentile(d, [1.0, 99.0])
+    limit = _SPIKE_RANGES * max(float(hi - lo), 1e-9)
+    up, down = d[1:-1] - d[:-2], d[1:-1] - d[2:]
+    hit = (np.sign(up) == np.sign(down)) & (np.minimum(np.abs(up), np.abs(down)) > limit)
+    k = np.flatnonzero(hit)
+    return int(k[0]) + 1 if k.size else None
 
 
 def _rest_limit(amplitude):
