@@ -84,10 +84,55 @@ def _literal(v: float, scalar: str) -> str:
         if "." not in s and "e" not in s and "inf" not in s:
             s += ".0"
         return s + "f"
+    if not math.isfinite(float(v)):
+        raise PiezoUIOError(f"value {v!r} is not a finite double")
     s = repr(float(v))
     if "." not in s and "e" not in s:
         s += ".0"
     return s
+
+
+def _check_configures(spec, scalar: str, Ts: float, where: str) -> None:
+    """The checks of the C++ ``configure`` of each operator (prandtl_ishlinskii, asymmetric_pi, preisach,
+    everett, creep) on the values as the header writes them, rounded to ``scalar``: every value finite,
+    thresholds >= 0 and edges strictly increasing, creep rates 1 - exp(-Ts / tau) in (0, 1]. A header
+    whose firmware configure would refuse it is not written (PiezoUIOError naming ``where`` and the key)."""
+    dt = np.float32 if scalar == "float" else np.float64
+
+    def cast(a):
+        with np.errstate(over="ignore", under="ignore"):
+            return np.atleast_1d(np.asarray(a, dtype=float)).astype(dt)
+
+    def fail(path, msg):
+        raise PiezoUIOError(f"{where}: {path}: {msg} in {scalar}; the firmware's configure would refuse this "
+                            f"header" + (" (--scalar double keeps it)" if scalar == "float" else ""))
+
+    for key in TRANSFERS:
+        e, path = spec[key], f"hysteresis.{key}"
+        if e.kind in CELL_KINDS:
+            name, grid = "edges", e.edges
+            values = {"edges": e.edges, "weights": e.weights, "linear": e.linear}
+        else:
+            name, grid = "thresholds", e.thresholds
+            values = {"thresholds": e.thresholds, "weights": e.weights}
+            if e.kind == "api":
+                values["poly"] = e.poly
+        for k, v in values.items():
+            bad = np.flatnonzero(~np.isfinite(cast(v)))
+            if bad.size:
+                fail(f"{path}.{k}[{bad[0]}]", f"{float(np.atleast_1d(v)[bad[0]])!r} overflows")
+        g = cast(grid)
+        same = np.flatnonzero(np.diff(g) <= 0)
+        if same.size:
+            i = int(same[0]) + 1
+            fail(f"{path}.{name}[{i}]", f"{float(grid[i - 1])!r} and {float(grid[i])!r} V are one value")
+        if e.creep is not None:
+            tau = e.creep.time_constants
+            rate = cast(-np.expm1(-Ts / tau))
+            bad = np.flatnonzero(~((rate > 0) & (rate <= 1)))
+            if bad.size:
+                fail(f"{path}.creep.time_constants[{bad[0]}]", f"{float(tau[bad[0]])!r} s gives the creep rate "
+                     f"1 - exp(-Ts / tau) = {float(rate[bad[0]])!r}, not in (0, 1]")
 
 
 def _c_array(decl: str, items: list[str], per_line: int, pad: str) -> list[str]:
@@ -344,6 +389,7 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
         T = _schur_basis(Ao)
         Ao, Bo, Co, Cp = T.T @ Ao @ T, T.T @ Bo, Co @ T, Cp @ T
     spec = _front_end(observer, front_end)
+    _check_configures(spec, scalar, Ts, source or "observer")
     fe_lines: list[str] = []
     if is_classical_pi(spec) and front_end is None:
         pis = _pi_params(observer)
@@ -423,14 +469,15 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     return "\n".join(L)
 
 
-def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None) -> str:
+def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None,
+                  source: str = "") -> str:
     """Write the constexpr parameter header of ``observer`` (an Observer or an observer file path)
     to ``path`` atomically (temporary file in the same directory, then rename). Returns the path.
+    ``source``: the file the observer was read from, named in the header and in errors.
 
     Raises PiezoUIOError (or ModelError / DesignError for a bad observer file) with a one-line
     message naming what is wrong.
     """
-    source = ""
     if isinstance(observer, (str, os.PathLike)):
         from piezo_uio.observer.file import load_observer
 
