@@ -15,7 +15,13 @@ import scipy.optimize
 
 from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
-from piezo_uio.identification.excitation import MIN_REST_SAMPLES
+from piezo_uio.identification.excitation import (
+    MAX_SINE_HZ,
+    MIN_AMPLITUDE_V,
+    MIN_LOG_SAMPLES,
+    MIN_PRE_SAMPLES,
+    MIN_REST_SAMPLES,
+)
 from piezo_uio.identification.hysteresis_fit import rest_samples
 from piezo_uio.limits import INPUT_LIMIT
 
@@ -24,11 +30,11 @@ __all__ = ["LOG_NAMES", "check_step_log", "check_sine_log", "check_push_log", "c
 #: the calibration logs, in the order of identify_model's arguments
 LOG_NAMES = ("step_y", "step_z", "sine_y", "sine_z", "push_y", "push_z")
 
-_MIN_AMPLITUDE_V = 0.5  #: smallest usable excitation [V]
+_MIN_AMPLITUDE_V = MIN_AMPLITUDE_V  #: smallest usable excitation [V] (the excitation profiles' bounds)
 _REST_V = 0.05  #: an axis "at rest" stays within this [V] (or 2 % of the excitation)
-_MIN_PRE_SAMPLES = 20  #: samples before a step (baseline)
+_MIN_PRE_SAMPLES = MIN_PRE_SAMPLES  #: samples before a step (baseline)
 _MIN_POST_S = 0.03  #: [s] after a step (the slowest real pole of the paper is 52 Hz: tau ~3 ms)
-_MAX_SINE_HZ = 2.0  #: a "quasi-static" sine
+_MAX_SINE_HZ = MAX_SINE_HZ  #: a "quasi-static" sine
 _TS_TOL = 1e-3  #: relative sample-time agreement between the logs
 _MIN_FORCE_MN = 0.5  #: smallest usable push [mN]
 
@@ -39,8 +45,8 @@ _FNAME = ("Fy", "Fz")
 
 def _sample_time(chunk, where) -> float:
     t = np.asarray(chunk.t, float)
-    if t.size < 100:
-        raise LogError(f"{where}: only {t.size} samples (at least 100 needed)")
+    if t.size < MIN_LOG_SAMPLES:
+        raise LogError(f"{where}: only {t.size} samples (at least {MIN_LOG_SAMPLES} needed)")
     return float(np.median(np.diff(t)))
 
 

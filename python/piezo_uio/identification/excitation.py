@@ -26,7 +26,8 @@ import numpy as np
 from piezo_uio.errors import PiezoUIOError
 
 __all__ = ["PROFILES", "MIN_REST_SAMPLES", "quasistatic_profile", "step_profile", "push_profile", "profiles",
-           "write_profiles", "DEFAULTS"]
+           "write_profiles", "DEFAULTS", "check_profiles", "MAX_PROFILE_SAMPLES", "MIN_LOG_SAMPLES",
+           "MIN_AMPLITUDE_V", "MIN_PRE_SAMPLES", "MAX_SINE_HZ"]
 
 STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
 #: leading samples at u = 0 that make a quasi-static log start "at rest": the hysteresis fit then takes
@@ -34,6 +35,17 @@ STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
 MIN_REST_SAMPLES = 20
 
 PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z")
+
+#: what ``identify`` needs of a calibration log (identification.checks takes them from here): a profile
+#: that would not pass is refused when it is generated, not after the experiment
+MIN_LOG_SAMPLES = 100  #: samples of every log
+MIN_AMPLITUDE_V = 0.5  #: smallest usable excitation (quasi-static amplitude, step) [V]
+MIN_PRE_SAMPLES = 20  #: samples before a step (baseline)
+MAX_SINE_HZ = 2.0  #: a "quasi-static" sine
+MIN_SAMPLES_PER_PERIOD = 20  #: of the decaying sine
+#: samples of one profile at most: 10 M (500 s at 20 kHz, about 0.4 GB of CSV), checked before anything
+#: is allocated (a profile is held in memory while it is written)
+MAX_PROFILE_SAMPLES = 10_000_000
 
 #: the recommended protocol (docs/calibration.md)
 DEFAULTS = {"sample_time": 5e-5, "amplitude": 7.0, "frequency": 0.1, "periods": 5.0, "hold": 1.5,
@@ -106,11 +118,58 @@ def push_profile(Ts: float, levels=(5.0, 10.0, 15.0, 7.5, 0.0), rise: float = 0.
     return np.zeros(n), F
 
 
+def _step_times() -> tuple[float, float]:
+    """(before, after) [s] of the step profile: step_profile's defaults."""
+    return step_profile.__defaults__[1], step_profile.__defaults__[2]
+
+
+def check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_levels) -> None:
+    """Refuse (PiezoUIOError, one line naming the option) profiles that are too large to hold (more than
+    MAX_PROFILE_SAMPLES samples, counted before anything is allocated) or that ``identify`` would refuse:
+    fewer than MIN_LOG_SAMPLES samples, no rest before the step, a step or an amplitude too small to
+    measure, a sine sampled too coarsely."""
+    Ts = _check("sample_time", sample_time, hi=1.0)
+    A = _check("amplitude", amplitude, hi=1000.0)
+    f = _check("frequency", frequency, hi=MAX_SINE_HZ)
+    P = _check("periods", periods, lo=1.0, strict=False, hi=1000.0)
+    hold = _check("hold", hold, lo=0.0, strict=False, hi=3600.0)
+    step = _check("step", step, lo=-1000.0, hi=1000.0)
+    if A < MIN_AMPLITUDE_V:
+        raise PiezoUIOError(f"excitation: --amplitude {A:g} V is below {MIN_AMPLITUDE_V:g} V: identify needs a "
+                            "measurable excitation")
+    if abs(step) < MIN_AMPLITUDE_V:
+        raise PiezoUIOError(f"excitation: --step {step:g} V is below {MIN_AMPLITUDE_V:g} V in magnitude: identify "
+                            "needs a measurable step")
+    if 1.0 / (f * Ts) < MIN_SAMPLES_PER_PERIOD:
+        raise PiezoUIOError(f"excitation: --sample-time {Ts:g} s gives {1.0 / (f * Ts):.3g} samples per period of "
+                            f"the {f:g} Hz sine (at least {MIN_SAMPLES_PER_PERIOD})")
+    before, after = _step_times()
+    if round(before / Ts) < MIN_PRE_SAMPLES:
+        raise PiezoUIOError(f"excitation: --sample-time {Ts:g} s leaves {int(round(before / Ts))} samples at rest "
+                            f"before the step (identify needs {MIN_PRE_SAMPLES}: at most "
+                            f"{before / MIN_PRE_SAMPLES:g} s)")
+    counts = {"quasistatic": 2 * max(round(DEFAULTS["rest"] / Ts), MIN_REST_SAMPLES)
+              + (4 * max(round(hold / Ts), 1 + max(round(STEP_RISE_S / Ts), 1)) if hold > 0 else 0)
+              + (P / f) / Ts + 1,
+              "step": (before + after) / Ts,
+              "push": (0.05 + len(push_levels) * 0.25 + 0.1) / Ts}
+    for name, n in counts.items():
+        if n > MAX_PROFILE_SAMPLES:
+            raise PiezoUIOError(f"excitation: the {name} profile would have {n:.3g} samples (more than "
+                                f"{MAX_PROFILE_SAMPLES}): raise --sample-time, or shorten --hold / --periods / "
+                                "raise --frequency")
+        if n < MIN_LOG_SAMPLES:
+            raise PiezoUIOError(f"excitation: the {name} profile would have {int(n)} samples at --sample-time {Ts:g} s "
+                                f"(identify needs {MIN_LOG_SAMPLES})")
+
+
 def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DEFAULTS["amplitude"],
              frequency: float = DEFAULTS["frequency"], periods: float = DEFAULTS["periods"],
              hold: float = DEFAULTS["hold"], step: float = DEFAULTS["step"],
              push_levels=DEFAULTS["push_levels"]) -> dict:
-    """{name: (U (N, 2), F (N, 2) or None, comment)} for every name of PROFILES."""
+    """{name: (U (N, 2), F (N, 2) or None, comment)} for every name of PROFILES (:func:`check_profiles`
+    first)."""
+    check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_levels)
     out = {}
     for j, ax in enumerate("yz"):
         u = quasistatic_profile(sample_time, amplitude, frequency, periods, hold)
