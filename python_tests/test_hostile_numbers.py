@@ -156,3 +156,20 @@ def test_error_accumulator_matches_a_scaled_reference():
     assert res["Fy"]["rms_error_mN"] == pytest.approx(3e200 * np.sqrt(np.mean(e[:, 0] ** 2)), rel=1e-12)
     assert res["Fz"]["rms_error_mN"] == pytest.approx(np.sqrt(np.mean((F_hat[:, 1] - F[:, 1]) ** 2)), rel=1e-12)
     assert len(acc.warnings()) == 1
+
+
+@pytest.mark.parametrize("command", [["design", "m.json", "-o", "o.json"],
+                                     ["estimate", "m.json", "good.csv", "-o", "e.csv"],
+                                     ["export-header", "m.json", "-o", "h.hpp"]])
+def test_a_tiny_compliance_is_one_line_not_a_raw_warning(ws, capsys, command):
+    m = json.loads(rd("model.json"))
+    m["compliance"] = [[1e-300, 0.0], [0.0, 1e-300]]
+    wr("m.json", json.dumps(m))
+    refused(ws, command, capsys, "m.json")
+
+
+def test_a_header_value_beyond_float_names_the_file(ws, capsys):
+    m = json.loads(rd("model.json"))
+    m["compliance"] = [[1e300, 0.0], [0.0, 1e300]]
+    wr("m.json", json.dumps(m))
+    refused(ws, ["export-header", "m.json", "-o", "h.hpp"], capsys, "m.json", "single precision")

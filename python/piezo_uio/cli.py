@@ -54,15 +54,24 @@ class _NamingFile:
     not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
     converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, numeric: bool = False):
         self.path = str(path)
+        self._errstate = None
+        if numeric:  # a design: an overflow is an error naming the file, not a raw RuntimeWarning
+            import numpy as np
+
+            self._errstate = np.errstate(over="raise", invalid="raise", divide="raise")
 
     def __enter__(self) -> "_NamingFile":
+        if self._errstate is not None:
+            self._errstate.__enter__()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         import numpy as np
 
+        if self._errstate is not None:
+            self._errstate.__exit__(exc_type, exc, tb)
         if exc_type is None or self.path == "paper":
             return
         if isinstance(exc, PiezoUIOError):
@@ -155,7 +164,7 @@ def cmd_design(args) -> int:
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    with _NamingFile(args.model):
+    with _NamingFile(args.model, numeric=True):
         obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
@@ -177,7 +186,7 @@ def _load_observer_or_design(spec: str, args):
             with _NamingFile(spec):
                 return load_observer(spec)
     model = _load_model(spec)
-    with _NamingFile(spec):
+    with _NamingFile(spec, numeric=True):
         return design_observer(model, **_design_kwargs(args))
 
 

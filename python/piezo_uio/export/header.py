@@ -77,9 +77,10 @@ _GAIN_COMMENT_MAX = 64
 
 def _literal(v: float, scalar: str) -> str:
     if scalar == "float":
-        f = float(np.float32(v))
+        with np.errstate(over="ignore"):
+            f = float(np.float32(v))
         if not math.isfinite(f):
-            raise PiezoUIOError(f"value {v!r} overflows single precision")
+            raise PiezoUIOError(f"value {float(v)!r} overflows single precision (--scalar double keeps it)")
         s = format(f, ".9g")  # 9 significant digits: reads back as exactly this float32
         if "." not in s and "e" not in s and "inf" not in s:
             s += ".0"
@@ -483,7 +484,12 @@ def export_header(observer, path, scalar: str = "float", basis: str = "design", 
 
         source = os.fspath(observer)
         observer = load_observer(source)
-    text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
+    try:
+        text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
+    except PiezoUIOError as exc:  # (the observer's file named, as every error of an input is)
+        if not source or source in str(exc):
+            raise
+        raise PiezoUIOError(f"{source}: {exc}") from None
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
