@@ -424,10 +424,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from piezo_uio.pipeline.signals import exit_code, install, restore
+    from piezo_uio.pipeline.signals import install
 
     _ECHO["stream"] = None
     previous = install()  # SIGINT / SIGTERM / SIGHUP: the first one unwinds, the later ones are ignored
+    code = 1
+    try:
+        code = _run(args)
+    except KeyboardInterrupt as exc:  # a signal while an error was being reported
+        code = _interrupted(exc)
+    finally:
+        code = _restore(previous, code)
+    return code
+
+
+def _interrupted(exc: BaseException) -> int:
+    from piezo_uio.pipeline.signals import exit_code
+
+    code = exit_code(exc)
+    print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
+    return code
+
+
+def _restore(previous: dict, code: int) -> int:
+    """Put the signal handlers back; a signal that lands meanwhile (after the command's last line) ends
+    the tool with its exit code, never with a traceback."""
+    from piezo_uio.pipeline.signals import restore
+
+    while True:
+        try:
+            restore(previous)
+            return code
+        except KeyboardInterrupt as exc:
+            code = _interrupted(exc)
+
+
+def _run(args) -> int:
+    """The command, and its errors as one line on stderr -> the exit code."""
     try:
         return args.func(args)
     except UsageError as exc:
@@ -441,9 +474,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"piezo-uio: error: {_one_line(f'{where}{exc.strerror or exc}')}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Interrupted)
-        code = exit_code(exc)
-        print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
-        return code
+        return _interrupted(exc)
     except RecursionError:
         print("piezo-uio: error: input nested too deeply", file=sys.stderr)
         return 1
@@ -456,8 +487,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"piezo-uio: error: internal error ({type(exc).__name__}: {_one_line(str(exc)[:200])}); run with -v for "
               "the traceback and please report it", file=sys.stderr)
         return 1
-    finally:
-        restore(previous)
 
 
 def entry() -> None:
