@@ -253,7 +253,7 @@ def cmd_export_header(args) -> int:
     output_format(args.output, "header")
     _check_paths([("OBS", args.observer)], [("-o", args.output)])
     observer = _load_observer_or_design(args.observer, args)
-    export_header(observer, args.output, scalar=args.scalar, source="" if args.observer == "paper" else args.observer)
+    export_header(observer, args.output, scalar=args.scalar, where="" if args.observer == "paper" else args.observer)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0

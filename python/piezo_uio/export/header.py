@@ -471,25 +471,31 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
 
 
 def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None,
-                  source: str = "") -> str:
+                  where: str = "") -> str:
     """Write the constexpr parameter header of ``observer`` (an Observer or an observer file path)
     to ``path`` atomically (temporary file in the same directory, then rename). Returns the path.
-    ``source``: the file the observer was read from, named in the header and in errors.
+    ``where``: the file an Observer was read from, named in errors (a path given as ``observer`` is
+    named in the header's comment and in errors).
 
     Raises PiezoUIOError (or ModelError / DesignError for a bad observer file) with a one-line
     message naming what is wrong.
     """
+    source = ""
     if isinstance(observer, (str, os.PathLike)):
         from piezo_uio.observer.file import load_observer
 
         source = os.fspath(observer)
         observer = load_observer(source)
+    where = source or where
     try:
         text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
     except PiezoUIOError as exc:  # (the observer's file named, as every error of an input is)
-        if not source or source in str(exc):
+        msg = str(exc)
+        if not where or where in msg:
             raise
-        raise PiezoUIOError(f"{source}: {exc}") from None
+        if msg.startswith("observer: "):  # (_check_configures names "observer" when it has no file)
+            msg = msg[len("observer: "):]
+        raise PiezoUIOError(f"{where}: {msg}") from None
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
