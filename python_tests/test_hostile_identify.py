@@ -61,3 +61,17 @@ def test_a_spike_in_a_calibration_log_is_refused_naming_the_file_and_sample(
     finally:
         os.chdir(cwd)
     assert not os.path.exists(tmp_path / "m.json"), err
+
+
+def test_quantisation_and_steps_are_not_spikes():
+    import numpy as np
+
+    from piezo_uio.identification.checks import _spike
+
+    d = np.zeros(5000)
+    d[1234] = 0.003  # one code of a 16-bit sensor, away and back, on an axis at rest
+    assert _spike(d) is None
+    d = np.r_[np.zeros(100), 30.0 * np.ones(100)]  # a step response: one neighbour follows
+    assert _spike(d) is None
+    d[50] = 1e5
+    assert _spike(d) == 50

@@ -72,17 +72,18 @@ def _complete(chunk, where, need_force=False):
 
 
 _SPIKE_RANGES = 2.0  #: a sample further than this many ranges of the log from both neighbours is a spike
+_SPIKE_MIN_RANGE_UM = 1.0  #: the range taken at least this [um] (a quantised axis at rest has range 0)
 
 
 def _spike(d: np.ndarray) -> int | None:
     """The first isolated spike of displacement ``d``: a sample that jumps away from both its neighbours,
     in the same direction, by more than _SPIKE_RANGES times the range of the log (its 1st to 99th
-    percentile, which one spike cannot move); None when there is none. A step response moves from one
-    level to another and stays (one neighbour follows it): never a spike."""
+    percentile, which one spike cannot move; at least _SPIKE_MIN_RANGE_UM); None when there is none. A
+    step response moves from one level to another and stays (one neighbour follows it): never a spike."""
     if d.size < 3:
         return None
     lo, hi = np.percentile(d, [1.0, 99.0])
-    limit = _SPIKE_RANGES * max(float(hi - lo), 1e-9)
+    limit = _SPIKE_RANGES * max(float(hi - lo), _SPIKE_MIN_RANGE_UM)
     up, down = d[1:-1] - d[:-2], d[1:-1] - d[2:]
     hit = (np.sign(up) == np.sign(down)) & (np.minimum(np.abs(up), np.abs(down)) > limit)
     k = np.flatnonzero(hit)
