@@ -113,3 +113,36 @@ def test_the_smoothers_store_never_goes_into_a_special_files_folder(ws, capsys, 
     rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", os.devnull, "--smooth", "-q"], capsys)
     assert rc == 0, err
     assert folders and all(d is None for d in folders), folders  # the temporary folder, not /dev
+
+
+@pytest.mark.parametrize("smooth", [[], ["--smooth"]])
+@pytest.mark.parametrize("failing", ["summary", "plot"])
+def test_a_summary_or_plot_failing_on_a_full_disk_leaves_nothing_new(ws, capsys, monkeypatch, smooth, failing):
+    import errno
+
+    import matplotlib.figure
+
+    from piezo_uio.files import atomic
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    if failing == "plot":
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full)
+    else:
+        real_enter = atomic.AtomicWriter.__enter__
+
+        def enter(self):
+            f = real_enter(self)
+            if self.path.endswith(".json"):
+                f.write = full
+            return f
+
+        monkeypatch.setattr(atomic.AtomicWriter, "__enter__", enter)
+    refused(ws, ["estimate", "obs.json", "good.csv", "-o", "e.csv", "--summary", "s.json", "--plot", "p.png"]
+            + smooth + ["-q"], capsys, "No space left on device")
+    # an output that existed before keeps the (complete) new content: it cannot be put back, nor is it wrong
+    (ws / "e.csv").write_text("old\n")
+    rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", "e.csv", "--summary", "s.json", "--plot",
+                       "p.png"] + smooth + ["-q"], capsys)
+    assert rc == 1 and os.path.isfile("e.csv") and not os.path.exists("p.png") and not os.path.exists("s.json")

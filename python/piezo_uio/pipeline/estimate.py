@@ -31,7 +31,7 @@ from piezo_uio.pipeline.outputs import (
 from piezo_uio.pipeline.pool import run_in_workers, run_job, usable_cpus
 from piezo_uio.pipeline.smooth import smooth_log
 from piezo_uio.pipeline.stages import OrderedWriter, ReadAhead
-from piezo_uio.pipeline.summary import LogTally, echo_warnings, summary_line, write_summary
+from piezo_uio.pipeline.summary import LogTally, echo_warnings, new_outputs, summary_line, write_summary
 
 __all__ = ["estimate_log", "estimate_logs"]
 
@@ -47,6 +47,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
     from piezo_uio.runtime.plant import Estimator
 
     est = Estimator(observer)
+    fresh = new_outputs(output, plot, summary)
     with open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
                   chunk_size=chunk_size) as reader:
         info = reader.info
@@ -106,7 +107,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
                     done += m
                 bar.update(n)
         result = tally.summary(log_path, output, observer.method, reader.stats, info.sample_time, reader.warnings)
-    tally.finish(result, log_path, output, summary, plot, observer.method, echo, quiet)
+    tally.finish(result, log_path, output, summary, plot, observer.method, echo, quiet, fresh=fresh)
     return result
 
 

@@ -48,7 +48,7 @@ from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import output_kind, write_target
 from piezo_uio.logs import EstimateWriter, open_log, progress
 from piezo_uio.observer.smoother import SmootherModel
-from piezo_uio.pipeline.summary import LogTally
+from piezo_uio.pipeline.summary import LogTally, new_outputs
 from piezo_uio.runtime.plant import Estimator
 
 __all__ = ["smooth_arrays", "smooth_log"]
@@ -144,6 +144,7 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
     if os.path.exists(output) and os.path.exists(log_path) and os.path.samefile(output, log_path):
         raise PiezoUIOError(f"{output}: the output is the input log {log_path}; refusing to overwrite it")
     sm = SmootherModel(observer)
+    fresh = new_outputs(output, plot, summary)
     est = Estimator(sm.forward, sm.model)
     width = LEAD + sm.na + 2
     sfd = None
@@ -214,7 +215,7 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             pass
     result = tally.summary(log_path, output, observer.method, stats, sample_time, warnings,
                            extra={"smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)"})
-    tally.finish(result, log_path, output, summary, plot, "smoothed", echo, quiet, note="smoothed")
+    tally.finish(result, log_path, output, summary, plot, "smoothed", echo, quiet, note="smoothed", fresh=fresh)
     return result
 
 

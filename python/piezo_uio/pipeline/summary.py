@@ -18,7 +18,7 @@ from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.pipeline.outputs import log_name
 
 __all__ = ["PLOT_POINTS", "ErrorAccumulator", "VoltageRange", "PlotBuffer", "LogTally", "write_summary",
-           "summary_line", "echo_warnings"]
+           "summary_line", "echo_warnings", "new_outputs"]
 
 PLOT_POINTS = 20_000  #: at most about this many points per curve in --plot (every k-th sample beyond)
 _AXES = ("Fy", "Fz")
@@ -195,20 +195,38 @@ class LogTally:
         return result
 
     def finish(self, result: dict, log_path: str, output: str, summary: str | None, plot: str | None, label: str,
-               echo: Callable[[str], None] | None, quiet: bool, note: str = "") -> None:
+               echo: Callable[[str], None] | None, quiet: bool, note: str = "", fresh=()) -> None:
         """The outputs of the log after its estimate: the ``--plot`` figure (titled ``LOG: label``), the
-        ``--summary`` JSON, and the console lines (its warnings, then :func:`summary_line`)."""
-        if plot:
-            from piezo_uio.plots import save_estimate_plot
+        ``--summary`` JSON, and the console lines (its warnings, then :func:`summary_line`). ``fresh``: the
+        outputs that did not exist before the command (:func:`new_outputs`): when the figure or the
+        summary cannot be written (a full disk), those already written are removed again, so that a
+        failed command leaves nothing new behind."""
+        try:
+            if plot:
+                from piezo_uio.plots import save_estimate_plot
 
-            t, F_hat, delta, delta_hat, F = self.plot.arrays()
-            save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{result['log']}: {label}")
-        if summary:
-            write_summary(summary, result)
+                t, F_hat, delta, delta_hat, F = self.plot.arrays()
+                save_estimate_plot(plot, t, F_hat, delta, delta_hat, F, title=f"{result['log']}: {label}")
+            if summary:
+                write_summary(summary, result)
+        except BaseException:
+            for p in fresh:
+                try:
+                    if os.path.isfile(p) and not os.path.islink(p):
+                        os.unlink(p)
+                except OSError:
+                    pass
+            raise
         if echo is not None:
             echo_warnings(result, log_path, echo, quiet)
             if not quiet:
                 echo(summary_line(result, output, note=note))
+
+
+def new_outputs(*paths) -> list[str]:
+    """The regular-file outputs among ``paths`` that do not exist yet (None, ``-``, devices and existing
+    files left out): what :meth:`LogTally.finish` may remove again when a later output fails."""
+    return [p for p in paths if p and p != "-" and not os.path.lexists(p)]
 
 
 def echo_warnings(result: dict, log_path: str, echo: Callable[[str], None], quiet: bool) -> None:
