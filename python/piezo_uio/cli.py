@@ -54,15 +54,24 @@ class _NamingFile:
     not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
     converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, numeric: bool = False):
         self.path = str(path)
+        self._errstate = None
+        if numeric:  # a design: an overflow is an error naming the file, not a raw RuntimeWarning
+            import numpy as np
+
+            self._errstate = np.errstate(over="raise", invalid="raise", divide="raise")
 
     def __enter__(self) -> "_NamingFile":
+        if self._errstate is not None:
+            self._errstate.__enter__()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         import numpy as np
 
+        if self._errstate is not None:
+            self._errstate.__exit__(exc_type, exc, tb)
         if exc_type is None or self.path == "paper":
             return
         if isinstance(exc, PiezoUIOError):
@@ -86,6 +95,7 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.limits import INPUT_LIMIT
     from piezo_uio.logs import LogChunk, read_log, write_npy
     from piezo_uio.logs.table_writer import write_table
     from piezo_uio.runtime.plant import Plant
@@ -98,7 +108,13 @@ def cmd_simulate(args) -> int:
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     with _NamingFile(args.model):
-        delta = Plant(model).simulate(U, F)
+        delta, status = Plant(model).simulate_with_status(U, F)
+    held = int(np.count_nonzero(status))
+    if held:  # (a sample beyond the input limit or not finite: held, as the observers hold it)
+        first = int(np.flatnonzero(status)[0])
+        print(f"piezo-uio: warning: {args.input}: {held} sample(s) with U or F not finite or beyond "
+              f"+-{INPUT_LIMIT:g} (V, mN) held at the last valid value, the first at t = {log.t[first]:g} s",
+              file=sys.stderr)
     if fmt == "npy":  # the binary log format (columns t, Uy, Uz, y, z, Fy, Fz): estimate reads it as it is
         write_npy(args.output, LogChunk(log.t, U, delta, F, 0))
     else:
@@ -149,7 +165,7 @@ def cmd_design(args) -> int:
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    with _NamingFile(args.model):
+    with _NamingFile(args.model, numeric=True):
         obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
@@ -171,7 +187,7 @@ def _load_observer_or_design(spec: str, args):
             with _NamingFile(spec):
                 return load_observer(spec)
     model = _load_model(spec)
-    with _NamingFile(spec):
+    with _NamingFile(spec, numeric=True):
         return design_observer(model, **_design_kwargs(args))
 
 
@@ -238,7 +254,7 @@ def cmd_export_header(args) -> int:
     output_format(args.output, "header")
     _check_paths([("OBS", args.observer)], [("-o", args.output)])
     observer = _load_observer_or_design(args.observer, args)
-    export_header(observer, args.output, scalar=args.scalar)
+    export_header(observer, args.output, scalar=args.scalar, where="" if args.observer == "paper" else args.observer)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0
@@ -412,10 +428,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from piezo_uio.pipeline.signals import exit_code, install, restore
+    from piezo_uio.pipeline.signals import install
 
     _ECHO["stream"] = None
     previous = install()  # SIGINT / SIGTERM / SIGHUP: the first one unwinds, the later ones are ignored
+    code = 1
+    try:
+        code = _run(args)
+    except KeyboardInterrupt as exc:  # a signal while an error was being reported
+        code = _interrupted(exc)
+    finally:
+        code = _restore(previous, code)
+    return code
+
+
+def _interrupted(exc: BaseException) -> int:
+    from piezo_uio.pipeline.signals import exit_code
+
+    code = exit_code(exc)
+    print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
+    return code
+
+
+def _restore(previous: dict, code: int) -> int:
+    """Put the signal handlers back; a signal that lands meanwhile (after the command's last line) ends
+    the tool with its exit code, never with a traceback."""
+    from piezo_uio.pipeline.signals import restore
+
+    while True:
+        try:
+            restore(previous)
+            return code
+        except KeyboardInterrupt as exc:
+            code = _interrupted(exc)
+
+
+def _run(args) -> int:
+    """The command, and its errors as one line on stderr -> the exit code."""
     try:
         return args.func(args)
     except UsageError as exc:
@@ -429,9 +478,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"piezo-uio: error: {_one_line(f'{where}{exc.strerror or exc}')}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Interrupted)
-        code = exit_code(exc)
-        print("piezo-uio: interrupted" + (f" (signal {code - 128})" if code != 130 else ""), file=sys.stderr)
-        return code
+        return _interrupted(exc)
     except RecursionError:
         print("piezo-uio: error: input nested too deeply", file=sys.stderr)
         return 1
@@ -444,8 +491,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"piezo-uio: error: internal error ({type(exc).__name__}: {_one_line(str(exc)[:200])}); run with -v for "
               "the traceback and please report it", file=sys.stderr)
         return 1
-    finally:
-        restore(previous)
 
 
 def entry() -> None:

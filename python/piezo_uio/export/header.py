@@ -77,17 +77,63 @@ _GAIN_COMMENT_MAX = 64
 
 def _literal(v: float, scalar: str) -> str:
     if scalar == "float":
-        f = float(np.float32(v))
+        with np.errstate(over="ignore"):
+            f = float(np.float32(v))
         if not math.isfinite(f):
-            raise PiezoUIOError(f"value {v!r} overflows single precision")
+            raise PiezoUIOError(f"value {float(v)!r} overflows single precision (--scalar double keeps it)")
         s = format(f, ".9g")  # 9 significant digits: reads back as exactly this float32
         if "." not in s and "e" not in s and "inf" not in s:
             s += ".0"
         return s + "f"
+    if not math.isfinite(float(v)):
+        raise PiezoUIOError(f"value {v!r} is not a finite double")
     s = repr(float(v))
     if "." not in s and "e" not in s:
         s += ".0"
     return s
+
+
+def _check_configures(spec, scalar: str, Ts: float, where: str) -> None:
+    """The checks of the C++ ``configure`` of each operator (prandtl_ishlinskii, asymmetric_pi, preisach,
+    everett, creep) on the values as the header writes them, rounded to ``scalar``: every value finite,
+    thresholds >= 0 and edges strictly increasing, creep rates 1 - exp(-Ts / tau) in (0, 1]. A header
+    whose firmware configure would refuse it is not written (PiezoUIOError naming ``where`` and the key)."""
+    dt = np.float32 if scalar == "float" else np.float64
+
+    def cast(a):
+        with np.errstate(over="ignore", under="ignore"):
+            return np.atleast_1d(np.asarray(a, dtype=float)).astype(dt)
+
+    def fail(path, msg):
+        raise PiezoUIOError(f"{where}: {path}: {msg} in {scalar}; the firmware's configure would refuse this "
+                            f"header" + (" (--scalar double keeps it)" if scalar == "float" else ""))
+
+    for key in TRANSFERS:
+        e, path = spec[key], f"hysteresis.{key}"
+        if e.kind in CELL_KINDS:
+            name, grid = "edges", e.edges
+            values = {"edges": e.edges, "weights": e.weights, "linear": e.linear}
+        else:
+            name, grid = "thresholds", e.thresholds
+            values = {"thresholds": e.thresholds, "weights": e.weights}
+            if e.kind == "api":
+                values["poly"] = e.poly
+        for k, v in values.items():
+            bad = np.flatnonzero(~np.isfinite(cast(v)))
+            if bad.size:
+                fail(f"{path}.{k}[{bad[0]}]", f"{float(np.atleast_1d(v)[bad[0]])!r} overflows")
+        g = cast(grid)
+        same = np.flatnonzero(np.diff(g) <= 0)
+        if same.size:
+            i = int(same[0]) + 1
+            fail(f"{path}.{name}[{i}]", f"{float(grid[i - 1])!r} and {float(grid[i])!r} V are one value")
+        if e.creep is not None:
+            tau = e.creep.time_constants
+            rate = cast(-np.expm1(-Ts / tau))
+            bad = np.flatnonzero(~((rate > 0) & (rate <= 1)))
+            if bad.size:
+                fail(f"{path}.creep.time_constants[{bad[0]}]", f"{float(tau[bad[0]])!r} s gives the creep rate "
+                     f"1 - exp(-Ts / tau) = {float(rate[bad[0]])!r}, not in (0, 1]")
 
 
 def _c_array(decl: str, items: list[str], per_line: int, pad: str) -> list[str]:
@@ -344,6 +390,7 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
         T = _schur_basis(Ao)
         Ao, Bo, Co, Cp = T.T @ Ao @ T, T.T @ Bo, Co @ T, Cp @ T
     spec = _front_end(observer, front_end)
+    _check_configures(spec, scalar, Ts, source or "observer")
     fe_lines: list[str] = []
     if is_classical_pi(spec) and front_end is None:
         pis = _pi_params(observer)
@@ -423,9 +470,12 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     return "\n".join(L)
 
 
-def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None) -> str:
+def export_header(observer, path, scalar: str = "float", basis: str = "design", front_end=None,
+                  where: str = "") -> str:
     """Write the constexpr parameter header of ``observer`` (an Observer or an observer file path)
     to ``path`` atomically (temporary file in the same directory, then rename). Returns the path.
+    ``where``: the file an Observer was read from, named in errors (a path given as ``observer`` is
+    named in the header's comment and in errors).
 
     Raises PiezoUIOError (or ModelError / DesignError for a bad observer file) with a one-line
     message naming what is wrong.
@@ -436,7 +486,16 @@ def export_header(observer, path, scalar: str = "float", basis: str = "design", 
 
         source = os.fspath(observer)
         observer = load_observer(source)
-    text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
+    where = source or where
+    try:
+        text = render_header(observer, scalar=scalar, basis=basis, source=source, front_end=front_end)
+    except PiezoUIOError as exc:  # (the observer's file named, as every error of an input is)
+        msg = str(exc)
+        if not where or where in msg:
+            raise
+        if msg.startswith("observer: "):  # (_check_configures names "observer" when it has no file)
+            msg = msg[len("observer: "):]
+        raise PiezoUIOError(f"{where}: {msg}") from None
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):

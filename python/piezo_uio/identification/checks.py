@@ -15,19 +15,26 @@ import scipy.optimize
 
 from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
-from piezo_uio.identification.excitation import MIN_REST_SAMPLES
+from piezo_uio.identification.excitation import (
+    MAX_SINE_HZ,
+    MIN_AMPLITUDE_V,
+    MIN_LOG_SAMPLES,
+    MIN_PRE_SAMPLES,
+    MIN_REST_SAMPLES,
+)
 from piezo_uio.identification.hysteresis_fit import rest_samples
+from piezo_uio.limits import INPUT_LIMIT
 
 __all__ = ["LOG_NAMES", "check_step_log", "check_sine_log", "check_push_log", "check_logs"]
 
 #: the calibration logs, in the order of identify_model's arguments
 LOG_NAMES = ("step_y", "step_z", "sine_y", "sine_z", "push_y", "push_z")
 
-_MIN_AMPLITUDE_V = 0.5  #: smallest usable excitation [V]
+_MIN_AMPLITUDE_V = MIN_AMPLITUDE_V  #: smallest usable excitation [V] (the excitation profiles' bounds)
 _REST_V = 0.05  #: an axis "at rest" stays within this [V] (or 2 % of the excitation)
-_MIN_PRE_SAMPLES = 20  #: samples before a step (baseline)
+_MIN_PRE_SAMPLES = MIN_PRE_SAMPLES  #: samples before a step (baseline)
 _MIN_POST_S = 0.03  #: [s] after a step (the slowest real pole of the paper is 52 Hz: tau ~3 ms)
-_MAX_SINE_HZ = 2.0  #: a "quasi-static" sine
+_MAX_SINE_HZ = MAX_SINE_HZ  #: a "quasi-static" sine
 _TS_TOL = 1e-3  #: relative sample-time agreement between the logs
 _MIN_FORCE_MN = 0.5  #: smallest usable push [mN]
 
@@ -38,21 +45,49 @@ _FNAME = ("Fy", "Fz")
 
 def _sample_time(chunk, where) -> float:
     t = np.asarray(chunk.t, float)
-    if t.size < 100:
-        raise LogError(f"{where}: only {t.size} samples (at least 100 needed)")
+    if t.size < MIN_LOG_SAMPLES:
+        raise LogError(f"{where}: only {t.size} samples (at least {MIN_LOG_SAMPLES} needed)")
     return float(np.median(np.diff(t)))
 
 
 def _complete(chunk, where, need_force=False):
-    bad = ~chunk.valid
+    """Every sample usable: U, delta (and F for a push log) finite and within INPUT_LIMIT (a value beyond
+    it is no measurement: invalid, as the observers take it), and no displacement spike."""
+    bad = ~(np.abs(chunk.U) <= INPUT_LIMIT).all(axis=1) | ~(np.abs(chunk.delta) <= INPUT_LIMIT).all(axis=1)
     if need_force:
         if chunk.F is None:
             raise LogError(f"{where}: no force columns Fy, Fz: a push log needs the reference force sensor")
-        bad |= ~np.isfinite(chunk.F).all(axis=1)
+        bad |= ~(np.abs(chunk.F) <= INPUT_LIMIT).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise LogError(f"{where}: {int(bad.sum())} invalid (NaN / inf) samples, first at sample {k + 1} "
-                       f"(t = {chunk.t[k]:.6g} s): calibration logs must be complete")
+        raise LogError(f"{where}: {int(bad.sum())} invalid samples (NaN, inf or beyond +-{INPUT_LIMIT:g} V, um, "
+                       f"mN), first at sample {k + 1} (t = {chunk.t[k]:.6g} s): calibration logs must be complete")
+    for i, name in enumerate("yz"):
+        k = _spike(chunk.delta[:, i])
+        if k is not None:
+            raise LogError(f"{where}: {name} at sample {k + 1} (t = {chunk.t[k]:.6g} s) is a spike: "
+                           f"{chunk.delta[k, i]:.6g} um between {chunk.delta[k - 1, i]:.6g} and "
+                           f"{chunk.delta[k + 1, i]:.6g} um, beyond the whole range of the rest of the log; "
+                           "a calibration log must hold measurements only (repair or cut that sample)")
+
+
+_SPIKE_RANGES = 2.0  #: a sample further than this many ranges of the log from both neighbours is a spike
+_SPIKE_MIN_RANGE_UM = 1.0  #: the range taken at least this [um] (a quantised axis at rest has range 0)
+
+
+def _spike(d: np.ndarray) -> int | None:
+    """The first isolated spike of displacement ``d``: a sample that jumps away from both its neighbours,
+    in the same direction, by more than _SPIKE_RANGES times the range of the log (its 1st to 99th
+    percentile, which one spike cannot move; at least _SPIKE_MIN_RANGE_UM); None when there is none. A
+    step response moves from one level to another and stays (one neighbour follows it): never a spike."""
+    if d.size < 3:
+        return None
+    lo, hi = np.percentile(d, [1.0, 99.0])
+    limit = _SPIKE_RANGES * max(float(hi - lo), _SPIKE_MIN_RANGE_UM)
+    up, down = d[1:-1] - d[:-2], d[1:-1] - d[2:]
+    hit = (np.sign(up) == np.sign(down)) & (np.minimum(np.abs(up), np.abs(down)) > limit)
+    k = np.flatnonzero(hit)
+    return int(k[0]) + 1 if k.size else None
 
 
 def _rest_limit(amplitude):
