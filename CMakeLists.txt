@@ -35,12 +35,16 @@ include(CMakePackageConfigHelpers)
 # Where the headers and the CMake package go: the usual prefix layout for `cmake --install`; inside the
 # Python package when scikit-build-core builds the wheel (piezo_uio/include, piezo_uio/share/cmake/piezo_uio),
 # so that piezo_uio.get_include() and piezo_uio.get_cmake_dir() point at them.
+# The C API's sources (piezo_uio_c.h, piezo_uio_c.cpp) go beside them (piezo_uio/c_api in the wheel,
+# <datadir>/piezo_uio/c_api otherwise), compiled by piezo_uio_add_c_api (cmake/piezo_uioCApi.cmake).
 if(SKBUILD)
   set(PIEZO_UIO_INSTALL_INCLUDEDIR piezo_uio/include)
   set(PIEZO_UIO_INSTALL_CMAKEDIR piezo_uio/share/cmake/piezo_uio)
+  set(PIEZO_UIO_INSTALL_CAPIDIR piezo_uio/c_api)
 else()
   set(PIEZO_UIO_INSTALL_INCLUDEDIR ${CMAKE_INSTALL_INCLUDEDIR})
   set(PIEZO_UIO_INSTALL_CMAKEDIR ${CMAKE_INSTALL_DATADIR}/piezo_uio/cmake)
+  set(PIEZO_UIO_INSTALL_CAPIDIR ${CMAKE_INSTALL_DATADIR}/piezo_uio/c_api)
 endif()
 
 # ---------------------------------------------------------------------------------------------------
@@ -53,6 +57,9 @@ target_include_directories(piezo_uio INTERFACE
   $<INSTALL_INTERFACE:${PIEZO_UIO_INSTALL_INCLUDEDIR}>)
 target_link_libraries(piezo_uio INTERFACE Eigen3::Eigen)
 target_compile_features(piezo_uio INTERFACE cxx_std_17)
+# piezo_uio_add_c_api(<target> HEADER <observer_params.hpp>): the C API for one exported observer
+set_property(GLOBAL PROPERTY PIEZO_UIO_C_API_DIR "${CMAKE_CURRENT_SOURCE_DIR}/cpp/src")
+include(cmake/piezo_uioCApi.cmake)
 
 set(_top_level OFF)
 if(CMAKE_CURRENT_SOURCE_DIR STREQUAL CMAKE_SOURCE_DIR)
@@ -66,9 +73,12 @@ endif()
 install(DIRECTORY cpp/include/piezo_uio DESTINATION ${PIEZO_UIO_INSTALL_INCLUDEDIR})
 install(TARGETS piezo_uio EXPORT piezo_uioTargets)
 install(EXPORT piezo_uioTargets NAMESPACE piezo_uio:: DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
+install(FILES cpp/src/piezo_uio_c.h cpp/src/piezo_uio_c.cpp DESTINATION ${PIEZO_UIO_INSTALL_CAPIDIR})
+install(FILES cmake/piezo_uioCApi.cmake DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
 configure_package_config_file(cmake/piezo_uioConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake
-  INSTALL_DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
+  INSTALL_DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR}
+  PATH_VARS PIEZO_UIO_INSTALL_CAPIDIR)
 # Header-only and architecture-independent: one install serves any compiler target.
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfigVersion.cmake
   COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)

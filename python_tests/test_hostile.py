@@ -727,19 +727,18 @@ def test_header_from_a_hostile_file_compiles_with_the_runtime(ws, capsys):
     if eigen is None:
         pytest.skip("no Eigen headers (pip install cmeel-eigen)")
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # (this file is in python_tests/)
-    src = os.path.join(repo, "cpp", "src")
     inc = os.path.join(repo, "cpp", "include")
-    if not os.path.isfile(os.path.join(src, "exported_observer.hpp")):
-        pytest.skip("cpp/src not found next to python_tests/")
+    if not os.path.isfile(os.path.join(inc, "piezo_uio", "exported_observer.hpp")):
+        pytest.skip("cpp/include not found next to python_tests/")
     d = json.loads(rd("obs.json"))
     d["gains"]["x\n#error boom"] = [1.0]
     wr("h.json", json.dumps(d))
     rc, _o, err = run(["export-header", "h.json", "-o", "observer_params.hpp"], capsys)
     assert rc == 0, err
     with open("use.cpp", "w") as f:
-        f.write('#include "exported_observer.hpp"\nint main() { piezo_uio::exported::ExportedObserver<true> o; '
-                "return piezo_uio::exported::configure_exported(o) == piezo_uio::ConfigStatus::Ok ? 0 : 1; }\n")
-    res = subprocess.run(["g++", "-std=c++17", "-O0", f"-I{eigen}", f"-I{inc}", f"-I{src}", "-I.",
+        f.write("#include <piezo_uio/exported_observer.hpp>\nint main() { piezo_uio::ExportedObserver<true> o; "
+                "return o.configure() == piezo_uio::ConfigStatus::Ok ? 0 : 1; }\n")
+    res = subprocess.run(["g++", "-std=c++17", "-O0", f"-I{eigen}", f"-I{inc}", "-I.",
                           '-DPIEZO_UIO_PARAMS_HEADER="observer_params.hpp"', "-o", "use", "use.cpp"],
                          capture_output=True, timeout=600)
     assert res.returncode == 0, res.stderr.decode()[:2000]

@@ -4,7 +4,7 @@
 // PIEZO_UIO_DENSE_STEP is defined.
 #include "piezo_uio_c.h"
 
-#include "flash_observer.hpp"
+#include <piezo_uio/flash_observer.hpp>
 
 #ifndef PIEZO_UIO_MAX_CONTEXTS
 #define PIEZO_UIO_MAX_CONTEXTS 1

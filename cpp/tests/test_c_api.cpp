@@ -12,8 +12,8 @@
 #include <limits>
 #include <random>
 
-#include "exported_observer.hpp"
-#include "flash_observer.hpp"
+#include <piezo_uio/exported_observer.hpp>
+#include <piezo_uio/flash_observer.hpp>
 #include "piezo_uio_c.h"
 
 extern "C" int c_api_smoke_from_c(void);  // test_c_api_c.c: the header used from C
@@ -48,12 +48,12 @@ TEST_CASE("C API: init, design information, status strings") {
   CHECK(piezo_uio_status_string(12345) != nullptr);
 }
 
-TEST_CASE("C API: step for step equal to piezo_uio::Observer, non-finite inputs included") {
+TEST_CASE("C API: step for step equal to piezo_uio::ExportedObserver, non-finite inputs included") {
   const unsigned seed = arg_value("PIEZO_UIO_TEST_SEED", 6);
   const int count = static_cast<int>(arg_value("PIEZO_UIO_TEST_COUNT", 5000));
   INFO("seed " << seed << ", count " << count << " (PIEZO_UIO_TEST_SEED / PIEZO_UIO_TEST_COUNT)");
-  piezo_uio::exported::ExportedObserver<true> ref;
-  REQUIRE(piezo_uio::exported::configure_exported(ref) == piezo_uio::ConfigStatus::Ok);
+  piezo_uio::ExportedObserver<true> ref;  // the documented C++ path (owned matrices, the header's front end)
+  REQUIRE(ref.configure() == piezo_uio::ConfigStatus::Ok);
   Released a;
   REQUIRE(piezo_uio_init(&a.ctx) == PIEZO_UIO_OK);
   std::mt19937 rng(seed);
@@ -154,6 +154,18 @@ TEST_CASE("C API: no heap in init, step, reset") {
   Eigen::internal::set_is_malloc_allowed(true);
   CHECK(std::isfinite(fy));
 }
+
+TEST_CASE("ExportedObserver: no heap in configure, step, reset") {
+  piezo_uio::ExportedObserver<true> obs;  // (constructed before: no heap after construction)
+  Eigen::internal::set_is_malloc_allowed(false);
+  const bool ok = obs.configure() == piezo_uio::ConfigStatus::Ok;
+  for (int k = 0; k < 100; ++k) obs.step(0.05 * k, -0.03 * k, 0.01, k % 7 ? 0.02 : NAN);
+  const double f = obs.force()(0) + obs.state()(0);
+  obs.reset();
+  Eigen::internal::set_is_malloc_allowed(true);
+  CHECK(ok);
+  CHECK(std::isfinite(f));
+}
 #endif
 
 #if defined(PIEZO_UIO_PARAMS_HAS_FRONT_END)
@@ -184,7 +196,7 @@ TEST_CASE("C API with a version 2 front end: the exported front end is the one c
   tau_zz << 0.02;
   c_zz << -0.03;
   REQUIRE(fe.configure_creep(3, tau_zz, c_zz, p::kTs) == ConfigStatus::Ok);
-  piezo_uio::exported::ExportedObserver<true> obs;
+  piezo_uio::exported::BasicObserver<true> obs;
   REQUIRE(piezo_uio::exported::configure_exported(obs) == ConfigStatus::Ok);
 #if defined(PIEZO_UIO_PARAMS_HAS_EVERETT)
   CHECK(obs.hysteresis()[0].kind() == piezo_uio::HysteresisKind::Everett);

@@ -28,7 +28,7 @@ _LAZY = {
     "fit_prandtl_ishlinskii": "piezo_uio.identification.pi_fit",
 }
 
-__all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include"]
+__all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include", "get_c_api_dir"]
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -59,6 +59,15 @@ def get_cmake_dir() -> str:
     ``find_package(piezo_uio)`` find it, target ``piezo_uio::piezo_uio``, Eigen from cmeel-eigen when the
     system has none. Only in an installed piezo_uio (the wheel ships it)."""
     return _first_existing([os.path.join(_HERE, "share", "cmake", "piezo_uio")], _NOT_INSTALLED)
+
+
+def get_c_api_dir() -> str:
+    """Folder of the C API's sources, ``piezo_uio_c.h`` and ``piezo_uio_c.cpp``: compile the .cpp with
+    ``-I`` this folder, :func:`get_include`, :func:`get_eigen_include` and the folder of a header from
+    ``piezo-uio export-header`` (CMake: ``piezo_uio_add_c_api(target HEADER file)``). Installed with the
+    wheel (``<site-packages>/piezo_uio/c_api``); from a source checkout on PYTHONPATH, ``cpp/src``."""
+    return _first_existing([os.path.join(_HERE, "c_api"),
+                            os.path.normpath(os.path.join(_HERE, "..", "..", "cpp", "src"))], _NOT_INSTALLED)
 
 
 def get_eigen_include() -> str:

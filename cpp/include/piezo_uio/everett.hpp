@@ -17,7 +17,7 @@ inline constexpr int kEverettExtra = 34;
 namespace detail {
 
 //! The tables of one Everett operator (pointers; in the core's storage or in flash, see
-//! cpp/src/flash_observer.hpp). n cells, edges e[0..n], widths h[0..n-1], the off-diagonal prefix table
+//! flash_observer.hpp). n cells, edges e[0..n], widths h[0..n-1], the off-diagonal prefix table
 //! c (row p = 0..n at p (p + 3) / 2, entries q = 0..p + 1: C(p, q) = sum_{q <= j < i < p} mu_ij), the
 //! diagonal prefix sums d[0..n] (d[p] = sum_{i < p} mu_ii) and the diagonal masses md[0..n-1] = mu_ii.
 template <typename Scalar>

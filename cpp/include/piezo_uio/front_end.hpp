@@ -31,7 +31,7 @@ namespace detail {
 //! Placeholder for an operator kind a fixed-size build leaves out (size 0): no storage.
 struct Absent {};
 
-//! One sample of the four transfers of a front end (FrontEnd; the flash one of cpp/src/flash_observer.hpp):
+//! One sample of the four transfers of a front end (FrontEnd; the flash one of flash_observer.hpp):
 //! transfer t (kYY..kZZ) is driven by U_{input_of(t)}, g(t) = step(t, u) when that input is finite, else
 //! hold(t) (the transfer holds, its creep runs on).
 template <typename Vec4, typename Scalar, typename Step, typename Hold>

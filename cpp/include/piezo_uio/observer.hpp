@@ -12,7 +12,7 @@ namespace piezo_uio {
 
 //! The matrices of an Observer held in the object (RAM), set at design time by configure(): the stacked
 //! [Ao Bo; Co(0:4) Do(0:4)] (column-major, so that a step is one product), [Cx Dx] for x_hat, Cp, Dp,
-//! zero-padded to NW x NX. The interface an Observer storage provides (cpp/src/flash_observer.hpp has
+//! zero-padded to NW x NX. The interface an Observer storage provides (flash_observer.hpp has
 //! the one over constexpr arrays in flash):
 //!   kRows = nw + 4, kCols = nw + 6 (compile-time, or Eigen::Dynamic), padded_size() (nw after padding),
 //!   internal_size(), model_order() (nw, nx in use), cp(), dp(),
@@ -74,10 +74,10 @@ class OwnedMatrices {
       res.derived().noalias() = m_ * wu;
     }
   }
-  //! x = [Cx Dx] wu.
+  //! x = [Cx Dx] wu (one row, NX = 1, is a row-major Eigen matrix: the plain product).
   template <typename DX, typename DY>
   void state(const Eigen::MatrixBase<DX>& wu, Eigen::MatrixBase<DY>& x) const noexcept {
-    if constexpr (NW != Eigen::Dynamic && NX != Eigen::Dynamic) {
+    if constexpr (NW != Eigen::Dynamic && NX != Eigen::Dynamic && NX > 1) {
       detail::colmajor_gemv(mx_, wu, x);
     } else {
       x.derived().noalias() = mx_ * wu;
@@ -117,7 +117,7 @@ class OwnedMatrices {
 //! needs step(uy, uz), hold() (a sample with U held), output(), reset() and configured().
 //! MatricesT is where the matrices live and how [w[k+1]; out[k]] is multiplied out: OwnedMatrices (in
 //! the object, set by configure(Ao, .., Dp)), or the exported design read in place from flash
-//! (cpp/src/flash_observer.hpp); the step is this class's for every storage.
+//! (flash_observer.hpp); the step is this class's for every storage.
 template <typename Scalar, int NW, int NX, int NH, typename FrontEndT = HysteresisMatrix<Scalar, NH>,
           typename MatricesT = OwnedMatrices<Scalar, NW, NX>>
 class Observer {

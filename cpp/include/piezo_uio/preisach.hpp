@@ -36,7 +36,7 @@ constexpr void preisach_tables(const E& e, const W& w, int n, Scalar* c, int* k0
 }
 
 //! One Preisach update in the prefix form (Preisach::step_finite; also used on tables in flash by
-//! cpp/src/flash_observer.hpp): centres c[n] (increasing), table q (row i at i (i + 3) / 2, i + 2
+//! flash_observer.hpp): centres c[n] (increasing), table q (row i at i (i + 3) / 2, i + 2
 //! entries), counters k[n] updated in place; returns g = sum_i q_i(k_i). Two passes over the n rows.
 template <typename Scalar>
 inline Scalar preisach_update(const Scalar* c, const Scalar* q, int* k, int n, Scalar u) noexcept {

@@ -42,10 +42,10 @@ and, only when a transfer is of kind everett (so that other headers are unchange
     kNe (most everett cells), kEverettCells[4], kEverettEdges[4][kNe + 1] [V],
     kEverettWeights[4][kNe (kNe + 1) / 2] [um], kEverettLinear[4] [um/V]
 
-and kPiCount[t] is 0 for a Preisach or everett transfer (kNh may then be 0). cpp/src/exported_observer.hpp
+and kPiCount[t] is 0 for a Preisach or everett transfer (kNh may then be 0). cpp/include/piezo_uio/exported_observer.hpp
 configures piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc, kNe> from it (no storage for a kind of size 0). The runtime it describes is the one of
 ``piezo_uio::Observer`` (u = [y, z, g_yy, g_yz, g_zy, g_zz]; out = Co w + Do u; w <- Ao w + Bo u).
-cpp/src/exported_observer.hpp configures an Observer from it; cpp/src/piezo_uio_c.h is the C API.
+cpp/include/piezo_uio/exported_observer.hpp configures an Observer from it; cpp/src/piezo_uio_c.h is the C API.
 
 ``basis="schur"`` writes the same observer in the real Schur basis of Ao (w = T w', T orthogonal:
 Ao' = T' Ao T, Bo' = T' Bo, Co' = Co T, Cp' = Cp T). The input-output behaviour is unchanged (exactly

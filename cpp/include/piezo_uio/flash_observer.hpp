@@ -1,8 +1,8 @@
 // piezo_uio: the observer runtime with its matrices read in place from the exported constexpr arrays
-// (flash on a microcontroller) instead of copied into the object (RAM), for the C API.
+// (flash on a microcontroller) instead of copied into the object (RAM), for the C API (piezo_uio_c.cpp).
 //
 // piezo_uio::Observer with OwnedMatrices holds its matrices (Ao ... Dp: (nw + 8) (nw + 6) - 12 scalars,
-// 2.9 KB for the paper's float design), which does not fit the 4 KB RAM budget of issue 6 together with
+// 2.9 KB for the paper's float design), which does not fit a small firmware's 4 KB RAM budget together with
 // the PI states and the stack. FlashObserver is the same piezo_uio::Observer (its step, its non-finite
 // input policy: docs/ARCHITECTURE.md "Observer runtime") over another storage, FlashMatrices: the
 // stacked (nw + 4) x (nw + 6) matrix [Ao Bo; Cf Df] built at compile time from the exported arrays
@@ -28,7 +28,7 @@
 
 #include <Eigen/Core>
 
-#include "exported_observer.hpp"
+#include <piezo_uio/exported_observer.hpp>
 
 namespace piezo_uio {
 namespace exported {

@@ -1,4 +1,11 @@
-// piezo_uio: an Observer configured from one exported parameter header (piezo-uio export-header).
+// piezo_uio: the observer of one exported parameter header (piezo-uio export-header), whatever its
+// front end: the classical PI of the paper's model, or a model file version 2 front end (pi / api /
+// preisach / everett per transfer, each with or without creep).
+//
+//   #include <piezo_uio/exported_observer.hpp>   // includes "observer_params.hpp" (the include path)
+//   piezo_uio::ExportedObserver<> obs;           // fixed sizes from the header, no heap
+//   if (obs.configure() != piezo_uio::ConfigStatus::Ok) fail();
+//   every Ts (piezo_uio_params::kTs): obs.step(Uy, Uz, y, z); obs.force();   // V, V, um, um -> mN
 //
 // The header is chosen at compile time: -DPIEZO_UIO_PARAMS_HEADER='"my_params.hpp"' (default
 // "observer_params.hpp", found on the include path). It defines namespace piezo_uio_params (see
@@ -6,7 +13,8 @@
 // parameters kPiCount, kPiThresholds, kPiWeights; with PIEZO_UIO_PARAMS_HAS_FRONT_END (a model file
 // version 2 front end: api / preisach / everett / creep) also kFeKind, kNp, kNc, kPoly*, kPreisach*,
 // kCreep* (and with PIEZO_UIO_PARAMS_HAS_EVERETT kNe, kEverett*), and the front end is
-// piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc, kNe> instead of the classical PI matrix.
+// piezo_uio::FrontEnd<Scalar, kNh, kNp, kNc, kNe> instead of the classical PI matrix. One header per
+// translation unit (the C API, piezo_uio_c.cpp, is built on this file through flash_observer.hpp).
 #pragma once
 
 #include <piezo_uio/piezo_uio.hpp>
@@ -46,7 +54,7 @@ using ExportedFrontEnd = HysteresisMatrix<Scalar, kNh>;
 //! The runtime sized exactly for the exported design. WithState = false drops the x_hat rows of Co and
 //! Do (NX = 0): what the C API uses (it returns the force only), saving (nx x (nw + 6)) scalars of RAM.
 template <bool WithState>
-using ExportedObserver = Observer<Scalar, kNw, WithState ? kNx : 0, kNh, ExportedFrontEnd>;
+using BasicObserver = Observer<Scalar, kNw, WithState ? kNx : 0, kNh, ExportedFrontEnd>;
 
 //! Configure a front end (ExportedFrontEnd) from the exported parameters (design time, no heap: maps
 //! over the constexpr arrays). Returns the first status that is not Ok.
@@ -130,4 +138,22 @@ ConfigStatus configure_exported(Obs& obs) noexcept {
 }
 
 }  // namespace exported
+
+//! The observer of the exported header (piezo_uio::Observer with its matrices in the object, its front
+//! end the header's), configured from the header by configure(): the C++ path for every model.
+//!   w[k+1] = Ao w[k] + Bo u[k],  [F_hat; delta_hat; x_hat] = Co w[k] + Do u[k],  u = [y, z, Gamma(U)]
+//! WithState = true keeps the x_hat rows (state()); false (the default) the force and displacement only,
+//! (nx x (nw + 6)) scalars less. step(Uy, Uz, y, z) [V, V, um, um] is noexcept, allocates nothing and
+//! returns a StepStatus; force() [mN], displacement() [um]; reset() back to the initial state.
+template <bool WithState = false>
+class ExportedObserver : public exported::BasicObserver<WithState> {
+ public:
+  using Base = exported::BasicObserver<WithState>;
+  using Scalar = exported::Scalar;
+  static constexpr double kSampleTime = exported::params::kTs;  //!< Ts of the design [s]
+
+  //! Configure from the exported parameters and reset (design time, no heap): Ok or the first refusal.
+  ConfigStatus configure() noexcept { return exported::configure_exported(static_cast<Base&>(*this)); }
+};
+
 }  // namespace piezo_uio
