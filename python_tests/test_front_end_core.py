@@ -427,6 +427,20 @@ def everett_model() -> dict:
     return {"yy": yy, "yz": base["yz"], "zy": base["zy"], "zz": zz}
 
 
+def everett_creep_model() -> dict:
+    """The shape of the model identify writes by default (everett+creep on every transfer): 24 cells on
+    the direct transfers yy, zz, 16 on the cross ones, creep on identify's three time constants."""
+    taus = [0.01, 0.1, 1.0]
+    yy = everett_entry(24, -10, 10, 5, linear=2.0)
+    yz = everett_entry(16, -10, 10, 6, scale=-0.02, linear=-0.01)
+    zy = everett_entry(16, -10, 10, 7, scale=0.03, linear=0.02)
+    zz = everett_entry(24, -11, 9, 8, scale=0.9, uniform=False, linear=1.5)
+    for entry, gains in ((yy, [0.02, 0.03, 0.01]), (yz, [0.01, 0.0, 0.02]), (zy, [0.0, 0.01, 0.01]),
+                         (zz, [0.05, 0.02, 0.01])):
+        entry["creep"] = {"time_constants": taus, "gains": gains}
+    return {"yy": yy, "yz": yz, "zy": zy, "zz": zz}
+
+
 @pytest.fixture(scope="module")
 def hyst_ev():
     return everett_model()

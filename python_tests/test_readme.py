@@ -1,7 +1,7 @@
 """The README's snippets work as written (issue 14): the Python example runs and estimates the force it
 claims; the C++ example is examples/consumer/main.cpp (test_packaging.py builds it against the installed
-package with the exported parameter header, and runs it); the C API example compiles and links with
-cpp/src/piezo_uio_c.cpp. The C++ parts are skipped, with the reason, where no compiler or no Eigen
+package with headers exported from paper and from an everett+creep model, and runs it); the C API
+example compiles and links with the package's piezo_uio_c.cpp (piezo_uio.get_c_api_dir()). The C++ parts are skipped, with the reason, where no compiler or no Eigen
 headers are found."""
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def test_c_api_snippet_compiles_and_links(tmp_path):
     snippet = tmp_path / "snippet.c"
     snippet.write_text(_blocks("c")[0] + "\nint main(void) {\n  float Fy, Fz;\n"
                        "  return run_one_sample(0.0f, 0.0f, 0.0f, 0.0f, &Fy, &Fz) == 0 ? 0 : 1;\n}\n")
-    src_dir = ROOT / "cpp" / "src"
+    src_dir = Path(piezo_uio.get_c_api_dir())  # (the installed package's; cpp/src from a checkout)
     objs = []
     r = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{src_dir}", "-c", str(snippet),
                         "-o", str(tmp_path / "snippet.o")], capture_output=True, text=True)

@@ -2,7 +2,8 @@
 # Extra CI checks (called by .ci/run when executable; a developer runs it the same way):
 #   1. the C++ tests under AddressSanitizer + UndefinedBehaviorSanitizer (own build dir);
 #   2. the C++ tests under valgrind memcheck (every test binary, --error-exitcode=1);
-#   3. an outside CMake project (examples/consumer, the README's C++ example) against the INSTALLED package;
+#   3. outside CMake projects against the INSTALLED package (cmake --install): examples/consumer (the
+#      README's C++ example) and a C program on piezo_uio_add_c_api, for paper and an everett+creep model;
 #   4. tools/firmware_check.sh (Cortex-M4F size / no-heap check, qemu-arm float-vs-double replay);
 #   5. the compiled CSV parser and formatter tests against a portable build of the extension (without
 #      -march=native: their SSE2 / plain 64-bit paths, which a native build on an AVX-512 machine skips).
@@ -56,11 +57,37 @@ if ! skipped consumer; then
   rm -rf "$OUT/consumer" "$OUT/consumer-params"
   mkdir -p "$OUT/consumer-params"
   # the README's C++ example: its parameter header from the README's export-header command
-  python -m piezo_uio export-header paper -o "$OUT/consumer-params/observer_params.hpp" --scalar double -q
-  cmake -S examples/consumer -B "$OUT/consumer" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$PREFIX" \
-    -DPIEZO_UIO_PARAMS_DIR="$OUT/consumer-params" >/dev/null
-  cmake --build "$OUT/consumer" -j "$JOBS"
-  "$OUT/consumer/consumer"
+  # the same source for paper's PI and for an everett+creep model (the class identify chooses by default)
+  PYTHONPATH="$ROOT/python_tests${PYTHONPATH:+:$PYTHONPATH}" python -c "
+import sys
+from test_front_end_core import everett_creep_model
+from piezo_uio.model.loader import load_model
+from piezo_uio.model.model import Model
+Model.from_dict({**load_model('paper').to_dict(), 'version': 2, 'hysteresis': everett_creep_model()}).save(sys.argv[1])
+" "$OUT/consumer-params/everett_creep.json"
+  for src in paper "$OUT/consumer-params/everett_creep.json"; do
+    rm -rf "$OUT/consumer" "$OUT/consumer-c"
+    python -m piezo_uio export-header "$src" -o "$OUT/consumer-params/observer_params.hpp" --scalar double -q
+    cmake -S examples/consumer -B "$OUT/consumer" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$PREFIX" \
+      -DPIEZO_UIO_PARAMS_DIR="$OUT/consumer-params" >/dev/null
+    cmake --build "$OUT/consumer" -j "$JOBS"
+    echo "consumer ($(basename "$src")): $("$OUT/consumer/consumer")"
+    # the C API from the installed package (piezo_uio_add_c_api), linked into a C program
+    mkdir -p "$OUT/consumer-c/src"
+    printf '%s\n' 'cmake_minimum_required(VERSION 3.18)' 'project(c_app LANGUAGES C CXX)' \
+      'find_package(piezo_uio 0.1 REQUIRED)' 'piezo_uio_add_c_api(observer_c HEADER "${PARAMS}")' \
+      'add_executable(c_app main.c)' 'target_link_libraries(c_app PRIVATE observer_c)' >"$OUT/consumer-c/src/CMakeLists.txt"
+    printf '%s\n' '#include <stdio.h>' '#include "piezo_uio_c.h"' 'int main(void) {' \
+      '  piezo_uio_ctx* obs = 0; piezo_uio_real fy = 0, fz = 0; int k, st = 0;' \
+      '  if (piezo_uio_init(&obs) != PIEZO_UIO_OK) return 1;' \
+      '  for (k = 0; k < 2000; ++k) st |= piezo_uio_step(obs, 5.0, 0.0, 27.6, -0.36, &fy, &fz);' \
+      '  printf("C API: F_hat = %.3f, %.3f mN, status %d\n", (double)fy, (double)fz, st);' \
+      '  return st == 0 ? 0 : 1;' '}' >"$OUT/consumer-c/src/main.c"
+    cmake -S "$OUT/consumer-c/src" -B "$OUT/consumer-c/build" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$PREFIX" \
+      -DPARAMS="$OUT/consumer-params/observer_params.hpp" >/dev/null
+    cmake --build "$OUT/consumer-c/build" -j "$JOBS"
+    "$OUT/consumer-c/build/c_app"
+  done
   rm -rf "$PREFIX"
 fi
 
