@@ -35,8 +35,9 @@ include(CMakePackageConfigHelpers)
 # Where the headers and the CMake package go: the usual prefix layout for `cmake --install`; inside the
 # Python package when scikit-build-core builds the wheel (piezo_uio/include, piezo_uio/share/cmake/piezo_uio),
 # so that piezo_uio.get_include() and piezo_uio.get_cmake_dir() point at them.
-# The C API's sources (piezo_uio_c.h, piezo_uio_c.cpp) go beside them (piezo_uio/c_api in the wheel,
-# <datadir>/piezo_uio/c_api otherwise), compiled by piezo_uio_add_c_api (cmake/piezo_uioCApi.cmake).
+# The C API's sources (piezo_uio_c.h, piezo_uio_c.cpp, and piezo_uio_fmi2.c, its FMI 2.0 interface for
+# export-fmu) go beside them (piezo_uio/c_api in the wheel, <datadir>/piezo_uio/c_api otherwise), compiled
+# by piezo_uio_add_c_api (cmake/piezo_uioCApi.cmake).
 if(SKBUILD)
   set(PIEZO_UIO_INSTALL_INCLUDEDIR piezo_uio/include)
   set(PIEZO_UIO_INSTALL_CMAKEDIR piezo_uio/share/cmake/piezo_uio)
@@ -73,7 +74,7 @@ endif()
 install(DIRECTORY cpp/include/piezo_uio DESTINATION ${PIEZO_UIO_INSTALL_INCLUDEDIR})
 install(TARGETS piezo_uio EXPORT piezo_uioTargets)
 install(EXPORT piezo_uioTargets NAMESPACE piezo_uio:: DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
-install(FILES cpp/src/piezo_uio_c.h cpp/src/piezo_uio_c.cpp DESTINATION ${PIEZO_UIO_INSTALL_CAPIDIR})
+install(FILES cpp/src/piezo_uio_c.h cpp/src/piezo_uio_c.cpp cpp/src/piezo_uio_fmi2.c DESTINATION ${PIEZO_UIO_INSTALL_CAPIDIR})
 install(FILES cmake/piezo_uioCApi.cmake DESTINATION ${PIEZO_UIO_INSTALL_CMAKEDIR})
 configure_package_config_file(cmake/piezo_uioConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/piezo_uioConfig.cmake

@@ -46,10 +46,10 @@ def test_get_include_and_get_cmake_dir():
     assert os.path.isfile(os.path.join(cmake_dir, "piezo_uioTargets.cmake"))
     assert os.path.isfile(os.path.join(cmake_dir, "piezo_uioCApi.cmake"))
     c_api = piezo_uio.get_c_api_dir()
-    assert sorted(os.listdir(c_api)) == ["piezo_uio_c.cpp", "piezo_uio_c.h"]
+    assert sorted(os.listdir(c_api)) == ["piezo_uio_c.cpp", "piezo_uio_c.h", "piezo_uio_fmi2.c"]
     assert os.path.commonpath([c_api, inc]) == os.path.dirname(inc)  # the package's, not a checkout's
     if (ROOT / "cpp" / "src").is_dir():
-        for name in ("piezo_uio_c.cpp", "piezo_uio_c.h"):
+        for name in ("piezo_uio_c.cpp", "piezo_uio_c.h", "piezo_uio_fmi2.c"):
             assert (Path(c_api) / name).read_bytes() == (ROOT / "cpp" / "src" / name).read_bytes()
     # every header of the source tree is shipped (the wheel must not lag behind the core)
     src = sorted(p.relative_to(ROOT / "cpp" / "include").as_posix()

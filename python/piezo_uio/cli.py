@@ -6,6 +6,7 @@
     piezo-uio design MODEL -o OBS.json [...]        observer gains and the design report
     piezo-uio estimate OBS|MODEL LOG... -o OUT      force and state estimates
     piezo-uio export-header OBS|MODEL -o H.hpp      constexpr parameters for a firmware build
+    piezo-uio export-fmu OBS|MODEL -o F.fmu         an FMI 2.0 co-simulation FMU (Simulink, dSPACE, FMI tools)
     piezo-uio excitation -o DIR|FILE                the recommended calibration voltage profiles (CSV)
 
 MODEL is a model file or ``paper`` (the built-in model); where an observer is expected, a model designs
@@ -243,6 +244,21 @@ def cmd_export_header(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------------------------- export-fmu
+def cmd_export_fmu(args) -> int:
+    from piezo_uio.export.fmu import export_fmu
+    from piezo_uio.files.outputs import output_format
+
+    output_format(args.output, "fmu")
+    _check_paths([("OBS", args.observer)], [("-o", args.output)])
+    observer = _load_observer_or_design(args.observer, args)
+    export_fmu(observer, args.output, scalar=args.scalar)
+    if not args.quiet:
+        _echo(f"export-fmu: FMI 2.0 co-simulation FMU ({args.scalar}, step {observer.model.sample_time:g} s) "
+              f"-> {args.output}")
+    return 0
+
+
 # ----------------------------------------------------------------------------------------------- main
 _COLUMNS_HELP = "other column names, e.g. y=disp_y,Uy=V1 (default: none)"
 
@@ -376,6 +392,16 @@ def _parser() -> argparse.ArgumentParser:
                    help="scalar type of the exported parameters (default %(default)s)")
     design_options(x)
     x.set_defaults(func=cmd_export_header)
+
+    f = add("export-fmu", help="an FMI 2.0 co-simulation FMU of an observer (Simulink, dSPACE VEOS, FMI tools)")
+    f.add_argument("observer", metavar="OBS|MODEL",
+                   help="observer file, or model file / 'paper' (designed now)")
+    f.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="FMU to write (.fmu); its name is the model identifier, e.g. observer.fmu")
+    f.add_argument("--scalar", default="double", choices=["float", "double"],
+                   help="scalar type of the observer inside the FMU (default %(default)s)")
+    design_options(f)
+    f.set_defaults(func=cmd_export_fmu)
     return p
 
 

@@ -23,6 +23,7 @@ FORMATS: Mapping[str, Mapping[str, str]] = {
     "table": {".csv": "csv", ".txt": "csv", ".dat": "csv", ".npy": "npy"},
     "json": {".json": "json"},
     "header": {".h": "header", ".hpp": "header", ".hh": "header", ".hxx": "header"},
+    "fmu": {".fmu": "fmu"},
     "plot": {".png": "png", ".pdf": "pdf", ".svg": "svg"},
 }
 _STDOUT_FORMAT = {"table": "csv", "json": "json", "header": "header"}
