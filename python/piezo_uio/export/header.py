@@ -77,7 +77,8 @@ _GAIN_COMMENT_MAX = 64
 
 def _literal(v: float, scalar: str) -> str:
     if scalar == "float":
-        f = float(np.float32(v))
+        with np.errstate(over="ignore"):  # (an overflow is the error below, not a numpy warning)
+            f = float(np.float32(v))
         if not math.isfinite(f):
             raise PiezoUIOError(f"value {v!r} overflows single precision")
         s = format(f, ".9g")  # 9 significant digits: reads back as exactly this float32
