@@ -9,8 +9,11 @@
 # Two front ends (issue 12), each checked as above: FRONT_END=pi (the paper's classical PI observer) and
 # FRONT_END=preisach (the same observer on a model file version 2 front end: 20-cell Preisach with 2
 # creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); FRONT_END=everett
-# (the same with 20 everett cells: continuous Preisach, its Everett-function tables in flash); default all
-# three.
+# (the same with 20 everett cells: continuous Preisach, its Everett-function tables in flash);
+# FRONT_END=identified (the model identify writes by default: everett+creep, 24 cells on yy and zz, 16 on
+# the cross transfers, 3 creep modes each, from the lab simulator's logs by tools/lab_model.py, kept in
+# build/lab-model/model.json; MODEL=FILE takes another model file), with its own targets: flash <= 32 KB,
+# RAM <= 8 KB, <= 25 us per step estimated at 168 MHz (half the 50 us sample time). Default all four.
 # Each also reports the cost of a step: ARMv7 thumb-2 instructions per step of the 32-bit ARM Linux
 # build (-Os, counted with qemu-arm -singlestep -d exec over 1000 steps, without I/O: an estimate of
 # the Cortex-M4F step, not a hardware measurement) and that count at 168 MHz, 1 cycle per instruction.
@@ -25,8 +28,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 PY=${PYTHON:-python3}
-FLASH_MAX=16384
-RAM_MAX=4096
 TOL_MN=1e-3
 
 WORK=""
@@ -72,10 +73,19 @@ fi
 
 FRONT_END=${FRONT_END:-all}
 case "$FRONT_END" in
-  all) KINDS=(preisach everett pi) ;;
-  pi|preisach|everett) KINDS=("$FRONT_END") ;;
-  *) echo "firmware_check: FRONT_END must be pi, preisach, everett or all, got $FRONT_END" >&2; exit 1 ;;
+  all) KINDS=(preisach everett identified pi) ;;
+  pi|preisach|everett|identified) KINDS=("$FRONT_END") ;;
+  *) echo "firmware_check: FRONT_END must be pi, preisach, everett, identified or all, got $FRONT_END" >&2; exit 1 ;;
 esac
+MODEL=${MODEL:-}
+if [[ " ${KINDS[*]} " == *" identified "* ]] && [ -z "$MODEL" ]; then
+  MODEL=$ROOT/build/lab-model/model.json
+  if [ ! -f "$MODEL" ]; then
+    echo "== identify on the lab simulator's logs (tools/lab_model.py -> $MODEL; minutes)"
+    mkdir -p "$(dirname "$MODEL")"
+    $PY tools/lab_model.py "$MODEL"
+  fi
+fi
 ROOTWORK=$WORK
 fail=0
 summary=()
@@ -83,7 +93,7 @@ for KIND in "${KINDS[@]}"; do
 WORK=$ROOTWORK/$KIND
 mkdir -p "$WORK"
 echo "== [$KIND] design, export, 10 s log and the x86 double reference"
-$PY - "$WORK" "$KIND" <<'PYEOF'
+$PY - "$WORK" "$KIND" "$MODEL" <<'PYEOF'
 import sys
 import numpy as np
 from piezo_uio.model.loader import load_model
@@ -93,9 +103,9 @@ from piezo_uio.export.header import export_header
 from piezo_uio.sim import scenarios
 
 work, kind = sys.argv[1], sys.argv[2]
-model = load_model("paper")
-obs = design_observer(model, method="uio")
-front_end = None
+model = load_model(sys.argv[3] if kind == "identified" else "paper")
+obs = design_observer(model, method="auto" if kind == "identified" else "uio")
+front_end = None  # (identified: the model's own front end, everett+creep)
 if kind in ("preisach", "everett"):
     # a model file version 2 front end (docs/hysteresis.md): yy and zz a 20-cell Preisach (or everett)
     # over -10..10 V with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
@@ -138,12 +148,15 @@ case "$STEP" in
 esac
 echo "== step: $STEP product (STEP=sparse|dense)"
 
-echo "== [$KIND] Cortex-M4F build (arm-none-eabi-g++ -Os, newlib nano)"
+FLASH_MAX=16384 RAM_MAX=4096 STEP_US_MAX=""
+[ "$KIND" != identified ] || { FLASH_MAX=32768; RAM_MAX=8192; STEP_US_MAX=25; }
+echo "== [$KIND] Cortex-M4F build (arm-none-eabi-g++ -Os, newlib nano; flash $FLASH_MAX, RAM $RAM_MAX bytes)"
 M4=(-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -ffunction-sections -fdata-sections
     -fno-threadsafe-statics -fcallgraph-info=su)
 (cd "$WORK" && arm-none-eabi-g++ "${M4[@]}" "${COMMON[@]}" \
   "$SRC/piezo_uio_c.cpp" "$SRC/firmware_main.cpp" "$SRC/startup_cortex_m4f.cpp" \
   -T "$SRC/cortex_m4f.ld" -nostartfiles --specs=nano.specs -Wl,--gc-sections -Wl,-Map=firmware.map \
+  -Wl,--defsym=_flash_size=$FLASH_MAX,--defsym=_ram_size=$RAM_MAX \
   -o firmware.elf)
 arm-none-eabi-size "$WORK/firmware.elf"
 read -r text data bss _ < <(arm-none-eabi-size "$WORK/firmware.elf" | tail -1)
@@ -211,6 +224,10 @@ step_insns=$(( (i1 - i0) / 1000 ))
 step_us=$($PY -c "print(f'{$step_insns / 168.0:.2f}')")
 
 kfail=0
+if [ -n "$STEP_US_MAX" ]; then
+  $PY -c "import sys; sys.exit(0 if $step_us <= $STEP_US_MAX else 1)" ||
+    { echo "FAIL: $step_us us per step at 168 MHz > $STEP_US_MAX"; kfail=1; }
+fi
 [ "$flash" -le "$FLASH_MAX" ] || { echo "FAIL: flash $flash > $FLASH_MAX"; kfail=1; }
 [ "$ram" -le "$RAM_MAX" ] || { echo "FAIL: ram $ram > $RAM_MAX"; kfail=1; }
 case "$stack_need" in

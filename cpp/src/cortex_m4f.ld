@@ -1,12 +1,12 @@
-/* Linker script of the firmware example: a Cortex-M4F with the issue's budget as its memory, so the
- * link itself fails when the observer does not fit: 16 KB flash, 4 KB RAM (data + bss + the stack
- * reserved below). */
+/* Linker script of the firmware example: a Cortex-M4F with the budget as its memory, so the link itself
+ * fails when the observer does not fit: 16 KB flash, 4 KB RAM (data + bss + the stack reserved below)
+ * for the paper's PI; a larger model's budget with -Wl,--defsym=_flash_size=N,--defsym=_ram_size=N. */
 ENTRY(Reset_Handler)
 
 MEMORY
 {
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 16K
-  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 4K
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = DEFINED(_flash_size) ? _flash_size : 16K
+  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = DEFINED(_ram_size) ? _ram_size : 4K
 }
 
 /* Stack reserved for main + the sample interrupt (checked against -fstack-usage by
