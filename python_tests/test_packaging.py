@@ -28,6 +28,7 @@ from piezo_uio.runtime.plant import Estimator
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_front_end_core import everett_creep_model  # noqa: E402  (identify's default class, built here)
+
 CMAKE = shutil.which("cmake")
 CXX = shutil.which(os.environ.get("CXX", "c++")) or shutil.which("g++") or shutil.which("clang++")
 

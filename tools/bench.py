@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Speed of the observer step (issue 6), all on one input: the paper model's default "uio" design and a
-log of voltage steps, pushes and 5 nm noise (1e6 samples at 20 kHz).
+"""Speed of the observer step, all on one input: the paper model's default "uio" design and a log of
+voltage steps, pushes and 5 nm noise (1e6 samples at 20 kHz); beside it the identified default model
+(everett+creep from the lab simulator's logs, tools/lab_model.py) on the same kind of log.
 
-    python3 tools/bench.py [--json] [--samples N] [--keep DIR]
+    python3 tools/bench.py [--json] [--samples N] [--keep DIR] [--model FILE|none]
 
 Measured:
 * ns per full step (PI front end + observer update) in C++ double, through the C API (cpp/src/bench.cpp
@@ -20,6 +21,9 @@ Measured:
 * the C API's step is the sparse one (SparseFlashObserver, over the exported nonzeros of the stacked
   matrix); --dense builds the dense FlashObserver instead (-DPIEZO_UIO_DENSE_STEP), for comparison;
 * instructions per step under callgrind (the benchmark's step loop only, --toggle-collect).
+
+* the identified model's C API step: median and worst ns per step (-O2 portable, -O3 -march=native) and
+  instructions per step (keys identified_*).
 
 Prints a table; with --json, one JSON object as the last line (keys ns_per_step, worst_ns_per_step,
 batch_msamples_per_s, reference_us_per_step, speedup_vs_reference, instructions_per_step: the portable
@@ -54,14 +58,14 @@ TARGETS = {"ns_per_step": 150.0, "worst_ns_per_step": 500.0, "batch_msamples_per
            "speedup_vs_reference": 1000.0}
 
 
-def make_input(samples: int, seed: int = 6):
+def make_input(samples: int, seed: int = 6, model_spec: str = "paper"):
     from piezo_uio.model.loader import load_model
     from piezo_uio.observer.design import design_observer
     from piezo_uio.runtime.plant import Plant
     from piezo_uio.sim import scenarios
 
-    model = load_model("paper")
-    obs = design_observer(model, method="uio")
+    model = load_model(model_spec)
+    obs = design_observer(model, method="uio" if model_spec == "paper" else "auto")
     t = np.arange(samples) * model.sample_time
     U = np.zeros((samples, 2))
     for i, ts in enumerate(np.arange(0.2, t[-1], 0.5)):
@@ -150,6 +154,41 @@ def build_bench(work: Path, native: bool, name: str = "piezo_uio_bench", extra=(
     return exe
 
 
+def identified_figures(model_file, samples: int, work: Path, prefix) -> dict:
+    """The C API step of the identified default model (everett+creep, tools/lab_model.py) on the same
+    kind of log: median ns per step (-O2 portable, -O3 -march=native), worst single step, instructions
+    per step, and the table rows."""
+    from piezo_uio.export.header import export_header
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    from lab_model import describe, make_lab_model
+
+    if model_file is None:
+        model_file = ROOT / "build" / "lab-model" / "model.json"
+        if not model_file.exists():
+            print(f"bench: identify on the lab simulator's logs -> {model_file} (minutes)", file=sys.stderr)
+            model_file.parent.mkdir(parents=True, exist_ok=True)
+            make_lab_model(str(model_file))
+    model, obs, U, delta = make_input(samples, model_spec=str(model_file))
+    work.mkdir(parents=True, exist_ok=True)
+    export_header(obs, work / "observer_params_double.hpp", scalar="double")
+    log = work / "log.bin"
+    np.column_stack([U, delta]).astype("<f8").tofile(log)
+    r = run_bench(build_bench(work, False), log, samples, prefix)
+    rn = run_bench(build_bench(work, True, "piezo_uio_bench_native", ["-march=native"]), log, samples, prefix)
+    ips = callgrind_instructions(work / "piezo_uio_bench", log, work)
+    what = describe(model)
+    rows = [(f"identified model ({obs.method}, nw = {obs.nw}): {what}", "", ""),
+            ("  C++ step, median of batches (double, -O2 / -O3 -march=native)",
+             f"{r['ns_per_step']:.1f} / {rn['ns_per_step']:.1f} ns", "<= 150 ns (-O2)"),
+            ("  C++ step, worst single step (-O2 / native)",
+             f"{r['worst_ns_per_step']:.0f} / {rn['worst_ns_per_step']:.0f} ns", ""),
+            ("  instructions per step (callgrind, -O2)", f"{ips:.0f}" if ips else "n/a (no valgrind)", "")]
+    return {"ns_per_step": round(r["ns_per_step"], 2), "ns_per_step_native": round(rn["ns_per_step"], 2),
+            "worst_ns_per_step": round(r["worst_ns_per_step"], 1),
+            "instructions_per_step": round(ips, 1) if ips else None, "model": what, "rows": rows}
+
+
 def pinned_prefix():
     """Command prefix for the timed run: one core (the last one allowed), SCHED_FIFO 50 if permitted."""
     how = []
@@ -197,6 +236,9 @@ def main(argv=None) -> int:
     ap.add_argument("--native", action="store_true", help="(kept for compatibility: both builds are always run)")
     ap.add_argument("--dense", action="store_true", help="benchmark the dense step (-DPIEZO_UIO_DENSE_STEP)")
     ap.add_argument("--keep", metavar="DIR", help="keep the work files in DIR")
+    ap.add_argument("--model", metavar="FILE",
+                    help="the identified model timed beside the paper's (default: build/lab-model/model.json, "
+                         "made by tools/lab_model.py when missing; 'none' skips it)")
     args = ap.parse_args(argv)
     global DENSE
     DENSE = args.dense
@@ -244,6 +286,9 @@ def main(argv=None) -> int:
             rates_state.append(U.shape[0] / (time.perf_counter() - t0) / 1e6)
         batch = max(rates)
 
+        ident = None
+        if args.model != "none":
+            ident = identified_figures(args.model, args.samples, work / "identified", prefix)
         ref_us, ref_name = reference_us_per_step(obs, model, U, delta)
         speedup = ref_us * 1e3 / ns
         speedup_n = ref_us * 1e3 / ns_n
@@ -290,6 +335,9 @@ def main(argv=None) -> int:
         ("arithmetic of one step", f"{nnz} multiply-adds over the nonzeros of the {macs}-entry product (nw = {nw}) + {pi_ops} play ops "
                                    f"(2 compares + 1 multiply-add each)", ""),
     ]
+    if ident is not None:
+        res.update({f"identified_{k}": v for k, v in ident.items() if k != "rows"})
+        rows += ident["rows"]
     w0 = max(len(a) for a, _, _ in rows)
     w1 = max(len(b) for _, b, _ in rows)
     print(f"{'measure':<{w0}}  {'value':<{w1}}  target")
@@ -300,7 +348,9 @@ def main(argv=None) -> int:
                 and batch >= TARGETS["batch_msamples_per_s"] and sp >= TARGETS["speedup_vs_reference"])
 
     print("targets: -O2 portable " + ("all met" if met(ns, worst, speedup) else "MISSED")
-          + ", -O3 -march=native " + ("all met" if met(ns_n, worst_n, speedup_n) else "MISSED") + " (see the table)")
+          + ", -O3 -march=native " + ("all met" if met(ns_n, worst_n, speedup_n) else "MISSED")
+          + ("" if ident is None else ", identified model -O2 "
+             + ("met" if ident["ns_per_step"] <= TARGETS["ns_per_step"] else "MISSED")) + " (see the table)")
     if args.json:
         print(json.dumps(res))
     return 0

@@ -111,7 +111,8 @@ if kind in ("preisach", "everett"):
     # over -10..10 V with two creep modes (30 ms, 0.5 s; 3 % and 2 %), the cross transfers the paper's PIs
     from piezo_uio.runtime.front_end import example_front_end
     front_end = example_front_end(model, cells=20, kind=kind)
-    obs.model = dict(obs.model, hysteresis=front_end)
+    from piezo_uio.model.model import Model
+    obs.model = Model.from_dict({**obs.model.to_dict(), "version": 2, "hysteresis": front_end})
 obs.save(f"{work}/observer.json")
 export_header(obs, f"{work}/observer_params_float.hpp", scalar="float")
 export_header(obs, f"{work}/observer_params_double.hpp", scalar="double")
