@@ -111,140 +111,92 @@ fmi2Status fmi2Reset(fmi2Component c) {
   return fmi2OK;
 }
 
+/* The value references vr[0..nvr) all in [lo, hi] (else the message is logged): 1, or 0. */
+static int refs_in(Instance* m, const fmi2ValueReference vr[], size_t nvr, const void* value, unsigned lo,
+                   unsigned hi, const char* msg) {
+  size_t i;
+  if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return 0;
+  for (i = 0; i < nvr; ++i) {
+    if (vr[i] < lo || vr[i] > hi) {
+      log_error(m, msg);
+      return 0;
+    }
+  }
+  return 1;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
   Instance* m = (Instance*)c;
   size_t i;
-  if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
-  for (i = 0; i < nvr; ++i) {
-    if (vr[i] >= N_REAL) {
-      log_error(m, "fmi2GetReal: unknown value reference");
-      return fmi2Error;
-    }
-    value[i] = m->real[vr[i]];
-  }
+  if (!refs_in(m, vr, nvr, value, VR_UY, VR_ZH, "fmi2GetReal: unknown value reference")) return fmi2Error;
+  for (i = 0; i < nvr; ++i) value[i] = m->real[vr[i]];
   return fmi2OK;
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
   Instance* m = (Instance*)c;
   size_t i;
-  if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
-  for (i = 0; i < nvr; ++i) {
-    if (vr[i] > VR_Z) {
-      log_error(m, "fmi2SetReal: only the inputs Uy, Uz, y, z (value references 0 to 3) can be set");
-      return fmi2Error;
-    }
-    m->real[vr[i]] = value[i];
-  }
+  if (!refs_in(m, vr, nvr, value, VR_UY, VR_Z,
+               "fmi2SetReal: only the inputs Uy, Uz, y, z (value references 0 to 3) can be set"))
+    return fmi2Error;
+  for (i = 0; i < nvr; ++i) m->real[vr[i]] = value[i];
   return fmi2OK;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
   Instance* m = (Instance*)c;
   size_t i;
-  if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
-  for (i = 0; i < nvr; ++i) {
-    if (vr[i] != VR_STATUS) {
-      log_error(m, "fmi2GetInteger: unknown value reference");
-      return fmi2Error;
-    }
-    value[i] = m->status;
-  }
+  if (!refs_in(m, vr, nvr, value, VR_STATUS, VR_STATUS, "fmi2GetInteger: unknown value reference")) return fmi2Error;
+  for (i = 0; i < nvr; ++i) value[i] = m->status;
   return fmi2OK;
 }
 
-/* No Boolean or String variables; Integer status is an output only. */
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+/* No Boolean or String variables; the Integer status is an output only: only empty calls succeed. */
+static fmi2Status no_variables(fmi2Component c, const void* vr, size_t nvr, const void* value) {
   (void)vr;
   (void)value;
   return c != NULL && nvr == 0 ? fmi2OK : fmi2Error;
 }
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-  (void)vr;
-  (void)value;
-  return c != NULL && nvr == 0 ? fmi2OK : fmi2Error;
-}
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-  (void)vr;
-  (void)value;
-  return c != NULL && nvr == 0 ? fmi2OK : fmi2Error;
-}
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-  (void)vr;
-  (void)value;
-  return c != NULL && nvr == 0 ? fmi2OK : fmi2Error;
-}
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-  (void)vr;
-  (void)value;
-  return c != NULL && nvr == 0 ? fmi2OK : fmi2Error;
-}
+#define PIEZO_UIO_NO_VARIABLES(name, T)                                                          \
+  fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) {       \
+    return no_variables(c, vr, nvr, value);                                                      \
+  }
+PIEZO_UIO_NO_VARIABLES(fmi2SetInteger, const fmi2Integer)
+PIEZO_UIO_NO_VARIABLES(fmi2GetBoolean, fmi2Boolean)
+PIEZO_UIO_NO_VARIABLES(fmi2SetBoolean, const fmi2Boolean)
+PIEZO_UIO_NO_VARIABLES(fmi2GetString, fmi2String)
+PIEZO_UIO_NO_VARIABLES(fmi2SetString, const fmi2String)
 
-/* Not offered (canGetAndSetFMUstate, canSerializeFMUstate, providesDirectionalDerivative are false). */
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) {
-  (void)c;
-  (void)s;
-  return fmi2Error;
-}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-  (void)c;
-  (void)s;
-  return fmi2Error;
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) {
-  (void)c;
-  (void)s;
-  return fmi2Error;
-}
+/* Not offered (canGetAndSetFMUstate, canSerializeFMUstate, providesDirectionalDerivative are false):
+ * every argument is ignored and the call fails. */
+#define PIEZO_UIO_IGNORED(x) ((void)(x))
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* s) { return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* s) { return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), fmi2Error; }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t* n) {
-  (void)c;
-  (void)s;
-  (void)n;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(n), fmi2Error;
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-  (void)c;
-  (void)s;
-  (void)b;
-  (void)n;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(b), PIEZO_UIO_IGNORED(n), fmi2Error;
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate* s) {
-  (void)c;
-  (void)b;
-  (void)n;
-  (void)s;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(b), PIEZO_UIO_IGNORED(n), PIEZO_UIO_IGNORED(s), fmi2Error;
 }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {
-  (void)c;
-  (void)u;
-  (void)nu;
-  (void)z;
-  (void)nz;
-  (void)dv;
-  (void)dz;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(u), PIEZO_UIO_IGNORED(nu), PIEZO_UIO_IGNORED(z),
+         PIEZO_UIO_IGNORED(nz), PIEZO_UIO_IGNORED(dv), PIEZO_UIO_IGNORED(dz), fmi2Error;
 }
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
-  (void)c;
-  (void)vr;
-  (void)nvr;
-  (void)order;
-  (void)value;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(vr), PIEZO_UIO_IGNORED(nvr), PIEZO_UIO_IGNORED(order),
+         PIEZO_UIO_IGNORED(value), fmi2Error;
 }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
-  (void)c;
-  (void)vr;
-  (void)nvr;
-  (void)order;
-  (void)value;
-  return fmi2Error;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(vr), PIEZO_UIO_IGNORED(nvr), PIEZO_UIO_IGNORED(order),
+         PIEZO_UIO_IGNORED(value), fmi2Error;
 }
 
 /* One observer sample: the inputs set now are sample k; the outputs become its estimate F_hat[k]. */
@@ -279,15 +231,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
   return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-  (void)c;
-  return fmi2Error;
-}
+fmi2Status fmi2CancelStep(fmi2Component c) { return PIEZO_UIO_IGNORED(c), fmi2Error; }
+/* Of the status queries only fmi2LastSuccessfulTime is answered (the step never runs asynchronously). */
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
-  (void)c;
-  (void)s;
-  (void)value;
-  return fmi2Discard;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(value), fmi2Discard;
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
   Instance* m = (Instance*)c;
@@ -296,20 +243,11 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* 
   return fmi2OK;
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value) {
-  (void)c;
-  (void)s;
-  (void)value;
-  return fmi2Discard;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(value), fmi2Discard;
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value) {
-  (void)c;
-  (void)s;
-  (void)value;
-  return fmi2Discard;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(value), fmi2Discard;
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* value) {
-  (void)c;
-  (void)s;
-  (void)value;
-  return fmi2Discard;
+  return PIEZO_UIO_IGNORED(c), PIEZO_UIO_IGNORED(s), PIEZO_UIO_IGNORED(value), fmi2Discard;
 }

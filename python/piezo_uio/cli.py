@@ -231,14 +231,22 @@ def cmd_excitation(args) -> int:
 
 
 # -------------------------------------------------------------------------------------- export-header
-def cmd_export_header(args) -> int:
-    from piezo_uio.export.header import export_header
+def _export_observer(args, kind: str, write):
+    """export-header / export-fmu: the output's extension and paths checked, the observer loaded (or
+    designed from a model), ``write(observer, path, scalar=...)``. Returns the observer."""
     from piezo_uio.files.outputs import output_format
 
-    output_format(args.output, "header")
+    output_format(args.output, kind)
     _check_paths([("OBS", args.observer)], [("-o", args.output)])
     observer = _load_observer_or_design(args.observer, args)
-    export_header(observer, args.output, scalar=args.scalar)
+    write(observer, args.output, scalar=args.scalar)
+    return observer
+
+
+def cmd_export_header(args) -> int:
+    from piezo_uio.export.header import export_header
+
+    _export_observer(args, "header", export_header)
     if not args.quiet:
         _echo(f"export-header: {args.scalar} parameters -> {args.output}")
     return 0
@@ -247,12 +255,8 @@ def cmd_export_header(args) -> int:
 # ----------------------------------------------------------------------------------------------- export-fmu
 def cmd_export_fmu(args) -> int:
     from piezo_uio.export.fmu import export_fmu
-    from piezo_uio.files.outputs import output_format
 
-    output_format(args.output, "fmu")
-    _check_paths([("OBS", args.observer)], [("-o", args.output)])
-    observer = _load_observer_or_design(args.observer, args)
-    export_fmu(observer, args.output, scalar=args.scalar)
+    observer = _export_observer(args, "fmu", export_fmu)
     if not args.quiet:
         _echo(f"export-fmu: FMI 2.0 co-simulation FMU ({args.scalar}, step {observer.model.sample_time:g} s) "
               f"-> {args.output}")
