@@ -178,7 +178,7 @@ def identified_figures(model_file, samples: int, work: Path, prefix) -> dict:
     rn = run_bench(build_bench(work, True, "piezo_uio_bench_native", ["-march=native"]), log, samples, prefix)
     ips = callgrind_instructions(work / "piezo_uio_bench", log, work)
     what = describe(model)
-    rows = [(f"identified model ({obs.method}, nw = {obs.nw}): {what}", "", ""),
+    rows = [(f"identified model ({obs.method}, nw = {obs.nw})", what, ""),
             ("  C++ step, median of batches (double, -O2 / -O3 -march=native)",
              f"{r['ns_per_step']:.1f} / {rn['ns_per_step']:.1f} ns", "<= 150 ns (-O2)"),
             ("  C++ step, worst single step (-O2 / native)",
