@@ -1,6 +1,7 @@
 # The README's C++ example (main.cpp, the same text) as an outside project, as a controller build uses
-# piezo_uio: find_package on the installed package, link the target, step the exported observer.
-#   piezo-uio export-header paper -o <dir>/observer_params.hpp --scalar double
+# piezo_uio: find_package on the installed package, link the target, step the exported observer
+# (piezo_uio::ExportedObserver: the same source for every model, paper's PI or an identified everett+creep).
+#   piezo-uio export-header paper|MODEL.json -o <dir>/observer_params.hpp --scalar double
 #   cmake -S examples/consumer -B <build> -DPIEZO_UIO_PARAMS_DIR=<dir> \
 #         -DCMAKE_PREFIX_PATH=$(python -c "import piezo_uio; print(piezo_uio.get_cmake_dir())")
 # (from a checkout: cmake --install <build> --prefix <prefix>, then -DCMAKE_PREFIX_PATH=<prefix>).
