@@ -113,3 +113,24 @@ def test_estimate_warns_once_when_a_log_leaves_the_calibrated_range(tmp_path):
     lines = []
     estimate_log(obs, str(log), str(tmp_path / "out2.csv"), echo=lines.append)
     assert not [ln for ln in lines if ln.startswith("warning")]
+
+
+def test_demagnetising_profile_decays_to_rest_and_leaves_no_remanence():
+    from piezo_uio.hysteresis.front_end import build_operator
+    from piezo_uio.identification.excitation import demagnetise_profile
+    from piezo_uio.identification.initial_state import excursion
+    from piezo_uio.model.hysteresis_params import PIParams
+
+    u = demagnetise_profile(1e-3, amplitude=7.0)
+    assert u.size == int(round(20 / 2.0 / 1e-3)) + 1 + 250 and np.all(u[-250:] == 0.0)
+    k = np.flatnonzero(np.diff(np.sign(np.diff(u[:-250]))) != 0) + 1
+    peaks = np.abs(u[k])
+    assert np.all(np.diff(peaks) < 0) and peaks.size >= 38  # 20 cycles, each turning point lower
+    # a PI left at its largest remanence by an earlier excursion comes back to within 5 % of it (the
+    # last turning point is 1/40 of the amplitude: what is left is that small loop's remanence)
+    r = 7.0 * np.arange(15) / 15
+    op = build_operator(PIParams(r, np.r_[3.0, 0.4 * np.ones(14)]))
+    op.run(excursion(0.0, 7.0))
+    before = float(op.run(np.zeros(1))[0])
+    after = float(op.run(u)[-1])
+    assert abs(before) > 1.0 and abs(after) < 0.05 * abs(before)

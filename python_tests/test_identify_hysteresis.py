@@ -34,7 +34,7 @@ def _through_d(g):
     return scipy.signal.lfilter(np.asarray(b).reshape(-1), a, g)
 
 
-def test_heldout_mask_takes_every_fourth_monotone_run():
+def test_heldout_mask_takes_every_third_monotone_run():
     u = _log()
     m = heldout_mask(u)
     assert 0.15 < m.mean() < 0.35
@@ -54,13 +54,17 @@ def test_a_preisach_truth_is_recovered_and_chosen():
     mu = 0.4 * np.exp(-(c[ii] - c[jj]) / 3.0) * (1 + 0.5 * np.tanh(c[ii] + c[jj]))
     truth = PreisachParams(edges, mu, linear=4.0)
     y = _through_d(build_operator(truth).run(u)) + 2.5  # a sensor offset at rest
-    fit = fit_hysteresis(u, y, NUM, DEN, TS, compliance=0.8, classes=("pi", "preisach"),
+    fit = fit_hysteresis(u, y, TS, dynamics=(NUM, DEN), compliance=0.8, classes=("pi", "preisach"),
                          sizes={"pi": (15,), "preisach": (12,)})
     assert fit.name == "preisach" and fit.size == 12
-    assert fit.at_rest and abs(fit.baseline - 2.5) < 1e-12 and fit.offset == 0.0
+    # the sensor offset is fitted (the rest level is not taken for the loop's centre), within 0.03 um: the
+    # bias of the ridge penalty (measured 0.016 um from the demagnetised start too); no remanence found
+    assert fit.at_rest and abs(fit.offset - 2.5) < 0.03 and abs(fit.remanent) < 0.02
     rows = {r["class"]: r for r in fit.table}
     # exact but for the bias of the ridge penalty (1e-4 relative; measured 0.016 mN): << the PI's error
-    assert rows["preisach"]["heldout_rms_mN"] < 0.05
+    # (measured 0.062 mN with the offset and the initial state fitted, 0.016 when the rest level was
+    # taken as the offset: the penalty's bias now also moves the offset)
+    assert rows["preisach"]["heldout_rms_mN"] < 0.08
     assert rows["pi"]["heldout_rms_mN"] > 5 * rows["preisach"]["heldout_rms_mN"]
     np.testing.assert_allclose(fit.params.linear, 4.0, rtol=0.02)
 
@@ -72,7 +76,7 @@ def test_creep_is_fitted_and_chosen_when_present():
     gains = [0.02, 0.015, 0.01]
     truth = PIParams(r, w, CreepParams(list(CREEP_TAUS), gains))
     y = _through_d(build_operator(truth, TS).run(u))
-    fit = fit_hysteresis(u, y, NUM, DEN, TS, compliance=1.0, classes="pi+*", sizes={"pi": (10,)})
+    fit = fit_hysteresis(u, y, TS, dynamics=(NUM, DEN), compliance=1.0, classes="pi+*", sizes={"pi": (10,)})
     assert fit.name == "pi+creep"
     np.testing.assert_allclose(fit.params.creep.gains, gains, atol=2e-4)
     rows = {x["class"]: x for x in fit.table}
@@ -84,8 +88,8 @@ def test_a_log_not_at_rest_gets_a_fitted_offset():
     r = 6.0 * np.arange(10) / 10
     truth = PIParams(r, np.r_[3.0, 0.2 * np.ones(9)])
     y = _through_d(build_operator(truth).run(u)) - 1.25
-    fit = fit_hysteresis(u, y, NUM, DEN, TS, compliance=1.0, classes="pi", sizes={"pi": (10,)})
-    assert not fit.at_rest and fit.baseline == 0.0
+    fit = fit_hysteresis(u, y, TS, dynamics=(NUM, DEN), compliance=1.0, classes="pi", sizes={"pi": (10,)})
+    assert not fit.at_rest
     assert abs(fit.offset + 1.25) < 1e-6
 
 
@@ -96,6 +100,6 @@ def test_bad_input():
     u = np.zeros(500)
     u[50:] = 1.0
     with pytest.raises(PiezoUIOError, match="no turning point"):
-        fit_hysteresis(u, u.copy(), NUM, DEN, TS, 1.0, classes="pi")
+        fit_hysteresis(u, u.copy(), TS, dynamics=(NUM, DEN), compliance=1.0, classes="pi")
     with pytest.raises(PiezoUIOError, match="compliance"):
-        fit_hysteresis(_log(), _log(), NUM, DEN, TS, 0.0)
+        fit_hysteresis(_log(), _log(), TS, dynamics=(NUM, DEN), compliance=0.0)

@@ -26,6 +26,7 @@ _LAZY = {
     "load_observer": "piezo_uio.observer.file",
     "Estimator": "piezo_uio.runtime.plant",
     "fit_prandtl_ishlinskii": "piezo_uio.identification.pi_fit",
+    "fit_hysteresis": "piezo_uio.identification.hysteresis_fit",
 }
 
 __all__ = sorted(_LAZY) + ["__version__", "get_include", "get_cmake_dir", "get_eigen_include"]

@@ -357,7 +357,8 @@ def _parser() -> argparse.ArgumentParser:
                        "(docs/calibration.md)")
     c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
                    help="a folder (every profile, NAME.csv) or a file ending in .csv (one profile)")
-    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z"],
+    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z",
+                                         "demagnetise-y", "demagnetise-z"],
                    help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
     c.add_argument("--sample-time", type=float, default=5e-5, help="sample time [s] (default %(default)s)")
     c.add_argument("--amplitude", type=float, default=7.0,

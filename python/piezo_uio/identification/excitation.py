@@ -11,7 +11,12 @@ Six profiles, one per calibration log that ``piezo-uio identify`` reads (U (N, 2
   next log starts "at rest" in the model's sense too);
 * ``step_y`` / ``step_z``: a ``step`` V step from rest (D(s));
 * ``push_y`` / ``push_z``: U = 0 for the push protocol (slow pushes with the reference force sensor,
-  levels in the file's comment).
+  levels in the file's comment);
+* ``demagnetise_y`` / ``demagnetise_z`` (not a calibration log): a decaying alternating voltage
+  A (1 - t / T) sin(2 pi f t), :data:`DEMAGNETISE_CYCLES` cycles at :data:`DEMAGNETISE_FREQUENCY` Hz,
+  then rest: the standard way to bring a ferroelectric back to its demagnetised state (the state every
+  model, the observer and the firmware start from); play it before the calibration and before a log
+  the observer reads from rest.
 
 :func:`write_profiles` writes them as CSV (t, Uy, Uz) atomically.
 """
@@ -25,7 +30,8 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 
-__all__ = ["PROFILES", "MIN_REST_SAMPLES", "quasistatic_profile", "step_profile", "push_profile", "profiles",
+__all__ = ["PROFILES", "MIN_REST_SAMPLES", "quasistatic_profile", "step_profile", "push_profile",
+           "demagnetise_profile", "profiles",
            "write_profiles", "DEFAULTS"]
 
 STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
@@ -33,7 +39,10 @@ STEP_RISE_S = 0.02  #: [s] raised-cosine ramp of the held steps
 #: the displacement baseline from them and starts every operator from its rest state
 MIN_REST_SAMPLES = 20
 
-PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z")
+PROFILES = ("quasistatic_y", "quasistatic_z", "step_y", "step_z", "push_y", "push_z", "demagnetise_y",
+            "demagnetise_z")
+DEMAGNETISE_FREQUENCY = 2.0  #: [Hz] of the demagnetising profile: quasi-static for the dynamics, short
+DEMAGNETISE_CYCLES = 20  #: cycles of its decaying amplitude (each peak 5 % below the one before)
 
 #: the recommended protocol (docs/calibration.md)
 DEFAULTS = {"sample_time": 5e-5, "amplitude": 7.0, "frequency": 0.1, "periods": 5.0, "hold": 1.5,
@@ -78,6 +87,22 @@ def quasistatic_profile(Ts: float, amplitude: float = 7.0, frequency: float = 0.
     parts.append(A * (1.0 - t / T) * np.sin(2 * math.pi * f * t))
     parts.append(np.zeros(nrest))
     u = np.concatenate(parts)
+    u[np.abs(u) < 1e-12] = 0.0
+    return u
+
+
+def demagnetise_profile(Ts: float, amplitude: float = 7.0, frequency: float = DEMAGNETISE_FREQUENCY,
+                        cycles: float = DEMAGNETISE_CYCLES, rest: float = 0.25) -> np.ndarray:
+    """u (N,) [V]: a decaying alternating voltage A (1 - t / T) sin(2 pi f t) over ``cycles`` cycles at
+    ``frequency`` Hz (T = cycles / f) from ``amplitude`` down to 0, then ``rest`` s at 0 V."""
+    Ts = _check("sample_time", Ts, hi=1.0)
+    A = _check("amplitude", amplitude, hi=1000.0)
+    f = _check("frequency", frequency, hi=0.05 / Ts)
+    n = _check("cycles", cycles, lo=1.0, strict=False, hi=10_000.0)
+    rest = _check("rest", rest, lo=0.0, strict=False, hi=3600.0)
+    T = n / f
+    t = np.arange(int(round(T / Ts)) + 1) * Ts
+    u = np.r_[A * (1.0 - t / T) * np.sin(2 * math.pi * f * t), np.zeros(int(round(rest / Ts)))]
     u[np.abs(u) < 1e-12] = 0.0
     return u
 
@@ -129,6 +154,12 @@ def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DE
         out[f"push_{ax}"] = (np.zeros((F.size, 2)), FF,
                              f"U = 0; push F{ax} slowly to " + ", ".join(f"{x:g}" for x in push_levels)
                              + f" mN (the planned force is the F{ax} column; identify --push-{ax})")
+        d = demagnetise_profile(sample_time, amplitude)
+        U = np.zeros((d.size, 2))
+        U[:, j] = d
+        out[f"demagnetise_{ax}"] = (U, None, f"demagnetising U{ax}: a decaying alternating voltage {amplitude:g} V -> 0 "
+                                    f"over {DEMAGNETISE_CYCLES} cycles at {DEMAGNETISE_FREQUENCY:g} Hz (play it before "
+                                    "the calibration and before a log the observer reads from rest)")
     return out
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import scipy.signal
 
 from piezo_uio.identification.selection import BASELINE_SAMPLES
 
@@ -19,7 +18,7 @@ __all__ = ["write_figures"]
 
 def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
     """The three PNGs into ``report_dir`` (created); returns their paths. ``fits``: {key: fit_step-like
-    dict with "chosen"}; ``pifits``: {key: (HysteresisFit, u, y, (b, a) of D for lfilter)}; ``comp``: the
+    dict with "chosen"}; ``pifits``: {key: (HysteresisFit, u, y)}; ``comp``: the
     result of :func:`piezo_uio.identification.compliance.fit_compliance`."""
     from piezo_uio import plots  # (matplotlib: only when figures are asked for)
 
@@ -52,9 +51,9 @@ def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[st
         m = np.zeros((ch.U.shape[0], 2))
         d = np.zeros_like(m)
         for i, out in enumerate("yz"):
-            pf, u, y, d_filter = pifits[out + ax]
+            pf, u, y = pifits[out + ax]
             m[:, i] = y
-            d[:, i] = scipy.signal.lfilter(*d_filter, pf.predict(u, include_offset=False)) + pf.offset + pf.baseline
+            d[:, i] = pf.predict(u)
         meas["U" + ax], mod["U" + ax] = m, d
     files.append(plots.save_hysteresis_loops(os.path.join(report_dir, "identify_hysteresis.png"), U, mod,
                                              measured=meas, title="Hysteresis: measured and identified PI"))

@@ -1,7 +1,9 @@
-"""Identification of the hysteresis front end Gamma_ij: every class, chosen by held-out error in mN.
+"""Identification of the hysteresis front end Gamma_ij: every class, chosen by held-out error
+(public ``piezo_uio.fit_hysteresis``).
 
-Called by :func:`piezo_uio.identification.identify.identify_from_chunks` for each transfer ij on the
-quasi-static log of input j (``--sine-j``), with the identified D_ij (unit DC gain) and the direct
+A voltage / displacement pair is enough (``fit_hysteresis(u, y, sample_time)``);
+:func:`piezo_uio.identification.identify.identify_from_chunks` calls it for each transfer ij on the
+quasi-static log of input j (``--sine-j``) with the identified D_ij (unit DC gain) and the direct
 compliance s_ii:
 
 * **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A k / n, A the
@@ -12,49 +14,56 @@ compliance s_ii:
   time constants fixed on the log grid :data:`CREEP_TAUS`, gains fitted in [0, CREEP_MAX_GAIN]).
   Default search :data:`DEFAULT_CLASSES`; sizes :data:`PI_SIZES`, :data:`API_SIZES`,
   :data:`EVERETT_SIZES`, :data:`PREISACH_SIZES`.
-* **fit**: every regressor column (play outputs, polynomial terms, relay states minus their initial
-  state) is computed from rest over the whole log, passed through D_ij (:func:`dynamics_filter`: the
-  exact ZOH of the runtime's realisation, as the plant applies it) and decimated to at most
-  :data:`MAX_FIT_ROWS` rows; then bounded linear least squares (NNLS with sign splitting on the Cholesky
-  factor of the Gram matrix; BVLS when a finite bound is active): PI weights and Preisach / everett cell
+* **fit**: every regressor column (play outputs, polynomial terms, relay states minus their
+  demagnetised state) is computed over the whole log from the log's **initial state** (below), passed
+  through D_ij when it is given (:func:`dynamics_filter`: the exact ZOH of the runtime's realisation,
+  as the plant applies it) and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear
+  least squares (:mod:`piezo_uio.identification.bounded_lsq`): PI weights and Preisach / everett cell
   weights of the transfer's sign (the sign of the least-squares gain of y on u), polynomial and linear
-  terms free; the Preisach weights with a ridge penalty (:data:`PREISACH_RIDGE` times the mean squared
-  column norm, on scaled columns), which keeps the relays that the log barely switches near 0. Creep
-  (bilinear: g = h + sum c_m Z_m[h]) by alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the
-  previous h (on the decimated rows), then (weights, c) jointly, three times; creep gains in [0,
-  CREEP_MAX_GAIN] (creep follows the step).
-* **held-out selection**: the log is cut at its turning points (monotone runs of u; held steps belong
-  to the run they end); every 4th run, from the 2nd, is held out of the fit. The candidate with the
-  smallest held-out RMS error, expressed in mN (error in um / s_ii: at null force that is the force
-  error no observer can remove), wins; a larger candidate must beat a smaller one by 2 % to be kept.
-  The winner is refitted on all rows. The table of every candidate is returned for the report.
-* **offset / initial state**: a log that starts at rest (at least
-  :data:`~piezo_uio.identification.excitation.MIN_REST_SAMPLES` samples with
-  u = 0 before the excitation) gives the displacement baseline (its mean over those samples,
-  subtracted) and the operators start from their rest states (plays at 0, Preisach demagnetised,
-  creep modes at 0): exactly the state every model starts from in the plant, the observer and the
-  estimate of a log that starts at rest, so nothing is fitted as an offset and nothing is dropped. A
-  log that does not start at rest gets a fitted offset (reported, not part of the model).
+  terms free, a **displacement offset** free (the sensor's zero: the rest level is not taken for the
+  loop's centre; reported, not part of the model); the Preisach weights with a ridge penalty
+  (:data:`PREISACH_RIDGE` times the mean squared column norm, on scaled columns). Creep (bilinear: g
+  = h + sum c_m Z_m[h]) by alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the previous h (on
+  the decimated rows, from their fixed point), then (weights, c) jointly, three times; creep gains in
+  [0, CREEP_MAX_GAIN]. Only the excitation enters: the rows after the rest and away from voltage steps
+  (:data:`STEP_EXCLUDE_S` after a one-sample jump well above the log's typical change).
+* **initial state**: a stack is never demagnetised at the start of a log; the state is an earlier
+  excursion v [V] the log does not contain (:mod:`piezo_uio.identification.initial_state`), chosen by
+  the error on the excitation and, as much, on the rest before it (where the remanent displacement
+  shows): first with an asymmetric PI shared by every candidate, then again with the chosen model
+  (and that model refitted). ``initial_state="demagnetised"`` or a voltage fixes it instead.
+* **held-out selection**: the excitation is cut at its turning points (monotone runs of u after the
+  rest; held steps belong to the run they end); every third run, from the second, is held out of the
+  fit (every second when that is less than a quarter of the excitation samples). Every candidate is
+  scored on the model it returns (its operator run over the log from the initial state, through D),
+  on the held-out excitation rows; with a compliance s_ii the table also gives the error in mN (error
+  in um / s_ii: at null force that is the force error no observer can remove). The smallest held-out
+  RMS wins; a larger candidate must beat a smaller one by 2 %; a candidate with a creep gain on its
+  bound (the fit absorbing a lag, not creep) is refused, with the reason in the table, unless it wins
+  on every held-out run and by 5 % overall. The winner is refitted on all excitation rows. The table
+  of every candidate is returned for the report; the reported RMS is over the excitation rows.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.everett import everett_cell_columns
-from piezo_uio.hysteresis.front_end import build_operator
-from piezo_uio.hysteresis.play import play_outputs
-from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
 from piezo_uio.identification.excitation import MIN_REST_SAMPLES
-from piezo_uio.model.hysteresis_params import APIParams, CreepParams, EverettParams, PIParams, PreisachParams
+from piezo_uio.identification.hysteresis_columns import (
+    CREEP_MAX_GAIN,
+    CREEP_TAUS,
+    Columns,
+    fit_class,
+    pi_thresholds,
+)
+from piezo_uio.identification.initial_state import at_rest_filter, excursion, gamma_from, settle_samples
 from piezo_uio.model.realization import discretize_transfer
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES",
@@ -65,22 +74,18 @@ CLASSES = ("pi", "pi+creep", "api", "api+creep", "preisach", "preisach+creep", "
 #: what identify tries by default: the discrete Preisach is left out (the everett cells are the same
 #: grid without its staircase, and cost the same); --hysteresis preisach+* asks for it
 DEFAULT_CLASSES = ("pi", "pi+creep", "api", "api+creep", "everett", "everett+creep")
-CREEP_TAUS = (0.01, 0.1, 1.0)  #: [s] fixed creep time constants (log grid)
-CREEP_MAX_GAIN = 0.25  #: bound of every creep gain
-CREEP_MIN_GAIN = 0.0
 PI_SIZES = (10, 15, 20)
 API_SIZES = (10, 15)
 PREISACH_SIZES = (16, 24)
 EVERETT_SIZES = (16, 24)
-PREISACH_RIDGE = 1e-5  #: ridge on the relay weights (times the mean squared scaled column norm)
-PREISACH_SMOOTH = 1e-3  #: penalty on differences of neighbouring cells (same scale)
 STEP_EXCLUDE_S = 0.03  #: [s] after a voltage step: left out of fit and validation (dynamics, not Gamma)
-API_POWERS = (2, 3, 4)
 MAX_FIT_ROWS = 25_000
 MIN_RUNS_SELECT = 6  #: monotone runs of the voltage needed for a held-out selection
 DEFAULT_PI_SIZE = 15  #: hysterons of a classical PI when the log allows no selection
 _PREFER_SMALLER = 0.02
-_CREEP_ITERATIONS = 3
+_BOUND_MARGIN = 0.05  #: a candidate with a creep gain on its bound must win by this much
+_REFINE_ROUNDS = 2  #: searches of the initial state with the chosen model, each followed by its refit
+_EXCURSION_GRID = 17  #: earlier excursions tried over the voltage range before the scalar search
 
 
 def parse_classes(spec) -> tuple[str, ...]:
@@ -103,12 +108,6 @@ def parse_classes(spec) -> tuple[str, ...]:
     return tuple(out)
 
 
-def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
-    """The thresholds of an n-hysteron PI on a log of largest |u| ``amplitude``: r_k = A k / n, k = 0..n-1
-    (r_0 = 0 is the linear term; every play is exercised)."""
-    return amplitude * np.arange(n) / n
-
-
 def dynamics_filter(num, den, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
     """(b, a) for scipy.signal.lfilter: D = num / den (unit DC gain) discretised by the exact ZOH of the
     runtime's realisation (:func:`piezo_uio.model.realization.discretize_transfer`)."""
@@ -124,7 +123,7 @@ def rest_samples(u, tol: float = 1e-9) -> int:
     return int(u.size if moving.size == 0 else moving[0])
 
 
-def heldout_mask(u, every: int = 4, first: int = 1) -> np.ndarray:
+def heldout_mask(u, every: int = 3, first: int = 1) -> np.ndarray:
     """(N,) bool: True on the held-out samples: every ``every``-th monotone run of u (cut at the
     turning points; held values belong to the run they end), from run ``first``."""
     return (_runs(u) % every) == first
@@ -133,6 +132,8 @@ def heldout_mask(u, every: int = 4, first: int = 1) -> np.ndarray:
 def _runs(u) -> np.ndarray:
     """(N,) int: the index of the monotone run of u each sample belongs to."""
     u = np.asarray(u, float)
+    if u.size < 2:
+        return np.zeros(u.size, int)
     sgn = np.sign(np.diff(u))
     # forward-fill the direction over held samples, then cut where it changes
     idx = np.maximum.accumulate(np.where(sgn != 0, np.arange(sgn.size), -1))
@@ -142,23 +143,28 @@ def _runs(u) -> np.ndarray:
 
 @dataclass
 class HysteresisFit:
-    """The chosen operator of one transfer and the candidates' table.
+    """The chosen operator of one transfer, its initial state and the candidates' table.
 
-    params: the parameter object (piezo_uio.hysteresis); name ("preisach+creep"), size (cells or
-    hysterons); offset [um] (0 for a log at rest); baseline [um] (subtracted); sign; rms [um] over all
-    fitted rows; range [um]; table: list of dicts (every candidate); at_rest: the log started at rest.
+    params: the parameter object (piezo_uio.hysteresis), relative to the demagnetised state like every
+    model; name ("everett+creep"), size (cells or hysterons); excursion [V]: the earlier excursion whose
+    state the log starts in (:mod:`piezo_uio.identification.initial_state`; 0 = demagnetised);
+    remanent [um]: Gamma at the log's first voltage in that state (the remanent displacement at rest);
+    offset [um]: the displacement sensor's zero, fitted (not part of the model); sign; rms [um] over the
+    excitation rows (after the rest, away from voltage steps) of :meth:`predict`; range [um] of y there;
+    table: list of dicts (every candidate); at_rest: the log started at rest.
     """
 
     params: Any
     name: str
     size: int
     offset: float
-    baseline: float
     sign: int
     rms: float
     range: float
     table: list
     at_rest: bool
+    excursion: float = 0.0
+    remanent: float = 0.0
     info: dict = field(default_factory=dict)
 
     @property
@@ -173,19 +179,48 @@ class HysteresisFit:
     def weights(self):
         return self.params.weights
 
-    def predict(self, u, include_offset: bool = True, sample_time: float | None = None) -> np.ndarray:
-        """Gamma(u) from rest (+ offset + baseline: the measured displacement's level)."""
-        g = build_operator(self.params, sample_time or self.info["sample_time"]).run(np.asarray(u, float))
-        return g + self.offset + self.baseline if include_offset else g
+    def gamma(self, u) -> np.ndarray:
+        """Gamma(u) (N,) [um] from the fitted initial state (no dynamics, no offset)."""
+        return gamma_from(self.params, self.info["sample_time"], _vector(u, "u", "predict"), self.excursion)
+
+    def predict(self, u) -> np.ndarray:
+        """The displacement (N,) [um] over the log of voltages u: D[Gamma(u)] + offset, Gamma from the
+        fitted initial state, D (when the fit had one) at rest before the first sample."""
+        f = self.info.get("filter") or at_rest_filter(None, None)
+        return f(self.gamma(u)) + self.offset
+
+    def error(self, u, y, mask=None) -> dict:
+        """{"rms", "max", "range", "rms_pct"}: the error [um] of :meth:`predict` against y on ``mask``
+        (default every sample), RMS also in % of the range of y there."""
+        y = _vector(y, "y", "error")
+        e = self.predict(u) - y
+        m = np.ones(y.size, bool) if mask is None else np.asarray(mask, bool).reshape(-1)
+        if m.shape != y.shape or not m.any():
+            raise PiezoUIOError("error: mask must be (N,) bool with at least one True")
+        rng = float(np.ptp(y[m]))
+        rms = float(np.sqrt(np.mean(e[m] ** 2)))
+        return {"rms": rms, "max": float(np.max(np.abs(e[m]))), "range": rng,
+                "rms_pct": 100.0 * rms / rng if rng > 0 else float("nan")}
+
+
+def _vector(x, name, where) -> np.ndarray:
+    x = np.asarray(x, float)
+    if x.ndim != 1:
+        raise PiezoUIOError(f"{where}: {name} must be a 1-D array, got shape {x.shape}")
+    return x
 
 
 # --------------------------------------------------------------------------------------------------
 
 
 def _after_steps(u, Ts: float) -> np.ndarray:
-    """(N,) bool: the samples within STEP_EXCLUDE_S after a voltage step (a jump of more than 2 % of
-    the largest |u| in one sample)."""
-    jump = np.flatnonzero(np.abs(np.diff(u)) > 0.02 * max(float(np.max(np.abs(u))), 1e-12)) + 1
+    """(N,) bool: the samples within STEP_EXCLUDE_S after a voltage step: a one-sample change of more
+    than 2 % of the largest |u| and more than 3 times the median change of the moving samples (a
+    coarsely sampled sine changes by similar amounts from sample to sample: it has no steps)."""
+    du = np.abs(np.diff(u))
+    moving = du[du > 0]
+    typical = float(np.median(moving)) if moving.size else 0.0
+    jump = np.flatnonzero((du > 0.02 * max(float(np.max(np.abs(u))), 1e-12)) & (du > 3.0 * typical)) + 1
     out = np.zeros(u.size, bool)
     n = int(round(STEP_EXCLUDE_S / Ts))
     for k in jump:
@@ -197,277 +232,146 @@ def _decimation(n: int) -> int:
     return max(1, int(math.ceil(n / MAX_FIT_ROWS)))
 
 
-class _Columns:
-    """Regressor columns of one transfer, D-filtered and decimated (computed once per class/size)."""
-
-    def __init__(self, u, b, a, Ts):
-        self.u = u
-        self.b, self.a = b, a
-        self.Ts = Ts
-        self.step = _decimation(u.size)
-        self.rows = np.arange(0, u.size, self.step)
-        self._cache: dict = {}
-
-    def filt(self, x) -> np.ndarray:
-        return scipy.signal.lfilter(self.b, self.a, x)[self.rows]
-
-    def pi(self, n):
-        key = ("pi", n)
-        if key not in self._cache:
-            r = pi_thresholds(float(np.max(np.abs(self.u))), n)
-            S = play_outputs(self.u, r)
-            self._cache[key] = (r, np.column_stack([self.filt(S[:, i]) for i in range(n)]))
-        return self._cache[key]
-
-    def poly(self):
-        key = ("poly",)
-        if key not in self._cache:
-            self._cache[key] = np.column_stack([self.filt(self.u ** p) for p in API_POWERS])
-        return self._cache[key]
-
-    def everett(self, N):
-        key = ("everett", N)
-        if key not in self._cache:
-            # the calibrated range exactly (the relays saturate outside it; no centre rule for everett)
-            edges = np.linspace(float(np.min(self.u)), float(np.max(self.u)), N + 1)
-            cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
-            cols[:, :-1] = everett_cell_columns(self.u, edges, filt=(self.b, self.a), rows=self.rows)
-            cols[:, -1] = self.filt(self.u)
-            self._cache[key] = (edges, cols)
-        return self._cache[key]
-
-    def preisach(self, N):
-        key = ("preisach", N)
-        if key not in self._cache:
-            lo, hi = float(np.min(self.u)), float(np.max(self.u))
-            edges = np.linspace(lo, hi, N + 1)
-            c = preisach_centres(edges)
-            h = edges[1] - edges[0]
-            if np.any(np.abs(c) < 1e-6 * h):  # no centre at 0 (docs/hysteresis.md)
-                edges = edges + 0.25 * h
-            c = preisach_centres(edges)
-            k = preisach_rows(self.u, edges)
-            ii, jj = np.tril_indices(N)
-            # relay states relative to the demagnetised state R0
-            R0 = (c[ii] + c[jj] < 0.0).astype(float)
-            cols = np.empty((self.rows.size, ii.size + 1))
-            for q in range(ii.size):
-                x = (jj[q] < k[:, ii[q]]).astype(float) - R0[q]
-                cols[:, q] = self.filt(x) if np.any(x) else 0.0
-            cols[:, -1] = self.filt(self.u)
-            self._cache[key] = (edges, cols)
-        return self._cache[key]
-
-
-def _penalty_rows(N, ncols, lam_ridge, lam_smooth, m):
-    """Rows of the Preisach penalty on the (unscaled) relay weights 0..N(N+1)/2-1: a ridge and the
-    differences of every cell with its neighbours (i+1, j) and (i, j+1) of the triangle."""
-    ii, jj = np.tril_indices(N)
-    index = {(i, j): q for q, (i, j) in enumerate(zip(ii.tolist(), jj.tolist()))}
-    rows = []
-    nr = ii.size
-    ridge = np.zeros((nr, ncols))
-    ridge[np.arange(nr), np.arange(nr)] = math.sqrt(lam_ridge * m)
-    rows.append(ridge)
-    diffs = []
-    for (i, j), q in index.items():
-        for nb in ((i + 1, j), (i, j + 1)):
-            if nb in index:
-                diffs.append((q, index[nb]))
-    D = np.zeros((len(diffs), ncols))
-    for r, (a, b) in enumerate(diffs):
-        D[r, a], D[r, b] = 1.0, -1.0
-    rows.append(D * math.sqrt(lam_smooth * m))
-    return np.vstack(rows)
-
-
-def _lsq(X, y, lb, ub, penalty=None, gram=None):
-    """Bounded least squares; ``penalty`` (N cells, ridge, smooth) adds the Preisach penalty rows,
-    scaled like the data (the relay columns share one physical scale: the penalty acts on the
-    unscaled weights, mean squared column norm m). ``gram`` = (X'X, X'y) when the caller has it (the
-    same rows: a creep iteration reuses the core columns' blocks, see _fit_class)."""
-    n = X.shape[0]
-    G, b = gram if gram is not None else (X.T @ X, X.T @ y)
-    scale = np.sqrt(np.diag(G) / n)
-    scale[scale == 0] = 1.0
-    Gs = G / np.outer(scale, scale)
-    bs = b / scale
-    if penalty is not None:
-        N, lam_r, lam_s = penalty
-        nr = N * (N + 1) // 2
-        m = float(np.sum(np.diag(G)[:nr]) / nr)  # mean squared column norm of the cells
-        P = _penalty_rows(N, X.shape[1], lam_r, lam_s, m) / scale  # on scaled coefficients
-        Gs = Gs + P.T @ P
-    # the same objective on the triangular factor (||X t - y||^2 = ||R t - q||^2 + const): NNLS then
-    # works on a p x p system instead of the rows
-    tri = _cholesky(Gs, bs)
-    if tri is None:  # not numerically positive definite: a QR of the scaled rows
-        Xs = X / scale
-        yy = y
-        if penalty is not None:
-            Xs = np.vstack([Xs, P])
-            yy = np.r_[y, np.zeros(P.shape[0])]
-        R = np.linalg.qr(np.column_stack([Xs, yy]), mode="r")
-        p = Xs.shape[1]
-        tri = (R[:p, :p], R[:p, p])
-    A, q = tri
-    lo, hi = lb * scale, ub * scale
-    x = _sign_nnls(A, q, lo, hi)
-    if x is None:  # a finite box bound is active (creep gains): the general bounded solver
-        x = scipy.optimize.lsq_linear(A, q, bounds=(lo, hi), method="bvls", tol=1e-12).x
-    return x / scale
-
-
-def _cholesky(G, b):
-    """(R, q) with R' R = G, R' q = b (R upper triangular), or None when G is not numerically
-    positive definite."""
-    try:
-        L = np.linalg.cholesky(G)
-    except np.linalg.LinAlgError:
-        return None
-    d = np.abs(np.diag(L))
-    if not np.min(d) > 1e-7 * np.max(d):
-        return None
-    return L.T, scipy.linalg.solve_triangular(L, b, lower=True)
-
-
-def _sign_nnls(A, b, lo, hi):
-    """min ||A x - b|| with each x_i >= 0, <= 0 or free (bounds 0 / +-inf), by NNLS (compiled
-    Lawson-Hanson: the same optimum as BVLS, ~40x faster on the Preisach's 300 columns): columns with
-    x_i <= 0 are negated, a free x_i is split into two non-negative parts. Finite non-zero bounds are
-    treated as free and checked on the solution: None when one is violated (the caller then solves the
-    box problem)."""
-    pos = (lo == 0) & (hi > 0)
-    neg = (lo < 0) & (hi == 0)
-    free = ~(pos | neg)
-    cols = [A[:, pos | free], -A[:, neg], -A[:, free]]
-    x_all, _ = scipy.optimize.nnls(np.column_stack(cols), b, maxiter=50 * A.shape[1])
-    n1, n2 = int(np.sum(pos | free)), int(np.sum(neg))
-    x = np.zeros(A.shape[1])
-    x[pos | free] = x_all[:n1]
-    x[neg] = -x_all[n1:n1 + n2]
-    x[free] -= x_all[n1 + n2:]
-    if np.any(x < lo) or np.any(x > hi):
-        return None
-    return x
-
-
-def _fit_class(cols: _Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time):
-    """(params, offset, prediction at every row) for one candidate fitted on the rows ``fit_rows``."""
-    if kind in ("pi", "api"):
-        r, P = cols.pi(size)
-        X = P if kind == "pi" else np.column_stack([P, cols.poly()])
-        nb = size  # sign-bounded columns
-    else:
-        edges, X = cols.everett(size) if kind == "everett" else cols.preisach(size)
-        nb = X.shape[1] - 1
-    ncore = X.shape[1]
-    lb = np.full(ncore, -np.inf)
-    ub = np.full(ncore, np.inf)
-    if sign > 0:
-        lb[:nb] = 0.0
-    else:
-        ub[:nb] = 0.0
-    penalty = (size, PREISACH_RIDGE, PREISACH_SMOOTH) if kind in ("preisach", "everett") else None
-
-    def make(theta, gains):
-        cr = CreepParams(list(CREEP_TAUS), gains) if gains is not None else None
-        if kind == "pi":
-            return PIParams(r, _clean(theta[:size], sign), cr)
-        if kind == "api":
-            return APIParams(r, _clean(theta[:size], sign), theta[size:ncore], cr)
-        cls = EverettParams if kind == "everett" else PreisachParams
-        return cls(edges, _clean(theta[:nb], sign), cr, linear=float(theta[nb]))
-
-    # the Gram blocks of the core columns on the fitted rows, shared by every solve below and by the
-    # other candidate of this kind and size (with / without creep)
-    Xf, yf = X[fit_rows], y_rows[fit_rows]
-    gkey = (kind, size, "gram", hash(fit_rows.tobytes()))
-    if gkey not in cols._cache:
-        cols._cache[gkey] = (Xf.T @ Xf, Xf.T @ yf)
-    G0, b0 = cols._cache[gkey]
-
-    def solve(Xc, extra_free):
-        Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
-        # creep gains in [0, CREEP_MAX_GAIN] each (a creep of a few % is physical and goes the way of the
-        # step; the bound stops the modes from fitting what is not creep), the offset free
-        lba = np.r_[lb, np.full(extra_free, CREEP_MIN_GAIN), np.full(int(offset_col is not None), -np.inf)]
-        uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
-        E = Xa[fit_rows][:, ncore:]  # the extra columns (creep, offset) on the fitted rows
-        XtE = Xf.T @ E
-        G = np.block([[G0, XtE], [XtE.T, E.T @ E]])
-        th = _lsq(Xa[fit_rows], yf, lba, uba, penalty, gram=(G, np.r_[b0, E.T @ yf]))
-        return th, Xa @ th
-
-    theta, pred = solve(X, 0)
-    gains = None
-    if creep:
-        for _ in range(_CREEP_ITERATIONS):
-            # the creep columns D[Z_m[h]] = Z_m[D[h]] (LTI operators commute), with D[h] the current
-            # prediction on the fitted rows and Z_m run at the rows' spacing (its time constants,
-            # >= 10 ms, are long against it)
-            dh = X @ theta[:ncore]
-            Z = []
-            for tau in CREEP_TAUS:
-                am = math.exp(-sample_time * cols.step / tau)
-                Z.append(scipy.signal.lfilter([1 - am], [1, -am], dh))
-            th, pred = solve(np.column_stack([X, np.column_stack(Z)]), len(CREEP_TAUS))
-            theta, gains = th[:ncore], th[ncore:ncore + len(CREEP_TAUS)]
-            if offset_col is not None:
-                theta = np.r_[theta, th[-1]]
-        gains = [float(g) for g in gains]
-    offset = float(theta[-1]) if offset_col is not None else 0.0
-    return make(theta, gains), offset, pred
-
-
-def _clean(w, sign):
-    w = np.asarray(w, float).copy()
-    w[np.abs(w) < 1e-15 * max(float(np.max(np.abs(w))), 1e-300)] = 0.0
-    # the bounds hold to rounding: clip tiny opposite-sign values
-    if sign > 0:
-        w[w < 0] = 0.0
-    else:
-        w[w > 0] = 0.0
-    return w
-
-
 def _sizes(kind):
     return {"pi": PI_SIZES, "api": API_SIZES, "preisach": PREISACH_SIZES, "everett": EVERETT_SIZES}[kind]
 
 
-def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classes: Sequence[str] = DEFAULT_CLASSES,
-                   sizes: dict | None = None, where: str = "") -> HysteresisFit:
-    """Fit every class of ``classes`` (and size) to y ~ D[Gamma(u)], pick by held-out error in mN.
-
-    u, y (N,): the quasi-static log's input [V] and output [um] (full rate); num/den: D_ij (unit DC gain);
-    compliance: s_ii [um/mN] (the error scale); sizes: {kind: (sizes...)} to override the defaults.
-    """
-    u = np.asarray(u, float).reshape(-1)
-    y = np.asarray(y, float).reshape(-1)
-    if u.shape != y.shape or u.size < 100:
-        raise PiezoUIOError(f"{where}: hysteresis fit needs u and y of one length >= 100")
+def _checked_inputs(u, y, sample_time, compliance, where):
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    if u.ndim != 1 or u.shape != y.shape or u.size < 100:
+        raise PiezoUIOError(f"{where}: u and y must be 1-D arrays of one length >= 100, got shapes {u.shape} "
+                            f"and {y.shape}")
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
-        raise PiezoUIOError(f"{where}: non-finite samples in the quasi-static log")
-    sizes_given = sizes
-    if not compliance > 0:
-        raise PiezoUIOError(f"{where}: the direct compliance {compliance!r} must be > 0 (the error scale)")
+        raise PiezoUIOError(f"{where}: u and y must be finite (non-finite samples in the quasi-static log)")
+    try:
+        ts = float(sample_time)
+    except (TypeError, ValueError):
+        raise PiezoUIOError(f"{where}: sample_time must be a number of seconds, got {sample_time!r}") from None
+    if not (ts > 0 and math.isfinite(ts)):
+        raise PiezoUIOError(f"{where}: sample_time must be > 0 s, got {sample_time!r}")
+    if compliance is not None and not (float(compliance) > 0 and math.isfinite(float(compliance))):
+        raise PiezoUIOError(f"{where}: the direct compliance {compliance!r} must be > 0 um/mN (the error scale)")
+    return u, y, ts
+
+
+def _dynamics(dynamics, ts, where):
+    """(dyn for _Columns, the filter of the returned model's prediction) for ``dynamics``: None (D = 1),
+    (num, den) of a unit-DC-gain D, or a callable linear filter of a whole signal."""
+    if dynamics is None:
+        return None, at_rest_filter(None, None)
+    if callable(dynamics):
+        return dynamics, dynamics
+    try:
+        num, den = dynamics
+        b, a = dynamics_filter(num, den, ts)
+    except (TypeError, ValueError) as exc:
+        raise PiezoUIOError(f"{where}: dynamics must be None, (num, den) of D(s) or a callable ({exc})") from None
+    return (b, a), at_rest_filter(b, a)
+
+
+def _prefix(u0, v, hold):
+    return np.r_[excursion(u0, v), np.full(hold, u0)]
+
+
+def _estimate_excursion(u, yr, ts, dyn, hold, rows, fit_rows, rest_rows, sign, offset_col):
+    """The earlier excursion v [V] whose state explains the log best: an asymmetric PI of DEFAULT_PI_SIZE
+    hysterons (cheap, and it has the asymmetry a classical PI lacks) fitted from each candidate state (a grid over the log's voltage range, then a bounded
+    scalar search), scored on the fitted rows and, as much, on the rows at rest before the excitation
+    (where the remanent displacement shows)."""
+    def cost(v):
+        cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows)
+        _, _, pred = fit_class(cols, yr, "api", DEFAULT_PI_SIZE, False, sign, fit_rows, offset_col, ts)
+        e = pred - yr
+        c = float(np.mean(e[fit_rows] ** 2))
+        return c + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
+
+    return _search_excursion(cost, u)
+
+
+def _search_excursion(cost, u) -> float:
+    """The excursion v in the voltage range of u (and 0) with the smallest ``cost(v)``: a grid of
+    _EXCURSION_GRID voltages, then a bounded scalar search between the best one's neighbours."""
+    lo, hi = min(float(np.min(u)), 0.0), max(float(np.max(u)), 0.0)
+    grid = np.unique(np.r_[np.linspace(lo, hi, _EXCURSION_GRID), 0.0])
+    costs = np.array([cost(v) for v in grid])
+    k = int(np.argmin(costs))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    if b > a:
+        res = scipy.optimize.minimize_scalar(cost, bounds=(a, b), method="bounded",
+                                             options={"xatol": 1e-3 * (hi - lo)})
+        if res.fun < costs[k]:
+            return float(res.x)
+    return float(grid[k])
+
+
+def _creep_on_bound(params) -> list:
+    cr = getattr(params, "creep", None)
+    if cr is None:
+        return []
+    return [float(t) for t, g in zip(cr.time_constants, cr.gains) if g >= CREEP_MAX_GAIN * (1 - 1e-6)]
+
+
+def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, compliance: float | None = None,
+                   sizes: dict | None = None, initial_state="estimate", fit_offset: bool = True, mask=None,
+                   sign=None, thresholds=None, where: str = "fit_hysteresis") -> HysteresisFit:
+    """Fit every hysteresis class of ``classes`` (and size) to a voltage / displacement log, choose by
+    held-out error, and return the fit with its initial state.
+
+    u, y (N,): the voltage [V] and the displacement [um] of one transfer, full rate; sample_time [s].
+    classes: None / "auto" (DEFAULT_CLASSES) or names of CLASSES (a comma string or a sequence).
+    dynamics: None (y = Gamma(u)), (num, den) of D(s) with unit DC gain (y = D[Gamma(u)]), or a callable
+    linear filter of a whole signal. compliance: s_ii [um/mN]: the table then also gives the errors in
+    mN (um / s_ii: at null force, the force error no observer can remove). sizes: {kind: (sizes...)}.
+    initial_state: "estimate" (default: the earlier excursion that explains the log,
+    :mod:`piezo_uio.identification.initial_state`), "demagnetised", or an excursion voltage [V].
+    fit_offset: fit the displacement sensor's zero (default; not part of the model). mask (N,) bool:
+    the samples that may enter the fit (default all). sign: +1 / -1 forces the weights' sign (default:
+    the sign of the least-squares gain of y on u). thresholds: a classical PI's thresholds (pi / api;
+    default r_k = A k / n).
+
+    Returns a :class:`HysteresisFit`; ``fit.predict(u)`` is the displacement over the same log from the
+    fitted initial state.
+    """
+    where = where or "fit_hysteresis"
+    u, y, ts = _checked_inputs(u, y, sample_time, compliance, where)
     classes = parse_classes(classes)
-    cols = _Columns(u, *dynamics_filter(num, den, sample_time), sample_time)
+    dyn, model_filter = _dynamics(dynamics, ts, where)
+    if initial_state not in ("estimate", "demagnetised"):
+        try:
+            v_given = float(initial_state)
+        except (TypeError, ValueError):
+            raise PiezoUIOError(f"{where}: initial_state must be 'estimate', 'demagnetised' or a voltage, got "
+                                f"{initial_state!r}") from None
+        if not math.isfinite(v_given):
+            raise PiezoUIOError(f"{where}: initial_state must be finite, got {initial_state!r}")
+    if mask is not None:
+        mask = np.asarray(mask, bool).reshape(-1)
+        if mask.shape != u.shape:
+            raise PiezoUIOError(f"{where}: mask must be (N,) bool like u, got shape {mask.shape}")
+    if sign not in (None, "auto", 1, -1):
+        raise PiezoUIOError(f"{where}: sign must be None, 'auto', 1 or -1, got {sign!r}")
+    if not np.any(u != u[0]):
+        raise PiezoUIOError(f"{where}: the voltage u is constant (nothing to fit)")
+    hold = settle_samples(dyn[1]) if isinstance(dyn, tuple) else 0
+    rows = np.arange(0, u.size, _decimation(u.size))
     nrest = rest_samples(u)
     at_rest = nrest >= MIN_REST_SAMPLES
-    baseline = float(np.mean(y[:nrest])) if at_rest else 0.0
-    yr = (y - baseline)[cols.rows]
-    offset_col = None if at_rest else np.ones(cols.rows.size)
-    quiet = ~_after_steps(u, sample_time)[cols.rows]
-    nruns = int(_runs(u)[-1]) + 1
+    n0 = nrest if at_rest else 0
+    quiet = ~_after_steps(u, ts)
+    if not at_rest:  # the dynamics' state at the first sample is unknown: its first STEP_EXCLUDE_S left out
+        quiet[:int(round(STEP_EXCLUDE_S / ts))] = False
+    exc_full = (np.arange(u.size) >= n0) & quiet
+    if mask is not None:
+        exc_full &= mask
+    runs = np.r_[np.full(n0, -1), _runs(u[n0:])]
+    nruns = int(runs[-1]) + 1
+    sizes_given = sizes
     sizes = {**{k: _sizes(k) for k in ("pi", "api", "preisach", "everett")}, **(sizes or {})}
-    selection = f"held-out: every 4th of {nruns} monotone runs of the voltage"
     if nruns < MIN_RUNS_SELECT:
         # a single period of a sine: nothing can be held out without losing a branch of the loop; a
         # classical PI of DEFAULT_PI_SIZE hysterons, or the first class / size asked for
-        nz = np.sign(np.diff(u))
-        nz = nz[nz != 0]
-        if nz.size == 0 or np.all(nz == nz[0]):
+        if nruns < 2:
             raise PiezoUIOError(f"{where}: the voltage has no turning point (at least one up and one down "
                                 "run are needed)")
         first = classes[0] if tuple(classes) not in (CLASSES, DEFAULT_CLASSES) else "pi"
@@ -476,56 +380,124 @@ def fit_hysteresis(u, y, num, den, sample_time: float, compliance: float, classe
         classes, sizes = (first,), {**sizes, kind: (size,)}
         selection = (f"none: {nruns} monotone runs of the voltage (< {MIN_RUNS_SELECT}: nothing can be held out); "
                      f"{first} {size}, fitted on every sample (use a decaying sine to choose the class)")
-        held = quiet.copy()
-        fit_rows = quiet.copy()
+        held_full = exc_full.copy()
+        fit_full = exc_full.copy()
     else:
-        held = heldout_mask(u)[cols.rows] & quiet
-        fit_rows = ~heldout_mask(u)[cols.rows] & quiet
+        every = 3
+        held_full = exc_full & (runs % every == 1)
+        if held_full.sum() < 0.25 * exc_full.sum():  # runs of unequal length: every other run
+            every = 2
+            held_full = exc_full & (runs % every == 1)
+        fit_full = exc_full & ~held_full
+        selection = (f"held-out: every {'third' if every == 3 else 'second'} of the {nruns} monotone runs of "
+                     f"the voltage after the rest ({100 * held_full.sum() / max(exc_full.sum(), 1):.0f} % of the "
+                     "excitation samples)")
+    held, fit_rows, exc = held_full[rows], fit_full[rows], exc_full[rows]
+    run_rows = runs[rows]
+    held_runs = [int(q) for q in np.unique(run_rows[held])]
+    rest_rows = rows < n0
     if held.sum() < 10 or fit_rows.sum() < 50:
-        raise PiezoUIOError(f"{where}: too few samples away from the voltage steps to fit Gamma")
-    # the transfer's sign: least-squares gain of y on D[u]
-    du = cols.filt(u)
-    sign = 1 if float(du @ yr) >= 0 else -1
+        raise PiezoUIOError(f"{where}: too few samples away from the voltage steps to fit Gamma "
+                            f"({int(fit_rows.sum())} fitted, {int(held.sum())} held out at the fit's rows)")
+    yr = y[rows]
+    offset_col = np.ones(rows.size) if fit_offset else None
+    if sign in (None, "auto"):
+        # the transfer's sign: least-squares gain of y on u over the excitation (both centred)
+        du = u[rows][exc] - np.mean(u[rows][exc])
+        sign = 1 if float(du @ (yr[exc] - np.mean(yr[exc]))) >= 0 else -1
+    if initial_state == "estimate":
+        v = _estimate_excursion(u, yr, ts, dyn, hold, rows, fit_rows, rest_rows, sign, offset_col)
+    else:
+        v = 0.0 if initial_state == "demagnetised" else v_given
+    cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds)
+    scale = compliance if compliance is not None else None
+
+    def model_error(params, off):
+        return model_filter(gamma_from(params, ts, u, v))[rows] + off - yr
+
     table = []
-    best = None
     for name in classes:
         kind, creep = name.split("+")[0], name.endswith("+creep")
         for n in sizes[kind]:
-            params, off, pred = _fit_class(cols, yr, kind, int(n), creep, sign, fit_rows, offset_col, sample_time)
-            e = pred - yr
+            params, off, _ = fit_class(cols, yr, kind, int(n), creep, sign, fit_rows, offset_col, ts)
+            # scored on the model returned (its operator run over the log), not on the last least squares
+            e = model_error(params, off)
             row = {"class": name, "size": int(n), "parameters": int(params.size + (3 if creep else 0)),
                    "fit_rms_um": float(np.sqrt(np.mean(e[fit_rows] ** 2))),
                    "heldout_rms_um": float(np.sqrt(np.mean(e[held] ** 2))),
-                   "heldout_max_um": float(np.max(np.abs(e[held])))}
-            row["heldout_rms_mN"] = row["heldout_rms_um"] / compliance
-            row["heldout_max_mN"] = row["heldout_max_um"] / compliance
+                   "heldout_max_um": float(np.max(np.abs(e[held]))),
+                   "heldout_runs_um": [float(np.sqrt(np.mean(e[held & (run_rows == q)] ** 2))) for q in held_runs]}
+            row["heldout_rms_mN"] = row["heldout_rms_um"] / scale if scale else None
+            row["heldout_max_mN"] = row["heldout_max_um"] / scale if scale else None
+            bound = _creep_on_bound(params)
+            if bound:
+                row["creep_on_bound_s"] = bound
             table.append(row)
-            score = row["heldout_rms_mN"]
-            if best is None or score < best[0] * (1 - _PREFER_SMALLER) or (
-                    score < best[0] and row["parameters"] <= best[1]["parameters"]):
-                best = (score, row)
-    chosen = best[1]
+    chosen = _choose(table)
     for row in table:
         row["chosen"] = row is chosen
     kind, creep = chosen["class"].split("+")[0], chosen["class"].endswith("+creep")
-    params, off, pred = _fit_class(cols, yr, kind, chosen["size"], creep, sign, quiet, offset_col, sample_time)
-    e = (pred - yr)[quiet]
-    return HysteresisFit(params=params, name=chosen["class"], size=chosen["size"], offset=off, baseline=baseline,
-                         sign=sign, rms=float(np.sqrt(np.mean(e ** 2))), range=float(np.ptp(yr)), table=table,
-                         at_rest=at_rest,
-                         info={"sample_time": sample_time, "rest_samples": nrest, "decimation": cols.step,
-                               "selection": selection,
-                               "heldout_fraction": float(held.mean()), "compliance": compliance})
+    params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
+    if initial_state == "estimate":
+        # the initial state again, now for the chosen model (the PI's was shared by every candidate)
+        def cost(w):
+            e = model_filter(gamma_from(params, ts, u, w))[rows] + off - yr
+            return float(np.mean(e[exc] ** 2)) + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
+
+        for _ in range(_REFINE_ROUNDS):
+            w = _search_excursion(cost, u)
+            if not (w != v and cost(w) < cost(v)):
+                break
+            v = w
+            cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds)
+            params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
+    e = model_error(params, off)[exc]
+    g0 = float(gamma_from(params, ts, u[:1], v)[0])
+    return HysteresisFit(params=params, name=chosen["class"], size=chosen["size"], offset=off, sign=sign,
+                         rms=float(np.sqrt(np.mean(e ** 2))), range=float(np.ptp(yr[exc])), table=table,
+                         at_rest=at_rest, excursion=v, remanent=g0,
+                         info={"sample_time": ts, "rest_samples": nrest, "decimation": cols.step,
+                               "selection": selection, "filter": model_filter,
+                               "heldout_fraction": float(held.sum() / max(exc.sum(), 1)),
+                               "compliance": compliance, "initial_state": initial_state, "u0": float(u[0]),
+                               "fitted_samples": int(exc_full.sum())})
+
+
+def _choose(table) -> dict:
+    """The candidate with the smallest held-out RMS; a larger one must beat a smaller by
+    _PREFER_SMALLER. A creep mode on its gain bound (the fit absorbing a lag or a drift, not creep) is
+    refused unless its candidate wins on the held-out data: lower RMS than the best candidate without
+    one on every held-out run, and by _BOUND_MARGIN over them all."""
+    plain = [r for r in table if "creep_on_bound_s" not in r]
+    ref = min(plain, key=lambda r: r["heldout_rms_um"]) if plain else None
+    best = None
+    for row in table:
+        score = row["heldout_rms_um"]
+        if "creep_on_bound_s" in row and ref is not None:
+            runs_won = all(a < b for a, b in zip(row["heldout_runs_um"], ref["heldout_runs_um"]))
+            if not (runs_won and score < ref["heldout_rms_um"] * (1 - _BOUND_MARGIN)):
+                row["refused"] = (f"creep gain on its bound {CREEP_MAX_GAIN:g} (mode {row['creep_on_bound_s']} s) "
+                                  f"and no win on every held-out run over {ref['class']} {ref['size']}")
+                continue
+        if best is None or score < best[0] * (1 - _PREFER_SMALLER) or (
+                score < best[0] and row["parameters"] <= best[1]["parameters"]):
+            best = (score, row)
+    return best[1]
 
 
 def format_class_table(tables: dict) -> list[str]:
     """Lines of the class table of the identify report: {key: table} -> text."""
-    lines = ["Gamma: every class on the held-out part of the quasi-static logs (error in um, and in mN = um / "
-             "direct compliance; * = chosen):"]
+    lines = ["Gamma: every class on the held-out part of the quasi-static logs (excitation samples; error in um, "
+             "and in mN = um / direct compliance; * = chosen, x = refused):"]
     lines.append("  key  class            size  params   fit RMS um  held-out RMS um  RMS mN   max mN")
+
+    def mn(x):
+        return f"{x:7.4f}" if x is not None else "      -"
+
     for key, table in tables.items():
         for r in table:
+            mark = "*" if r.get("chosen") else ("x" if r.get("refused") else "")
             lines.append(f"  {key}   {r['class']:15s} {r['size']:5d} {r['parameters']:7d}   {r['fit_rms_um']:10.4f}"
-                         f"  {r['heldout_rms_um']:15.4f}  {r['heldout_rms_mN']:7.4f}  {r['heldout_max_mN']:7.4f}"
-                         f" {'*' if r.get('chosen') else ''}")
+                         f"  {r['heldout_rms_um']:15.4f}  {mn(r['heldout_rms_mN'])}  {mn(r['heldout_max_mN'])} {mark}"
+                         + (f"  ({r['refused']})" if r.get("refused") else ""))
     return lines

@@ -25,10 +25,11 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.jsonfile import json_ready
+from piezo_uio.hysteresis.front_end import build_operator
 from piezo_uio.identification.checks import LOG_NAMES, check_logs
 from piezo_uio.identification.compliance import fit_compliance
 from piezo_uio.identification.figures import write_figures
-from piezo_uio.identification.hysteresis_fit import dynamics_filter, fit_hysteresis, parse_classes
+from piezo_uio.identification.hysteresis_fit import fit_hysteresis, parse_classes
 from piezo_uio.identification.selection import select_dynamics
 from piezo_uio.identification.steps import check_method
 from piezo_uio.model.hysteresis_params import hysteresis_to_dict
@@ -89,7 +90,7 @@ def _identify_dynamics(report: dict, chunks, checks, Ts: float, S, order, method
 def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S, classes,
                          n_hysterons) -> tuple[dict, dict]:
     """Gamma from the quasi-static logs (:func:`fit_hysteresis`, through the identified D) -> (hyst {key:
-    parameters}, pifits {key: (HysteresisFit, u, y, D filter)}); fills report "hysteresis_selection" and
+    parameters}, pifits {key: (HysteresisFit, u, y)}); fills report "hysteresis_selection" and
     "hysteresis"."""
     hyst, pifits = {}, {}
     sizes = None if n_hysterons is None else {"pi": (n_hysterons,), "api": (n_hysterons,)}
@@ -100,16 +101,16 @@ def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S,
         for i, out in enumerate("yz"):
             key = out + ax
             y = chunks[f"sine_{ax}"].delta[:, i]
-            pf = fit_hysteresis(u, y, *dyn[key], Ts, float(S[i, i]), classes=classes, sizes=sizes,
-                                where=f"{names[f'sine_{ax}']}: {key}")
-            pifits[key] = (pf, u, y, dynamics_filter(*dyn[key], Ts))
+            pf = fit_hysteresis(u, y, Ts, classes=classes, dynamics=dyn[key], compliance=float(S[i, i]),
+                                sizes=sizes, where=f"{names[f'sine_{ax}']}: {key}")
+            pifits[key] = (pf, u, y)
             hyst[key] = pf.params
-            g_pi = float(pf.predict(np.array([amp]), include_offset=False)[0]) / amp
+            g_pi = float(build_operator(pf.params, Ts).run(np.array([amp]))[0]) / amp
             report["hysteresis_selection"][key] = pf.table
             report["hysteresis"][key] = {
                 "class": pf.name, "size": pf.size, "selection": pf.info["selection"],
                 "rms_um": pf.rms, "range_um": pf.range, "rms_pct_range": pf.rms_pct, "offset_um": pf.offset,
-                "baseline_um": pf.baseline, "started_at_rest": pf.at_rest,
+                "initial_excursion_V": pf.excursion, "remanent_um": pf.remanent, "started_at_rest": pf.at_rest,
                 "sign": pf.sign, "n_hysterons": pf.size, "amplitude_V": float(np.max(np.abs(u))),
                 "parameters": hysteresis_to_dict(pf.params),
                 "step_gain_from_pi_um_per_V": g_pi,

@@ -47,15 +47,17 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
         for key, h in report["hysteresis"].items():
             if str(h.get("selection", "")).startswith("none"):
                 lines.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
-    lines.append("Gamma from the quasi-static logs (chosen class, all samples):")
+    lines.append("Gamma from the quasi-static logs (chosen class, excitation samples; the initial state as the "
+                 "remanent displacement of an earlier excursion):")
     lines.append("  key   class            RMS [um]   range [um]   RMS % of range   offset [um]   sign   "
-                 "gain at step [um/V] Gamma / step")
+                 "gain at step [um/V] Gamma / step   remanent [um] (excursion [V])")
     for key in TRANSFERS:
         h = report["hysteresis"][key]
         cls = f"{h.get('class', 'pi')} {h.get('size', h.get('n_hysterons', ''))}"
         lines.append(f"  {key}  {cls:15s} {h['rms_um']:9.4f}   {h['range_um']:10.3f}   {h['rms_pct_range']:14.3f}   "
                      f"{h['offset_um']:11.4f}   {'+' if h['sign'] > 0 else '-':>4s}   "
-                     f"{h['step_gain_from_pi_um_per_V']:.4f} / {h['step_gain_measured_um_per_V']:.4f}")
+                     f"{h['step_gain_from_pi_um_per_V']:.4f} / {h['step_gain_measured_um_per_V']:.4f}   "
+                     f"{h.get('remanent_um', 0.0):+.4f} ({h.get('initial_excursion_V', 0.0):+.3g})")
     if report.get("voltage_range"):
         vr = report["voltage_range"]
         lines.append("calibrated voltage range: " + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}] V" for k, v in vr.items())

@@ -1,0 +1,190 @@
+"""The regressor columns of the hysteresis fit and the fit of one candidate class / size
+(:mod:`piezo_uio.identification.hysteresis_fit` chooses among them): play outputs, polynomial terms,
+everett cell fractions and Preisach relay states over a log from its initial state, through D,
+decimated; bounded least squares with creep by alternation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.signal
+
+from piezo_uio.hysteresis.everett import everett_cell_columns
+from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
+from piezo_uio.identification.bounded_lsq import bounded_lsq
+from piezo_uio.model.hysteresis_params import APIParams, CreepParams, EverettParams, PIParams, PreisachParams
+
+__all__ = ["CREEP_TAUS", "CREEP_MAX_GAIN", "API_POWERS", "Columns", "fit_class", "pi_thresholds"]
+
+CREEP_TAUS = (0.01, 0.1, 1.0)  #: [s] fixed creep time constants (log grid)
+CREEP_MAX_GAIN = 0.25  #: bound of every creep gain
+CREEP_MIN_GAIN = 0.0
+PREISACH_RIDGE = 1e-5  #: ridge on the relay weights (times the mean squared scaled column norm)
+PREISACH_SMOOTH = 1e-3  #: penalty on differences of neighbouring cells (same scale)
+API_POWERS = (2, 3, 4)
+_CREEP_ITERATIONS = 3
+
+
+def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
+    """The thresholds of an n-hysteron PI on a log of largest |u| ``amplitude``: r_k = A k / n, k = 0..n-1
+    (r_0 = 0 is the linear term; every play is exercised)."""
+    return amplitude * np.arange(n) / n
+
+
+class Columns:
+    """Regressor columns of one transfer over the log, from the state of an earlier excursion (the
+    ``prefix`` ahead of the log: :mod:`piezo_uio.identification.initial_state`), passed through D and
+    taken at the decimated ``rows`` of the log (computed once per class / size)."""
+
+    def __init__(self, u, prefix, dyn, Ts, rows, thresholds=None):
+        self.log = u
+        self.u = np.r_[prefix, u]
+        self.p = prefix.size
+        self.dyn = dyn  # None, (b, a) for lfilter from rest over prefix + log, or a callable on the log
+        self.Ts = Ts
+        self.rows = rows
+        self.ext_rows = rows + self.p
+        self.step = int(rows[1] - rows[0]) if rows.size > 1 else 1
+        self.thresholds = thresholds
+        self.lo, self.hi = float(np.min(u)), float(np.max(u))
+        self._cache: dict = {}
+
+    def filt(self, x) -> np.ndarray:
+        if self.dyn is None:
+            return np.asarray(x, float)[self.ext_rows]
+        if callable(self.dyn):
+            return np.asarray(self.dyn(np.asarray(x, float)[self.p:]), float)[self.rows]
+        return scipy.signal.lfilter(*self.dyn, x)[self.ext_rows]
+
+    def pi(self, n):
+        key = ("pi", n)
+        if key not in self._cache:
+            r = (pi_thresholds(float(np.max(np.abs(self.log))), n) if self.thresholds is None
+                 else np.asarray(self.thresholds, float))
+            S = play_outputs(self.u, r)
+            self._cache[key] = (r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)]))
+        return self._cache[key]
+
+    def poly(self):
+        key = ("poly",)
+        if key not in self._cache:
+            self._cache[key] = np.column_stack([self.filt(self.u ** p) for p in API_POWERS])
+        return self._cache[key]
+
+    def everett(self, N):
+        key = ("everett", N)
+        if key not in self._cache:
+            # the calibrated range exactly (the relays saturate outside it; no centre rule for everett)
+            edges = np.linspace(self.lo, self.hi, N + 1)
+            cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
+            if self.dyn is None or not callable(self.dyn):
+                cols[:, :-1] = everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows)
+            else:
+                full = everett_cell_columns(self.u, edges)
+                cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
+            cols[:, -1] = self.filt(self.u)
+            self._cache[key] = (edges, cols)
+        return self._cache[key]
+
+    def preisach(self, N):
+        key = ("preisach", N)
+        if key not in self._cache:
+            edges = np.linspace(self.lo, self.hi, N + 1)
+            c = preisach_centres(edges)
+            h = edges[1] - edges[0]
+            if np.any(np.abs(c) < 1e-6 * h):  # no centre at 0 (docs/hysteresis.md)
+                edges = edges + 0.25 * h
+            c = preisach_centres(edges)
+            k = preisach_rows(self.u, edges)
+            ii, jj = np.tril_indices(N)
+            # relay states relative to the demagnetised state R0
+            R0 = (c[ii] + c[jj] < 0.0).astype(float)
+            cols = np.empty((self.rows.size, ii.size + 1))
+            for q in range(ii.size):
+                x = (jj[q] < k[:, ii[q]]).astype(float) - R0[q]
+                cols[:, q] = self.filt(x) if np.any(x) else 0.0
+            cols[:, -1] = self.filt(self.u)
+            self._cache[key] = (edges, cols)
+        return self._cache[key]
+
+
+def fit_class(cols: Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time):
+    """(params, offset, prediction at every row) for one candidate fitted on the rows ``fit_rows``."""
+    if kind in ("pi", "api"):
+        r, P = cols.pi(size)
+        X = P if kind == "pi" else np.column_stack([P, cols.poly()])
+        nb = size  # sign-bounded columns
+    else:
+        edges, X = cols.everett(size) if kind == "everett" else cols.preisach(size)
+        nb = X.shape[1] - 1
+    ncore = X.shape[1]
+    lb = np.full(ncore, -np.inf)
+    ub = np.full(ncore, np.inf)
+    if sign > 0:
+        lb[:nb] = 0.0
+    else:
+        ub[:nb] = 0.0
+    penalty = (size, PREISACH_RIDGE, PREISACH_SMOOTH) if kind in ("preisach", "everett") else None
+
+    def make(theta, gains):
+        cr = CreepParams(list(CREEP_TAUS), gains) if gains is not None else None
+        if kind == "pi":
+            return PIParams(r, _clean(theta[:size], sign), cr)
+        if kind == "api":
+            return APIParams(r, _clean(theta[:size], sign), theta[size:ncore], cr)
+        cls = EverettParams if kind == "everett" else PreisachParams
+        return cls(edges, _clean(theta[:nb], sign), cr, linear=float(theta[nb]))
+
+    # the Gram blocks of the core columns on the fitted rows, shared by every solve below and by the
+    # other candidate of this kind and size (with / without creep)
+    Xf, yf = X[fit_rows], y_rows[fit_rows]
+    gkey = (kind, size, "gram", hash(fit_rows.tobytes()))
+    if gkey not in cols._cache:
+        cols._cache[gkey] = (Xf.T @ Xf, Xf.T @ yf)
+    G0, b0 = cols._cache[gkey]
+
+    def solve(Xc, extra_free):
+        Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
+        # creep gains in [0, CREEP_MAX_GAIN] each (a creep of a few % is physical and goes the way of the
+        # step; the bound stops the modes from fitting what is not creep), the offset free
+        lba = np.r_[lb, np.full(extra_free, CREEP_MIN_GAIN), np.full(int(offset_col is not None), -np.inf)]
+        uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
+        E = Xa[fit_rows][:, ncore:]  # the extra columns (creep, offset) on the fitted rows
+        XtE = Xf.T @ E
+        G = np.block([[G0, XtE], [XtE.T, E.T @ E]])
+        th = bounded_lsq(Xa[fit_rows], yf, lba, uba, penalty, gram=(G, np.r_[b0, E.T @ yf]))
+        return th, Xa @ th
+
+    theta, pred = solve(X, 0)
+    gains = None
+    if creep:
+        for _ in range(_CREEP_ITERATIONS):
+            # the creep columns D[Z_m[h]] = Z_m[D[h]] (LTI operators commute), with D[h] the current
+            # prediction on the fitted rows and Z_m run at the rows' spacing (its time constants,
+            # >= 10 ms, are long against it)
+            dh = X @ theta[:ncore]
+            Z = []
+            for tau in CREEP_TAUS:
+                am = math.exp(-sample_time * cols.step / tau)
+                # from the fixed point on the first row (the actuator rested in its initial state)
+                Z.append(scipy.signal.lfilter([1 - am], [1, -am], dh, zi=[am * dh[0]])[0])
+            th, pred = solve(np.column_stack([X, np.column_stack(Z)]), len(CREEP_TAUS))
+            theta, gains = th[:ncore], th[ncore:ncore + len(CREEP_TAUS)]
+            if offset_col is not None:
+                theta = np.r_[theta, th[-1]]
+        gains = [float(g) for g in gains]
+    offset = float(theta[-1]) if offset_col is not None else 0.0
+    return make(theta, gains), offset, pred
+
+
+def _clean(w, sign):
+    w = np.asarray(w, float).copy()
+    w[np.abs(w) < 1e-15 * max(float(np.max(np.abs(w))), 1e-300)] = 0.0
+    # the bounds hold to rounding: clip tiny opposite-sign values
+    if sign > 0:
+        w[w < 0] = 0.0
+    else:
+        w[w > 0] = 0.0
+    return w
