@@ -117,8 +117,8 @@ def test_estimate_warns_once_when_a_log_leaves_the_calibrated_range(tmp_path):
 
 def test_demagnetising_profile_decays_to_rest_and_leaves_no_remanence():
     from piezo_uio.hysteresis.front_end import build_operator
+    from piezo_uio.hysteresis.initial_state import excursion
     from piezo_uio.identification.excitation import demagnetise_profile
-    from piezo_uio.identification.initial_state import excursion
     from piezo_uio.model.hysteresis_params import PIParams
 
     u = demagnetise_profile(1e-3, amplitude=7.0)

@@ -12,9 +12,9 @@ import pytest
 import piezo_uio
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.hysteresis.front_end import build_operator
+from piezo_uio.hysteresis.initial_state import excursion, gamma_from
 from piezo_uio.identification import hysteresis_fit as hf
 from piezo_uio.identification.excitation import quasistatic_profile
-from piezo_uio.identification.initial_state import excursion, gamma_from
 from piezo_uio.identification.pi_fit import fit_prandtl_ishlinskii
 from piezo_uio.model.hysteresis_params import CreepParams, EverettParams, PIParams
 

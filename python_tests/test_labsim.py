@@ -229,3 +229,40 @@ def test_everett_of_one_pair_is_the_array_version():
         assert op._everett1(a, b) == float(op.everett(a, b)), (a, b)
     assert op._everett1(op.bound, -op.bound) == float(op.everett(op.bound, -op.bound))
     assert np.isnan(op._everett1(float("nan"), 1.0))
+
+
+def test_remanent_starts_are_in_the_validation_set(e2e):
+    """The validation logs include each experiment after an earlier excursion the log does not contain,
+    and the end to end reports both (the observer still starts from the demagnetised state)."""
+    from piezo_uio.sim.labsim import DEMAGNETISED_NAMES, REMANENT_NAMES
+
+    _, _, lines, res = e2e
+    assert set(REMANENT_NAMES) <= set(res["metrics"]) and set(DEMAGNETISED_NAMES) <= set(res["metrics"])
+    text = "\n".join(lines)
+    assert "after an earlier excursion the logs do not contain" in text and "null_force_remanent" in text
+    demag, rem = read_log(res["logs"]["pushes"]), read_log(res["logs"]["pushes_remanent"])
+    # same voltages and forces; at rest before the first push the remanent log is offset by the
+    # remanence (measured 4.3 / -2.9 um for the excursion to +4 / -3 V), the demagnetised one is not
+    np.testing.assert_array_equal(demag.U, rem.U)
+    first = demag.t < 0.04
+    assert np.all(np.abs(np.mean(demag.delta[first], axis=0)) < 0.05)
+    assert np.all(np.abs(np.mean(rem.delta[first], axis=0)) > 1.0)
+
+
+def test_the_demagnetising_profile_removes_the_lab_plants_remanence():
+    """The lab plant (continuous Preisach, creep: outside every model class) left remanent by an
+    excursion, then the demagnetising profile: its displacement at rest falls to < 5 % of the remanence
+    (the last cycle's small loop and the creep still settling; measured 1-2 %)."""
+    from piezo_uio.identification.excitation import demagnetise_profile
+    from piezo_uio.sim.labsim import remanent_history
+
+    plant = LabPlant()
+    Ts = plant.sample_time
+    hist = remanent_history(Ts)
+    rest = np.zeros((int(0.1 / Ts), 2))
+    remanent = plant.simulate(rest, history=hist)["delta_true"].mean(axis=0)
+    d = demagnetise_profile(Ts, amplitude=7.0)
+    both = np.column_stack([d, d])
+    after = plant.simulate(rest, history=np.r_[hist, both])["delta_true"].mean(axis=0)
+    assert np.all(np.abs(remanent) > 1.0)
+    assert np.all(np.abs(after) < 0.05 * np.abs(remanent)), (remanent, after)

@@ -35,7 +35,7 @@ def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
 
 class Columns:
     """Regressor columns of one transfer over the log, from the state of an earlier excursion (the
-    ``prefix`` ahead of the log: :mod:`piezo_uio.identification.initial_state`), passed through D and
+    ``prefix`` ahead of the log: :mod:`piezo_uio.hysteresis.initial_state`), passed through D and
     taken at the decimated ``rows`` of the log (computed once per class / size)."""
 
     def __init__(self, u, prefix, dyn, Ts, rows, thresholds=None):

@@ -28,7 +28,7 @@ compliance s_ii:
   [0, CREEP_MAX_GAIN]. Only the excitation enters: the rows after the rest and away from voltage steps
   (:data:`STEP_EXCLUDE_S` after a one-sample jump well above the log's typical change).
 * **initial state**: a stack is never demagnetised at the start of a log; the state is an earlier
-  excursion v [V] the log does not contain (:mod:`piezo_uio.identification.initial_state`), chosen by
+  excursion v [V] the log does not contain (:mod:`piezo_uio.hysteresis.initial_state`), chosen by
   the error on the excitation and, as much, on the rest before it (where the remanent displacement
   shows): first with an asymmetric PI shared by every candidate, then again with the chosen model
   (and that model refitted). ``initial_state="demagnetised"`` or a voltage fixes it instead.
@@ -55,6 +55,7 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.hysteresis.initial_state import at_rest_filter, excursion, gamma_from, settle_samples
 from piezo_uio.identification.excitation import MIN_REST_SAMPLES
 from piezo_uio.identification.hysteresis_columns import (
     CREEP_MAX_GAIN,
@@ -63,7 +64,6 @@ from piezo_uio.identification.hysteresis_columns import (
     fit_class,
     pi_thresholds,
 )
-from piezo_uio.identification.initial_state import at_rest_filter, excursion, gamma_from, settle_samples
 from piezo_uio.model.realization import discretize_transfer
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES",
@@ -147,7 +147,7 @@ class HysteresisFit:
 
     params: the parameter object (piezo_uio.hysteresis), relative to the demagnetised state like every
     model; name ("everett+creep"), size (cells or hysterons); excursion [V]: the earlier excursion whose
-    state the log starts in (:mod:`piezo_uio.identification.initial_state`; 0 = demagnetised);
+    state the log starts in (:mod:`piezo_uio.hysteresis.initial_state`; 0 = demagnetised);
     remanent [um]: Gamma at the log's first voltage in that state (the remanent displacement at rest);
     offset [um]: the displacement sensor's zero, fitted (not part of the model); sign; rms [um] over the
     excitation rows (after the rest, away from voltage steps) of :meth:`predict`; range [um] of y there;
@@ -324,7 +324,7 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     linear filter of a whole signal. compliance: s_ii [um/mN]: the table then also gives the errors in
     mN (um / s_ii: at null force, the force error no observer can remove). sizes: {kind: (sizes...)}.
     initial_state: "estimate" (default: the earlier excursion that explains the log,
-    :mod:`piezo_uio.identification.initial_state`), "demagnetised", or an excursion voltage [V].
+    :mod:`piezo_uio.hysteresis.initial_state`), "demagnetised", or an excursion voltage [V].
     fit_offset: fit the displacement sensor's zero (default; not part of the model). mask (N,) bool:
     the samples that may enter the fit (default all). sign: +1 / -1 forces the weights' sign (default:
     the sign of the least-squares gain of y on u). thresholds: a classical PI's thresholds (pi / api;

@@ -6,7 +6,7 @@ y ~ offset + D[Gamma(u)]: n hysterons, thresholds r_k = A k / n (k = 0..n-1, A t
 weights of one sign (the sign of the least-squares gain of y on u; the cross transfers have a negative
 static gain, written as a PI negative as a whole, see :mod:`piezo_uio.model.model`), the displacement
 sensor's zero fitted and reported (not part of the operator), and the log's initial memory state
-fitted as an earlier excursion (:mod:`piezo_uio.identification.initial_state`): a stack is never
+fitted as an earlier excursion (:mod:`piezo_uio.hysteresis.initial_state`): a stack is never
 demagnetised at the start of a log. An optional linear filter on the play columns (e.g. the dynamics D
 with unit DC gain) fits y = D[Gamma(u)] + offset, still linear in the weights.
 """
@@ -20,8 +20,8 @@ import numpy as np
 
 from piezo_uio import _core
 from piezo_uio.errors import PiezoUIOError
+from piezo_uio.hysteresis.initial_state import start_operator
 from piezo_uio.identification.hysteresis_fit import DEFAULT_PI_SIZE, HysteresisFit, fit_hysteresis, pi_thresholds
-from piezo_uio.identification.initial_state import start_operator
 
 __all__ = ["PIFit", "default_thresholds", "fit_prandtl_ishlinskii"]
 

@@ -81,7 +81,16 @@ LAB_DEFAULTS = {
     "force_noise_rms": 0.01,  # [mN]
 }
 
-VALIDATION_NAMES = ("null_force", "pushes", "combined")
+#: the validation logs: each experiment from the demagnetised state, then the same experiment after an
+#: earlier excursion the log does not contain (a remanent start, as a lab records it)
+DEMAGNETISED_NAMES = ("null_force", "pushes", "combined")
+REMANENT_NAMES = tuple(f"{n}_remanent" for n in DEMAGNETISED_NAMES)
+VALIDATION_NAMES = DEMAGNETISED_NAMES + REMANENT_NAMES
+#: [V] the earlier excursion of a remanent start (Uy, Uz): raised-cosine ramps 0 -> level -> 0 of
+#: REMANENT_RAMP_S each, then REMANENT_REST_S at 0 V before the log begins
+REMANENT_LEVELS = (4.0, -3.0)
+REMANENT_RAMP_S = 0.2
+REMANENT_REST_S = 0.5
 
 
 # --------------------------------------------------------------------------------------------------
@@ -324,9 +333,15 @@ class LabPlant:
             out = log_creep(out, self.sample_time, gain, tmin, tmax, int(modes))
         return out
 
-    def simulate(self, U, F=None, seed: int = 0) -> dict:
+    def simulate(self, U, F=None, seed: int = 0, history=None) -> dict:
+        """``history`` (M, 2): voltages played before the log at zero force and not recorded (the
+        log then starts in the state they leave: a remanent start)."""
         U = np.asarray(U, float)
         F = np.zeros_like(U) if F is None else np.asarray(F, float)
+        if history is not None:
+            H = np.asarray(history, float).reshape(-1, 2)
+            out = self.simulate(np.r_[H, U], np.r_[np.zeros_like(H), F], seed=seed)
+            return {k: v[H.shape[0]:] for k, v in out.items()}
         v = self.hysteresis(U)
         d = np.zeros((U.shape[0], 2))
         for t, key in enumerate(TRANSFERS):
@@ -405,6 +420,14 @@ def validation_signals(Ts: float) -> dict:
             "combined": (U, F, [])}
 
 
+def remanent_history(Ts: float, levels=REMANENT_LEVELS) -> np.ndarray:
+    """(M, 2) [V]: the earlier excursion of a remanent start: on each input a raised-cosine ramp to its
+    level and back (REMANENT_RAMP_S each), then REMANENT_REST_S at rest."""
+    t = np.arange(int(round((2 * REMANENT_RAMP_S + REMANENT_REST_S) / Ts))) * Ts
+    up = _ramp(t, 0.0, REMANENT_RAMP_S) - _ramp(t, REMANENT_RAMP_S, REMANENT_RAMP_S)
+    return np.column_stack([levels[0] * up, levels[1] * up])
+
+
 def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits: int | None = 10,
                    **signal_options) -> dict:
     """Write the six calibration logs and the validation logs as CSV into ``out_dir``.
@@ -423,10 +446,13 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
     os.makedirs(out_dir, exist_ok=True)
     paths = {}
     todo = [(k, U, F, None) for k, (U, F) in calibration_signals(Ts, **signal_options).items()]
-    todo += [(k, U, F, st) for k, (U, F, st) in validation_signals(Ts).items()]
+    val = validation_signals(Ts)
+    todo += [(k, U, F, st) for k, (U, F, st) in val.items()]
+    todo += [(f"{k}_remanent", U, F, st) for k, (U, F, st) in val.items()]
+    history = remanent_history(Ts)
     saturated = {}
     for i, (name, U, F, steps) in enumerate(todo):
-        sim = plant.simulate(U, F, seed=seed * 1000 + i)
+        sim = plant.simulate(U, F, seed=seed * 1000 + i, history=history if name in REMANENT_NAMES else None)
         saturated[name] = sim["saturated"].sum(axis=0).astype(int).tolist()
         t = np.arange(U.shape[0]) * Ts
         cols = [t, U[:, 0], U[:, 1], sim["delta"][:, 0], sim["delta"][:, 1]]
@@ -436,6 +462,9 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
             header += ["Fy", "Fz"]
         comments = ["piezo_uio.sim.labsim: lab-like plant (Preisach-type hysteresis, creep, perturbed D, 1.5 kHz sensor, "
                     f"16-bit, {plant.params['noise_rms'] * 1e3:g} nm noise), seed {seed}", f"log: {name}"]
+        if name in REMANENT_NAMES:
+            comments.append(f"remanent start: an earlier excursion to Uy {REMANENT_LEVELS[0]:g} V, Uz "
+                            f"{REMANENT_LEVELS[1]:g} V and back, {REMANENT_REST_S:g} s before the log (not in it)")
         if steps is not None:
             comments.append("step_times: " + " ".join(f"{s:.6g}" for s in steps))
         if any(saturated[name]):
@@ -456,15 +485,19 @@ def _step_times(U, Ts, t):
 #: figure titles of the validation logs, in words
 _TITLES = {"null_force": "null force under voltage steps", "pushes": "pushes at zero voltage",
            "combined": "pushes during voltage sines"}
+_TITLES.update({f"{k}_remanent": f"{v}, remanent start" for k, v in list(_TITLES.items())})
 
 
 def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plant: LabPlant | None = None,
-               design_options: dict | None = None, **signal_options) -> list:
+               design_options: dict | None = None, initial_state="estimate", **signal_options) -> list:
     """Calibrate on the lab logs, design the default observer, estimate the validation logs.
 
     Writes the logs into ``out_dir/lab_logs``, the model (``identified_model.json``) and the PNGs into
     ``out_dir``; prints the identification report and a table of the estimation errors; returns the
-    list of PNG files. The figures are in ``end_to_end.last_result`` too.
+    list of PNG files. The figures are in ``end_to_end.last_result`` too. ``initial_state``: how each
+    validation estimate starts (:meth:`piezo_uio.runtime.plant.Estimator.start`: "estimate", the
+    default, finds the remanent state from the log's first samples at rest; "demagnetised"); the logs
+    with a remanent start are also estimated from the demagnetised state, for comparison.
     """
     from piezo_uio import plots
     from piezo_uio.identification.identify import identify_model
@@ -495,30 +528,48 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
              + " (no estimator can invert a clipped reading; expect errors after those samples)")
     obs = design_observer(model, **(design_options or {}))
     files = list(report["figures"])
-    table = {}
+    table, starts = {}, {}
     for name in VALIDATION_NAMES:
         ch = read_log(logs[name])
-        est = Estimator(obs, model).run(ch.U, ch.delta)
         steps = _step_times(ch.U, model.sample_time, ch.t)
-        if name != "null_force":
+        if not name.startswith("null_force"):
             steps = []
-        met = metrics(ch.t, ch.F, est.F_hat, steps)
-        table[name] = met
-        files.append(plots.save_force_estimates(os.path.join(out_dir, f"lab_{name}.png"), ch.t, ch.F,
-                                                {"identified model + UIO": est.F_hat},
-                                                title=f"Lab-like plant: {_TITLES.get(name, name)}",
-                                                marks=steps or None, U=ch.U))
+        runs = [(name, initial_state)] + ([(f"{name} (from 0)", "demagnetised")]
+                                          if name in REMANENT_NAMES and initial_state != "demagnetised" else [])
+        for label, start in runs:
+            estimator = Estimator(obs, model)
+            found = estimator.start(ch.U, ch.delta, start)
+            est = estimator.run(ch.U, ch.delta)
+            table[label] = metrics(ch.t, ch.F, est.F_hat, steps)
+            starts[label] = found.summary() if found is not None else None
+            if label == name:
+                files.append(plots.save_force_estimates(os.path.join(out_dir, f"lab_{name}.png"), ch.t, ch.F,
+                                                        {"identified model + UIO": est.F_hat},
+                                                        title=f"Lab-like plant: {_TITLES.get(name, name)}",
+                                                        marks=steps or None, U=ch.U))
     echo("estimation on the validation logs (mN, y / z):")
     echo("  log          max               max excl. 30 ms after steps   RMS            target")
     targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.05 (tracking)",
-               "combined": "RMS <= 0.4 (sines + pushes)"}
+               "combined": "RMS <= 0.4 (sines + pushes)", "null_force_remanent": "max excl. <= 0.3",
+               "pushes_remanent": "RMS <= 0.05 (tracking)", "combined_remanent": "RMS <= 0.3 (sines + pushes)"}
     for name, m in table.items():
+        if name == REMANENT_NAMES[0]:
+            echo(f"  after an earlier excursion the logs do not contain (Uy {REMANENT_LEVELS[0]:g} V, Uz "
+                 f"{REMANENT_LEVELS[1]:g} V); '(from 0)': the observer started demagnetised:")
         echo(f"  {name:11s}  {m['max'][0]:6.3f} / {m['max'][1]:6.3f}   {m['max_excluding'][0]:6.3f} / "
              f"{m['max_excluding'][1]:6.3f}               {m['rms'][0]:6.3f} / {m['rms'][1]:6.3f}   "
-             f"{targets[name]}")
+             f"{targets.get(name, '')}")
     echo(f"  direct compliance error {sp_err[0, 0]:+.2f} / {sp_err[1, 1]:+.2f} %   target within 2 %; Gamma classes "
          "chosen: " + ", ".join(f"{k} {v}" for k, v in model.hysteresis_kinds().items()))
+    st = starts.get(REMANENT_NAMES[0])
+    if st is not None:
+        echo(f"  initial state found ({st['assumption']}): null_force_remanent remanent "
+             + " / ".join(f"{x:+.3f}" for x in st["remanent_um"]) + " um (measured "
+             + " / ".join(f"{x:+.3f}" for x in st["measured_at_rest_um"]) + " um, excursion "
+             + " / ".join(f"{x:+.2f}" for x in st["excursion_V"]) + " V)"
+             + (f"; WARNING: {st['warning']}" if st["warning"] else ""))
     end_to_end.last_result = {"model": model, "report": report, "observer": obs, "metrics": table,
+                              "initial_states": starts,
                               "compliance_error_pct": sp_err.tolist(), "logs": logs,
                               "saturated_samples": saturated}
     return files

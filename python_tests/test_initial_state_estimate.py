@@ -1,0 +1,67 @@
+"""The estimate from a remanent start: Estimator.start finds the hysteresis memory state from the log's
+first samples at rest and the observer starts from it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_uio.errors import PiezoUIOError
+from piezo_uio.model.paper import paper_model
+from piezo_uio.observer.design import design_observer
+from piezo_uio.runtime.initial_state import excursion_input, find_initial_state
+from piezo_uio.runtime.plant import Estimator, Plant
+
+
+@pytest.fixture(scope="module")
+def paper():
+    m = paper_model()
+    return m, design_observer(m)
+
+
+def _remanent_log(model, v=(4.0, -3.0), seconds=0.6):
+    """A null-force log (rest, then a 3 V step on Uy at 0.1 s) of the paper plant after an earlier
+    excursion v the log does not contain."""
+    Ts = model.sample_time
+    n = int(round(seconds / Ts))
+    U = np.zeros((n, 2))
+    U[int(0.1 / Ts):, 0] = 3.0
+    H = excursion_input(v, Ts, model.hysteresis)
+    plant = Plant(model)
+    d = plant.simulate(np.r_[H, U])[H.shape[0]:]
+    return U, d
+
+
+def test_the_remanent_state_is_found_and_the_null_force_is_unbiased(paper):
+    model, obs = paper
+    U, d = _remanent_log(model)
+    assert np.all(np.abs(d[:100].mean(axis=0)) > 0.5)  # a remanence worth finding [um]
+    zero = Estimator(obs, model)
+    assert zero.start(U, d, "demagnetised") is None
+    F0 = zero.run(U, d).F_hat
+    est = Estimator(obs, model)
+    st = est.start(U, d)
+    F1 = est.run(U, d).F_hat
+    assert st.explained and st.warning is None
+    # the remanence explained within the grid's resolution (201 voltages over the range: ~0.1 V, so
+    # ~1 % of the remanence) and the bias gone: |F| after the first 30 ms <= 0.1 mN where the
+    # demagnetised start is biased by the remanence over the compliance (> 0.5 mN)
+    np.testing.assert_allclose(st.remanent, st.measured, atol=0.05)
+    late = slice(int(0.03 / model.sample_time), None)
+    assert np.max(np.abs(F0[late])) > 0.5
+    assert np.max(np.abs(F1[late])) <= 0.1, np.max(np.abs(F1[late]), axis=0)
+
+
+def test_a_start_in_motion_or_in_contact_gives_a_one_line_warning(paper):
+    model, obs = paper
+    U, d = _remanent_log(model)
+    st = find_initial_state(model.hysteresis, model.sample_time, U, d + np.linspace(0, 2, d.shape[0])[:, None] * 50)
+    assert not st.explained and "in motion" in st.warning and "\n" not in st.warning
+    st = find_initial_state(model.hysteresis, model.sample_time, U, d + 500.0)
+    assert not st.explained and "not a remanent state" in st.warning
+    moving = U.copy()
+    moving[:, 1] = 1.0
+    st = find_initial_state(model.hysteresis, model.sample_time, moving, d)
+    assert not st.explained and "does not start at rest" in st.warning and not np.any(st.excursion)
+    with pytest.raises(PiezoUIOError, match="initial_state"):
+        Estimator(obs, model).start(U, d, "zero")
