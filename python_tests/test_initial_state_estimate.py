@@ -65,3 +65,33 @@ def test_a_start_in_motion_or_in_contact_gives_a_one_line_warning(paper):
     assert not st.explained and "does not start at rest" in st.warning and not np.any(st.excursion)
     with pytest.raises(PiezoUIOError, match="initial_state"):
         Estimator(obs, model).start(U, d, "zero")
+
+
+def test_piezo_uio_estimate_starts_from_the_found_state_by_default(tmp_path, capsys):
+    import json
+
+    from piezo_uio.cli import main
+    from piezo_uio.logs import LogChunk, write_log_csv
+
+    model = paper_model()
+    U, d = _remanent_log(model)
+    t = np.arange(U.shape[0]) * model.sample_time
+    log = tmp_path / "remanent.csv"
+    write_log_csv(log, LogChunk(t=t, U=U, delta=d, F=np.zeros_like(U), first_row=0))
+    for start, bound in (("estimate", 0.1), ("demagnetised", None)):
+        s = tmp_path / f"{start}.json"
+        args = ["estimate", "paper", str(log), "-o", str(tmp_path / f"{start}.csv"), "--summary", str(s), "-q"]
+        assert main(args + ["--initial-state", start]) == 0
+        res = json.loads(s.read_text())
+        err = max(res["errors"][k]["max_error_mN"] for k in ("Fy", "Fz"))
+        if bound is not None:
+            st = res["initial_state"]
+            assert st["explained"] and st["assumption"] == "the log starts at rest with no contact"
+            np.testing.assert_allclose(st["remanent_um"], d[:100].mean(axis=0), atol=0.05)
+            # (the max includes the first 30 ms after the step at 0.1 s: the paper observer's transient)
+            assert res["warnings"] == []
+            est_err = err
+        else:
+            assert "initial_state" not in res
+            assert err > 5 * est_err  # from zero: biased by the remanence over the compliance
+    capsys.readouterr()

@@ -38,7 +38,7 @@ _RAMP_S = 0.05  #: [s] each ramp of the excursion played into the observer
 _SETTLE_S = 1.0  #: [s] of hold after it, at least (the lightly damped modes decay in ~0.1 s)
 _SETTLE_CREEP = 5.0  #: times the longest creep time constant, for the hold
 _SETTLE_MAX_S = 10.0
-_VOLTAGE_AT_REST = 1e-6  #: [V] |U| below this is 0 V
+_VOLTAGE_AT_REST = 5e-3  #: [V] |U| up to this counts as 0 V (a slow start barely moves the actuator)
 
 
 @dataclass

@@ -561,13 +561,16 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
              f"{targets.get(name, '')}")
     echo(f"  direct compliance error {sp_err[0, 0]:+.2f} / {sp_err[1, 1]:+.2f} %   target within 2 %; Gamma classes "
          "chosen: " + ", ".join(f"{k} {v}" for k, v in model.hysteresis_kinds().items()))
-    st = starts.get(REMANENT_NAMES[0])
-    if st is not None:
-        echo(f"  initial state found ({st['assumption']}): null_force_remanent remanent "
-             + " / ".join(f"{x:+.3f}" for x in st["remanent_um"]) + " um (measured "
-             + " / ".join(f"{x:+.3f}" for x in st["measured_at_rest_um"]) + " um, excursion "
-             + " / ".join(f"{x:+.2f}" for x in st["excursion_V"]) + " V)"
-             + (f"; WARNING: {st['warning']}" if st["warning"] else ""))
+    for name in REMANENT_NAMES:
+        st = starts.get(name)
+        if st is not None:
+            echo(f"  initial state of {name} ({st['assumption']}): remanent "
+                 + " / ".join(f"{x:+.3f}" for x in st["remanent_um"]) + " um (measured "
+                 + " / ".join(f"{x:+.3f}" for x in st["measured_at_rest_um"]) + " um), excursion "
+                 + " / ".join(f"{x:+.2f}" for x in st["excursion_V"]) + " V")
+    for name, st in starts.items():
+        if st is not None and st["warning"]:
+            echo(f"WARNING: {name}: {st['warning']}")
     end_to_end.last_result = {"model": model, "report": report, "observer": obs, "metrics": table,
                               "initial_states": starts,
                               "compliance_error_pct": sp_err.tolist(), "logs": logs,
