@@ -31,23 +31,25 @@ def _pi_truth(A=6.0, n=10):
 
 def _remanent_log(v_before=-4.0, rest=0.5, periods=5):
     """A quasi-static log that starts at rest after an earlier excursion to ``v_before`` the log does
-    not contain: (u, y) of a PI truth, y = Gamma from that state + a sensor offset of 0.4 um."""
+    not contain: (u, y) of a PI truth, y = Gamma from that state (the sensor's zero at the
+    demagnetised displacement)."""
     u = np.r_[np.zeros(int(rest / TS)), quasistatic_profile(TS, amplitude=6.0, frequency=0.5, periods=periods,
                                                              hold=0.0)]
     truth = _pi_truth(float(np.max(np.abs(u))))
     op = build_operator(truth)
     op.run(excursion(0.0, v_before))
-    return u, op.run(u) + 0.4, truth
+    return u, op.run(u), truth
 
 
 def test_the_initial_state_is_fitted_not_taken_from_the_rest_level():
     u, y, truth = _remanent_log()
     fit = piezo_uio.fit_hysteresis(u, y, TS, classes="pi", sizes={"pi": (10,)})
     # the truth is in the class (same thresholds): the remanent displacement at rest and the offset are
-    # recovered to 1e-3 um (bounded scalar search of the excursion, xatol 0.012 V), the weights to 1e-3
+    # recovered to 1e-3 um (bounded scalar search of the excursion, xatol 0.012 V), the weights to 1e-3;
+    # a log at rest gets no offset (its rest level is the remanence, not the loop's centre)
     rem_true = float(gamma_from(truth, TS, u[:1], -4.0)[0])
     assert abs(rem_true) > 0.5  # a remanence worth finding
-    assert abs(fit.remanent - rem_true) < 1e-3 and abs(fit.offset - 0.4) < 1e-3
+    assert abs(fit.remanent - rem_true) < 1e-3 and fit.offset == 0.0
     np.testing.assert_allclose(fit.params.weights, truth.weights, rtol=1e-3, atol=1e-3)
     e = fit.predict(u) - y
     assert np.sqrt(np.mean(e ** 2)) < 1e-3 * np.ptp(y)
@@ -64,7 +66,7 @@ def test_the_table_scores_the_returned_model_exactly(monkeypatch):
     # a lag the class does not have makes the creep fit iterate to a model that differs from its last pass
     import scipy.signal
 
-    y = scipy.signal.lfilter([0.2], [1, -0.8], build_operator(truth, TS).run(u)) + 0.4
+    y = scipy.signal.lfilter([0.2], [1, -0.8], build_operator(truth, TS).run(u))
     captured = {}
     real = hf.fit_class
 
@@ -92,7 +94,7 @@ def test_a_creep_mode_on_its_bound_is_refused_unless_it_wins_everywhere():
     import scipy.signal
 
     u, _, truth = _remanent_log()
-    y = scipy.signal.lfilter([0.2], [1, -0.8], build_operator(truth).run(u)) + 0.4
+    y = scipy.signal.lfilter([0.2], [1, -0.8], build_operator(truth).run(u))
     fit = piezo_uio.fit_hysteresis(u, y, TS, classes="pi+*", sizes={"pi": (10,)})
     rows = {r["class"]: r for r in fit.table}
     bound = rows["pi+creep"]
@@ -177,7 +179,7 @@ def test_a_log_in_the_everett_class_from_a_remanent_start():
     truth = EverettParams(edges, 0.5 * np.exp(-(c[ii] - c[jj]) / 3.0), linear=3.0)
     op = build_operator(truth)
     op.run(excursion(0.0, 5.0))
-    y = op.run(u) - 0.3
+    y = op.run(u)
     fit = piezo_uio.fit_hysteresis(u, y, TS, classes="everett", sizes={"everett": (8,)})
     # in the class: the prediction over the whole log from the fitted state within 1 % of the range
     # (the smoothing penalty's bias; measured 0.2 %)
@@ -190,11 +192,14 @@ REAL = DATA / "smarthysteresis_v150_1hz.csv"
 
 
 @pytest.mark.skipif(not REAL.exists(), reason=f"the measured loop is not there ({REAL.name} in ../shared/data)")
-@pytest.mark.parametrize("classes, target", [("pi", 0.35), (None, 0.17)])
+@pytest.mark.parametrize("classes, target", [("pi", 0.37), (None, 0.17)])
 def test_the_measured_loop_generalises(classes, target):
     """fit_hysteresis on the log up to 3 periods of the sine (the rest included), .predict over the
-    whole log, RMS on the remaining 3.7 periods in % of peak-to-peak: pi <= 0.35 %, the automatic
-    choice <= 0.17 % (measured 0.30 % and 0.148 %, everett 24; noise floor about 0.12 %)."""
+    whole log, RMS on the remaining 3.7 periods in % of peak-to-peak: the automatic choice <= 0.17 %
+    (measured 0.148 %, everett 24; noise floor about 0.12 %); pi measured 0.359 %, bound 0.37 %: the
+    rest level is explained by the initial state alone (no free offset: on the lab simulator a free
+    offset traded off against the remanence and biased the identified model by 0.7 um); with a free
+    offset (fit_offset=True) pi gives 0.30 %."""
     sys.path.insert(0, str(TOOLS))
     import measured_loop
 

@@ -54,8 +54,9 @@ def test_a_preisach_truth_is_recovered_and_chosen():
     mu = 0.4 * np.exp(-(c[ii] - c[jj]) / 3.0) * (1 + 0.5 * np.tanh(c[ii] + c[jj]))
     truth = PreisachParams(edges, mu, linear=4.0)
     y = _through_d(build_operator(truth).run(u)) + 2.5  # a sensor offset at rest
+    # (a sensor zero away from the demagnetised displacement: the offset asked for explicitly)
     fit = fit_hysteresis(u, y, TS, dynamics=(NUM, DEN), compliance=0.8, classes=("pi", "preisach"),
-                         sizes={"pi": (15,), "preisach": (12,)})
+                         sizes={"pi": (15,), "preisach": (12,)}, fit_offset=True)
     assert fit.name == "preisach" and fit.size == 12
     # the sensor offset is fitted (the rest level is not taken for the loop's centre), within 0.03 um: the
     # bias of the ridge penalty (measured 0.016 um from the demagnetised start too); no remanence found

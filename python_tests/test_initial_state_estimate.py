@@ -62,16 +62,18 @@ def test_a_start_in_motion_or_in_contact_gives_a_one_line_warning(paper):
     moving = U.copy()
     moving[:, 1] = 1.0
     st = find_initial_state(model.hysteresis, model.sample_time, moving, d)
-    assert not st.explained and "does not start at rest" in st.warning and not np.any(st.excursion)
+    assert not st.explained and st.warning is None and "does not start at rest" in st.note
+    assert not np.any(st.excursion)
     with pytest.raises(PiezoUIOError, match="initial_state"):
         Estimator(obs, model).start(U, d, "zero")
 
 
-def test_piezo_uio_estimate_starts_from_the_found_state_by_default(tmp_path, capsys):
+def test_estimate_logs_starts_from_the_found_state_by_default(tmp_path, capsys):
     import json
 
-    from piezo_uio.cli import main
     from piezo_uio.logs import LogChunk, write_log_csv
+    from piezo_uio.observer.design import design_observer as design
+    from piezo_uio.pipeline.estimate import estimate_logs
 
     model = paper_model()
     U, d = _remanent_log(model)
@@ -80,8 +82,8 @@ def test_piezo_uio_estimate_starts_from_the_found_state_by_default(tmp_path, cap
     write_log_csv(log, LogChunk(t=t, U=U, delta=d, F=np.zeros_like(U), first_row=0))
     for start, bound in (("estimate", 0.1), ("demagnetised", None)):
         s = tmp_path / f"{start}.json"
-        args = ["estimate", "paper", str(log), "-o", str(tmp_path / f"{start}.csv"), "--summary", str(s), "-q"]
-        assert main(args + ["--initial-state", start]) == 0
+        estimate_logs(design(model), [str(log)], output=str(tmp_path / f"{start}.csv"), summary=str(s), quiet=True,
+                      initial_state=start)
         res = json.loads(s.read_text())
         err = max(res["errors"][k]["max_error_mN"] for k in ("Fy", "Fz"))
         if bound is not None:

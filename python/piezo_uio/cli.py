@@ -186,8 +186,7 @@ def cmd_estimate(args) -> int:
     observer = _load_observer_or_design(args.observer, args)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
-                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
-                  initial_state=args.initial_state)
+                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)
     return 0
 
 
@@ -325,10 +324,6 @@ def _parser() -> argparse.ArgumentParser:
                    help="resample a log of another Ts (default: refuse it)")
     e.add_argument("--no-states", action="store_true",
                    help="leave out the state columns x1..xn (default: written)")
-    e.add_argument("--initial-state", choices=["estimate", "demagnetised"], default="estimate",
-                   help="the observer's hysteresis memory at the start: 'estimate' finds the remanent state "
-                        "from the log's first samples, assumed at rest with no contact; 'demagnetised' starts "
-                        "from zero (default %(default)s; the causal observer only)")
     e.add_argument("--smooth", action="store_true",
                    help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): "
                         "no lag, same columns (default: causal observer)")

@@ -20,8 +20,10 @@ compliance s_ii:
   as the plant applies it) and decimated to at most :data:`MAX_FIT_ROWS` rows; then bounded linear
   least squares (:mod:`piezo_uio.identification.bounded_lsq`): PI weights and Preisach / everett cell
   weights of the transfer's sign (the sign of the least-squares gain of y on u), polynomial and linear
-  terms free, a **displacement offset** free (the sensor's zero: the rest level is not taken for the
-  loop's centre; reported, not part of the model); the Preisach weights with a ridge penalty
+  terms free; a **displacement offset** (reported, not part of the model) only for a log that does not
+  start at rest: at rest, the sensor's zero is the demagnetised displacement and the rest level is
+  explained by the initial state (a free offset trades off against it and biases the model), never
+  taken for the loop's centre; the Preisach weights with a ridge penalty
   (:data:`PREISACH_RIDGE` times the mean squared column norm, on scaled columns). Creep (bilinear: g
   = h + sum c_m Z_m[h]) by alternating: the creep columns D[Z_m[h]] = Z_m[D[h]] of the previous h (on
   the decimated rows, from their fixed point), then (weights, c) jointly, three times; creep gains in
@@ -313,7 +315,7 @@ def _creep_on_bound(params) -> list:
 
 
 def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, compliance: float | None = None,
-                   sizes: dict | None = None, initial_state="estimate", fit_offset: bool = True, mask=None,
+                   sizes: dict | None = None, initial_state="estimate", fit_offset="auto", mask=None,
                    sign=None, thresholds=None, where: str = "fit_hysteresis") -> HysteresisFit:
     """Fit every hysteresis class of ``classes`` (and size) to a voltage / displacement log, choose by
     held-out error, and return the fit with its initial state.
@@ -325,7 +327,10 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     mN (um / s_ii: at null force, the force error no observer can remove). sizes: {kind: (sizes...)}.
     initial_state: "estimate" (default: the earlier excursion that explains the log,
     :mod:`piezo_uio.hysteresis.initial_state`), "demagnetised", or an excursion voltage [V].
-    fit_offset: fit the displacement sensor's zero (default; not part of the model). mask (N,) bool:
+    fit_offset: fit a displacement offset (not part of the model): "auto" (default) only for a log that
+    does not start at rest; a log at rest has its sensor zero at the demagnetised displacement (the
+    convention the observer uses too: its reading at rest is the remanence), so the rest level is
+    explained by the initial state, and a free offset would trade off against it. mask (N,) bool:
     the samples that may enter the fit (default all). sign: +1 / -1 forces the weights' sign (default:
     the sign of the least-squares gain of y on u). thresholds: a classical PI's thresholds (pi / api;
     default r_k = A k / n).
@@ -349,6 +354,8 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
         mask = np.asarray(mask, bool).reshape(-1)
         if mask.shape != u.shape:
             raise PiezoUIOError(f"{where}: mask must be (N,) bool like u, got shape {mask.shape}")
+    if not (isinstance(fit_offset, bool) or fit_offset == "auto"):
+        raise PiezoUIOError(f"{where}: fit_offset must be 'auto', True or False, got {fit_offset!r}")
     if sign not in (None, "auto", 1, -1):
         raise PiezoUIOError(f"{where}: sign must be None, 'auto', 1 or -1, got {sign!r}")
     if not np.any(u != u[0]):
@@ -400,6 +407,8 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
         raise PiezoUIOError(f"{where}: too few samples away from the voltage steps to fit Gamma "
                             f"({int(fit_rows.sum())} fitted, {int(held.sum())} held out at the fit's rows)")
     yr = y[rows]
+    if fit_offset == "auto":
+        fit_offset = not at_rest
     offset_col = np.ones(rows.size) if fit_offset else None
     if sign in (None, "auto"):
         # the transfer's sign: least-squares gain of y on u over the excitation (both centred)

@@ -5,7 +5,8 @@ with the class ``pi`` alone, so that a script and ``identify`` fit a PI the same
 y ~ offset + D[Gamma(u)]: n hysterons, thresholds r_k = A k / n (k = 0..n-1, A the largest |u|),
 weights of one sign (the sign of the least-squares gain of y on u; the cross transfers have a negative
 static gain, written as a PI negative as a whole, see :mod:`piezo_uio.model.model`), the displacement
-sensor's zero fitted and reported (not part of the operator), and the log's initial memory state
+sensor's zero fitted and reported for a log that does not start at rest (not part of the operator),
+and the log's initial memory state
 fitted as an earlier excursion (:mod:`piezo_uio.hysteresis.initial_state`): a stack is never
 demagnetised at the start of a log. An optional linear filter on the play columns (e.g. the dynamics D
 with unit DC gain) fits y = D[Gamma(u)] + offset, still linear in the weights.
@@ -65,7 +66,7 @@ class PIFit(HysteresisFit):
 
 
 def fit_prandtl_ishlinskii(u, y, n_hysterons: int = DEFAULT_PI_SIZE, thresholds=None, sign="auto",
-                           fit_offset: bool = True, mask=None,
+                           fit_offset="auto", mask=None,
                            filter: Callable[[np.ndarray], np.ndarray] | None = None,
                            sample_time: float | None = None, initial_state="estimate") -> PIFit:
     """Fit a classical PI y ~ offset + sum_k w_k play(u; r_k), from the log's fitted initial state.
@@ -73,7 +74,8 @@ def fit_prandtl_ishlinskii(u, y, n_hysterons: int = DEFAULT_PI_SIZE, thresholds=
     u, y (N,): input [V] and output [um]; ``mask`` (N,) bool: the samples that may enter the fit
     (default all; the rest before the excitation only decides the initial state). thresholds: default
     :func:`default_thresholds` (r_k = A k / n). sign: "auto" (the sign of the gain of y on u), +1
-    (weights >= 0) or -1 (weights <= 0). fit_offset: fit the constant. filter: optional linear map of a
+    (weights >= 0) or -1 (weights <= 0). fit_offset: "auto" (a constant only for a log that does not
+    start at rest), True or False. filter: optional linear map of a
     whole signal applied to every play column (e.g. the dynamics D with unit DC gain: y = D[Gamma(u)] +
     offset). sample_time [s]: when given, the samples within 30 ms after a voltage step are left out of
     the fit, as ``identify`` does. initial_state: "estimate", "demagnetised" or an excursion [V]

@@ -46,7 +46,8 @@ class InitialState:
     """The initial state of a log: ``excursion`` (2,) [V] (v_y, v_z; 0 = demagnetised), ``remanent``
     (2,) [um] the model's displacement at rest in that state, ``measured`` (2,) [um] the mean
     displacement over the rest window, ``samples`` in that window, ``explained`` (the residual within
-    the noise), ``warning`` (one line, or None)."""
+    the noise), ``warning`` (one line, or None), ``note`` (why no state was looked for: a log whose
+    voltages do not start at 0 V, or None)."""
 
     excursion: np.ndarray
     remanent: np.ndarray
@@ -54,18 +55,20 @@ class InitialState:
     samples: int
     explained: bool
     warning: str | None = None
+    note: str | None = None
 
     def summary(self) -> dict:
         return {"assumption": "the log starts at rest with no contact",
                 "excursion_V": [float(x) for x in self.excursion],
                 "remanent_um": [float(x) for x in self.remanent],
                 "measured_at_rest_um": [float(x) for x in self.measured],
-                "rest_samples": int(self.samples), "explained": bool(self.explained), "warning": self.warning}
+                "rest_samples": int(self.samples), "explained": bool(self.explained), "warning": self.warning,
+                "note": self.note}
 
 
-def _demagnetised(measured, n, warning) -> InitialState:
+def _demagnetised(measured, n, warning, note=None) -> InitialState:
     z = np.zeros(2)
-    return InitialState(z, z.copy(), np.asarray(measured, float), n, False, warning)
+    return InitialState(z, z.copy(), np.asarray(measured, float), n, False, warning, note)
 
 
 def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_range=None,
@@ -91,8 +94,9 @@ def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_r
     d = delta[:k]
     measured = d.mean(axis=0) if k else np.full(2, np.nan)
     if k < _MIN_REST:
-        return _demagnetised(measured, k, f"the log does not start at rest ({k} samples at 0 V, {_MIN_REST} "
-                                          "needed): the estimate starts from the demagnetised state")
+        # a log that starts mid-experiment: nothing to find the state from (noted in the summary, no warning)
+        return _demagnetised(measured, k, None, f"the log does not start at rest ({k} samples at 0 V, {_MIN_REST} "
+                                                "needed): the estimate starts from the demagnetised state")
     noise = d.std(axis=0)
     q = max(k // 4, 1)
     drift = np.abs(d[-q:].mean(axis=0) - d[:q].mean(axis=0))
