@@ -399,7 +399,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
                    help="a folder (every profile, NAME.csv) or one profile's file by extension: .csv, .npy, "
                         ".mat (the columns and a From Workspace matrix [t Uy Uz] named as the profile), .parquet")
-    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z"],
+    c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z",
+                                         "demagnetise-y", "demagnetise-z"],
                    help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
     c.add_argument("--sample-time", type=float, default=5e-5, help="sample time [s] (default %(default)s)")
     c.add_argument("--amplitude", type=float, default=7.0,
