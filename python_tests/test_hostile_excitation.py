@@ -16,13 +16,9 @@ refused, run = hostile.refused, hostile.run
 
 
 @pytest.fixture
-def here(tmp_path):
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        yield tmp_path
-    finally:
-        os.chdir(cwd)
+def here(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
 
 
 @pytest.mark.parametrize("args,says", [
