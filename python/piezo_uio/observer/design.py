@@ -197,7 +197,7 @@ def design_observer(model, method="auto", bandwidth=None, noise_rms=0.005, filte
             extra["injection_poles"] = pole_rows(np.linalg.eigvals(lam), plant.Ts)
     else:
         fm = defaults["force_model"] if force_model is None else force_model
-        Aa, Ba, Ca, _force_states = kalman_augmented(plant, fm)
+        Aa, Ba, Ca = kalman_augmented(plant, fm)
         try:
             check_detectable(Aa, Ca)
         except DesignError as exc:

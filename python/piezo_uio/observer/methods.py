@@ -106,7 +106,7 @@ def kalman_augmented(plant, force_model):
         raise DesignError(f"force_model must be 'random_walk' or 'integrated_random_walk', got {force_model!r}")
     Ba = np.vstack([plant.Bw, np.zeros((na, 4))])
     Ca = np.hstack([plant.C, np.zeros((2, na))])
-    return Aa, Ba, Ca, na
+    return Aa, Ba, Ca
 
 
 def kalman_gain(Aa, Ca, Q, R):
