@@ -54,8 +54,13 @@ class LogReader:
     def __init__(self, path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
                  expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
                  chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED,
-                 _block_bytes: int | None = None):
+                 _block_bytes: int | None = None, voltage_limit: float | None = VOLTAGE_LIMIT,
+                 log_warnings: bool = True):
         self.path = os.fspath(path)
+        if voltage_limit is not None and not (math.isfinite(voltage_limit) and voltage_limit > 0):
+            raise ValueError(f"voltage_limit must be a positive number or None, got {voltage_limit!r}")
+        self._vlimit = math.inf if voltage_limit is None else float(voltage_limit)
+        self._log_warnings = bool(log_warnings)
         if int(chunk_size) < 1:
             raise ValueError("chunk_size must be >= 1")
         self.chunk_size = int(chunk_size)
@@ -190,12 +195,12 @@ class LogReader:
                         st.non_finite[canon] = st.non_finite.get(canon, 0) + k
         U = raw.U
         umin, umax = summ[5], summ[6]
-        if umax <= VOLTAGE_LIMIT and umin >= -VOLTAGE_LIMIT:
+        if umax <= self._vlimit and umin >= -self._vlimit:
             return
         for j, canon in enumerate(("Uy", "Uz")):
             col = U[:, j]
             with np.errstate(invalid="ignore"):
-                over = np.abs(col) > VOLTAGE_LIMIT
+                over = np.abs(col) > self._vlimit
             k = int(np.count_nonzero(over))
             if k:
                 if canon not in st.over_voltage:
@@ -214,7 +219,7 @@ class LogReader:
             if k:
                 name = self._src.columns.get(canon, canon)
                 out.append(
-                    f"{self.path}: column {name}: {k} sample(s) beyond +-{VOLTAGE_LIMIT:g} V, the first on "
+                    f"{self.path}: column {name}: {k} sample(s) beyond +-{self._vlimit:g} V, the first on "
                     f"{self._over_first[canon]} (max |{name}| = {self.stats.max_abs_voltage[canon]:.6g} V)"
                 )
         return out
@@ -251,7 +256,7 @@ class LogReader:
                 for start in range(0, len(raw), cs):
                     yield self._emit(raw.part(start, start + cs) if len(raw) > cs else raw)
             self.info.n_samples = self.stats.n_samples
-            for w in self.warnings:
+            for w in self.warnings if self._log_warnings else ():
                 _LOG.warning("%s", w)
         finally:
             self.close()
@@ -302,7 +307,8 @@ class LogReader:
 
 def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
              expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
-             chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED) -> LogReader:
+             chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED,
+             voltage_limit: float | None = VOLTAGE_LIMIT, log_warnings: bool = True) -> LogReader:
     """Open a log (CSV, .mat, .npy, MDF4, TDMS, HDF5, Parquet, Feather) for streaming (see
     :mod:`piezo_uio.logs.reader`).
 
@@ -313,9 +319,13 @@ def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | No
     a LogError, unless resample=True (then it is resampled onto the expected grid). The header, the column
     names, the sample time and the first ~10^4 samples are checked here, so most bad files fail at open;
     later errors are raised by iter_chunks. Raises LogError on bad input, ValueError on bad arguments.
+    voltage_limit: |U| beyond it [V] is a warning (default the +-10 V drive range; None: no check, for a
+    caller that checks the model's calibrated range instead). log_warnings: False when the caller prints
+    ``reader.warnings`` itself (the warnings are then not also logged).
     """
     return LogReader(path, columns=columns, expected_ts=expected_ts, ts_tolerance=ts_tolerance,
-                     resample=resample, chunk_size=chunk_size, required=required)
+                     resample=resample, chunk_size=chunk_size, required=required,
+                     voltage_limit=voltage_limit, log_warnings=log_warnings)
 
 
 def read_log(path: str | os.PathLike[str], **kw: Any) -> LogChunk:

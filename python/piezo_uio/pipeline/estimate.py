@@ -31,7 +31,7 @@ from piezo_uio.pipeline.outputs import (
 from piezo_uio.pipeline.pool import run_in_workers, run_job, usable_cpus
 from piezo_uio.pipeline.smooth import smooth_log
 from piezo_uio.pipeline.stages import OrderedWriter, ReadAhead
-from piezo_uio.pipeline.summary import LogTally, echo_warnings, new_outputs, summary_line, write_summary
+from piezo_uio.pipeline.summary import LogTally, echo_warnings, new_outputs, reader_options, summary_line, write_summary
 
 __all__ = ["estimate_log", "estimate_logs"]
 
@@ -53,10 +53,11 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
 
     est = Estimator(observer)
     fresh = new_outputs(output, plot, summary)
+    model = est.model if est.model is not None else observer.model
     with open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
-                  chunk_size=chunk_size) as reader:
+                  chunk_size=chunk_size, **reader_options(model)) as reader:
         info = reader.info
-        tally = LogTally(est.model if est.model is not None else observer.model, info.has_force, bool(plot),
+        tally = LogTally(model, info.has_force, bool(plot),
                          info.n_samples or info.n_samples_estimate)
         acc, buf = tally.errors, tally.plot
         # No comment line: the header is the first line, as plain CSV readers (numpy, spreadsheets) expect.

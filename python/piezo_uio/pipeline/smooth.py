@@ -48,7 +48,7 @@ from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import output_kind, write_target
 from piezo_uio.logs import EstimateWriter, open_log, progress
 from piezo_uio.observer.smoother import SmootherModel
-from piezo_uio.pipeline.summary import LogTally, new_outputs
+from piezo_uio.pipeline.summary import LogTally, new_outputs, reader_options
 from piezo_uio.runtime.plant import Estimator
 
 __all__ = ["smooth_arrays", "smooth_log"]
@@ -162,7 +162,8 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh, open_log(log_path, columns=columns, expected_ts=sm.Ts,
-                                                 resample=resample, chunk_size=chunk_size) as reader:
+                                                 resample=resample, chunk_size=chunk_size,
+                                                 **reader_options(sm.model)) as reader:
             info = reader.info
             has_force = info.has_force
             tally = LogTally(sm.model, has_force, bool(plot))

@@ -18,7 +18,7 @@ from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.pipeline.outputs import log_name
 
 __all__ = ["PLOT_POINTS", "ErrorAccumulator", "VoltageRange", "PlotBuffer", "LogTally", "write_summary",
-           "summary_line", "echo_warnings", "new_outputs"]
+           "summary_line", "echo_warnings", "new_outputs", "reader_options"]
 
 PLOT_POINTS = 20_000  #: at most about this many points per curve in --plot (every k-th sample beyond)
 _AXES = ("Fy", "Fz")
@@ -86,6 +86,16 @@ def _scaled_squares(F, F_hat, valid, largest: float) -> tuple[float, float]:
     with np.errstate(over="ignore", invalid="ignore"):
         e = e[np.isfinite(e)] / largest
     return float(np.dot(e, e)), largest
+
+
+def reader_options(model) -> dict:
+    """The log reader's options of an estimate on ``model``: its warnings are printed from the summary (not
+    also logged), and a model with a calibrated voltage range is checked against that range (by
+    :class:`VoltageRange`) instead of the reader's fixed +-10 V drive range: one warning, the right one."""
+    from piezo_uio.logs.schema import VOLTAGE_LIMIT
+
+    calibrated = getattr(model, "voltage_range", None)
+    return {"voltage_limit": None if calibrated else VOLTAGE_LIMIT, "log_warnings": False}
 
 
 class VoltageRange:
@@ -235,6 +245,8 @@ def echo_warnings(result: dict, log_path: str, echo: Callable[[str], None], quie
     import sys
 
     for w in result.get("warnings", ()):
+        if w.startswith(f"{log_path}: "):  # (a reader's warning names its file already)
+            w = w[len(log_path) + 2:]
         if quiet:
             print(f"piezo-uio: warning: {log_path}: {w}", file=sys.stderr, flush=True)
         else:
