@@ -15,8 +15,12 @@ import pytest
 
 from piezo_uio.cli import _parser, main
 
-#: one screen: an 80-column terminal of 40 lines (argparse wraps to COLUMNS)
-SCREEN_LINES = 40
+#: one screen: an 80-column terminal of 24 lines (argparse wraps to COLUMNS); the options beyond the common
+#: ones are in each command's --help-all
+SCREEN_LINES = 24
+SCREEN_COLUMNS = 80
+#: lines left free in estimate's help for the options still to come (the initial state, the initial force)
+ESTIMATE_HEADROOM = 2
 
 
 def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
@@ -38,15 +42,54 @@ def test_every_help_fits_one_screen(monkeypatch):
     assert {"demo", "simulate", "identify", "design", "estimate", "export-header"} <= set(texts)
     for name, text in texts.items():
         n = len(text.splitlines())
-        assert n <= SCREEN_LINES, f"{name} --help is {n} lines at 80 columns:\n{text}"
+        room = SCREEN_LINES - (ESTIMATE_HEADROOM if name == "estimate" else 0)
+        assert n <= room, f"{name} --help is {n} lines at 80 columns (at most {room}):\n{text}"
+        wide = [ln for ln in text.splitlines() if len(ln) > SCREEN_COLUMNS]
+        assert not wide, f"{name} --help has lines wider than {SCREEN_COLUMNS} columns: {wide}"
+        usage = text.split("\n\n")[0].splitlines()
+        assert usage[0].startswith("usage: ") and all(len(ln) <= SCREEN_COLUMNS for ln in usage), usage
 
 
-def test_every_option_states_its_default():
+def test_help_all_shows_every_option_and_help_hides_the_aliases(monkeypatch, capsys):
+    """--help is the common options; --help-all every one of them (the usual habit of tools with many
+    options); the old spellings (--sine-y, --out, --report) work but are not shown."""
+    monkeypatch.setenv("COLUMNS", "80")
+    for name, sp in _subparsers(_parser()).items():
+        with pytest.raises(SystemExit):
+            main([name, "--help-all"] if any("--help-all" in a.option_strings for a in sp._actions)
+                 else [name, "--help"])
+        text = capsys.readouterr().out
+        for a in sp._actions:
+            shown = [o for o in a.option_strings if o not in ("--sine-y", "--sine-z", "--out", "--report")]
+            if shown and a.help != argparse.SUPPRESS:
+                assert shown[-1] in text, f"{name} --help-all does not show {shown[-1]}"
+        for alias in ("--sine-y", "--sine-z", "--out ", "--report"):
+            assert alias not in text, f"{name}: the alias {alias.strip()} is shown"
+    with pytest.raises(SystemExit):
+        main(["estimate", "--help"])
+    short = capsys.readouterr().out
+    assert "--help-all" in short and "--jobs" not in short
+
+
+def test_verbose_help_says_what_it_does_where_it_does_something(monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    for name, sp in _subparsers(_parser()).items():
+        v = next(a for a in sp._actions if "-v" in a.option_strings)
+        text = v.help.replace("\0more\0", "")
+        if name in ("identify", "excitation"):  # (no model is loaded: nothing to note)
+            assert "no notes" in text, (name, text)
+        else:
+            assert "normalisation" in text, (name, text)
+
+
+def test_every_option_states_its_default_once():
     for name, sp in _subparsers(_parser()).items():
         for a in sp._actions:
             if not a.option_strings or isinstance(a, argparse._HelpAction) or a.required:
                 continue
-            assert a.help and "default" in a.help, f"{name} {a.option_strings[0]}: help without its default: {a.help!r}"
+            assert a.help and a.help.replace("%(default)s", "").count("default") == 1, \
+                f"{name} {a.option_strings[0]}: help without its default, or with two: {a.help!r}"
+            assert "(default: off)" in a.help or not re.search(r"\d(e-?\d+)? \(default: off\)", a.help), a.help
 
 
 @pytest.mark.parametrize("where", ["before", "after"])

@@ -26,11 +26,14 @@ import sys
 from typing import Sequence
 
 from piezo_uio import __version__
+from piezo_uio.cli_help import Formatter, add_help_options, finish_help, more
 from piezo_uio.errors import PiezoUIOError, UsageError
 
 _LOG = logging.getLogger("piezo_uio")
 
-#: The PNGs that ``identify --report DIR`` writes (identify._figures), checked against the inputs.
+DEFAULT_NOISE_UM = 0.005  #: displacement sensor noise RMS [um] of a design when --noise is not given
+
+#: The PNGs that ``identify --out-dir DIR`` writes (identify._figures), checked against the inputs.
 REPORT_FIGURES = ("identify_steps.png", "identify_hysteresis.png", "identify_compliance.png")
 
 
@@ -131,27 +134,30 @@ def cmd_simulate(args) -> int:
 def cmd_demo(args) -> int:
     from piezo_uio.sim.demo import run_demo
 
-    if os.path.lexists(args.out) and not os.path.isdir(args.out):
-        raise PiezoUIOError(f"--out {args.out}: exists and is not a directory")
+    if os.path.lexists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise PiezoUIOError(f"--out-dir {args.out_dir}: exists and is not a directory")
 
     echo = (lambda msg: None) if args.quiet else _echo
     estimation = None
     if not args.no_estimation:
         from piezo_uio.sim.demo_estimation import estimation_demo as estimation
-    run_demo(args.out, _load_model("paper"), echo=echo, estimation=estimation)
+    run_demo(args.out_dir, _load_model("paper"), echo=echo, estimation=estimation)
     if not args.no_estimation and not args.no_end_to_end:
         from piezo_uio.sim.labsim import end_to_end
 
         echo("End to end on a lab-like plant (not in the model class): calibration logs -> identify -> "
              "design -> estimate")
-        e2e = end_to_end(os.path.join(args.out, "end_to_end"), echo=echo)
-        echo("wrote: " + ", ".join(os.path.relpath(f, args.out) for f in e2e) + f" in {args.out}")
+        e2e = end_to_end(os.path.join(args.out_dir, "end_to_end"), echo=echo)
+        echo("wrote: " + ", ".join(os.path.relpath(f, args.out_dir) for f in e2e) + f" in {args.out_dir}")
     return 0
 
 
 # --------------------------------------------------------------------------------------------- design
+_DESIGN_OPTIONS = (("method", "--method"), ("bandwidth", "--bandwidth"), ("noise", "--noise"), ("tau_f", "--tau-f"))
+
+
 def _design_kwargs(args) -> dict:
-    kw = {"method": args.method, "noise_rms": args.noise}
+    kw = {"method": args.method or "auto", "noise_rms": DEFAULT_NOISE_UM if args.noise is None else args.noise}
     if args.bandwidth is not None:
         kw["bandwidth"] = args.bandwidth
     if args.tau_f is not None:
@@ -186,6 +192,10 @@ def _load_observer_or_design(spec: str, args):
 
         head = load_json(spec, PiezoUIOError, "model or observer file")
         if isinstance(head, dict) and head.get("format") == FORMAT:
+            given = [opt for name, opt in _DESIGN_OPTIONS if getattr(args, name, None) is not None]
+            if given:
+                raise UsageError(f"{spec}: an observer file is already designed; {', '.join(given)} would be "
+                                 "ignored: run 'piezo-uio design MODEL' with them, or pass the model file instead")
             with _NamingFile(spec):
                 return load_observer(spec)
     model = _load_model(spec)
@@ -210,37 +220,79 @@ def cmd_estimate(args) -> int:
 
 
 # ------------------------------------------------------------------------------------------- identify
+def _known_compliance(spec: str):
+    """``--compliance``: four numbers Cyy,Cyz,Czy,Czz [um/mN], or a model / observer file holding one ->
+    a (2, 2) array."""
+    import numpy as np
+
+    parts = spec.replace(";", ",").split(",")
+    if len(parts) == 4:
+        try:
+            values = [float(x) for x in parts]
+        except ValueError:
+            values = None
+        if values is not None:
+            return np.array(values, float).reshape(2, 2)
+    if len(parts) > 1 and not os.path.exists(spec):
+        raise UsageError(f"--compliance {spec}: expected four numbers Cyy,Cyz,Czy,Czz [um/mN] or a model / "
+                         "observer file")
+    from piezo_uio.files.jsonfile import load_json
+    from piezo_uio.observer.file import FORMAT, load_observer
+
+    if spec != "paper" and os.path.isfile(spec):
+        head = load_json(spec, PiezoUIOError, "model or observer file")
+        if isinstance(head, dict) and head.get("format") == FORMAT:
+            with _NamingFile(spec):
+                return np.asarray(load_observer(spec).model.compliance, float)
+    return np.asarray(_load_model(spec).compliance, float)
+
+
 def cmd_identify(args) -> int:
     from piezo_uio.files.outputs import output_format
     from piezo_uio.identification.identify import identify_model
     from piezo_uio.identification.report import format_identification_report
 
     output_format(args.output, "json")
-    logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),
-            ("--sine-z", args.sine_z), ("--push-y", args.push_y), ("--push-z", args.push_z)]
+    pushes = [("--push-y", args.push_y), ("--push-z", args.push_z)]
+    if args.compliance is None and not all(p for _o, p in pushes):
+        missing = " and ".join(o for o, p in pushes if not p)
+        raise UsageError(f"identify: give {missing} (push logs with a reference force sensor), or a known "
+                         "compliance with --compliance FILE|Cyy,Cyz,Czy,Czz")
+    logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--quasistatic-y", args.quasistatic_y),
+            ("--quasistatic-z", args.quasistatic_z)] + [(o, p) for o, p in pushes if p]
+    if args.compliance is not None and os.path.exists(args.compliance):
+        logs.append(("--compliance", args.compliance))
     outs = [("-o", args.output)]
-    if args.report:
-        if os.path.lexists(args.report) and not os.path.isdir(args.report):
-            raise PiezoUIOError(f"--report {args.report}: exists and is not a directory")
-        outs += [("--report", os.path.join(args.report, f)) for f in REPORT_FIGURES]
+    if args.out_dir:
+        if os.path.lexists(args.out_dir) and not os.path.isdir(args.out_dir):
+            raise PiezoUIOError(f"--out-dir {args.out_dir}: exists and is not a directory")
+        outs += [("--out-dir", os.path.join(args.out_dir, f)) for f in REPORT_FIGURES]
     _check_paths(logs, outs)
-    model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
-                                   n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
-                                   method=args.method, columns=args.columns, hysteresis=args.hysteresis)
+    compliance = None if args.compliance is None else _known_compliance(args.compliance)
+    model, report = identify_model(args.step_y, args.step_z, args.quasistatic_y, args.quasistatic_z, args.push_y,
+                                   args.push_z, n_hysterons=args.hysterons, order=args.order,
+                                   report_dir=args.out_dir, method=args.method, columns=args.columns,
+                                   hysteresis=args.hysteresis, compliance=compliance)
     model.save(args.output)
-    for w in report.get("warnings") or ():
+    for w in report.get("warnings") or ():  # (on stderr, -q or not; the printed report leaves them out)
         print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:
-        _echo(format_identification_report(report))
-        _echo(f"identify: model -> {args.output}" + (f", plots in {args.report}" if args.report else ""))
+        _echo(format_identification_report(report, warnings=False))
+        _echo(f"identify: model -> {args.output}" + (f", figures in {args.out_dir}" if args.out_dir else ""))
     return 0
 
 
 # ----------------------------------------------------------------------------------------- excitation
 def cmd_excitation(args) -> int:
     from piezo_uio.identification.excitation import write_profiles
+    from piezo_uio.logs.table_writer import TABLE_EXTENSIONS
 
-    paths = write_profiles(args.output, profile=args.profile, sample_time=args.sample_time,
+    if (args.output is None) == (args.out_dir is None):
+        raise UsageError("excitation: give --out-dir DIR (every profile) or -o FILE (one profile), not "
+                         + ("both" if args.output else "neither"))
+    if args.out_dir is not None and os.path.splitext(args.out_dir)[1].lower() in TABLE_EXTENSIONS:
+        raise UsageError(f"--out-dir {args.out_dir}: names a file; -o FILE writes one profile")
+    paths = write_profiles(args.out_dir or args.output, profile=args.profile, sample_time=args.sample_time,
                            amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
                            hold=args.hold, step=args.step)
     if not args.quiet:
@@ -285,150 +337,157 @@ def cmd_export_fmu(args) -> int:
 # ----------------------------------------------------------------------------------------------- main
 _COLUMNS_HELP = "other names: y=disp_y,Uy=V1, a path, rec.Y(3), data:4 (default: none)"
 
-_VERBOSE_HELP = "notes, e.g. a model's DC normalisation (default: off)"
-_QUIET_HELP = "errors and warnings only (default: off)"
+#: -v / -q per command: what they change there (-q never hides a warning)
+_VERBOSE_HELP = {
+    "model": "also notes, e.g. DC normalisation (default: off)",
+    "demo": "also notes, e.g. DC normalisation (default: off)",
+    "none": more("accepted; this command has no notes (default: off)"),
+}
+_QUIET_HELP = {
+    "report": "no report, errors and warnings only (default: off)",
+    "lines": "errors and warnings only (default: off)",
+}
 
 
-def _common_options(q: argparse.ArgumentParser, top: bool) -> None:
+def _common_options(q: argparse.ArgumentParser, top: bool, verbose: str = "model", quiet: str = "lines") -> None:
     """-v / -q, accepted before the subcommand and after it (``piezo-uio -v estimate ...`` and
     ``piezo-uio estimate ... -v``). On the subcommands the default is SUPPRESS, so that an option given
     before the subcommand is not reset by the subcommand's default."""
     kw = {} if top else {"default": argparse.SUPPRESS}
-    q.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE_HELP, **kw)
-    q.add_argument("-q", "--quiet", action="store_true", help=_QUIET_HELP, **kw)
+    vhelp = "also notes (default: off)" if top else _VERBOSE_HELP[verbose]
+    qhelp = "errors and warnings only (default: off)" if top else _QUIET_HELP[quiet]
+    q.add_argument("-v", "--verbose", action="store_true", help=vhelp, **kw)
+    q.add_argument("-q", "--quiet", action="store_true", help=qhelp, **kw)
+
+
+def _design_options(q, short: bool = True) -> None:
+    """The design options of the commands that take OBS|MODEL (a model is designed now; an observer file
+    is already designed, and these options are refused with it)."""
+    q.add_argument("--method", default=None, choices=["auto", "uio", "inverse", "kalman"], metavar="M",
+                   help="uio (the paper's), inverse, kalman or auto (default auto)")
+    q.add_argument("--bandwidth", type=float, metavar="HZ",
+                   help="force bandwidth [Hz] vs noise (default 40, kalman 25)")
+    q.add_argument("--noise", type=float, default=None, metavar="UM",
+                   help=more(f"displacement sensor noise RMS [um] (default {DEFAULT_NOISE_UM:g})"))
+    q.add_argument("--tau-f", type=float, metavar="S",
+                   help=more("the paper's Eq. 12 force filter [s], e.g. 5e-5 (default: none)"))
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="piezo-uio", description="Force and state estimation for 2-DoF "
-                                "piezoelectric cantilevers (PI hysteresis + inverse-dynamics UIO).",
-                                epilog="'piezo-uio COMMAND --help' for each command's options. MODEL is a "
-                                       "model file or 'paper' (the built-in model); OBS an observer file.")
+    p = argparse.ArgumentParser(prog="piezo-uio", formatter_class=functools.partial(Formatter, max_help_position=18),
+                                description="Tip force of a 2-DoF piezo cantilever without a force sensor.",
+                                epilog="'piezo-uio COMMAND --help': a command's options. MODEL: a model file "
+                                       "or 'paper'; OBS: an observer file.")
     p.add_argument("--version", action="version", version=f"piezo-uio {__version__}")
     _common_options(p, top=True)
-    common = argparse.ArgumentParser(add_help=False)
-    _common_options(common, top=False)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    def add(name: str, **kw) -> argparse.ArgumentParser:
-        return sub.add_parser(name, parents=[common], **kw)
+    def add(name: str, verbose: str = "model", quiet: str = "lines", **kw) -> argparse.ArgumentParser:
+        q = sub.add_parser(name, formatter_class=Formatter, add_help=False, **kw)
+        add_help_options(q)
+        _common_options(q, top=False, verbose=verbose, quiet=quiet)
+        return q
 
-    d = add("demo", help="the paper's experiments in simulation on the built-in model")
-    d.add_argument("--out", default="piezo_uio_demo", help="output folder for the PNG plots (default %(default)s)")
+    d = add("demo", verbose="demo", help="the paper's experiments in simulation")
+    d.add_argument("--out-dir", "--out", default="piezo_uio_demo", metavar="DIR",
+                   help="output folder: PNG figures, the lab logs (~70 MB) (default %(default)s)")
     d.add_argument("--no-estimation", action="store_true",
                    help="calibration experiments only (Figs. 2, 3) (default: force estimation too)")
     d.add_argument("--no-end-to-end", action="store_true",
-                   help="skip the end-to-end part (lab-like logs -> identify -> design -> estimate, ~1 min) "
-                        "(default: run it)")
+                   help="skip the lab-like end to end (logs, identify, design, estimate; ~1 min) (default: "
+                        "run it)")
     d.set_defaults(func=cmd_demo)
 
-    s = add("simulate", help="plant response to the U (and F) columns of a log")
-    s.add_argument("model", help="model file, or 'paper'")
-    s.add_argument("input", help="log with columns t, Uy, Uz and optionally Fy, Fz (CSV, .mat, .npy; '-': CSV on stdin)")
+    s = add("simulate", help="the plant's response to a log's U (and F)")
+    s.add_argument("model", metavar="MODEL", help="model file, or 'paper'")
+    s.add_argument("input", metavar="IN", help="log with t, Uy, Uz, optionally Fy, Fz ('-': CSV on stdin)")
     s.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="output log t, Uy, Uz, Fy, Fz, y, z: .csv/.txt/.dat, .npy, .mat or .parquet by extension; "
-                        "'-': CSV on stdout")
+                   help="log t, Uy, Uz, Fy, Fz, y, z: .csv, .npy, .mat or .parquet; '-': stdout")
     s.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
     s.set_defaults(func=cmd_simulate)
 
-    def design_options(q):
-        q.add_argument("--method", default="auto", choices=["auto", "uio", "inverse", "kalman"],
-                       help="uio: the paper's UIO; inverse: open-loop inverse dynamics; kalman: augmented-state "
-                            "Kalman filter; auto: uio if the model is strongly detectable, else kalman "
-                            "(default %(default)s)")
-        q.add_argument("--bandwidth", type=float, metavar="HZ",
-                       help="force bandwidth [Hz] vs noise (default 40, kalman 25)")
-        q.add_argument("--noise", type=float, default=0.005, metavar="UM",
-                       help="displacement sensor noise RMS [um] (default %(default)s)")
-        q.add_argument("--tau-f", type=float, metavar="S",
-                       help="paper's Eq. 12 filter constant [s], 5e-5 (default: off)")
-
-    g = add("design", help="design an observer from a model, print its report")
-    g.add_argument("model", help="model file, or 'paper'")
-    g.add_argument("-o", "--output", required=True, metavar="OUT", help="observer file to write (.json; '-': stdout)")
-    design_options(g)
+    g = add("design", quiet="report", help="an observer from a model, and its report")
+    g.add_argument("model", metavar="MODEL", help="model file, or 'paper'")
+    g.add_argument("-o", "--output", required=True, metavar="OUT", help="observer file (.json; '-': stdout)")
+    _design_options(g)
     g.set_defaults(func=cmd_design)
 
-    e = add("estimate", help="estimate forces and states from logs")
-    e.add_argument("observer", metavar="OBS|MODEL",
-                   help="observer file, or model file / 'paper' (designed now)")
-    e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy; '-': CSV on stdin)")
-    e.add_argument("-o", "--output", metavar="OUT", help="output for one log: .csv, .npy, .mat or .parquet by extension, '-': CSV on stdout "
-                        "(no default: -o or --out-dir)")
-    e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
-    e.add_argument("--summary", metavar="S.json",
-                   help="JSON summary, errors if the log has Fy, Fz (default: none)")
-    e.add_argument("--plot", metavar="P.png",
-                   help="PNG figure; several logs: P-<log>.png (default: none)")
-    e.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
-    e.add_argument("--jobs", type=int, default=1, metavar="N", help="logs processed in parallel, at most one per log and CPU (default %(default)s)")
-    e.add_argument("--resample", action="store_true",
-                   help="resample a log of another Ts (default: refuse it)")
-    e.add_argument("--no-states", action="store_true",
-                   help="leave out the state columns x1..xn (default: written)")
+    e = add("estimate", help="forces and states from logs")
+    e.add_argument("observer", metavar="OBS|MODEL", help="observer file, or model / 'paper' (designed now)")
+    e.add_argument("logs", nargs="+", metavar="LOG", help="logs (CSV, .mat, .npy, ...; '-': CSV on stdin)")
+    e.add_argument("-o", "--output", metavar="OUT",
+                   help="one log: .csv, .npy, .mat, .parquet, '-' (no default: -o or --out-dir)")
+    e.add_argument("--out-dir", metavar="DIR", help="DIR/<log>.estimate.csv per log (no default)")
+    e.add_argument("--summary", metavar="S.json", help="JSON summary, errors if Fy, Fz (default: none)")
+    e.add_argument("--plot", metavar="P.png", help="figure; several logs: P-<log>.png (default: none)")
+    e.add_argument("--jobs", type=int, default=1, metavar="N", help=more("logs in parallel (default %(default)s)"))
     e.add_argument("--smooth", action="store_true",
-                   help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): "
-                        "no lag, same columns (default: causal observer)")
-    design_options(e)
+                   help=more("offline RTS smoother: no lag, not causal (default: causal observer)"))
+    e.add_argument("--columns", metavar="MAP", help=more(_COLUMNS_HELP))
+    e.add_argument("--resample", action="store_true", help=more("resample a log of another Ts (default: refuse)"))
+    e.add_argument("--no-states", action="store_true", help=more("no state columns x1..xn (default: written)"))
+    _design_options(e)
     e.set_defaults(func=cmd_estimate)
 
-    i = add("identify", help="identify a model from calibration logs (paper Sections 3.1-3.3)")
-    for opt, what in (("--step-y", "5 V step on Uy, Uz = 0"), ("--step-z", "5 V step on Uz, Uy = 0"),
-                      ("--sine-y", "quasi-static (0.1 Hz) sine on Uy"), ("--sine-z", "quasi-static sine on Uz"),
-                      ("--push-y", "static pushes in y at U = 0, with Fy, Fz"),
-                      ("--push-z", "static pushes in z at U = 0, with Fy, Fz")):
-        i.add_argument(opt, required=True, metavar="LOG", help=f"log: {what}")
+    i = add("identify", verbose="none", quiet="report",
+            help="a model from calibration logs (paper Section 3)")
+    for opt, alias, req, what in (
+            ("--step-y", None, True, "5 V step on Uy"), ("--step-z", None, True, "5 V step on Uz"),
+            ("--quasistatic-y", "--sine-y", True, "quasi-static Uy (excitation quasistatic-y)"),
+            ("--quasistatic-z", "--sine-z", True, "quasi-static Uz"),
+            ("--push-y", None, False, "pushes in y at U = 0, with Fy, Fz"),
+            ("--push-z", None, False, "pushes in z at U = 0, with Fy, Fz")):
+        i.add_argument(opt, *([alias] if alias else []), required=req, metavar="LOG", help=f"log: {what}" + ("" if req else " (default: none)"))
+    i.add_argument("--compliance", metavar="FILE|C",
+                   help="known s_p: a model/observer file or Cyy,Cyz,Czy,Czz [um/mN] (default: pushes)")
     i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (.json)")
-    i.add_argument("--hysterons", type=int, default=None, metavar="N",
-                   help="hysterons per PI / asymmetric PI (default: chosen by held-out error)")
+    i.add_argument("--out-dir", "--report", metavar="DIR", help="report figures, measured vs model (default: none)")
     i.add_argument("--hysteresis", default="auto", metavar="CLASSES",
-                   help="Gamma classes to choose from by held-out error in mN: 'auto' (pi, api, everett, "
-                        "each with and without creep) or a list of pi, api, preisach, everett, each "
-                        "optionally +creep (default %(default)s)")
+                   help=more("Gamma classes, chosen by held-out error: auto (pi, api, everett, each with and "
+                             "without creep) or a list of pi, api, preisach, everett[+creep] (default auto)"))
+    i.add_argument("--hysterons", type=int, default=None, metavar="N",
+                   help=more("hysterons per PI / asymmetric PI (default: chosen by held-out error)"))
     i.add_argument("--order", type=int, default=None, metavar="N",
-                   help="order of each D_ij (default: 3 or 4, the best invertible fit)")
+                   help=more("order of each D_ij (default: 3 or 4, the best invertible fit)"))
     i.add_argument("--method", default="auto", choices=["auto", "armax", "oe"],
-                   help="step-response fit: ARMAX, output-error, or auto: all compared, the best invertible "
-                        "fit kept (default %(default)s)")
-    i.add_argument("--report", metavar="DIR",
-                   help="write Fig. 2- and Fig. 3-style plots, measured vs model (default: none)")
-    i.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
+                   help=more("step fit: ARMAX, output error, or the best invertible of both (default auto)"))
+    i.add_argument("--columns", metavar="MAP", help=more(_COLUMNS_HELP))
     i.set_defaults(func=cmd_identify)
 
-    c = add("excitation", help="write the recommended calibration voltage profiles (CSV, .npy, .mat, .parquet; "
-                       "docs/calibration.md)")
-    c.add_argument("-o", "--output", required=True, metavar="DIR|FILE",
-                   help="a folder (every profile, NAME.csv) or one profile's file by extension: .csv, .npy, "
-                        ".mat (the columns and a From Workspace matrix [t Uy Uz] named as the profile), .parquet")
+    c = add("excitation", verbose="none",
+            help="the recommended calibration voltage profiles")
+    c.add_argument("--out-dir", metavar="DIR", help="every profile as DIR/NAME.csv (no default: it or -o)")
+    c.add_argument("-o", "--output", metavar="FILE", help="one profile: .csv, .npy, .mat or .parquet (no default)")
     c.add_argument("--profile", choices=["quasistatic-y", "quasistatic-z", "step-y", "step-z", "push-y", "push-z",
-                                         "demagnetise-y", "demagnetise-z"],
-                   help="the profile to write (default: all into a folder; quasistatic-y for a .csv)")
-    c.add_argument("--sample-time", type=float, default=5e-5, help="sample time [s] (default %(default)s)")
-    c.add_argument("--amplitude", type=float, default=7.0,
-                   help="[V] largest voltage: cover the range the controller will use (default %(default)s)")
-    c.add_argument("--frequency", type=float, default=0.1, help="[Hz] of the decaying sine (default %(default)s)")
-    c.add_argument("--periods", type=float, default=5.0, help="periods of the decaying sine (default %(default)s)")
-    c.add_argument("--hold", type=float, default=1.5, help="[s] each held step (creep) (default %(default)s)")
-    c.add_argument("--step", type=float, default=5.0, help="[V] the step of the step logs (default %(default)s)")
+                                         "demagnetise-y", "demagnetise-z"], metavar="NAME",
+                   help="quasistatic-y|z, step-y|z, push-y|z, demagnetise-y|z (default: all; -o: "
+                        "quasistatic-y)")
+    c.add_argument("--sample-time", type=float, default=5e-5, metavar="S", help="[s] (default %(default)s)")
+    c.add_argument("--amplitude", type=float, default=7.0, metavar="V",
+                   help="[V] largest voltage: the range the controller uses (default %(default)s)")
+    c.add_argument("--frequency", type=float, default=0.1, metavar="HZ",
+                   help="[Hz] of the decaying sine (default %(default)s)")
+    c.add_argument("--periods", type=float, default=5.0, metavar="N",
+                   help="periods of the decaying sine (default %(default)s)")
+    c.add_argument("--hold", type=float, default=1.5, metavar="S",
+                   help="[s] each held step (creep) (default %(default)s)")
+    c.add_argument("--step", type=float, default=5.0, metavar="V", help="[V] of the step logs (default %(default)s)")
     c.set_defaults(func=cmd_excitation)
 
-    x = add("export-header", help="constexpr parameters of an observer for a firmware build")
-    x.add_argument("observer", metavar="OBS|MODEL",
-                   help="observer file, or model file / 'paper' (designed now)")
-    x.add_argument("-o", "--output", required=True, metavar="OUT", help="header to write (.h, .hpp, .hh, .hxx), e.g. observer_params.hpp")
-    x.add_argument("--scalar", default="float", choices=["float", "double"],
-                   help="scalar type of the exported parameters (default %(default)s)")
-    design_options(x)
-    x.set_defaults(func=cmd_export_header)
-
-    f = add("export-fmu", help="an FMI 2.0 co-simulation FMU of an observer (Simulink, dSPACE VEOS, FMI tools)")
-    f.add_argument("observer", metavar="OBS|MODEL",
-                   help="observer file, or model file / 'paper' (designed now)")
-    f.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="FMU to write (.fmu); its name is the model identifier, e.g. observer.fmu")
-    f.add_argument("--scalar", default="double", choices=["float", "double"],
-                   help="scalar type of the observer inside the FMU (default %(default)s)")
-    design_options(f)
-    f.set_defaults(func=cmd_export_fmu)
+    for name, what, kind, scalar in (
+            ("export-header", "an observer's constexpr parameters for firmware",
+             "header (.h, .hpp, .hh, .hxx), e.g. observer_params.hpp", "float"),
+            ("export-fmu", "an FMI 2.0 co-simulation FMU of an observer",
+             "FMU (.fmu); its name is the model identifier", "double")):
+        x = add(name, help=what)
+        x.add_argument("observer", metavar="OBS|MODEL", help="observer file, or model / 'paper' (designed now)")
+        x.add_argument("-o", "--output", required=True, metavar="OUT", help=kind)
+        x.add_argument("--scalar", default=scalar, choices=["float", "double"],
+                       help="scalar type of the observer's parameters (default %(default)s)")
+        _design_options(x)
+        x.set_defaults(func=cmd_export_header if name == "export-header" else cmd_export_fmu)
+    for q in sub.choices.values():
+        finish_help(q)
     return p
 
 

@@ -25,10 +25,13 @@ from piezo_uio.identification.excitation import (
 from piezo_uio.identification.hysteresis_fit import rest_samples
 from piezo_uio.limits import INPUT_LIMIT
 
-__all__ = ["LOG_NAMES", "check_step_log", "check_sine_log", "check_push_log", "check_logs"]
+__all__ = ["LOG_NAMES", "LOG_LABELS", "check_step_log", "check_sine_log", "check_push_log", "check_logs"]
 
 #: the calibration logs, in the order of identify_model's arguments
 LOG_NAMES = ("step_y", "step_z", "sine_y", "sine_z", "push_y", "push_z")
+#: the logs as the user names them (the command line's options, the excitation profiles)
+LOG_LABELS = {"step_y": "step-y", "step_z": "step-z", "sine_y": "quasistatic-y", "sine_z": "quasistatic-z",
+              "push_y": "push-y", "push_z": "push-z"}
 
 _MIN_AMPLITUDE_V = MIN_AMPLITUDE_V  #: smallest usable excitation [V] (the excitation profiles' bounds)
 _REST_V = 0.05  #: an axis "at rest" stays within this [V] (or 2 % of the excitation)
@@ -163,7 +166,7 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
         other = chunk.U[:, 1 - j]
         if float(np.max(np.abs(other))) >= _MIN_AMPLITUDE_V:
             raise LogError(f"{where}: {_UNAME[j]} is at rest but {_UNAME[1 - j]} moves: this looks like a "
-                           f"sine-{'yz'[1 - j]} log")
+                           f"quasistatic-{'yz'[1 - j]} log")
         raise LogError(f"{where}: no excitation on {_UNAME[j]} (max |{_UNAME[j]}| = {amp:.4g} V)")
     _check_other_axis(chunk, j, amp, where, "sine")
     t = chunk.t - chunk.t[0]
@@ -244,13 +247,15 @@ _CHECKS = {"step": check_step_log, "sine": check_sine_log, "push": check_push_lo
 
 
 def check_logs(chunks: Mapping[str, Any], names: Mapping[str, str]) -> tuple[dict, float]:
-    """Every log of LOG_NAMES checked by its kind -> ({name: check result}, the common sample time [s])."""
+    """Every log of LOG_NAMES given checked by its kind -> ({name: check result}, the common sample time [s])."""
     checks = {}
     for k in LOG_NAMES:
+        if k not in chunks:  # (the pushes, with a known compliance)
+            continue
         kind, ax = k.split("_")
-        checks[k] = _CHECKS[kind](chunks[k], ax, f"{names[k]} (given as the {kind}-{ax} log)")
+        checks[k] = _CHECKS[kind](chunks[k], ax, f"{names[k]} (given as the {LOG_LABELS[k]} log)")
     Ts = checks["step_y"]["Ts"]
-    for k in LOG_NAMES:
+    for k in checks:
         if abs(checks[k]["Ts"] - Ts) > _TS_TOL * Ts:
             raise LogError(f"{names[k]}: sample time {checks[k]['Ts']:.6g} s differs from "
                            f"{names['step_y']}'s {Ts:.6g} s (all calibration logs must share one)")

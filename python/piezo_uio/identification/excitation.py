@@ -2,7 +2,7 @@
 
 Six profiles, one per calibration log that ``piezo-uio identify`` reads (U (N, 2) at the sample time):
 
-* ``quasistatic_y`` / ``quasistatic_z`` (for ``--sine-y`` / ``--sine-z``): from rest, held voltage
+* ``quasistatic_y`` / ``quasistatic_z`` (for ``--quasistatic-y`` / ``--quasistatic-z``): from rest, held voltage
   steps (creep: +A, -A, +A / 2, 0, each held ``hold`` s), then a decaying-amplitude sine
   A (1 - t / T) sin(2 pi f t) over ``periods`` periods back to rest. The decaying sine's turning points
   are nested (every maximum lower, every minimum higher than the one before), so each half period is a
@@ -200,7 +200,7 @@ def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DE
         u = quasistatic_profile(sample_time, amplitude, frequency, periods, hold)
         U = np.zeros((u.size, 2))
         U[:, j] = u
-        out[f"quasistatic_{ax}"] = (U, None, f"quasi-static excitation of U{ax} (identify --sine-{ax}): held steps "
+        out[f"quasistatic_{ax}"] = (U, None, f"quasi-static excitation of U{ax} (identify --quasistatic-{ax}): held steps "
                                     f"+-{amplitude:g} V ({hold:g} s each, creep), then a decaying sine "
                                     f"{amplitude:g} V -> 0 over {periods:g} periods at {frequency:g} Hz")
         s = step_profile(sample_time, step)

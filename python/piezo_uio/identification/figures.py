@@ -16,10 +16,11 @@ from piezo_uio.identification.selection import BASELINE_SAMPLES
 __all__ = ["write_figures"]
 
 
-def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[str]:
+def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts, classes: str = "") -> list[str]:
     """The three PNGs into ``report_dir`` (created); returns their paths. ``fits``: {key: fit_step-like
     dict with "chosen"}; ``pifits``: {key: (HysteresisFit, u, y)}; ``comp``: the
-    result of :func:`piezo_uio.identification.compliance.fit_compliance`."""
+    result of :func:`piezo_uio.identification.compliance.fit_compliance` (None: a known compliance, no
+    push figure); ``classes``: the chosen Gamma class(es), for the hysteresis figure's title."""
     from piezo_uio import plots  # (matplotlib: only when figures are asked for)
 
     os.makedirs(report_dir, exist_ok=True)
@@ -56,7 +57,10 @@ def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts) -> list[st
             d[:, i] = pf.predict(u)
         meas["U" + ax], mod["U" + ax] = m, d
     files.append(plots.save_hysteresis_loops(os.path.join(report_dir, "identify_hysteresis.png"), U, mod,
-                                             measured=meas, title="Hysteresis: measured and identified PI"))
+                                             measured=meas, title="Hysteresis: measured and identified "
+                                                                   + (classes or "Gamma"), residuals=True))
+    if comp is None:
+        return files
     # pushes
     pushes = {ax: (chunks[f"push_{ax}"].F[:, li], chunks[f"push_{ax}"].delta) for li, ax in enumerate("yz")}
     files.append(plots.save_compliance_fit(os.path.join(report_dir, "identify_compliance.png"), pushes,

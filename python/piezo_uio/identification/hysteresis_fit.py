@@ -3,7 +3,7 @@
 
 A voltage / displacement pair is enough (``fit_hysteresis(u, y, sample_time)``);
 :func:`piezo_uio.identification.identify.identify_from_chunks` calls it for each transfer ij on the
-quasi-static log of input j (``--sine-j``) with the identified D_ij (unit DC gain) and the direct
+quasi-static log of input j (``--quasistatic-j``) with the identified D_ij (unit DC gain) and the direct
 compliance s_ii:
 
 * **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A k / n, A the

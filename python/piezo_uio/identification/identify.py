@@ -8,7 +8,7 @@ checked for what it claims (:mod:`piezo_uio.identification.checks`):
 * **step-y, step-z** -- a voltage step on one input from rest: D(s), every transfer fitted by ARMAX
   and by output error (:mod:`piezo_uio.identification.steps`), the order and estimator chosen among
   the candidates whose sampled force path is invertible (:mod:`piezo_uio.identification.selection`);
-* **sine-y, sine-z** -- a quasi-static excitation on one input: Gamma_ij, every hysteresis class
+* **quasistatic-y, quasistatic-z** -- a quasi-static excitation on one input: Gamma_ij, every hysteresis class
   fitted through the identified D_ij and chosen by held-out error in mN
   (:mod:`piezo_uio.identification.hysteresis_fit`).
 
@@ -26,14 +26,14 @@ import numpy as np
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.jsonfile import json_ready
 from piezo_uio.hysteresis.front_end import build_operator
-from piezo_uio.identification.checks import LOG_NAMES, check_logs
+from piezo_uio.identification.checks import LOG_LABELS, LOG_NAMES, check_logs
 from piezo_uio.identification.compliance import fit_compliance
 from piezo_uio.identification.figures import write_figures
 from piezo_uio.identification.hysteresis_fit import fit_hysteresis, parse_classes
 from piezo_uio.identification.selection import select_dynamics
 from piezo_uio.identification.steps import check_method
 from piezo_uio.model.hysteresis_params import hysteresis_to_dict
-from piezo_uio.model.model import Model
+from piezo_uio.model.model import TRANSFERS, Model
 
 __all__ = ["identify_model", "identify_from_chunks"]
 
@@ -119,60 +119,98 @@ def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S,
     return hyst, pifits
 
 
+def _checked_compliance(compliance) -> np.ndarray:
+    """A known compliance s_p (2, 2) [um/mN] (``identify --compliance``): finite, positive direct terms."""
+    try:
+        S = np.array(compliance, dtype=float)
+    except (TypeError, ValueError):
+        raise PiezoUIOError(f"identify: the compliance must be 2 x 2 numbers [um/mN], got {compliance!r}") from None
+    if S.size == 4:
+        S = S.reshape(2, 2)
+    if S.shape != (2, 2) or not np.all(np.isfinite(S)):
+        raise PiezoUIOError(f"identify: the compliance must be 2 x 2 finite numbers [um/mN], got {compliance!r}")
+    _require_positive_direct_compliance(S)
+    return S
+
+
 def _voltage_range(chunks) -> dict:
     """{"Uy": (lo, hi), "Uz": (lo, hi)}: the voltage range the model is calibrated on (every log)."""
     vrange = {}
     for j, name in enumerate(("Uy", "Uz")):
-        lo = min(float(np.min(chunks[k].U[:, j])) for k in LOG_NAMES)
-        hi = max(float(np.max(chunks[k].U[:, j])) for k in LOG_NAMES)
+        lo = min(float(np.min(chunks[k].U[:, j])) for k in chunks)
+        hi = max(float(np.max(chunks[k].U[:, j])) for k in chunks)
         vrange[name] = (lo, hi)
     return vrange
 
 
 def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | None = None,
                          n_hysterons: int | None = None, order: int | None = None,
-                         method: str = "auto", report_dir=None, hysteresis="auto") -> tuple[Model, dict]:
+                         method: str = "auto", report_dir=None, hysteresis="auto",
+                         compliance=None) -> tuple[Model, dict]:
     """:func:`identify_model` on LogChunks already read ({"step_y": chunk, ...}); ``names`` label them."""
     classes = parse_classes(hysteresis)
-    names = {k: (names or {}).get(k, k.replace("_", "-") + " log") for k in LOG_NAMES}
-    missing = [k for k in LOG_NAMES if k not in chunks]
+    names = {k: (names or {}).get(k, LOG_LABELS[k] + " log") for k in LOG_NAMES}
+    known = None if compliance is None else _checked_compliance(compliance)
+    needed = [k for k in LOG_NAMES if known is None or not k.startswith("push")]
+    missing = [LOG_LABELS[k] for k in needed if chunks.get(k) is None]
     if missing:
-        raise PiezoUIOError(f"identify: missing log(s) {', '.join(missing)}")
+        raise PiezoUIOError(f"identify: missing log(s) {', '.join(missing)}"
+                            + (" (or give a known compliance instead of the pushes)" if known is None
+                               and all(m.startswith("push") for m in missing) else ""))
     n_hysterons, order = _checked_options(n_hysterons, order, method)
+    chunks = {k: v for k, v in chunks.items() if k in LOG_NAMES and v is not None}
     checks, Ts = check_logs(chunks, names)
 
     report: dict[str, Any] = {"sample_time": Ts, "order": order, "n_hysterons": n_hysterons,
                               "hysteresis_classes": list(classes),
                               "method": method, "logs": {}, "dynamics": {}, "hysteresis": {},
                               "compliance": {}, "figures": []}
-    for k in LOG_NAMES:
+    for k in checks:
         report["logs"][k] = {"file": os.path.basename(str(names[k])),
                              **{a: b for a, b in checks[k].items() if a != "k0"}}
-    comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
-                           (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
-    S = comp["compliance"]
+    comp = None
+    if "push_y" in chunks and "push_z" in chunks:
+        comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
+                               (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
+    S = comp["compliance"] if known is None else known
     dyn, fits = _identify_dynamics(report, chunks, checks, Ts, S, order, method)
     _require_positive_direct_compliance(S)
     hyst, pifits = _identify_hysteresis(report, chunks, checks, names, dyn, Ts, S, classes, n_hysterons)
     vrange = _voltage_range(chunks)
     report["voltage_range"] = {k: list(v) for k, v in vrange.items()}
-    report["compliance"] = {"value": S.tolist(), "stderr": comp["stderr"].tolist(),
-                            "rms_um": comp["rms_um"].tolist(), "n_samples": comp["n_samples"],
-                            "offsets_um": comp["offsets"].tolist()}
+    if known is None:
+        report["compliance"] = {"source": "pushes", "value": S.tolist(), "stderr": comp["stderr"].tolist(),
+                                "rms_um": comp["rms_um"].tolist(), "n_samples": comp["n_samples"],
+                                "offsets_um": comp["offsets"].tolist()}
+    else:
+        report["compliance"] = {"source": "given", "value": S.tolist()}
+        if comp is not None:  # the pushes given too: their fit, for comparison only
+            report["compliance"]["pushes"] = comp["compliance"].tolist()
 
     meta = {"identification": json_ready(report)}
     # built (and so validated) before any figure is drawn
     model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     if report_dir is not None:
-        report["figures"] = write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts)
+        report["figures"] = write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts,
+                                          classes=_chosen_classes(report))
         meta["identification"]["figures"] = [os.path.basename(f) for f in report["figures"]]
         model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     return model, report
 
 
-def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: int | None = None,
+def _chosen_classes(report) -> str:
+    """The Gamma class(es) chosen, in words for a figure's title: "everett+creep", "pi, api"."""
+    chosen = []
+    for key in TRANSFERS:
+        c = report["hysteresis"].get(key, {}).get("class")
+        if c and c not in chosen:
+            chosen.append(c)
+    return ", ".join(chosen)
+
+
+def identify_model(step_y, step_z, sine_y, sine_z, push_y=None, push_z=None, n_hysterons: int | None = None,
                    order: int | None = None, report_dir=None, method: str = "auto",
-                   columns=None, hysteresis="auto") -> tuple[Model, dict]:
+                   columns=None, hysteresis="auto", compliance=None) -> tuple[Model, dict]:
     """The model from the six calibration logs (paths). Returns (Model, report).
 
     The report (also stored, JSON-ready, in ``model.metadata["identification"]``) holds per transfer the
@@ -186,6 +224,9 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     whose sampled force path is invertible (:mod:`piezo_uio.identification.selection`; the table of every
     candidate is ``report["selection"]``). ``report["warnings"]`` says when the model written is not
     invertible (and what works) or the chosen fit sits on a bound of its parametrisation.
+
+    ``compliance``: a known s_p (2 x 2 [um/mN], e.g. a datasheet's or a separate calibration's): the push
+    logs are then optional (given too, their fit is reported for comparison, not used).
     """
     from piezo_uio.logs import read_log
 
@@ -193,8 +234,11 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     chunks = {}
     for k, p in paths.items():
         if p is None:
-            raise PiezoUIOError(f"identify: no {k.replace('_', '-')} log given")
+            if compliance is not None and k.startswith("push"):
+                continue
+            raise PiezoUIOError(f"identify: no {LOG_LABELS[k]} log given"
+                                + (" (or a known compliance)" if k.startswith("push") else ""))
         chunks[k] = read_log(p, columns=columns) if columns is not None else read_log(p)
-    return identify_from_chunks(chunks, names={k: str(p) for k, p in paths.items()},
+    return identify_from_chunks(chunks, names={k: str(p) for k, p in paths.items() if p is not None},
                                 n_hysterons=n_hysterons, order=order, method=method, report_dir=report_dir,
-                                hysteresis=hysteresis)
+                                hysteresis=hysteresis, compliance=compliance)
