@@ -220,33 +220,6 @@ def cmd_estimate(args) -> int:
 
 
 # ------------------------------------------------------------------------------------------- identify
-def _known_compliance(spec: str):
-    """``--compliance``: four numbers Cyy,Cyz,Czy,Czz [um/mN], or a model / observer file holding one ->
-    a (2, 2) array."""
-    import numpy as np
-
-    parts = spec.replace(";", ",").split(",")
-    if len(parts) == 4:
-        try:
-            values = [float(x) for x in parts]
-        except ValueError:
-            values = None
-        if values is not None:
-            return np.array(values, float).reshape(2, 2)
-    if len(parts) > 1 and not os.path.exists(spec):
-        raise UsageError(f"--compliance {spec}: expected four numbers Cyy,Cyz,Czy,Czz [um/mN] or a model / "
-                         "observer file")
-    from piezo_uio.files.jsonfile import load_json
-    from piezo_uio.observer.file import FORMAT, load_observer
-
-    if spec != "paper" and os.path.isfile(spec):
-        head = load_json(spec, PiezoUIOError, "model or observer file")
-        if isinstance(head, dict) and head.get("format") == FORMAT:
-            with _NamingFile(spec):
-                return np.asarray(load_observer(spec).model.compliance, float)
-    return np.asarray(_load_model(spec).compliance, float)
-
-
 def cmd_identify(args) -> int:
     from piezo_uio.files.outputs import output_format
     from piezo_uio.identification.identify import identify_model
@@ -268,7 +241,12 @@ def cmd_identify(args) -> int:
             raise PiezoUIOError(f"--out-dir {args.out_dir}: exists and is not a directory")
         outs += [("--out-dir", os.path.join(args.out_dir, f)) for f in REPORT_FIGURES]
     _check_paths(logs, outs)
-    compliance = None if args.compliance is None else _known_compliance(args.compliance)
+    compliance = None
+    if args.compliance is not None:
+        from piezo_uio.identification.compliance import known_compliance
+
+        with _NamingFile(args.compliance):
+            compliance = known_compliance(args.compliance)
     model, report = identify_model(args.step_y, args.step_z, args.quasistatic_y, args.quasistatic_z, args.push_y,
                                    args.push_z, n_hysterons=args.hysterons, order=args.order,
                                    report_dir=args.out_dir, method=args.method, columns=args.columns,

@@ -197,9 +197,59 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
     except (ValueError, np.linalg.LinAlgError):
         pass
     nrest = rest_samples(u)
-    return {"amplitude_V": amp, "frequency_hz": f0, "periods": rev / 2.0, "reversals": int(rev),
+    return {"amplitude_V": amp, "frequency_hz": f0, "periods": _sine_periods(u, Ts, amp, f0), "reversals": int(rev),
             "rest_samples": int(nrest), "starts_at_rest": bool(nrest >= MIN_REST_SAMPLES), "kind": kind,
             "Ts": Ts, "samples": int(u.size)}
+
+
+_HOLD_S = 0.05  #: [s] a held voltage (the quasistatic profile's creep steps) lasts at least this
+
+
+def _sine_periods(u, Ts: float, amp: float, f0: float) -> float:
+    """The periods of the oscillating part of a quasi-static log, to a quarter: after its last held
+    voltage (the quasistatic profile's creep steps are not periods) to the end of the motion, at the rate
+    of its turning points: 5 for the profile's 5-period decaying sine, 1.25 for the paper's 1.25 periods."""
+    moving = np.flatnonzero(np.abs(u) > 1e-3 * amp)
+    if moving.size == 0:
+        return 0.0
+    first, last = int(moving[0]), int(moving[-1]) + 1
+    # holds: runs of windows flat within 0.5 % of the amplitude lasting 0.1 / f0 or more (a sine's crest
+    # stays that flat for 0.03 / f0 only)
+    w = max(2, int(round(min(_HOLD_S, 0.01 / max(f0, 1e-6)) / Ts)))
+    n = (last - first) // w
+    if n >= 2:
+        win = u[first:first + n * w].reshape(n, w)
+        flat = np.r_[False, np.ptp(win, axis=1) < 0.005 * amp, False]
+        edges = np.flatnonzero(np.diff(flat.astype(np.int8)))
+        runs = edges.reshape(-1, 2)  # [start, end) in windows
+        long = runs[(runs[:, 1] - runs[:, 0]) * w * Ts >= 0.1 / max(f0, 1e-6)]
+        # the last hold followed by a large motion (the decaying sine's tail is flat too, but nothing follows)
+        for _s, e in long[::-1]:
+            if e < n and float(np.max(np.abs(u[first + int(e) * w:last]))) >= 0.5 * amp:
+                first += int(e) * w
+                break
+    step = max(1, (last - first) // 100_000)  # (the turning points of a slow excitation on a coarser grid)
+    seg = u[first:last:step]
+    turns = _turning_points(seg, 0.02 * amp)
+    if len(turns) < 2:
+        return len(turns) / 2.0
+    half = (turns[-1] - turns[0]) / (len(turns) - 1)  # samples per half period
+    return round(seg.size / (2 * half) * 4) / 4
+
+
+def _turning_points(u, tol: float) -> list[int]:
+    """Indices of the turning points of u, ignoring wiggles smaller than ``tol`` (a zig-zag filter)."""
+    ext, ext_i, direction, out = float(u[0]), 0, 0, []
+    for i, x in enumerate(u.tolist()):
+        if direction == 0:
+            if abs(x - ext) > tol:
+                direction, ext, ext_i = (1 if x > ext else -1), x, i
+        elif (x - ext) * direction > 0:
+            ext, ext_i = x, i
+        elif (ext - x) * direction > tol:
+            out.append(ext_i)
+            direction, ext, ext_i = -direction, x, i
+    return out
 
 
 def _reversals(u, tol: float) -> int:

@@ -9,13 +9,14 @@ residuals (computed on samples decimated to be about independent).
 from __future__ import annotations
 
 import math
+import os
 from typing import Sequence
 
 import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 
-__all__ = ["quasi_static", "fit_compliance"]
+__all__ = ["quasi_static", "fit_compliance", "known_compliance"]
 
 
 def quasi_static(F, Ts, frac=0.02, window_s=0.005):
@@ -68,3 +69,33 @@ def fit_compliance(pushes: Sequence[tuple[np.ndarray, np.ndarray]], Ts: float) -
         rms[i] = math.sqrt(float(np.mean(r ** 2)))
         offsets[:, i] = th[2:]
     return {"compliance": S, "stderr": SE, "rms_um": rms, "n_samples": int(X.shape[0]), "offsets": offsets}
+
+
+def known_compliance(spec: str) -> np.ndarray:
+    """A known compliance s_p (2, 2) [um/mN] (``identify --compliance``): four numbers ``Cyy,Cyz,Czy,Czz``
+    (a datasheet's, a separate calibration's), or the compliance of a model or observer file."""
+    if not isinstance(spec, str) or not spec:
+        raise PiezoUIOError(f"--compliance: expected four numbers Cyy,Cyz,Czy,Czz [um/mN] or a file, got {spec!r}")
+    parts = spec.replace(";", ",").split(",")
+    if len(parts) == 4 and not os.path.exists(spec):
+        try:
+            values = [float(x) for x in parts]
+        except ValueError:
+            raise PiezoUIOError(f"--compliance {spec}: expected four numbers Cyy,Cyz,Czy,Czz [um/mN] or a model / "
+                                "observer file") from None
+        S = np.array(values, float).reshape(2, 2)
+        if not np.all(np.isfinite(S)):
+            raise PiezoUIOError(f"--compliance {spec}: the four numbers must be finite")
+        return S
+    if len(parts) > 1 and not os.path.exists(spec):
+        raise PiezoUIOError(f"--compliance {spec}: expected four numbers Cyy,Cyz,Czy,Czz [um/mN] or a model / "
+                            "observer file")
+    from piezo_uio.files.jsonfile import load_json
+    from piezo_uio.model.loader import load_model
+    from piezo_uio.observer.file import FORMAT, load_observer
+
+    if spec != "paper" and os.path.isfile(spec):
+        head = load_json(spec, PiezoUIOError, "model or observer file")
+        if isinstance(head, dict) and head.get("format") == FORMAT:
+            return np.asarray(load_observer(spec).model.compliance, float)
+    return np.asarray(load_model(spec).compliance, float)

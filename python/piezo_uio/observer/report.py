@@ -39,6 +39,17 @@ def _pair(v, unit: str = "", digits: int = 3) -> str:
     return f"{_g(v[0], digits)} / {_g(v[1], digits)}{(' ' + unit) if unit else ''}"
 
 
+def _small_pair(v, unit: str) -> str:
+    """'a / b unit' of two small figures in their unit (mN like every force), 2 significant digits and no
+    exponent: 0.00047 / 0.00038 mN."""
+    def one(x):
+        if x is None or not math.isfinite(x):
+            return str(x)
+        return f"{x:.2e}" if x and abs(x) < 1e-6 else f"{float(f'{x:.2g}'):f}".rstrip("0").rstrip(".")
+
+    return f"{one(v[0])} / {one(v[1])} {unit}"
+
+
 def _is_deadbeat(row: dict) -> bool:
     return row.get("abs_z", 1.0) < DEADBEAT_ABS_Z
 
@@ -84,7 +95,7 @@ def verdict_line(report: dict) -> str:
         parts.append(f"force bandwidth {_pair(bw, 'Hz')} (Fy / Fz)")
     en = report.get("expected_force_noise_rms_mN")
     if en is not None:
-        parts.append(f"force noise {_pair([1e3 * v for v in en], 'uN RMS', 2)} at "
+        parts.append(f"force noise {_small_pair(en, 'mN RMS')} at "
                      f"{report.get('noise_rms_um', float('nan')) * 1e3:g} nm sensor noise")
     zr = _slowest(report.get("invariant_zeros") or [])
     if zr is not None:
@@ -159,7 +170,7 @@ def format_design_report(report: dict) -> str:
             lines.append(f"  steady-state gain F -> Fhat: [{flat}] (row by row; identity is exact tracking)")
     ng = report.get("force_noise_gain_mN_per_nm")
     if ng is not None:
-        lines.append(f"  force-noise gain: {_pair([1e3 * v for v in ng], 'uN RMS per nm RMS of sensor noise')} "
+        lines.append(f"  force-noise gain: {_small_pair(ng, 'mN RMS per nm RMS of sensor noise')} "
                      f"(Fy / Fz)")
     bw = report.get("force_bandwidth_hz")
     if bw is not None:
