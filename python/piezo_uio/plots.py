@@ -91,63 +91,105 @@ def save_step_responses(path: str, t: np.ndarray, responses: dict[str, np.ndarra
                         zoom_s: float | None = None, reference_gains: dict[str, float] | None = None,
                         note: str = "") -> str:
     """Fig. 2 style: ``responses['Uy']`` is delta (N, 2) for a step of ``amplitude`` V on Uy (Uz = 0),
-    likewise 'Uz'. ``measured`` (same layout) is drawn behind the model when given.
+    likewise 'Uz'. ``measured`` (same layout) is drawn as grey dots under the model's line when given.
 
-    ``zoom_s``: the panels show the first ``zoom_s`` seconds (where the ringing can be seen) and an inset
-    the whole response with its settled value. ``reference_gains`` {'yUy': um/V, ...}: a dashed line at
-    gain x amplitude (e.g. Eq. 5's DC gain), labelled. ``note``: a line of text under the figure."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.8 if note else 6.5), sharex=True)
+    ``zoom_s``: the panels show the first ``zoom_s`` seconds (where the ringing can be seen) and a
+    smaller panel under each the whole response with its settled value (its own axes, with units: clear
+    of the data and of the frame). ``reference_gains`` {'yUy': um/V, ...}: a dashed line at gain x
+    amplitude (e.g. Eq. 5's DC gain), labelled. ``note``: a line of text under the figure."""
+    whole = zoom_s is not None
+    rows = 4 if whole else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(10, (8.6 if whole else 6.5) + (0.3 if note else 0.0)),
+                             squeeze=False, gridspec_kw={"height_ratios": [3, 1.3] * 2 if whole else [1, 1]})
     for row, inp in enumerate(("Uy", "Uz")):
         for col, out in enumerate(_AXES):
-            ax = axes[row, col]
+            ax = axes[row * (2 if whole else 1), col]
             sel = slice(None) if zoom_s is None else (t <= zoom_s)
             tt = t[sel] * 1e3
-            if measured is not None and inp in measured:
-                _line(ax, tt, measured[inp][sel, col], color="0.6", lw=1.0, label="measured")
-            _line(ax, tt, responses[inp][sel, col], color="C0", lw=1.0, label="model")
             y = responses[inp][:, col]
+            if measured is not None and inp in measured:
+                _dots(ax, tt, measured[inp][sel, col], label="measured")
+            _line(ax, tt, y[sel], color="C0", lw=1.2, label="model", zorder=3)
             final = float(np.mean(y[-max(1, len(y) // 10):]))
-            ax.axhline(final, color="C0", lw=0.7, ls=":", label=f"last 10 % mean {final:.3g} um")
+            ax.axhline(final, color="C0", lw=0.7, ls=":", label="settled value (mean of the last 10 %)")
             gain = (reference_gains or {}).get(out + inp)
+            values = f"settles at {final:.3g} um"
             if gain is not None:
-                ax.axhline(gain * amplitude, color="C3", lw=0.8, ls="--",
-                           label=f"Eq. 5 DC gain x {amplitude:g} V = {gain * amplitude:.3g} um")
-            ax.set_title(f"{out} after a {amplitude:g} V step on {inp}")
+                ax.axhline(gain * amplitude, color="C3", lw=0.8, ls="--", label=f"Eq. 5 DC gain x {amplitude:g} V")
+                values += f", Eq. 5: {gain * amplitude:.3g} um"
+            # the figures in the title and one legend for the figure: nothing drawn over the data
+            ax.set_title(f"{out} after a {amplitude:g} V step on {inp}: {values}", fontsize=9)
             ax.set_ylabel(f"{out} [um]")
+            ax.set_xlabel("time [ms]" + (f" (the first {zoom_s * 1e3:g} ms)" if whole else ""))
             ax.grid(True, alpha=0.3)
-            if row == 1:
-                ax.set_xlabel("time [ms]")
-            ax.legend(loc="lower right", fontsize=7)
-            if zoom_s is not None:
-                ins = ax.inset_axes([0.55, 0.55, 0.42, 0.4])
-                _line(ins, t * 1e3, y, color="C0", lw=0.4)
-                ins.axhline(final, color="C0", lw=0.7, ls=":")
-                ins.set_title(f"whole {t[-1] * 1e3:.0f} ms", fontsize=7)
-                ins.tick_params(labelsize=6)
+            if whole:
+                axw = axes[row * 2 + 1, col]
+                if measured is not None and inp in measured:
+                    _dots(axw, t * 1e3, measured[inp][:, col])
+                _line(axw, t * 1e3, y, color="C0", lw=0.8, zorder=3)
+                axw.axhline(final, color="C0", lw=0.7, ls=":")
+                axw.axvspan(0, zoom_s * 1e3, color="0.9", zorder=0)
+                axw.set_xlim(0, t[-1] * 1e3)
+                axw.set_ylabel(f"{out} [um]", fontsize=8)
+                axw.set_xlabel(f"time [ms]: the whole {t[-1] * 1e3:.0f} ms (shaded: above)", fontsize=8)
+                axw.tick_params(labelsize=7)
+                axw.grid(True, alpha=0.3)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper right", fontsize=7.5, ncol=len(labels), markerscale=3,
+               bbox_to_anchor=(0.99, 0.965), frameon=False)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, x=0.01, ha="left")
+    top = 0.95
     if note:
         fig.text(0.01, 0.005, note, fontsize=7.5, wrap=True, va="bottom")
-        fig.tight_layout(rect=(0, 0.06, 1, 1))
-    return _save(fig, path, layout=not note)
+    fig.tight_layout(rect=(0, 0.06 if note else 0, 1, top))
+    return _save(fig, path, layout=False)
+
+
+#: points of a measured series drawn as dots (every k-th sample): enough to see the band, light to draw
+DOT_POINTS = 4000
+
+
+def _dots(ax, x, y, label=None, **kw):
+    """A measured series as small grey dots under the model's line (every k-th sample)."""
+    x = np.asarray(x)
+    k = max(1, x.shape[0] // DOT_POINTS)
+    style = {"color": "0.55", "ls": "none", "marker": ".", "ms": 2.0, "zorder": 1, **kw}
+    return ax.plot(x[::k], np.asarray(y)[::k], label=label, **style)
 
 
 def save_hysteresis_loops(path: str, U: dict[str, np.ndarray], delta: dict[str, np.ndarray],
-                          measured: dict[str, np.ndarray] | None = None, title: str = "") -> str:
-    """Fig. 3 style: ``U['Uy']`` (N,) and ``delta['Uy']`` (N, 2) for a sine on Uy (Uz = 0), likewise 'Uz'."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
+                          measured: dict[str, np.ndarray] | None = None, title: str = "",
+                          residuals: bool = False) -> str:
+    """Fig. 3 style: ``U['Uy']`` (N,) and ``delta['Uy']`` (N, 2) for a sine on Uy (Uz = 0), likewise 'Uz'.
+    ``measured`` (same layout): grey dots under the model's line; with ``residuals`` a panel under each
+    loop shows measured - model [um] against the voltage, its RMS in the title."""
+    res = residuals and measured is not None
+    fig, axes = plt.subplots(4 if res else 2, 2, figsize=(10, 10.5 if res else 7.5), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 1.2] * 2 if res else [1, 1]})
     for row, inp in enumerate(("Uy", "Uz")):
         for col, out in enumerate(_AXES):
-            ax = axes[row, col]
+            ax = axes[row * (2 if res else 1), col]
             if measured is not None and inp in measured:
-                ax.plot(U[inp], measured[inp][:, col], color="0.6", lw=1.0, label="measured")
-            ax.plot(U[inp], delta[inp][:, col], color="C1", lw=1.0, label="model")
+                _dots(ax, U[inp], measured[inp][:, col], label="measured")
+            ax.plot(U[inp], delta[inp][:, col], color="C1", lw=1.0, label="model", zorder=3)
             ax.set_xlabel(f"{inp} [V]")
             ax.set_ylabel(f"{out} [um]")
             ax.set_title(f"{out} against {inp}")
             ax.grid(True, alpha=0.3)
             if measured is not None:
-                ax.legend(loc="best", fontsize=8)
+                ax.legend(loc="best", fontsize=8, markerscale=4)
+            if res:
+                r = measured[inp][:, col] - delta[inp][:, col]
+                rms = float(np.sqrt(np.nanmean(r ** 2)))
+                axr = axes[row * 2 + 1, col]
+                _dots(axr, U[inp], r)
+                axr.axhline(0.0, color="C1", lw=0.8)
+                axr.set_title(f"residual measured - model: RMS {rms:.3g} um", fontsize=8)
+                axr.set_xlabel(f"{inp} [V]", fontsize=8)
+                axr.set_ylabel("[um]", fontsize=8)
+                axr.tick_params(labelsize=7)
+                axr.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -192,10 +234,11 @@ def save_force_estimates(path: str, t: np.ndarray, F: np.ndarray, estimates: dic
         if zero_ref:
             ax.axhline(0.0, color="k", lw=0.8, zorder=1)
         else:
-            _line(ax, t, F[:, col], color="k", lw=1.5, label=reference_label, zorder=2)
+            # the reference (a sensor's noise included) in grey under the estimates, which are drawn over it
+            _line(ax, t, F[:, col], color="0.6", lw=1.0, label=reference_label, zorder=2)
         for i, (name, Fh) in reversed(list(enumerate(merged))):
             style = {"color": f"C{i}", "ls": "-" if i == 0 else (0, (4, 3)), "zorder": 3 + len(merged) - i}
-            _line(ax, t, Fh[:, col], lw=0.8, label=name, **style)
+            _line(ax, t, Fh[:, col], lw=1.1, label=name, **style)
             if axe is not None:
                 _line(axe, t, Fh[:, col] - F[:, col], lw=0.6, **style)
         for a in axes[:, col]:
@@ -231,14 +274,14 @@ def save_estimate_plot(path: str, t: np.ndarray, F_hat: np.ndarray, delta: np.nd
     for col, out in enumerate(_AXES):
         ax = axes[0, col]
         if F is not None:
-            _line(ax, t, F[:, col], color="k", lw=1.2, label="force sensor (reference)")
-        _line(ax, t, F_hat[:, col], color="C0", lw=0.8, label="estimate")
+            _line(ax, t, F[:, col], color="0.6", lw=1.0, label="force sensor (reference)", zorder=2)
+        _line(ax, t, F_hat[:, col], color="C0", lw=1.0, label="estimate (drawn over the reference)", zorder=3)
         ax.set_ylabel(f"F{out} [mN]")
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
         axd = axes[1, col]
-        _line(axd, t, delta[:, col], color="0.5", lw=0.8, label="measured")
-        _line(axd, t, delta_hat[:, col], color="C1", lw=0.8, label="estimate")
+        _line(axd, t, delta[:, col], color="0.6", lw=1.0, label="measured", zorder=2)
+        _line(axd, t, delta_hat[:, col], color="C1", lw=0.8, label="estimate", zorder=3)
         axd.set_ylabel(f"{out} [um]")
         axd.set_xlabel("time [s]")
         axd.legend(loc="best", fontsize=8)

@@ -494,17 +494,27 @@ def _choose(table) -> dict:
     return best[1]
 
 
-def format_class_table(tables: dict) -> list[str]:
-    """Lines of the class table of the identify report: {key: table} -> text."""
+def format_class_table(tables: dict, best_only: bool = False) -> list[str]:
+    """Lines of the class table of the identify report: {key: table} -> text. ``best_only``: per class
+    the size with the smallest held-out error, and the chosen row (every size stays in the report)."""
     lines = ["Gamma: every class on the held-out part of the quasi-static logs (excitation samples; error in um, "
-             "and in mN = um / direct compliance; * = chosen, x = refused):"]
+             "and in mN = um / direct compliance; * = chosen, x = refused"
+             + ("; per class its best size" if best_only else "") + "):"]
     lines.append("  key  class            size  params   fit RMS um  held-out RMS um  RMS mN   max mN")
 
     def mn(x):
         return f"{x:7.4f}" if x is not None else "      -"
 
     for key, table in tables.items():
-        for r in table:
+        rows = table
+        if best_only:
+            best: dict[str, dict] = {}
+            for r in table:
+                b = best.get(r["class"])
+                if b is None or r.get("chosen") or (not b.get("chosen") and r["heldout_rms_um"] < b["heldout_rms_um"]):
+                    best[r["class"]] = r
+            rows = [r for r in table if best.get(r["class"]) is r]
+        for r in rows:
             mark = "*" if r.get("chosen") else ("x" if r.get("refused") else "")
             lines.append(f"  {key}   {r['class']:15s} {r['size']:5d} {r['parameters']:7d}   {r['fit_rms_um']:10.4f}"
                          f"  {r['heldout_rms_um']:15.4f}  {mn(r['heldout_rms_mN'])}  {mn(r['heldout_max_mN'])} {mark}"

@@ -1,21 +1,27 @@
-"""The identification report: its JSON form (stored in the model's metadata) and its printed summary."""
+"""The identification report: its JSON form (stored in the model's metadata) and its printed summary,
+verdict first (:mod:`piezo_uio.identification.verdict`), then the tables, every one in the transfer order
+yy, yz, zy, zz."""
 
 from __future__ import annotations
 
 import os
 from typing import Any, Mapping
 
+from piezo_uio.identification.checks import LOG_LABELS
 from piezo_uio.identification.hysteresis_fit import format_class_table
 from piezo_uio.identification.selection import format_selection
+from piezo_uio.identification.verdict import verdict_lines
 from piezo_uio.model.model import TRANSFERS
 
 __all__ = ["format_identification_report"]
 
 
-def format_identification_report(report: Mapping[str, Any]) -> str:
-    """The printed summary of :func:`identify_model`'s report."""
+def format_identification_report(report: Mapping[str, Any], warnings: bool = True) -> str:
+    """The printed summary of :func:`identify_model`'s report: the verdict, then the tables.
+    ``warnings``: end with the report's warnings (False when the caller prints them itself)."""
     nh = report.get("n_hysterons")
-    lines = [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}"
+    lines = verdict_lines(report)
+    lines += [f"identification: Ts = {report['sample_time'] * 1e6:.4g} us, D order {report['order']}"
              + (" (chosen)" if report.get("order_requested", report["order"]) is None else "") + ", "
              f"Gamma classes {', '.join(report.get('hysteresis_classes', ['pi']))}"
              + (f" ({nh} hysterons)" if nh else "") + f", D estimator {report.get('method', 'auto')}"]
@@ -28,7 +34,7 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
             extra.append(f"{info['frequency_hz']:.4g} Hz, {info['periods']:.3g} periods")
         if "max_force_mN" in info:
             extra.append(f"max force {info['max_force_mN']:.4g} mN")
-        lines.append(f"  {k:7s} {info['file']}: {info['samples']} samples, " + ", ".join(extra))
+        lines.append(f"  {LOG_LABELS.get(k, k):14s} {info['file']}: {info['samples']} samples, " + ", ".join(extra))
     lines.append("D(s) from the steps (simulation fit %, chosen estimator; resonance wn [Hz] / zeta; real pole [Hz]):")
     lines.append("  key   ARMAX fit %   OE fit %   chosen  resonance        real pole  step gain [um/V]")
     for key in TRANSFERS:
@@ -43,7 +49,8 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
     if report.get("selection"):
         lines += format_selection(report["selection"])
     if report.get("hysteresis_selection"):
-        lines += format_class_table(report["hysteresis_selection"])
+        lines += format_class_table({k: report["hysteresis_selection"][k] for k in TRANSFERS
+                                     if k in report["hysteresis_selection"]}, best_only=True)
         for key, h in report["hysteresis"].items():
             if str(h.get("selection", "")).startswith("none"):
                 lines.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
@@ -63,12 +70,20 @@ def format_identification_report(report: Mapping[str, Any]) -> str:
         lines.append("calibrated voltage range: " + ", ".join(f"{k} [{v[0]:.4g}, {v[1]:.4g}] V" for k, v in vr.items())
                      + " (estimate warns when a log leaves it)")
     c = report["compliance"]
-    lines.append("compliance s_p [um/mN] (+- standard error) from the pushes:")
-    for i, out in enumerate("yz"):
-        lines.append("  " + "   ".join(f"s_{out}{'yz'[j]} = {c['value'][i][j]:.5f} +- {c['stderr'][i][j]:.2g}"
-                                       for j in range(2)) + f"   (residual RMS {c['rms_um'][i]:.4f} um)")
+    if c.get("source") == "given":
+        lines.append("compliance s_p [um/mN] as given (--compliance)"
+                     + (", the pushes' fit beside it for comparison:" if c.get("pushes") else ":"))
+        for i, out in enumerate("yz"):
+            lines.append("  " + "   ".join(f"s_{out}{'yz'[j]} = {c['value'][i][j]:.5f}"
+                                           + (f" (pushes {c['pushes'][i][j]:.5f})" if c.get("pushes") else "")
+                                           for j in range(2)))
+    else:
+        lines.append("compliance s_p [um/mN] (+- standard error) from the pushes:")
+        for i, out in enumerate("yz"):
+            lines.append("  " + "   ".join(f"s_{out}{'yz'[j]} = {c['value'][i][j]:.5f} +- {c['stderr'][i][j]:.2g}"
+                                           for j in range(2)) + f"   (residual RMS {c['rms_um'][i]:.4f} um)")
     if report.get("figures"):
         lines.append("figures: " + ", ".join(os.path.basename(f) for f in report["figures"]))
-    for w in report.get("warnings") or ():
+    for w in (report.get("warnings") or ()) if warnings else ():
         lines.append(f"WARNING: {w}")
     return "\n".join(lines)

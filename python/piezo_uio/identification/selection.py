@@ -277,15 +277,25 @@ def format_selection(sel: Mapping[str, Any]) -> list[str]:
     lines = [f"D(s) order / estimator candidates (fit: mean simulation fit % of the four steps; |z|: largest "
              f"invariant zero of the sampled force path, invertible <= {1 - sel['margin']:.6g}):",
              "      order  method  constrained  fit %      min fit %  max |z|   invertible  on a bound"]
+    footnotes: list[str] = []
     for i, c in enumerate(sel["candidates"]):
         mark = "  ->" if i == sel["chosen"] else "    "
         fp = "-" if c["fit_pct"] is None else f"{c['fit_pct']:.4f}"
         fm = "-" if c["fit_pct_min"] is None else f"{c['fit_pct_min']:.4f}"
         mz = "-" if c["max_zero_abs"] is None else f"{c['max_zero_abs']:.4f}"
         cons = ",".join(c["constrained"]) or "-"
-        ob = "yes" if c["on_bound"] else ("-" if not c["note"] else c["note"][:40])
+        if c["on_bound"]:
+            ob = "yes"
+        elif c["note"]:  # (a note in full under the table, never a cut cell)
+            if c["note"] not in footnotes:
+                footnotes.append(c["note"])
+            ob = f"[{footnotes.index(c['note']) + 1}]"
+        else:
+            ob = "-"
         lines.append(f"{mark}  {c['order']:5d}  {c['method']:6s}  {cons:11s}  {fp:9s}  {fm:9s}  {mz:8s}  "
                      f"{'yes' if c['invertible'] else 'NO':10s}  {ob}")
+    lines += [f"  [{k + 1}] {n}" for k, n in enumerate(footnotes)]
     lines.append(f"  chosen: {sel['reason']}")
-    lines += [f"  note: {n}" for n in sel.get("notes", ())]
+    lines += [f"  note: {n}; does it matter: it limits the fast part of a force estimate (the step fits, "
+              "above); the quasi-static errors of the verdict already include it" for n in sel.get("notes", ())]
     return lines
