@@ -62,9 +62,44 @@ def test_step_figure_zoom_and_note(captured):
     assert f"{final:.1f} um" in note and "27.6 um" in note  # 5.52 um/V x 5 V
     plots.save_step_responses("s.png", res["t_step"], res["steps"], 5.0, zoom_s=0.02,
                               reference_gains=_eq5_gains(model), note=note)
-    ax = captured[-1].axes[0]
+    fig = captured[-1]
+    ax = fig.axes[0]
     assert ax.get_xlim()[1] < 25  # ms: the first 20 ms, not the whole 300
-    assert any("Eq. 5 DC gain" in s for s in _legend(ax))
+    # one legend for the figure, off the data; the figures of each panel in its title
+    legends = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert any("Eq. 5 DC gain" in s for s in legends) and ax.get_legend() is None
+    assert "Eq. 5: 27.6 um" in ax.get_title()
+    # the whole response in its own panel under the zoom (no inset over the data), with units
+    whole = fig.axes[2]
+    assert whole.get_xlim()[1] > 250 and "[um]" in whole.get_ylabel() and "[ms]" in whole.get_xlabel()
+    assert not ax.child_axes
+
+
+def test_hysteresis_figure_measured_dots_model_line_and_residuals(captured):
+    u = 5 * np.sin(np.linspace(0, 4 * np.pi, 2000))
+    model = np.column_stack([4 * u, -0.1 * u])
+    meas = model + 0.01 * np.random.default_rng(0).standard_normal(model.shape)
+    plots.save_hysteresis_loops("h.png", {"Uy": u, "Uz": u}, {"Uy": model, "Uz": model},
+                                measured={"Uy": meas, "Uz": meas}, title="Hysteresis: measured and identified "
+                                "everett+creep", residuals=True)
+    fig = captured[-1]
+    assert "everett+creep" in fig._suptitle.get_text()
+    loop = fig.axes[0]
+    m_line, model_line = loop.get_lines()[:2]
+    assert m_line.get_linestyle() == "None" and m_line.get_marker() == "."  # measured: dots
+    assert model_line.get_linestyle() == "-" and model_line.get_zorder() > m_line.get_zorder()  # model on top
+    res = fig.axes[2]  # the residual under the loop of y against Uy
+    assert "residual" in res.get_title() and "RMS" in res.get_title() and "[um]" in res.get_ylabel()
+    assert len(fig.axes) == 8
+
+
+def test_force_figure_draws_the_estimate_over_the_reference(captured):
+    t = np.arange(2000) * 5e-5
+    F = 0.05 * np.random.default_rng(1).standard_normal((2000, 2))  # a noisy sensor at null force
+    plots.save_force_estimates("n.png", t, F, {"uio": np.zeros((2000, 2))})
+    ax = captured[-1].axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    assert lines["uio"].get_zorder() > lines["force sensor (reference)"].get_zorder()
 
 
 def test_envelope_keeps_every_peak_and_gap_in_time_order():
