@@ -51,7 +51,8 @@ def format_identification_report(report: Mapping[str, Any], warnings: bool = Tru
     if report.get("hysteresis_selection"):
         lines += format_class_table({k: report["hysteresis_selection"][k] for k in TRANSFERS
                                      if k in report["hysteresis_selection"]}, best_only=True)
-        for key, h in report["hysteresis"].items():
+        for key in TRANSFERS:
+            h = report["hysteresis"].get(key, {})
             if str(h.get("selection", "")).startswith("none"):
                 lines.append(f"  {key}: no selection ({h['selection'][6:]}; the 'held-out' columns are the fit)")
     lines.append("Gamma from the quasi-static logs (chosen class, excitation samples; the initial state as the "
