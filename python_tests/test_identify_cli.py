@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from piezo_uio.cli import main
@@ -77,3 +78,27 @@ def test_export_header_rejects_a_bad_observer_file(tmp_path, capsys):
     assert main(["export-header", str(tmp_path / "obs.json"), "-o", str(tmp_path / "p.hpp")]) == 1
     assert "obs.json" in capsys.readouterr().err
     assert not (tmp_path / "p.hpp").exists()
+
+
+def test_identify_with_a_known_compliance_needs_no_pushes(tmp_path, lab_logs, capsys):
+    """--compliance (four numbers, or a model / observer file): the push logs, the only ones that need a
+    force sensor, are left out; the report opens with its verdict and says where the compliance came from.
+    The current spellings (--quasistatic-y/z, --out-dir) throughout."""
+    out = tmp_path / "m.json"
+    args = ["identify", "--step-y", lab_logs["step_y"], "--step-z", lab_logs["step_z"], "--quasistatic-y",
+            lab_logs["sine_y"], "--quasistatic-z", lab_logs["sine_z"], "--compliance", "0.84,0.035,0.024,1.06",
+            "-o", str(out), "--hysteresis", "pi", "--order", "3"]
+    if FULL:
+        args += ["--out-dir", str(tmp_path / "figs")]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    lines = printed.splitlines()
+    assert lines[0].startswith("verdict: ") and "mN" in lines[0]
+    assert "compliance given (--compliance)" in "\n".join(lines[:3])
+    assert "quasistatic-y" in printed and "sine-y" not in printed
+    model = Model.load(out)
+    np.testing.assert_array_equal(model.compliance, [[0.84, 0.035], [0.024, 1.06]])
+    assert model.metadata["identification"]["compliance"]["source"] == "given"
+    if FULL:  # no pushes: no push figure; the hysteresis figure titled with the class chosen
+        assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["identify_hysteresis.png",
+                                                                        "identify_steps.png"]
