@@ -50,7 +50,7 @@ needs_cxx = pytest.mark.skipif(CXX is None or _eigen() is None,
 
 def test_readme_has_the_snippets_and_the_two_commands():
     assert len(_blocks("python")) == 1 and len(_blocks("cpp")) == 1 and len(_blocks("c")) == 1
-    assert "    pip install . && piezo-uio demo --out DIR\n" in README
+    assert "    pip install . && piezo-uio demo --out-dir DIR\n" in README
     assert "    pip install '.[test]' && pytest\n" in README
     assert EXPORT_CMD in README
 
@@ -106,3 +106,16 @@ def test_c_api_snippet_compiles_and_links(tmp_path):
     assert r.returncode == 0, r.stderr
     r = subprocess.run([str(tmp_path / "c_app")], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_readme_is_for_users():
+    """No development history (issue numbers, CI scripts, the specification), the current option names
+    (the old ones only where the README says they are aliases), and what needs a force sensor said in the
+    opening."""
+    assert not re.search(r"\bissue \d+|\(issue|\.ci/run|specification|pinned", README, flags=re.I)
+    for old in ("--sine-y", "--report", "demo --out "):
+        for line in README.splitlines():
+            if old in line:
+                assert "spellings" in line or "for `--" in line, line
+    opening = README.split("## Quick start")[0]
+    assert "force sensor" in opening and "--compliance" in opening and "push" in opening

@@ -147,9 +147,18 @@ def cmd_demo(args) -> int:
 
         echo("End to end on a lab-like plant (not in the model class): calibration logs -> identify -> "
              "design -> estimate")
-        e2e = end_to_end(os.path.join(args.out_dir, "end_to_end"), echo=echo)
+        where = os.path.join(args.out_dir, "end_to_end")
+        e2e = end_to_end(where, echo=echo)
         echo("wrote: " + ", ".join(os.path.relpath(f, args.out_dir) for f in e2e) + f" in {args.out_dir}")
+        echo(f"and the lab-like logs ({_folder_mb(os.path.join(where, 'lab_logs')):.0f} MB of CSV, for identify and "
+             f"estimate by hand) in {os.path.join(where, 'lab_logs')}, the model in "
+             f"{os.path.join(where, 'identified_model.json')}")
     return 0
+
+
+def _folder_mb(path: str) -> float:
+    """The size of the files in ``path`` [MB]."""
+    return sum(e.stat().st_size for e in os.scandir(path) if e.is_file()) / 1e6 if os.path.isdir(path) else 0.0
 
 
 # --------------------------------------------------------------------------------------------- design

@@ -20,8 +20,8 @@ from piezo_uio.files.atomic import STDOUT, write_target
 
 __all__ = ["output_format", "check_paths", "FORMATS", "DIR_OPTIONS"]
 
-#: The outputs generated inside a folder that the command creates (``estimate --out-dir``,
-#: ``identify --report``): their missing folders are allowed (not gone through with ``..``).
+#: The outputs generated inside a folder that the command creates (``--out-dir``; ``--report`` is
+#: identify's old spelling of it): their missing folders are allowed (not gone through with ``..``).
 DIR_OPTIONS = frozenset({"--out-dir", "--report"})
 
 #: Extensions (lower case) accepted for each kind of output, and the format each one means.

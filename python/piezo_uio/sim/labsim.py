@@ -514,7 +514,8 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
     model, report = identify_model(*(logs[k] for k in LOG_NAMES), report_dir=out_dir)
     model.save(os.path.join(out_dir, "identified_model.json"))
     echo("end-to-end on the lab-like plant (Preisach-type hysteresis, creep, perturbed dynamics, 1.5 kHz sensor, "
-         "16-bit, 5 nm noise):")
+         "16-bit, 5 nm noise; the README's lab table is measured on a perturbed variant of it, so its figures "
+         "differ from these):")
     echo(format_identification_report(report))
     S_true = plant.compliance
     S_id = np.asarray(model.compliance)
@@ -548,7 +549,7 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
                                                         title=f"Lab-like plant: {_TITLES.get(name, name)}",
                                                         marks=steps or None, U=ch.U))
     echo("estimation on the validation logs (mN, y / z):")
-    echo("  log          max               max excl. 30 ms after steps   RMS            target")
+    echo("  log          max               max excl. 30 ms after steps   RMS            bound the tests check")
     targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.05 (tracking)",
                "combined": "RMS <= 0.4 (sines + pushes)", "null_force_remanent": "max excl. <= 0.3",
                "pushes_remanent": "RMS <= 0.05 (tracking)", "combined_remanent": "RMS <= 0.3 (sines + pushes)"}
@@ -559,7 +560,7 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
         echo(f"  {name:11s}  {m['max'][0]:6.3f} / {m['max'][1]:6.3f}   {m['max_excluding'][0]:6.3f} / "
              f"{m['max_excluding'][1]:6.3f}               {m['rms'][0]:6.3f} / {m['rms'][1]:6.3f}   "
              f"{targets.get(name, '')}")
-    echo(f"  direct compliance error {sp_err[0, 0]:+.2f} / {sp_err[1, 1]:+.2f} %   target within 2 %; Gamma classes "
+    echo(f"  direct compliance error {sp_err[0, 0]:+.2f} / {sp_err[1, 1]:+.2f} %   (tests check: within 2 %); Gamma classes "
          "chosen: " + ", ".join(f"{k} {v}" for k, v in model.hysteresis_kinds().items()))
     for name in REMANENT_NAMES:
         st = starts.get(name)
