@@ -154,7 +154,7 @@ def _args(p, **swap):
 
 @pytest.mark.parametrize("swap, words", [
     ({"step_y": "step_z"}, ["step_z.csv", "step-y"]),
-    ({"sine_z": "sine_y"}, ["sine_y.csv", "sine-z"]),
+    ({"sine_z": "sine_y"}, ["sine_y.csv", "quasistatic-z"]),  # (the option's name, --quasistatic-z)
     ({"push_y": "push_z"}, ["push_z.csv", "push-y"]),
     ({"push_y": "step_y"}, ["step_y.csv", "force"]),
     ({"sine_y": "step_y"}, ["step_y.csv", "sine"]),

@@ -87,7 +87,7 @@ def test_identify_with_a_known_compliance_needs_no_pushes(tmp_path, lab_logs, ca
     out = tmp_path / "m.json"
     args = ["identify", "--step-y", lab_logs["step_y"], "--step-z", lab_logs["step_z"], "--quasistatic-y",
             lab_logs["sine_y"], "--quasistatic-z", lab_logs["sine_z"], "--compliance", "0.84,0.035,0.024,1.06",
-            "-o", str(out), "--hysteresis", "pi", "--order", "3"]
+            "-o", str(out), "--hysteresis", "pi", "--order", "3", "--method", "oe"]
     if FULL:
         args += ["--out-dir", str(tmp_path / "figs")]
     assert main(args) == 0

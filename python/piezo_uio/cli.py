@@ -137,7 +137,7 @@ def cmd_demo(args) -> int:
     if os.path.lexists(args.out_dir) and not os.path.isdir(args.out_dir):
         raise PiezoUIOError(f"--out-dir {args.out_dir}: exists and is not a directory")
 
-    echo = (lambda msg: None) if args.quiet else _echo
+    echo = _warnings_only if args.quiet else _echo  # (-q: the warnings still, on stderr)
     estimation = None
     if not args.no_estimation:
         from piezo_uio.sim.demo_estimation import estimation_demo as estimation
@@ -424,7 +424,8 @@ def _parser() -> argparse.ArgumentParser:
             ("--quasistatic-z", "--sine-z", True, "quasi-static Uz"),
             ("--push-y", None, False, "pushes in y at U = 0, with Fy, Fz"),
             ("--push-z", None, False, "pushes in z at U = 0, with Fy, Fz")):
-        i.add_argument(opt, *([alias] if alias else []), required=req, metavar="LOG", help=f"log: {what}" + ("" if req else " (default: none)"))
+        i.add_argument(opt, *([alias] if alias else []), required=req, metavar="LOG",
+                       help=f"log: {what}" + ("" if req else " (default: none)"))
     i.add_argument("--compliance", metavar="FILE|C",
                    help="known s_p: a model/observer file or Cyy,Cyz,Czy,Czz [um/mN] (default: pushes)")
     i.add_argument("-o", "--output", required=True, metavar="OUT", help="model file to write (.json)")
@@ -478,6 +479,22 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _LevelFormatter(logging.Formatter):
+    """``piezo-uio: warning: ...`` for a logged warning, ``piezo-uio: ...`` for a note (-v)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
+        return f"piezo-uio: {level}{record.getMessage()}"
+
+
+def _warnings_only(msg: str) -> None:
+    """The echo of ``-q``: of a block of status lines only its warnings, on stderr."""
+    for line in str(msg).splitlines():
+        text = line.strip()
+        if text.lower().startswith("warning:"):
+            print(f"piezo-uio: warning: {text[8:].strip()}", file=sys.stderr, flush=True)
+
+
 def _single_threaded_blas() -> None:
     """One BLAS thread unless the user chose otherwise: the tool's matrices are small (20 states), and
     OpenBLAS's idle threads spin on the cores that the estimate pipeline's reader, observer and writer
@@ -502,8 +519,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.quiet = getattr(args, "quiet", False)
     if args.verbose and args.quiet:
         parser.error("-v/--verbose and -q/--quiet exclude each other")
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="piezo-uio: %(message)s")
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.setFormatter(_LevelFormatter())
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -48,11 +48,15 @@ from typing import Callable
 import numpy as np
 import scipy.signal
 
-from piezo_uio.identification.checks import LOG_NAMES
+from piezo_uio.identification.checks import LOG_LABELS, LOG_NAMES
 from piezo_uio.model.conventions import TRANSFERS, input_index, output_index
 
-__all__ = ["LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "calibration_signals", "validation_signals",
-           "write_lab_logs", "end_to_end", "LOG_NAMES", "VALIDATION_NAMES"]
+#: the file names of the calibration logs: the excitation profiles' and identify's words (quasistatic_y.csv
+#: for --quasistatic-y)
+LOG_FILES = {k: LOG_LABELS[k].replace("-", "_") for k in LOG_NAMES}
+
+__all__ = ["LOG_FILES", "LAB_DEFAULTS", "LabPlant", "EverettPreisach", "log_creep", "calibration_signals",
+           "validation_signals", "write_lab_logs", "end_to_end", "LOG_NAMES", "VALIDATION_NAMES"]
 
 #: The plant's parameters (see the module doc).
 LAB_DEFAULTS = {
@@ -461,7 +465,7 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
             cols += [sim["F_meas"][:, 0], sim["F_meas"][:, 1]]
             header += ["Fy", "Fz"]
         comments = ["piezo_uio.sim.labsim: lab-like plant (Preisach-type hysteresis, creep, perturbed D, 1.5 kHz sensor, "
-                    f"16-bit, {plant.params['noise_rms'] * 1e3:g} nm noise), seed {seed}", f"log: {name}"]
+                    f"16-bit, {plant.params['noise_rms'] * 1e3:g} nm noise), seed {seed}", f"log: {LOG_FILES.get(name, name)}"]
         if name in REMANENT_NAMES:
             comments.append(f"remanent start: an earlier excursion to Uy {REMANENT_LEVELS[0]:g} V, Uz "
                             f"{REMANENT_LEVELS[1]:g} V and back, {REMANENT_REST_S:g} s before the log (not in it)")
@@ -470,7 +474,7 @@ def write_lab_logs(out_dir, seed: int = 0, plant: LabPlant | None = None, digits
         if any(saturated[name]):
             comments.append(f"saturated samples (ADC range +-{plant.params['adc_range']:g} um): "
                             f"y {saturated[name][0]}, z {saturated[name][1]}")
-        path = os.path.join(out_dir, f"{name}.csv")
+        path = os.path.join(out_dir, f"{LOG_FILES.get(name, name)}.csv")
         write_csv_atomic(path, header, [np.column_stack(cols)], digits=digits, comments=comments)
         paths[name] = path
     write_lab_logs.last_saturated = saturated
