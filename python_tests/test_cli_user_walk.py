@@ -122,3 +122,26 @@ def test_design_report_gives_force_noise_in_mN(capsys, tmp_path):
     assert "uN" not in text and "mN RMS at 5 nm sensor noise" in text.splitlines()[0]
     rep = json.loads((tmp_path / "o.json").read_text())["report"]
     assert f"{rep['expected_force_noise_rms_mN'][0]:.2g}" in text.splitlines()[0]
+
+
+def test_a_logged_warning_reads_as_one_and_quiet_keeps_it(tmp_path, capsys):
+    """simulate / identify read their logs whole: the reader's warning goes through the log, once, as
+    'piezo-uio: warning: FILE: ...' with -q too."""
+    import subprocess
+    import sys
+
+    log = _log(tmp_path / "hv.csv")
+    r = subprocess.run([sys.executable, "-m", "piezo_uio", "simulate", "paper", log, "-o", str(tmp_path / "s.csv"),
+                        "-q"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout == ""
+    err = [ln for ln in r.stderr.splitlines() if ln]
+    assert len(err) == 1 and err[0].startswith("piezo-uio: warning: ") and err[0].count("hv.csv") == 1, err
+
+
+def test_quiet_demo_keeps_the_warnings_of_its_status_lines(capsys):
+    from piezo_uio.cli import _warnings_only
+
+    _warnings_only("end-to-end on the lab-like plant:\nverdict: ...\nWARNING: the identified model is not strongly "
+                   "detectable\n  table row")
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err == "piezo-uio: warning: the identified model is not strongly detectable\n"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -122,6 +124,8 @@ def test_end_to_end_writes_logs_and_plots(e2e, request):
         assert len(ch.t) > 1000
     assert all(str(f).endswith(".png") for f in files) and len(files) >= 6
     assert (out / "identified_model.json").exists()
+    # the calibration logs named as identify's options and the excitation profiles
+    assert Path(res["logs"]["sine_y"]).name == "quasistatic_y.csv" and Path(res["logs"]["step_z"]).name == "step_z.csv"
     text = "\n".join(lines)
     print(text)
     assert "null_force" in text and "ARMAX" in text
