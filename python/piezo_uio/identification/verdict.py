@@ -91,8 +91,9 @@ def _action(report, errors, unvalidated) -> str:
     if noise and worst is not None and worst["heldout_rms_um"] <= NOISE_FACTOR * max(noise):
         return ("none in these logs: the held-out error is at the sensor's noise (the push fit's residual "
                 f"{max(noise):.2g} um)")
-    return ("cover the voltage range the controller will use with the quasi-static logs "
-            "('piezo-uio excitation --amplitude'), or try --hysteresis everett+creep with more cells")
+    return ("record the quasi-static logs over the whole voltage range the controller will use and with more "
+            "periods ('piezo-uio excitation --amplitude V --periods N'): the held-out error is above the sensor's "
+            "noise")
 
 
 def _mN(v) -> str:
