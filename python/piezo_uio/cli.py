@@ -377,7 +377,7 @@ def _parser() -> argparse.ArgumentParser:
 
     d = add("demo", verbose="demo", help="the paper's experiments in simulation")
     d.add_argument("--out-dir", "--out", default="piezo_uio_demo", metavar="DIR",
-                   help="output folder: PNG figures, the lab logs (~70 MB) (default %(default)s)")
+                   help="output folder: PNG figures, the lab logs (~77 MB) (default %(default)s)")
     d.add_argument("--no-estimation", action="store_true",
                    help="calibration experiments only (Figs. 2, 3) (default: force estimation too)")
     d.add_argument("--no-end-to-end", action="store_true",
