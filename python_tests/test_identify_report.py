@@ -62,9 +62,9 @@ def test_the_report_opens_with_its_verdict_in_mN_per_axis():
     assert first.startswith("verdict: a null-force estimate within about")
     err = axis_errors(rep)
     # Fy: the transfers into y (yy and yz) added: RMS as independent errors, max as the worst case
-    one = 0.05 / 0.84
-    assert err["Fy"][0] == pytest.approx(np.hypot(one, one), rel=1e-12)
-    assert err["Fy"][1] == pytest.approx(8 * one, rel=1e-12)
+    one = 0.05 / 0.84  # each transfer's held-out RMS in mN (the table's figure); its max is 4 x that
+    assert err["Fy"][0] == pytest.approx(np.hypot(one, one), rel=1e-12)  # (rounding only)
+    assert err["Fy"][1] == pytest.approx(8 * one, rel=1e-12)  # 4 + 4: the worst case adds the maxima
     assert f"{err['Fy'][1]:.3f} / {err['Fz'][1]:.3f} mN (Fy / Fz)" in first
     head = "\n".join(text.splitlines()[:5])
     assert "Gamma everett+creep 24 (yy, yz, zy, zz)" in head and "compliance from the pushes" in head

@@ -26,7 +26,8 @@ import sys
 from typing import Sequence
 
 from piezo_uio import __version__
-from piezo_uio.cli_help import Formatter, add_help_options, finish_help, more
+from piezo_uio.cli_help import Formatter, LevelFormatter, add_help_options, finish_help, folder_mb, more
+from piezo_uio.cli_help import warnings_only as _warnings_only
 from piezo_uio.errors import PiezoUIOError, UsageError
 
 _LOG = logging.getLogger("piezo_uio")
@@ -150,15 +151,10 @@ def cmd_demo(args) -> int:
         where = os.path.join(args.out_dir, "end_to_end")
         e2e = end_to_end(where, echo=echo)
         echo("wrote: " + ", ".join(os.path.relpath(f, args.out_dir) for f in e2e) + f" in {args.out_dir}")
-        echo(f"and the lab-like logs ({_folder_mb(os.path.join(where, 'lab_logs')):.0f} MB of CSV, for identify and "
+        echo(f"and the lab-like logs ({folder_mb(os.path.join(where, 'lab_logs')):.0f} MB of CSV, for identify and "
              f"estimate by hand) in {os.path.join(where, 'lab_logs')}, the model in "
              f"{os.path.join(where, 'identified_model.json')}")
     return 0
-
-
-def _folder_mb(path: str) -> float:
-    """The size of the files in ``path`` [MB]."""
-    return sum(e.stat().st_size for e in os.scandir(path) if e.is_file()) / 1e6 if os.path.isdir(path) else 0.0
 
 
 # --------------------------------------------------------------------------------------------- design
@@ -479,22 +475,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _LevelFormatter(logging.Formatter):
-    """``piezo-uio: warning: ...`` for a logged warning, ``piezo-uio: ...`` for a note (-v)."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
-        return f"piezo-uio: {level}{record.getMessage()}"
-
-
-def _warnings_only(msg: str) -> None:
-    """The echo of ``-q``: of a block of status lines only its warnings, on stderr."""
-    for line in str(msg).splitlines():
-        text = line.strip()
-        if text.lower().startswith("warning:"):
-            print(f"piezo-uio: warning: {text[8:].strip()}", file=sys.stderr, flush=True)
-
-
 def _single_threaded_blas() -> None:
     """One BLAS thread unless the user chose otherwise: the tool's matrices are small (20 states), and
     OpenBLAS's idle threads spin on the cores that the estimate pipeline's reader, observer and writer
@@ -520,7 +500,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.verbose and args.quiet:
         parser.error("-v/--verbose and -q/--quiet exclude each other")
     handler = logging.StreamHandler()
-    handler.setFormatter(_LevelFormatter())
+    handler.setFormatter(LevelFormatter())
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, handlers=[handler])
     if not getattr(args, "func", None):
         parser.print_help()

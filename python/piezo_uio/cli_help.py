@@ -1,4 +1,4 @@
-"""The command line's help: one screen per command (24 lines at 80 columns), and the rest on request.
+"""The command line's help and console helpers: one screen per command (24 lines at 80 columns), and the rest on request.
 
 ``piezo-uio COMMAND --help`` lists the common options; ``--help-all`` every option. An option of the long
 help only is added with ``help=more("...")``: it is parsed the same way, only left out of the short help.
@@ -9,8 +9,12 @@ Old spellings of an option (``--sine-y`` for ``--quasistatic-y``, ``--out`` and 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
+import sys
 
-__all__ = ["ALIASES", "Formatter", "more", "add_help_options", "finish_help"]
+__all__ = ["ALIASES", "Formatter", "more", "add_help_options", "finish_help", "LevelFormatter", "warnings_only",
+           "folder_mb"]
 
 #: old spellings that still work, hidden from the help: {alias: the option's name}
 ALIASES = {"--sine-y": "--quasistatic-y", "--sine-z": "--quasistatic-z", "--out": "--out-dir",
@@ -90,3 +94,24 @@ def finish_help(q: argparse.ArgumentParser) -> None:
             if "--help" in a.option_strings:
                 a.help = "this help; --help-all: every option"
         q.add_argument("--help-all", action=_HelpAll, help=more("every option (default: off)"))
+
+
+class LevelFormatter(logging.Formatter):
+    """``piezo-uio: warning: ...`` for a logged warning, ``piezo-uio: ...`` for a note (-v)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
+        return f"piezo-uio: {level}{record.getMessage()}"
+
+
+def warnings_only(msg: str) -> None:
+    """The echo of ``-q``: of a block of status lines only its warnings, on stderr."""
+    for line in str(msg).splitlines():
+        text = line.strip()
+        if text.lower().startswith("warning:"):
+            print(f"piezo-uio: warning: {text[8:].strip()}", file=sys.stderr, flush=True)
+
+
+def folder_mb(path: str) -> float:
+    """The size of the files in ``path`` [MB]."""
+    return sum(e.stat().st_size for e in os.scandir(path) if e.is_file()) / 1e6 if os.path.isdir(path) else 0.0
