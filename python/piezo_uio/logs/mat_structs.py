@@ -10,8 +10,12 @@
 
 (A numeric matrix with 5 or 7 columns is read by :func:`piezo_uio.logs.signals.matrix_signals`.)
 
-The variables are loaded with ``scipy.io.loadmat`` (whole, within the MAT v5 size bound) once the strict
-parser of :mod:`~piezo_uio.logs.mat5` has checked the file's element structure.
+The mapping is the same for both containers: for MAT v5 the variables are loaded with
+``scipy.io.loadmat`` (whole, within the MAT v5 size bound) once the strict parser of
+:mod:`~piezo_uio.logs.mat5` has checked the file's element structure; for v7.3
+(:mod:`~piezo_uio.logs.mat73`) the structs are walked through their HDF5 object references and the long
+numeric arrays stay in the file as *lazy arrays* (``shape`` and ``dtype`` in MATLAB's order, ``vector()``
+and ``column(j)``: sliceable 1-D views read block by block).
 """
 
 from __future__ import annotations
@@ -37,13 +41,40 @@ def _text(v: Any) -> str:
     return str(arr.reshape(-1)[0])
 
 
-def _vector(v: Any, where: str) -> np.ndarray:
-    arr = np.asarray(v)
+def _lazy(v: Any) -> bool:
+    """Whether ``v`` is a lazy array of a v7.3 file (read block by block) rather than a loaded value."""
+    return hasattr(v, "column") and hasattr(v, "vector")
+
+
+def _numeric(v: Any, where: str) -> Any:
+    arr = v if _lazy(v) else np.asarray(v)
     if arr.dtype.kind not in "biuf":
-        raise LogError(f"{where}: not a real numeric vector (type {arr.dtype})")
-    if arr.ndim > 1 and sum(1 for s in arr.shape if s != 1) > 1:
-        raise LogError(f"{where}: not a vector (shape {arr.shape})")
+        raise LogError(f"{where}: not a real numeric array (type {arr.dtype})")
+    return arr
+
+
+def _vector(v: Any, where: str) -> Any:
+    arr = _numeric(v, where)
+    if len(arr.shape) > 1 and sum(1 for s in arr.shape if s != 1) > 1:
+        raise LogError(f"{where}: not a vector (shape {tuple(arr.shape)})")
+    if _lazy(arr):
+        return arr.vector()
     return arr.reshape(-1).astype(np.float64, copy=False)
+
+
+def _columns(v: Any, n: int, where: str) -> list[Any]:
+    """The columns of ``v`` (an n x m matrix, or a vector of n samples) as 1-D vectors."""
+    arr = _numeric(v, where)
+    shape = tuple(arr.shape)
+    if len(shape) <= 1 or (len(shape) == 2 and 1 in shape and shape[0] != n):
+        vec = _vector(arr, where)
+        if vec.shape[0] == n:
+            return [vec]
+    elif len(shape) == 2 and shape[0] == n:
+        if _lazy(arr):
+            return [arr.column(j) for j in range(shape[1])]
+        return [arr[:, j].astype(np.float64) for j in range(shape[1])]
+    raise LogError(f"{where} has shape {shape}, not (time samples {n}, columns)")
 
 
 def _items(v: Any) -> list[Any]:
@@ -84,25 +115,17 @@ def _simulink(var: str, rec: dict, path: str) -> tuple[list[Signal], dict[str, S
             raise LogError(f"{path}: {var}.signals({k}) has no values field")
         field = f"{var}.signals({k})"
         name = _text(sig.get("label", "")) or _text(sig.get("blockName", "")) or field
-        vals = np.asarray(sig["values"])
-        if vals.dtype.kind not in "biuf":
-            raise LogError(f"{path}: {field}.values ({name}) is not real numeric (type {vals.dtype})")
-        if vals.ndim == 1 or (vals.ndim == 2 and 1 in vals.shape and vals.shape[0] != t.shape[0]):
-            vals = vals.reshape(-1, 1)
-        if vals.ndim != 2 or vals.shape[0] != t.shape[0]:
-            raise LogError(f"{path}: {field}.values ({name}) has shape {vals.shape}, not (time samples "
-                           f"{t.shape[0]}, columns)")
-        m = vals.shape[1]
-        for j in range(m):
+        columns = _columns(sig["values"], t.shape[0], f"{path}: {field}.values ({name})")
+        m = len(columns)
+        for j, col in enumerate(columns):
             suffix = f":{j + 1}" if m > 1 else ""
-            signals.append(Signal(name + suffix, vals[:, j].astype(np.float64), None, base,
-                                  aliases=(field + suffix, f"{field}.values{suffix}")))
+            signals.append(Signal(name + suffix, col, None, base, aliases=(field + suffix, f"{field}.values{suffix}")))
     return signals, times
 
 
 def struct_signals(data: dict, path: str) -> tuple[list[Signal], dict[str, Signal]]:
-    """The signals and time bases of the ControlDesk and Simulink structs among ``data`` (loadmat's
-    ``simplify_cells`` output: variable name -> value)."""
+    """The signals and time bases of the ControlDesk and Simulink structs among ``data`` (variable name ->
+    value: loadmat's ``simplify_cells`` output, or the same shapes from a v7.3 file with lazy arrays)."""
     signals: list[Signal] = []
     times: dict[str, Signal] = {}
     for var, rec in data.items():
