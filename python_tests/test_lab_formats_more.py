@@ -148,3 +148,20 @@ def test_mat73_recording_is_streamed(tmp_path):
             got = sum(len(c) for c in r.iter_chunks())
     assert got == n
     assert sizes and max(sizes) <= 4096  # every read is one block of one signal, never a whole dataset
+
+
+# ------------------------------------------------------------------------------------------ MDF3
+@pytest.mark.parametrize("ext", [".mdf", ".dat"])
+def test_mdf3_reads_the_same_numbers_as_csv(tmp_path, ref, ext):
+    asammdf = _need("asammdf")
+    cols, reference = ref
+    mdf = asammdf.MDF(version="3.30")
+    mdf.append([asammdf.Signal(cols[c], cols["t"], name=f"Model Root/Plant IO/{c}", unit="um" if c in "yz" else "")
+                for c in COLS[1:]], acq_name="raster")
+    p = tmp_path / f"a{ext}"
+    mdf.save(p, overwrite=True)
+    mdf.close()
+    with open(p, "rb") as f:
+        assert f.read(8) == b"MDF     " and b"3.30" in f.read(16)  # what asammdf wrote is MDF 3.30
+    r = _same(p, reference, "mdf")
+    assert r.info.units == {"t": "s", "y": "um", "z": "um"}  # (MDF3 keeps units in the conversion block)

@@ -1,7 +1,8 @@
 """The ASAM MDF log reader (``.mf4``, ``.mdf``, ``.dat`` from ControlDesk, CANape, INCA), with asammdf.
 
-Every channel that is not a master (time) channel is a signal named as the file names it (ControlDesk
-writes paths: ``Model Root/Plant IO/Uy``, matched by the last component), with its unit; its time base
+MDF4 and MDF3 (3.x, e.g. the 3.30 asammdf writes). Every channel that is not a master (time) channel is a
+signal named as the file names it (ControlDesk writes paths: ``Model Root/Plant IO/Uy``, matched by the
+last component), with its unit (the channel's, else its conversion's: MDF3 keeps it there); its time base
 is the master channel of its channel group. The signals a log uses must share one group's time base;
 a log that spreads them over several groups is refused naming the groups (export them onto one raster).
 A group's records are read once, in fragments of 8 MB, and each channel's samples taken out of them
@@ -39,6 +40,12 @@ def _group_name(mdf: Any, g: int) -> str:
     cg = mdf.groups[g].channel_group
     name = getattr(cg, "acq_name", "") or ""
     return f"group {g} ({name})" if name else f"group {g}"
+
+
+def _unit(ch: Any) -> str | None:
+    """A channel's unit: its own (MDF4), else its conversion's (where MDF3 keeps it, and MDF4 may)."""
+    conv = getattr(ch, "conversion", None)
+    return getattr(ch, "unit", "") or (getattr(conv, "unit", "") if conv is not None else "") or None
 
 
 def _clean(samples: Any, invalid: Any) -> Any:
@@ -156,7 +163,7 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
                 return reader.samples(i)
 
             tch = group.channels[master]
-            times[base] = Signal(tch.name, ChunkedVector(chunks, n, f"{path}: {base} time"), tch.unit or None, base)
+            times[base] = Signal(tch.name, ChunkedVector(chunks, n, f"{path}: {base} time"), _unit(tch), base)
             keys[id(times[base].data)] = (reader, master)
             for i, ch in enumerate(group.channels):
                 if i == master or not ch.name:
@@ -166,7 +173,7 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
                     return reader.samples(i)
 
                 signals.append(Signal(ch.name, ChunkedVector(chunks_i, n, f"{path}: signal {ch.name}"),
-                                      ch.unit or None, base))
+                                      _unit(ch), base))
                 keys[id(signals[-1].data)] = (reader, i)
         src = signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=close)
         for vec in src.vectors.values():  # the channels the log reads share their groups' fragments
