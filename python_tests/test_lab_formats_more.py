@@ -158,9 +158,9 @@ def test_mdf3_reads_the_same_numbers_as_csv(tmp_path, ref, ext):
     mdf = asammdf.MDF(version="3.30")
     mdf.append([asammdf.Signal(cols[c], cols["t"], name=f"Model Root/Plant IO/{c}", unit="um" if c in "yz" else "")
                 for c in COLS[1:]], acq_name="raster")
-    p = tmp_path / f"a{ext}"
-    mdf.save(p, overwrite=True)
+    mdf.save(tmp_path / "a.mdf", overwrite=True)
     mdf.close()
+    p = (tmp_path / "a.mdf").rename(tmp_path / f"a{ext}")  # (asammdf names its MDF3 files .mdf; INCA writes .dat)
     with open(p, "rb") as f:
         assert f.read(8) == b"MDF     " and b"3.30" in f.read(16)  # what asammdf wrote is MDF 3.30
     r = _same(p, reference, "mdf")
