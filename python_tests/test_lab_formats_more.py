@@ -165,3 +165,109 @@ def test_mdf3_reads_the_same_numbers_as_csv(tmp_path, ref, ext):
         assert f.read(8) == b"MDF     " and b"3.30" in f.read(16)  # what asammdf wrote is MDF 3.30
     r = _same(p, reference, "mdf")
     assert r.info.units == {"t": "s", "y": "um", "z": "um"}  # (MDF3 keeps units in the conversion block)
+
+
+# ------------------------------------------------------------------------------------------ the model's ranges
+def _ranged_model(volts):
+    from piezo_uio.model.model import Model
+    from piezo_uio.model.paper import paper_model
+
+    base = paper_model()
+    return Model(base.sample_time, dict(base.dynamics), base.compliance, dict(base.hysteresis),
+                 voltage_range={"Uy": (-volts, volts), "Uz": (-volts, volts)})
+
+
+def _warnings(path, model=None, **kw):
+    from piezo_uio.hysteresis.front_end import model_ranges
+
+    with logs.open_log(path, ranges=model_ranges(model) if model is not None else None, **kw) as r:
+        r.read_all()
+        return r.warnings
+
+
+def test_model_ranges_from_the_voltage_range_and_the_gains():
+    from piezo_uio.hysteresis.front_end import model_ranges
+    from piezo_uio.model.paper import paper_model
+
+    r = model_ranges(paper_model())
+    assert r["Uy"] == r["Uz"] == 10.0  # no calibrated range: the +-10 V drive range
+    assert 40 < r["y"] < 80 and 40 < r["z"] < 80  # the paper's cantilever: tens of um at 10 V
+    small = model_ranges(_ranged_model(2.0))
+    assert small["Uy"] == 2.0 and small["y"] < r["y"] / 3  # a fifth of the drive: a fraction of the stroke
+    with pytest.raises(TypeError, match="needs a Model"):
+        model_ranges({"Uy": 1})
+    with pytest.raises(ValueError, match=r"ranges\['y'\] must be a positive number"):
+        logs.open_log("x.csv", ranges={"Uy": 1.0, "Uz": 1.0, "y": -1.0, "z": 1.0})
+
+
+@pytest.mark.parametrize("unit,factor,hint", [("m", 1e-6, "m or mm"), ("mm", 1e-3, "m or mm"), ("nm", 1e3, "nm")])
+def test_displacement_in_another_unit_warns_against_the_model(tmp_path, ref, unit, factor, hint):
+    from piezo_uio.model.paper import paper_model
+
+    cols, _ = ref
+    c = dict(cols)
+    c["y"] = cols["y"] * factor  # written without a unit
+    p = _csv(tmp_path / f"{unit}.csv", c)
+    w = " ".join(_warnings(p, paper_model()))
+    assert "column y: no unit given" in w and "implausible for the model (range 58.4 um)" in w, w
+    assert f"is it in {hint}?" in w and "column z" not in w
+    if unit == "mm":  # the fixed ranges (1 nm to 1 cm) let a log in mm through: only the model's range tells
+        assert _warnings(p) == []
+    assert _warnings(_csv(tmp_path / "ok.csv", cols), paper_model()) == []
+    c = {k: v for k, v in cols.items()}
+    for k in ("y", "z", "Uy", "Uz"):
+        c[k] = cols[k] * 1e-3  # a log at 1/1000 of the drive and of the stroke: small, not another unit
+    assert _warnings(_csv(tmp_path / "rest.csv", c), paper_model()) == []
+
+
+def test_voltage_in_mv_warns_against_the_models_calibrated_range(tmp_path, ref):
+    cols, _ = ref
+    c = dict(cols)
+    for k in ("Uy", "Uz"):
+        c[k] = cols[k] / 9 * 1e3  # +-1 V in mV, written without a unit
+    for k in ("y", "z"):
+        c[k] = cols[k] / 9
+    p = _csv(tmp_path / "mv.csv", c)
+    model = _ranged_model(1.0)
+    w = " ".join(_warnings(p, model))
+    assert "column Uy: no unit given" in w and "implausible for the model (range 1 V)" in w and "mV" in w, w
+    assert not any("column Uy: no unit" in x for x in _warnings(p))  # up to 1 kV passes the fixed range
+
+
+def test_npy_order_contradicted_by_the_models_ranges(tmp_path, ref):
+    from piezo_uio.hysteresis.front_end import model_ranges
+
+    cols, _ = ref
+    model = _ranged_model(2.0)
+    r = model_ranges(model)
+    c = dict(cols)
+    for k in ("Uy", "Uz"):
+        c[k] = cols[k] / np.abs(cols[k]).max() * r["Uy"]  # the model's voltage range
+    for k in ("y", "z"):
+        c[k] = cols[k] / np.nanmax(np.abs(cols[k])) * r["y"]  # and its displacement range (~11 um)
+    p = tmp_path / "s.npy"
+    np.save(p, np.column_stack([c[k] for k in ("t", "y", "z", "Uy", "Uz")]))  # displacements first
+    w = _warnings(p, model, expected_ts=None)
+    assert any("read by position" in x and "model's displacement range" in x for x in w), w
+    assert not any("read by position" in x for x in _warnings(p))  # under 20 V: the fixed rule cannot tell
+    np.save(p, np.column_stack([c[k] for k in ("t", "Uy", "Uz", "y", "z")]))
+    assert not any("read by position" in x for x in _warnings(p, model))
+
+
+@pytest.mark.parametrize("smooth", [False, True])
+def test_estimate_warns_against_its_models_range(tmp_path, capsys, smooth):
+    from piezo_uio.cli import main
+    from piezo_uio.logs import LogChunk, write_log_csv
+    from piezo_uio.model.loader import load_model
+    from piezo_uio.runtime.plant import Plant
+
+    model = load_model("paper")
+    t = np.arange(2000) * model.sample_time
+    U = np.c_[8 * np.sin(2 * np.pi * 20 * t), 3 * np.cos(2 * np.pi * 13 * t)]
+    delta = Plant(model).simulate(U, np.zeros_like(U)) * 1e-3  # mm, the CSV says no unit
+    p = tmp_path / "mm.csv"
+    write_log_csv(p, LogChunk(t, U, delta, None, 0))
+    args = ["estimate", "paper", str(p), "-o", str(tmp_path / "e.csv"), "-q"] + (["--smooth"] if smooth else [])
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "column y: no unit given" in err and "implausible for the model" in err and "m or mm" in err, err

@@ -25,7 +25,7 @@ from piezo_uio.model.hysteresis_params import (
     parse_hysteresis_section,
 )
 
-__all__ = ["build_operator", "FrontEnd", "front_end", "sequential_reference"]
+__all__ = ["build_operator", "FrontEnd", "front_end", "model_ranges", "sequential_reference"]
 
 
 def build_operator(spec, sample_time: float | None = None, source: str = "<operator>"):
@@ -73,6 +73,28 @@ class FrontEnd:
 def front_end(model) -> FrontEnd:
     """The Python front end g = Gamma(U) of a model (every kind, with creep)."""
     return FrontEnd(model.hysteresis, model.sample_time)
+
+
+_DRIVE_RANGE = 10.0  # V: the drive range of a model without a calibrated voltage range (+-10 V)
+_SWEEP = 400  # samples per leg of the sweep that finds the displacement range
+
+
+def model_ranges(model) -> dict[str, float]:
+    """The magnitudes a log of ``model`` should have, per canonical column: Uy, Uz its voltage range
+    (the largest bound of ``voltage_range``, else the +-10 V drive range) [V]; y, z its displacement
+    range [um]: the largest |Gamma_i1(Uy)| + |Gamma_i2(Uz)| of the front end over a sweep of each input
+    0 -> +max -> -max -> +max (D has unit DC gain: the static gains are in Gamma). For the plausibility
+    checks of a log read without units (:func:`piezo_uio.logs.units.implausible`)."""
+    if not hasattr(model, "hysteresis") or not hasattr(model, "sample_time"):
+        raise TypeError(f"model_ranges needs a Model, got {type(model).__name__}")
+    vr = getattr(model, "voltage_range", None) or {}
+    volts = {c: max((abs(float(b)) for b in vr.get(c, ())), default=_DRIVE_RANGE) or _DRIVE_RANGE
+             for c in ("Uy", "Uz")}
+    legs = np.r_[np.linspace(0, 1, _SWEEP), np.linspace(1, -1, 2 * _SWEEP), np.linspace(-1, 1, 2 * _SWEEP)]
+    g = np.abs(front_end(model).run(np.c_[legs * volts["Uy"], legs * volts["Uz"]])).max(axis=0)
+    rows = {name: [TRANSFERS.index(k) for k in TRANSFERS if k[0] == name[0]] for name in ("y", "z")}
+    disp = {name: float(sum(g[i] for i in idx)) for name, idx in rows.items()}
+    return {**volts, **disp}
 
 
 def sequential_reference(params, u: Sequence[float], sample_time: float | None = None) -> np.ndarray:

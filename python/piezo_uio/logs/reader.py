@@ -54,8 +54,9 @@ class LogReader:
     def __init__(self, path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
                  expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
                  chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED,
-                 _block_bytes: int | None = None):
+                 ranges: Mapping[str, float] | None = None, _block_bytes: int | None = None):
         self.path = os.fspath(path)
+        self._ranges = _check_ranges(ranges)
         if int(chunk_size) < 1:
             raise ValueError("chunk_size must be >= 1")
         self.chunk_size = int(chunk_size)
@@ -107,9 +108,9 @@ class LogReader:
             sample_time=ts, raw_sample_time=ts_raw, t_start=self._t0, has_force=src.has_force,
             columns=dict(src.columns), resampled=self._resample, units=dict(src.units),
         )
-        self._notes = implausible(head, src.columns, src.units, self.path)
+        self._notes = implausible(head, src.columns, src.units, self.path, self._ranges)
         if getattr(src, "positional", False):
-            self._notes += order_warnings(head, self.path)
+            self._notes += order_warnings(head, self.path, self._ranges)
         # check the window here, so that errors near the start surface at open time
         self._head = [self._check(r) for r in head]
         if pending is not None:
@@ -300,9 +301,24 @@ class LogReader:
         self.close()
 
 
+def _check_ranges(ranges: Mapping[str, float] | None) -> dict[str, float] | None:
+    if ranges is None:
+        return None
+    if not isinstance(ranges, Mapping):
+        raise ValueError(f"ranges must be a mapping of Uy, Uz, y, z to magnitudes, got {type(ranges).__name__}")
+    out = {}
+    for c in ("Uy", "Uz", "y", "z"):
+        v = ranges.get(c)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
+            raise ValueError(f"ranges[{c!r}] must be a positive number, got {v!r}")
+        out[c] = float(v)
+    return out
+
+
 def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | None = None,
              expected_ts: float | None = None, ts_tolerance: float = 1e-3, resample: bool = False,
-             chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED) -> LogReader:
+             chunk_size: int = 1_000_000, required: Sequence[str] = REQUIRED,
+             ranges: Mapping[str, float] | None = None) -> LogReader:
     """Open a log (CSV, .mat, .npy, MDF4, TDMS, HDF5, Parquet, Feather) for streaming (see
     :mod:`piezo_uio.logs.reader`).
 
@@ -312,10 +328,13 @@ def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | No
     observer's sample time (s); a log whose Ts differs by more than ts_tolerance (relative) is refused with
     a LogError, unless resample=True (then it is resampled onto the expected grid). The header, the column
     names, the sample time and the first ~10^4 samples are checked here, so most bad files fail at open;
-    later errors are raised by iter_chunks. Raises LogError on bad input, ValueError on bad arguments.
+    later errors are raised by iter_chunks. ranges: the magnitudes a log of the model should have
+    (:func:`piezo_uio.hysteresis.front_end.model_ranges`), for the warnings on columns without a unit
+    that look like another unit or another order (default: fixed ranges). Raises LogError on bad input,
+    ValueError on bad arguments.
     """
     return LogReader(path, columns=columns, expected_ts=expected_ts, ts_tolerance=ts_tolerance,
-                     resample=resample, chunk_size=chunk_size, required=required)
+                     resample=resample, chunk_size=chunk_size, required=required, ranges=ranges)
 
 
 def read_log(path: str | os.PathLike[str], **kw: Any) -> LogChunk:

@@ -12,8 +12,9 @@ field metadata). Known units (case as written; ``u``, ``µ`` and ``μ`` all mean
 A unit of another quantity, or one not in the table, is refused naming the column. Values in the
 canonical unit are not touched (bit for bit); others are multiplied by the factor (:func:`scale_blocks`,
 applied once to every block a source yields, before any check). Without a unit, :func:`implausible`
-names columns whose magnitudes look like another unit (a displacement in metres reads as 1e-6 of the
-stroke).
+names columns whose magnitudes look like another unit for the model the log is read for (a displacement
+in metres reads as 1e-6 of the model's stroke), and :func:`order_warnings` a log read by position whose
+voltage columns carry the model's displacement range.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ _UNIT_SUFFIX = re.compile(r"^(.*?)\s*(?:\[([^\[\]]*)\]|\(([^()]*)\))\s*$")
 # magnitudes (in the canonical unit) beyond which a column without a unit looks like another unit
 _PLAUSIBLE = {"V": (0.0, 1e3), "um": (1e-3, 1e4)}  # (a voltage near 0 V is a log at rest, not another unit)
 _VOLTAGE_RANGE = 10.0  # V: the drive range of the model (+-10 V)
+# against the model's ranges: beyond 100x a range is another unit (mV, nm: 1000x), and so is a displacement
+# under 1/100 of what the model predicts for the log's voltages (mm: 1e-3, m: 1e-6)
+_LARGE, _SMALL = 100.0, 1e-2
 
 
 def unit_factor(unit: str | None, canon: str, where: str) -> float:
@@ -104,26 +108,38 @@ def scale_blocks(blocks: Iterator[RawBlock], factors: Mapping[str, float]) -> It
             close()
 
 
-def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping[str, str],
-                path: str) -> list[str]:
+def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping[str, str], path: str,
+                ranges: Mapping[str, float] | None = None) -> list[str]:
     """Warnings for columns without a unit in the file whose largest magnitude over ``raws`` (the first
-    samples) is far outside the range a piezo cantilever log has: voltages up to 1 kV, displacements of
-    1 nm to 1 cm. A displacement logged in metres (50e-6 for a 50 um stroke) is the case this catches."""
+    samples) looks like another unit.
+
+    With ``ranges`` (the model's: canonical column -> largest magnitude,
+    :func:`~piezo_uio.hysteresis.front_end.model_ranges`): a voltage beyond 100x the model's voltage
+    range (a log in mV), a displacement beyond 100x the model's
+    displacement range (nm), or under 1/100 of what the model predicts for the log's voltages (its
+    displacement range scaled by the log's largest voltage over the voltage range: a log in m reads as
+    1e-6 of it, in mm as 1e-3). Without them, fixed ranges: voltages up to 1 kV, displacements of 1 nm to
+    1 cm."""
     out = []
+    drive = _most([_largest(raws, c) / ranges[c] for c in ("Uy", "Uz")]) if ranges else math.nan
     for canon in ("Uy", "Uz", "y", "z"):
         if canon not in columns or units.get(canon):
             continue
         q = QUANTITY[canon]
-        vals = [column_views(r)[canon] for r in raws]
-        with np.errstate(invalid="ignore"):
-            finite = [np.abs(v[np.isfinite(v)]) for v in vals]
-        m = max((float(v.max()) for v in finite if v.size), default=math.nan)
-        lo, hi = _PLAUSIBLE[q]
-        if not math.isfinite(m) or m == 0.0 or lo <= m <= hi:
+        m = _largest(raws, canon)
+        if not math.isfinite(m) or m == 0.0:
+            continue
+        if ranges:
+            lo = 0.0 if q == "V" or not math.isfinite(drive) else _SMALL * ranges[canon] * min(drive, 1.0)
+            hi = _LARGE * ranges[canon]
+            what = f"for the model (range {ranges[canon]:.3g} {q})"
+        else:
+            (lo, hi), what = _PLAUSIBLE[q], f"in {q}"
+        if lo <= m <= hi:
             continue
         hint = {"V": "mV", "um": "m or mm" if m < lo else "nm"}[q]
         out.append(f"{path}: column {columns[canon]}: no unit given and its largest magnitude {m:.3g} is "
-                   f"implausible in {q} (is it in {hint}?); give the unit in the file, e.g. "
+                   f"implausible {what} (is it in {hint}?); give the unit in the file, e.g. "
                    f"'{canon} [{q}]'")
     return out
 
@@ -134,14 +150,36 @@ def _largest(raws: list[RawBlock], canon: str) -> float:
     return max((float(v.max()) for v in vals if v.size), default=math.nan)
 
 
-def order_warnings(raws: list[RawBlock], path: str) -> list[str]:
+def _most(values: list[float]) -> float:
+    """The largest of the finite ``values``; NaN when there is none (a column missing or all invalid)."""
+    return max((v for v in values if math.isfinite(v)), default=math.nan)
+
+
+def order_warnings(raws: list[RawBlock], path: str, ranges: Mapping[str, float] | None = None) -> list[str]:
     """Warnings for a log read by position (a plain .npy, a .mat matrix) whose first samples contradict
-    the order t, Uy, Uz, y, z: a voltage column beyond the drive range (+-10 V, by twice) while a
-    displacement column stays within it, which is what displacements and voltages swapped look like."""
-    u = max(_largest(raws, "Uy"), _largest(raws, "Uz"))
-    d = max(_largest(raws, "y"), _largest(raws, "z"))
-    if math.isfinite(u) and math.isfinite(d) and u > 2 * _VOLTAGE_RANGE and d <= _VOLTAGE_RANGE:
-        return [f"{path}: the columns are read by position (t, Uy, Uz, y, z[, Fy, Fz]) but the voltage "
-                f"columns reach {u:.3g} and the displacements only {d:.3g}: are the columns in another "
-                "order? Name them with --columns (e.g. Uy=data:4) or save a structured array"]
-    return []
+    the order t, Uy, Uz, y, z.
+
+    With ``ranges`` (the model's, :func:`~piezo_uio.hysteresis.front_end.model_ranges`): the voltage
+    columns carry the model's displacement range and the displacement columns its voltage range, a better fit by more than 10x
+    (the sum of the log ratios to the two ranges; when the two ranges are within ~3x of each other the
+    data cannot tell). Without them: a voltage column beyond the drive range (+-10 V, by twice) while a
+    displacement column stays within it."""
+    u = _most([_largest(raws, "Uy"), _largest(raws, "Uz")])
+    d = _most([_largest(raws, "y"), _largest(raws, "z")])
+    if not (math.isfinite(u) and math.isfinite(d) and u > 0 and d > 0):
+        return []
+    if ranges:
+        vr, dr = max(ranges["Uy"], ranges["Uz"]), max(ranges["y"], ranges["z"])
+        as_is = abs(math.log(u / vr)) + abs(math.log(d / dr))
+        swapped = abs(math.log(u / dr)) + abs(math.log(d / vr))
+        contradicted = swapped + math.log(10.0) < as_is
+        reach = (f"{u:.3g}, about the model's displacement range ({dr:.3g} um), and the displacements {d:.3g}, "
+                 f"about its voltage range ({vr:.3g} V)")
+    else:
+        contradicted = u > 2 * _VOLTAGE_RANGE and d <= _VOLTAGE_RANGE
+        reach = f"{u:.3g} and the displacements only {d:.3g}"
+    if not contradicted:
+        return []
+    return [f"{path}: the columns are read by position (t, Uy, Uz, y, z[, Fy, Fz]) but the voltage "
+            f"columns reach {reach}: are the columns in another "
+            "order? Name them with --columns (e.g. Uy=data:4) or save a structured array"]

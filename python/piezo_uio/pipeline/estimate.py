@@ -17,6 +17,7 @@ import numpy as np
 
 from piezo_uio.errors import LogError, PiezoUIOError
 from piezo_uio.files.outputs import check_paths
+from piezo_uio.hysteresis.front_end import model_ranges
 from piezo_uio.logs import BufferPool, EstimateWriter, open_log, progress
 from piezo_uio.pipeline.outputs import (
     ESTIMATE_SUFFIX,
@@ -53,11 +54,12 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
 
     est = Estimator(observer)
     fresh = new_outputs(output, plot, summary)
+    model = est.model if est.model is not None else observer.model
+    ranges = model_ranges(model) if model is not None else None  # (the unit and order warnings)
     with open_log(log_path, columns=columns, expected_ts=observer.Ts, resample=resample,
-                  chunk_size=chunk_size) as reader:
+                  chunk_size=chunk_size, ranges=ranges) as reader:
         info = reader.info
-        tally = LogTally(est.model if est.model is not None else observer.model, info.has_force, bool(plot),
-                         info.n_samples or info.n_samples_estimate)
+        tally = LogTally(model, info.has_force, bool(plot), info.n_samples or info.n_samples_estimate)
         acc, buf = tally.errors, tally.plot
         # No comment line: the header is the first line, as plain CSV readers (numpy, spreadsheets) expect.
         # Three stages overlap: the reader (the CSV parsers run without the GIL) runs ahead in a thread, the

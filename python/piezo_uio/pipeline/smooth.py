@@ -46,6 +46,7 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import output_kind, write_target
+from piezo_uio.hysteresis.front_end import model_ranges
 from piezo_uio.logs import EstimateWriter, open_log, progress
 from piezo_uio.observer.smoother import SmootherModel
 from piezo_uio.pipeline.summary import LogTally, new_outputs
@@ -162,7 +163,8 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
         fd, tmp = tempfile.mkstemp(prefix=".piezo_uio_smooth_", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh, open_log(log_path, columns=columns, expected_ts=sm.Ts,
-                                                 resample=resample, chunk_size=chunk_size) as reader:
+                                                 resample=resample, chunk_size=chunk_size,
+                                                 ranges=model_ranges(sm.model)) as reader:
             info = reader.info
             has_force = info.has_force
             tally = LogTally(sm.model, has_force, bool(plot))
