@@ -56,8 +56,8 @@ class _MatWriter:
             ds.attrs["MATLAB_class"] = np.bytes_("char")
             return ds
         arr = np.atleast_2d(np.asarray(value, dtype=np.float64))  # MATLAB's shape
-        big = arr.size > 100
-        ds = parent.create_dataset(name, data=arr.T, chunks=True if big else None,
+        big = arr.size > 100  # long arrays chunked and compressed, as MATLAB saves them
+        ds = parent.create_dataset(name, data=arr.T, chunks=tuple(min(d, 4096) for d in arr.T.shape) if big else None,
                                    compression="gzip" if big else None)
         ds.attrs["MATLAB_class"] = np.bytes_("double")
         return ds
@@ -126,11 +126,11 @@ def test_simulink_structure_with_time_mat73(tmp_path, ref):
 
 
 def test_mat73_recording_is_streamed(tmp_path):
-    """A long v7.3 recording is sliced block by block: each dataset is read in slices of the block size,
-    never whole (h5py's reads counted)."""
+    """A long v7.3 recording is read piece by piece: every sample once, in pieces of whole chunks (65536
+    samples here), never a whole dataset (h5py's reads counted)."""
     import h5py
 
-    n = 50_000
+    n = 200_000
     cols = _data(n, seed=2)
     p = _save73(tmp_path / "long.mat", {"rec": _controldesk73(cols)})
     sizes = []
@@ -138,7 +138,7 @@ def test_mat73_recording_is_streamed(tmp_path):
 
     def counting(self, sel):
         out = real(self, sel)
-        if getattr(out, "size", 1) > 64:
+        if getattr(out, "size", 1) > 64:  # (not the names, units and XIndex)
             sizes.append(out.size)
         return out
 
@@ -147,7 +147,8 @@ def test_mat73_recording_is_streamed(tmp_path):
         with LogReader(p, chunk_size=4096, _block_bytes=4096) as r:  # blocks of 4096 samples
             got = sum(len(c) for c in r.iter_chunks())
     assert got == n
-    assert sizes and max(sizes) <= 4096  # every read is one block of one signal, never a whole dataset
+    assert max(sizes) == 1 << 16 < n  # 16 chunks of 4096 samples at a time
+    assert sum(sizes) == 7 * n  # t and the six signals, each sample read once
 
 
 # ------------------------------------------------------------------------------------------ MDF3

@@ -1,9 +1,9 @@
 """The Parquet and Feather (Arrow IPC) log reader, with pyarrow.
 
 One numeric column per signal, named as in the CSV header (a ``name [unit]`` name, or a field's
-``unit`` metadata, gives its unit); the time is a column ``t`` or ``time``. Parquet is read row group by
-row group, a Feather file record batch by record batch from a memory map, so memory stays at a few
-blocks. Nulls read as NaN (invalid samples).
+``unit`` metadata, gives its unit); the time is a column ``t`` or ``time``. Parquet is read in batches
+of the block size (pyarrow's ``iter_batches``), page by page even within one huge row group; a Feather
+file record batch by record batch, so memory stays at a few blocks. Nulls read as NaN (invalid samples).
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from piezo_uio.logs.signals import ChunkedVector, Signal, signal_source
 from piezo_uio.logs.units import split_unit
 
 __all__ = ["open_arrow"]
+
+_PARQUET_BUFFER = 1 << 20  # bytes: the read buffer of a Parquet column (a data page is about 1 MB)
 
 
 def _numeric(typ: Any) -> bool:
@@ -72,7 +74,9 @@ def open_arrow(path: str, fmt: str, mapping: Mapping[str, str], block_rows: int,
             import pyarrow.parquet as pq
 
             def column(name: str) -> Iterator[Any]:
-                pf = pq.ParquetFile(path)
+                # page by page (a buffered stream, no pre-buffering): a row group of any size costs a page
+                # and a batch per column, not the whole column chunk
+                pf = pq.ParquetFile(path, buffer_size=_PARQUET_BUFFER, pre_buffer=False)
                 closers.append(pf.close)
                 return _values(b.column(0) for b in pf.iter_batches(batch_size=max(block_rows, 1 << 16),
                                                                         columns=[name]))

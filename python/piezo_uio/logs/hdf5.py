@@ -22,6 +22,8 @@ from piezo_uio.logs.signals import Signal, signal_source
 __all__ = ["open_hdf5", "h5_signals", "h5_source", "H5Vector"]
 
 _MAX_OBJECTS = 100_000  # objects visited in a file (a hostile file with millions of groups stays bounded)
+_PIECE_ROWS = 1 << 16  # samples of a chunked dataset read at a time (rounded up to whole chunks)
+_MAX_PIECE_BYTES = 64 << 20  # a chunk larger than this (as float64) is sliced as asked instead
 
 
 def _text(value: Any) -> str | None:
@@ -92,17 +94,58 @@ def open_hdf5(path: str, mapping: Mapping[str, str], block_rows: int,
 
 
 class H5Vector:
-    """A row or column HDF5 dataset seen as a 1-D vector (sliced lazily)."""
+    """A row or column HDF5 dataset (or row ``row`` of a 2-D one: a MATLAB matrix's column, dimensions
+    reversed) seen as a 1-D vector, sliced lazily and in order.
 
-    def __init__(self, ds: Any):
+    A chunked dataset is read a whole number of its chunks at a time (about :data:`_PIECE_ROWS` samples,
+    at most :data:`_MAX_PIECE_BYTES`), the last piece kept for the next slices: HDF5 decompresses a chunk
+    that does not fit its chunk cache on every read that touches it, so a file written with chunks much
+    longer than a block would be decompressed once per block (quadratic time) if it were sliced block by
+    block. Chunks beyond the byte bound are sliced as asked (bounded memory, slower)."""
+
+    def __init__(self, ds: Any, row: int | None = None):
         self.ds = ds
-        self.axis = 0 if ds.ndim == 1 or ds.shape[0] != 1 else 1
+        self.row = row
+        if row is not None:
+            self.axis = 1
+        else:
+            self.axis = 0 if ds.ndim == 1 or ds.shape[0] != 1 else 1
         self.shape = (int(ds.shape[self.axis]) if ds.ndim else 1,)
+        chunks = ds.chunks if ds.ndim else None
+        along = int(chunks[self.axis]) if chunks else 0
+        across = int(np.prod(chunks, dtype=np.int64)) // along if along else 0
+        self._piece = 0
+        if along and across * along * 8 <= _MAX_PIECE_BYTES:
+            self._piece = along * max(1, _PIECE_ROWS // along)
+        self._buf: np.ndarray | None = None
+        self._buf_start = -1
 
-    def __getitem__(self, sl: slice) -> np.ndarray:
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        sl = slice(start, stop)
         if self.ds.ndim == 0:
             return np.asarray(self.ds[()], dtype=np.float64).reshape(1)[sl]
         if self.ds.ndim == 1:
             return np.asarray(self.ds[sl], dtype=np.float64)
+        if self.row is not None:
+            return np.asarray(self.ds[self.row, sl], dtype=np.float64)
         sel = (sl, 0) if self.axis == 0 else (0, sl)
         return np.asarray(self.ds[sel], dtype=np.float64)
+
+    def __getitem__(self, sl: slice) -> np.ndarray:
+        start, stop, _ = sl.indices(self.shape[0])
+        piece = self._piece
+        if not piece or stop <= start:
+            return self._read(start, stop)
+        parts = []
+        pos = start
+        while pos < stop:
+            first = pos - pos % piece
+            if self._buf_start != first:
+                self._buf = None  # (the old piece is let go before the next is read)
+                self._buf = self._read(first, min(self.shape[0], first + piece))
+                self._buf_start = first
+            assert self._buf is not None
+            take = self._buf[pos - first: stop - first]
+            parts.append(take)
+            pos += take.shape[0]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)

@@ -102,19 +102,8 @@ class H5Array:
     def vector(self) -> H5Vector:
         return H5Vector(self.ds)
 
-    def column(self, j: int) -> "_H5Row":
-        return _H5Row(self.ds, j)
-
-
-class _H5Row:
-    """Row ``j`` of a 2-D dataset (a MATLAB column, dimensions reversed) as a sliceable 1-D vector."""
-
-    def __init__(self, ds: Any, j: int):
-        self.ds, self.j = ds, int(j)
-        self.shape = (int(ds.shape[1]),)
-
-    def __getitem__(self, sl: slice) -> np.ndarray:
-        return np.asarray(self.ds[self.j, sl], dtype=np.float64)
+    def column(self, j: int) -> H5Vector:
+        return H5Vector(self.ds, row=j)
 
 
 def _deref(h5: Any, refs: Any, where: str, depth: int) -> list[Any]:
