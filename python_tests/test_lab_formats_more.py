@@ -10,7 +10,7 @@ import pytest
 
 from piezo_uio import logs
 from piezo_uio.logs.reader import LogReader
-from test_lab_formats import COLS, _csv, _data, _need, _raises, _same  # noqa: F401  (helpers shared)
+from test_lab_formats import COLS, N, _csv, _data, _need, _raises, _same  # (the helpers shared)
 
 
 @pytest.fixture(scope="module")
@@ -272,3 +272,125 @@ def test_estimate_warns_against_its_models_range(tmp_path, capsys, smooth):
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "column y: no unit given" in err and "implausible for the model" in err and "m or mm" in err, err
+
+
+# ------------------------------------------------------------------------------------------ bounded memory
+_SIZES = (1_500_000, 4_000_000)  # samples: 60 and 160 MB of t, Uy, Uz, y, z as float64
+
+
+def _big_cols(n):
+    t = np.arange(n) * 5e-5
+    return {"t": t, "Uy": 5 * np.sin(t), "Uz": 3 * np.cos(t), "y": 20 * np.sin(2 * t), "z": 20 * np.cos(3 * t)}
+
+
+def _write_big(path, fmt, n):
+    cols = _big_cols(n)
+    if fmt == "parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table(cols), path, row_group_size=n)  # one huge row group
+        assert pq.ParquetFile(path).metadata.num_row_groups == 1
+    elif fmt == "hdf5":
+        import h5py
+
+        with h5py.File(path, "w") as f:
+            for c, v in cols.items():
+                f.create_dataset(c, data=v, chunks=(1 << 16,))
+    else:
+        asammdf = _need("asammdf")
+        mdf = asammdf.MDF(version="4.10")
+        mdf.append([asammdf.Signal(cols[c], cols["t"], name=f"Model Root/Plant IO/{c}") for c in ("Uy", "Uz", "y", "z")])
+        mdf.save(path, overwrite=True)
+        mdf.close()
+
+
+def _peak_growth_kb(path, lib):
+    """(samples read, growth of the peak resident memory in kB) of a child process that reads ``path``,
+    from before it is opened to its end."""
+    import subprocess
+    import sys
+
+    code = (f"import {lib}\nfrom piezo_uio import logs\n"
+            "def hwm():\n    return int([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])\n"
+            f"base = hwm()\nwith logs.open_log({str(path)!r}, chunk_size=65536) as r:\n"
+            "    n = sum(len(c) for c in r.iter_chunks())\n"
+            "print(n, hwm() - base)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    n, kb = (int(v) for v in res.stdout.split())
+    return n, kb
+
+
+@pytest.mark.slow  # ~40 s: six logs of millions of samples written and read in child processes
+@pytest.mark.parametrize("fmt,ext,lib", [("parquet", "parquet", "pyarrow.parquet"), ("hdf5", "h5", "h5py"),
+                                         ("mdf", "mf4", "asammdf")])
+def test_long_logs_are_read_within_bounded_memory(tmp_path, fmt, ext, lib):
+    """The peak memory of reading a log does not grow with its length: a child process reading a
+    4 M-sample log (160 MB of samples) peaks within 32 MB of one reading a 1.5 M-sample log (blocks,
+    Parquet pages of the one huge row group, HDF5 chunks, MDF fragments; reading whole columns would
+    add 100 MB: 217 MB measured at 2 M / 8 M samples with the Parquet column chunks pre-buffered), and
+    within 160 MB of where it started."""
+    import os
+
+    _need(lib)
+    if not os.path.exists("/proc/self/status"):
+        pytest.skip("needs /proc/self/status for the peak memory")
+    grew = []
+    for n in _SIZES:
+        p = tmp_path / f"big{n}.{ext}"
+        _write_big(p, fmt, n)
+        got, kb = _peak_growth_kb(p, lib)
+        assert got == n
+        grew.append(kb)
+        os.remove(p)
+    # 32 MB: the libraries' buffers still filling (HDF5's ~47 MB reached at ~1.5 M samples, seen with plain
+    # h5py slices; measured growths: Parquet 110 / 108 MB, HDF5 56 / 56 MB, MDF4 41 / 42 MB); whole columns:
+    # 100 MB more
+    assert grew[1] - grew[0] < 32_000, grew
+    # 160 MB: the reader's modules, a few 65536-sample blocks (2.6 MB each) and the libraries' own
+    # buffers (pyarrow ~100 MB for five column readers with their dictionary pages, measured)
+    assert grew[1] < 160_000, grew
+
+
+def test_hdf5_chunk_longer_than_a_block_is_decompressed_once(tmp_path, ref):
+    """One compressed chunk per dataset holding the whole log: each chunk is read once (HDF5 would
+    decompress a chunk that does not fit its cache once per block read from it), to the same numbers."""
+    import h5py
+
+    cols, reference = ref
+    p = tmp_path / "one_chunk.h5"
+    with h5py.File(p, "w") as f:
+        for c in COLS:
+            f.create_dataset(c, data=cols[c], chunks=(N,), compression="gzip")
+    reads = []
+    real = h5py.Dataset.__getitem__
+
+    def counting(self, sel):
+        reads.append(self.name)
+        return real(self, sel)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(h5py.Dataset, "__getitem__", counting)
+        with LogReader(p, chunk_size=100, _block_bytes=100) as r:  # 10 blocks of 100 samples
+            assert sum(len(c) for c in r.iter_chunks()) == N
+    assert sorted(reads) == sorted(f"/{c}" for c in COLS)  # one read per dataset, not one per block
+    _same(p, reference, "hdf5")
+
+
+def test_parquet_one_huge_row_group_is_read_page_by_page(tmp_path):
+    """pyarrow's own allocations while a Parquet log of one 2 M-row group is read (sampled at every
+    chunk) stay at pages and batches: under 40 MB, where holding the five column chunks takes 80 MB."""
+    pa = _need("pyarrow")
+    p = tmp_path / "one_group.parquet"
+    _write_big(p, "parquet", 2_000_000)
+    pool = pa.default_memory_pool()
+    base, peak, n = pool.bytes_allocated(), 0, 0
+    with logs.open_log(p, chunk_size=65536) as r:
+        for c in r.iter_chunks():
+            n += len(c)
+            peak = max(peak, pool.bytes_allocated() - base)
+    assert n == 2_000_000
+    # 40 MB: per column a 1 MB read buffer, a decoded page, its dictionary page and a 65536-row batch
+    # (~4 MB measured); the column chunks themselves are 16 MB each
+    assert peak < 40_000_000, peak
