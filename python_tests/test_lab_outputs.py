@@ -107,3 +107,55 @@ def test_unknown_output_extensions_refused(tmp_path, log, capsys):
     assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "e.xlsx")]) != 0
     assert "unknown output extension '.xlsx'" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+
+
+def test_estimate_out_dir_writes_the_format_asked(tmp_path, log, monkeypatch, capsys):
+    import h5py
+    import pyarrow.parquet as pq
+    import scipy.io
+
+    from piezo_uio.logs import table_writer
+
+    assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "e.npy"), "-q"]) == 0
+    ref = np.load(tmp_path / "e.npy")
+    npy_log = tmp_path / "run2.npy"
+    logs.write_npy(npy_log, [logs.read_log(log)])
+    both = [str(log), str(npy_log)]
+    assert main(["estimate", "paper", *both, "--out-dir", str(tmp_path / "d"), "-q"]) == 0  # the default: CSV
+    assert sorted(os.listdir(tmp_path / "d")) == ["run.estimate.csv", "run2.estimate.csv"]
+    for fmt in ("npy", "mat", "parquet"):
+        d = tmp_path / fmt
+        assert main(["estimate", "paper", *both, "--out-dir", str(d), "--format", fmt, "-q"]) == 0
+        assert sorted(os.listdir(d)) == [f"run.estimate.{fmt}", f"run2.estimate.{fmt}"]
+        p = d / f"run.estimate.{fmt}"
+        if fmt == "npy":
+            assert np.load(p).tobytes() == ref.tobytes()
+        elif fmt == "mat":
+            assert scipy.io.loadmat(p)["Fy_hat"][:, 0].tobytes() == ref[:, 1].tobytes()
+        else:
+            assert pq.read_table(p).column("Fy_hat").to_numpy().tobytes() == ref[:, 1].tobytes()
+    # "input": each log's own format where the outputs have it, else CSV (an HDF5 log)
+    h5_log = tmp_path / "run3.h5"
+    ch = logs.read_log(log)
+    with h5py.File(h5_log, "w") as f:
+        for name, v in (("t", ch.t), ("Uy", ch.U[:, 0]), ("Uz", ch.U[:, 1]), ("y", ch.delta[:, 0]), ("z", ch.delta[:, 1])):
+            f.create_dataset(name, data=v)
+    d = tmp_path / "own"
+    assert main(["estimate", "paper", *both, str(h5_log), "--out-dir", str(d), "--format", "input", "-q"]) == 0
+    assert sorted(os.listdir(d)) == ["run.estimate.csv", "run2.estimate.npy", "run3.estimate.csv"]
+    # the smoother's outputs too, and .mat beyond the v5 limit switches to v7.3
+    monkeypatch.setattr(table_writer, "MAT5_VARIABLE_BYTES", 1000)  # stands for 2 GiB: 3000 rows exceed it
+    d = tmp_path / "sm"
+    assert main(["estimate", "paper", str(log), "--out-dir", str(d), "--format", "mat", "--smooth", "-q"]) == 0
+    raw = (d / "run.smoothed.mat").read_bytes()
+    assert raw.startswith(b"MATLAB 7.3 MAT-file") and raw[512:520] == b"\x89HDF\r\n\x1a\n"
+    with h5py.File(d / "run.smoothed.mat", "r") as f:
+        assert f["Fy_hat"].shape == (1, ref.shape[0]) and f["Fy_hat"].attrs["MATLAB_class"] == b"double"
+    # refusals: a format -o does not take, an unknown one
+    capsys.readouterr()
+    assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "x.csv"), "--format", "npy"]) == 2
+    assert "--format is for --out-dir" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["estimate", "paper", str(log), "--out-dir", str(tmp_path / "y"), "--format", "xlsx"])
+    assert exc.value.code == 2 and "invalid choice: 'xlsx'" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y").exists()

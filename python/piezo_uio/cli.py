@@ -197,15 +197,17 @@ def cmd_estimate(args) -> int:
     from piezo_uio.pipeline.estimate import estimate_logs
     from piezo_uio.pipeline.outputs import ESTIMATE_SUFFIX, SMOOTHED_SUFFIX, check_options, estimate_outputs
 
-    check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth)
+    check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth, args.format)
     # every output (generated names included) against every input, before anything is read or written
     outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
-                            plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX)
+                            plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX,
+                            out_format=args.format)
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
-                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)
+                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
+                  out_format=args.format)
     return 0
 
 
@@ -352,11 +354,11 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("observer", metavar="OBS|MODEL",
                    help="observer file, or model file / 'paper' (designed now)")
     e.add_argument("logs", nargs="+", metavar="LOG", help="log files (CSV, .mat, .npy; '-': CSV on stdin)")
-    e.add_argument("-o", "--output", metavar="OUT", help="output for one log: .csv, .npy, .mat or .parquet by extension, '-': CSV on stdout "
-                        "(no default: -o or --out-dir)")
+    e.add_argument("-o", "--output", metavar="OUT", help="one log's output: .csv .npy .mat .parquet, '-': stdout (no default)")
     e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
+    e.add_argument("--format", choices=("csv", "npy", "mat", "parquet", "input"), metavar="FMT", help="--out-dir: csv, npy, mat, parquet, input (default csv)")
     e.add_argument("--summary", metavar="S.json",
-                   help="JSON summary, errors if the log has Fy, Fz (default: none)")
+                   help="JSON summary, force errors if Fy, Fz (default: none)")
     e.add_argument("--plot", metavar="P.png",
                    help="PNG figure; several logs: P-<log>.png (default: none)")
     e.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)

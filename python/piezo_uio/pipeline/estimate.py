@@ -129,8 +129,10 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
                   summary: str | None = None, plot: str | None = None, columns: str | None = None,
                   jobs: int = 1, quiet: bool = False, resample: bool = False,
                   echo: Callable[[str], None] | None = None, states: bool = True,
-                  smooth: bool = False, initial_state: str = "estimate") -> list[dict]:
-    """One log to ``output``, or many logs to ``out_dir/<name>.estimate.csv`` (``jobs`` in parallel).
+                  smooth: bool = False, initial_state: str = "estimate", out_format: str | None = None) -> list[dict]:
+    """One log to ``output``, or many logs to ``out_dir/<name>.estimate.csv`` (``jobs`` in parallel;
+    ``out_format``: .npy, .mat, .parquet or the log's own format instead,
+    :func:`~piezo_uio.pipeline.outputs.out_dir_format`).
 
     With several logs, a log that fails is reported and the others go on; the call then raises a
     LogError naming every failed log (after the others are written). Every log prints the same console
@@ -150,11 +152,11 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     if initial_state not in ("estimate", "demagnetised"):
         raise PiezoUIOError(f"estimate: initial_state must be 'estimate' or 'demagnetised', got {initial_state!r}")
     logs = [os.fspath(p) for p in logs]
-    check_options(logs, output, out_dir, jobs, smooth)
+    check_options(logs, output, out_dir, jobs, smooth, out_format)
     suffix = SMOOTHED_SUFFIX if smooth else ESTIMATE_SUFFIX
     run_log = smooth_log if smooth else estimate_log
     # no output may be an input or another output (the same file, not just the same name)
-    check_paths([("LOG", p) for p in logs], estimate_outputs(logs, output, out_dir, summary, plot, suffix))
+    check_paths([("LOG", p) for p in logs], estimate_outputs(logs, output, out_dir, summary, plot, suffix, out_format))
     if output is not None:
         extra = {} if smooth else {"initial_state": initial_state}
         res = run_log(observer, logs[0], output, summary=summary, plot=plot, columns=columns, quiet=quiet,
@@ -177,7 +179,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     job_list = []
     for log, name in zip(logs, names):
         per = dict(kw, plot=plot_path_for(plot, name) if plot else None, echo=echo if jobs == 1 else None)
-        job_list.append((run_log, observer, log, out_dir_output(out_dir, log, suffix), per))
+        job_list.append((run_log, observer, log, out_dir_output(out_dir, log, suffix, out_format), per))
     if jobs == 1:
         results = [run_job(j) for j in job_list]
     else:
