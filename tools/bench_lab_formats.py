@@ -3,6 +3,7 @@
 
     python3 tools/bench_lab_formats.py --minutes 60            # the 1-hour 20 kHz log (72 M samples)
     python3 tools/bench_lab_formats.py --minutes 5 --formats mf4,h5
+    python3 tools/bench_lab_formats.py --minutes 60 --repeat 3   # on a shared machine: best of 3, in turn
 
 The log (tools/make_long_log.py's synthetic signals, t, Uy, Uz, y, z) is written once per format by its
 own library: numpy (.npy), h5py (.h5: one chunked dataset per signal in a group, with unit attributes)
@@ -11,6 +12,10 @@ estimated by `estimate_log` in a fresh process (the output formatted as .npy row
 tools/bench_logs.py's "discard" mode, so the figures are the reading and the estimation); printed: wall
 seconds, CPU seconds, peak resident memory, and each format's time relative to .npy. The files are
 removed at the end unless --keep.
+
+On a shared machine the wall time follows the other processes' load: ``--repeat N`` writes every format
+first and then estimates them in turn N times (npy, h5, mf4, npy, ...), each format's best run (least
+wall time) printed at the end with its ratios to the best .npy run, wall and CPU.
 """
 
 from __future__ import annotations
@@ -87,6 +92,8 @@ def main() -> int:
     ap.add_argument("--formats", default="npy,h5,mf4", help="comma-separated, npy first (default %(default)s)")
     ap.add_argument("--dir", default=None, help="where the logs are written (default: a temporary folder)")
     ap.add_argument("--keep", action="store_true", help="keep the logs")
+    ap.add_argument("--repeat", type=int, default=1, help="estimate every format this many times, in turn, "
+                    "and report the best run of each (default %(default)s)")
     args = ap.parse_args()
     samples = int(round(args.minutes * 60 * args.rate))
     ts = 1.0 / args.rate
@@ -97,22 +104,46 @@ def main() -> int:
                "mf4": lambda p: write_mf4(p, samples, ts)}
     print(f"{samples} samples ({args.minutes:g} min at {args.rate:g} Hz), t, Uy, Uz, y, z; estimate_log, paper "
           "observer, states written, output discarded")
-    base = None
+    paths = {fmt: os.path.join(d, f"long.{fmt}") for fmt in formats}
+    best: dict[str, dict] = {}
     try:
-        for fmt in formats:
-            path = os.path.join(d, f"long.{fmt}")
-            t0 = time.perf_counter()
-            writers[fmt](path)
-            wrote = time.perf_counter() - t0
-            r = _run(path, os.path.join(d, "out.npy"), True, discard=True)
-            base = r["seconds"] if fmt == "npy" else base
-            rel = f", {r['seconds'] / base:.2f}x the .npy time" if base and fmt != "npy" else ""
-            print(f"{fmt:4s} {os.path.getsize(path) / 1e9:6.2f} GB (written in {wrote:6.1f} s): estimate "
-                  f"{r['seconds']:7.1f} s wall, {r['cpu_seconds']:7.1f} s CPU, peak RSS {r['peak_rss_mb']:7.0f} MB"
-                  f"{rel}", flush=True)
-            if not args.keep:
-                os.remove(path)
+        if args.repeat > 1:
+            for fmt in formats:
+                t0 = time.perf_counter()
+                writers[fmt](paths[fmt])
+                print(f"{fmt:4s} {os.path.getsize(paths[fmt]) / 1e9:6.2f} GB written in {time.perf_counter() - t0:6.1f} s",
+                      flush=True)
+        for rep in range(args.repeat):
+            for fmt in formats:
+                path = paths[fmt]
+                wrote = None
+                if args.repeat == 1:
+                    t0 = time.perf_counter()
+                    writers[fmt](path)
+                    wrote = time.perf_counter() - t0
+                r = _run(path, os.path.join(d, "out.npy"), True, discard=True)
+                if fmt not in best or r["seconds"] < best[fmt]["seconds"]:
+                    best[fmt] = r
+                base = best.get("npy")
+                rel = f", {r['seconds'] / base['seconds']:.2f}x the .npy time" if base and fmt != "npy" else ""
+                size = f"{os.path.getsize(path) / 1e9:6.2f} GB" + (f" (written in {wrote:6.1f} s)" if wrote else "")
+                print(f"{fmt:4s} {size}: estimate {r['seconds']:7.1f} s wall, {r['cpu_seconds']:7.1f} s CPU, "
+                      f"peak RSS {r['peak_rss_mb']:7.0f} MB{rel}" + (f" (run {rep + 1})" if args.repeat > 1 else ""),
+                      flush=True)
+                if not args.keep and args.repeat == 1:
+                    os.remove(path)
+        if args.repeat > 1 and "npy" in best:
+            b = best["npy"]
+            print(f"best of {args.repeat} runs each:")
+            for fmt, r in best.items():
+                print(f"{fmt:4s} {r['seconds']:7.1f} s wall ({r['seconds'] / b['seconds']:.2f}x .npy), "
+                      f"{r['cpu_seconds']:7.1f} s CPU ({r['cpu_seconds'] / b['cpu_seconds']:.2f}x), "
+                      f"peak RSS {r['peak_rss_mb']:5.0f} MB", flush=True)
     finally:
+        if not args.keep:
+            for path in paths.values():
+                if os.path.exists(path):
+                    os.remove(path)
         if not args.keep and args.dir is None:
             shutil.rmtree(d, ignore_errors=True)
     return 0

@@ -97,6 +97,7 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.hysteresis.front_end import model_ranges
     from piezo_uio.limits import INPUT_LIMIT
     from piezo_uio.logs import LogChunk, read_log, write_npy
     from piezo_uio.logs.table_writer import write_table
@@ -106,7 +107,7 @@ def cmd_simulate(args) -> int:
     _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
     model = _load_model(args.model)
     log = read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
-                   expected_ts=model.sample_time)
+                   expected_ts=model.sample_time, ranges=model_ranges(model))
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     with _NamingFile(args.model):
