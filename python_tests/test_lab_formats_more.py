@@ -151,6 +151,44 @@ def test_mat73_recording_is_streamed(tmp_path):
     assert sum(sizes) == 7 * n  # t and the six signals, each sample read once
 
 
+def cell_ref(f):
+    """A reference to a cell that holds itself, made in the open h5py file ``f``."""
+    import h5py
+
+    cell = f["#refs#"].create_dataset("self", shape=(1, 1), dtype=h5py.ref_dtype)
+    cell.attrs["MATLAB_class"] = np.bytes_("cell")
+    cell[0, 0] = cell.ref
+    return cell.ref
+
+
+def test_mat73_recording_refusals(tmp_path, ref):
+    import h5py
+
+    cols, _ = ref
+    rec = _controldesk73(cols)
+    rec["Y"][2]["Data"] = "not numbers"
+    _raises(_save73(tmp_path / "char.mat", {"rec": rec}), "char.mat", "rec.Y(3).Data", "not a real numeric array")
+    p = _save73(tmp_path / "sizes.mat", {"rec": _controldesk73(cols)})
+    with h5py.File(p, "r+") as f:  # one field of the struct array with a reference fewer
+        names = f["rec/Y/Name"][()]
+        del f["rec/Y/Name"]
+        f["rec/Y"].create_dataset("Name", data=names[:-1])
+    _raises(p, "sizes.mat", "rec.Y", "fields of a struct array have different sizes")
+    p = _save73(tmp_path / "loop.mat", {"rec": _controldesk73(cols)})
+    with h5py.File(p, "r+") as f:  # a cell that holds itself (nesting without end) as a signal's Unit
+        units = f["rec/Y/Unit"][()]
+        units[0, 0] = cell_ref(f)
+        f["rec/Y/Unit"][...] = units
+    _raises(p, "loop.mat", "rec.Y.Unit(1)", "nested more than 8 deep")
+    # the fields the mapping does not read are not looked at (a hostile Description does not matter)
+    p = _save73(tmp_path / "other.mat", {"rec": _controldesk73(cols)})
+    with h5py.File(p, "r+") as f:
+        del f["rec/Description"]
+        f["rec"].create_dataset("Description", data=np.array([[cell_ref(f)]], dtype=h5py.ref_dtype))
+        f["rec/Description"].attrs["MATLAB_class"] = np.bytes_("cell")
+    logs.read_log(p)
+
+
 # ------------------------------------------------------------------------------------------ MDF3
 @pytest.mark.parametrize("ext", [".mdf", ".dat"])
 def test_mdf3_reads_the_same_numbers_as_csv(tmp_path, ref, ext):

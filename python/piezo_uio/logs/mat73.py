@@ -22,7 +22,7 @@ from piezo_uio.errors import LogError
 from piezo_uio.logs.blocks import ArraySource
 from piezo_uio.logs.columns import resolve_columns
 from piezo_uio.logs.hdf5 import H5Vector, h5_signals, h5_source
-from piezo_uio.logs.mat_structs import struct_signals
+from piezo_uio.logs.mat_structs import STRUCT_FIELDS, struct_signals
 from piezo_uio.logs.schema import REQUIRED
 from piezo_uio.logs.signals import signal_source
 
@@ -56,7 +56,8 @@ def _source(h5: Any, path: str, mapping: Mapping[str, str], block_rows: int, req
         groups = [k for k in h5.keys() if isinstance(h5[k], h5py.Group) and not k.startswith("#")]
         if not groups:
             raise
-        structs = {k: mat73_value(h5, h5[k], f"{path}: {k}") for k in groups if _recording(h5[k])}
+        structs = {k: mat73_value(h5, h5[k], f"{path}: {k}", fields=STRUCT_FIELDS) for k in groups
+                   if _recording(h5[k])}
         signals, times = struct_signals(structs, path)
         if signals:
             return signal_source(path, "mat-v7.3", signals, mapping, block_rows, required, times=times,
@@ -106,7 +107,7 @@ class H5Array:
         return H5Vector(self.ds, row=j)
 
 
-def _deref(h5: Any, refs: Any, where: str, depth: int) -> list[Any]:
+def _deref(h5: Any, refs: Any, where: str, depth: int, fields: Any) -> list[Any]:
     flat = np.asarray(refs).reshape(-1)  # (dimensions reversed: C order is MATLAB's column order)
     if flat.size > _MAX_ELEMENTS:
         raise LogError(f"{where}: more than {_MAX_ELEMENTS} elements")
@@ -114,15 +115,16 @@ def _deref(h5: Any, refs: Any, where: str, depth: int) -> list[Any]:
     for k, ref in enumerate(flat, start=1):
         if not ref:
             raise LogError(f"{where}({k}): a null object reference")
-        out.append(mat73_value(h5, h5[ref], f"{where}({k})", depth + 1))
+        out.append(mat73_value(h5, h5[ref], f"{where}({k})", depth + 1, fields))
     return out
 
 
-def mat73_value(h5: Any, obj: Any, where: str, depth: int = 0) -> Any:
+def mat73_value(h5: Any, obj: Any, where: str, depth: int = 0, fields: Any = None) -> Any:
     """The MATLAB value of the v7.3 object ``obj`` (a group or dataset of the open h5py file ``h5``) in the
     shapes of loadmat's ``simplify_cells``: a struct is a dict, a struct or cell array a list, text a str,
     a short numeric array a numpy array (MATLAB's order), a long one an :class:`H5Array`; None for what a
-    log cannot use (objects, function handles). ``where`` names the value in messages."""
+    log cannot use (objects, function handles). ``where`` names the value in messages; ``fields`` (a set,
+    or None: all) the struct fields to read, at every level."""
     import h5py
 
     if depth > _MAX_DEPTH:
@@ -131,24 +133,27 @@ def mat73_value(h5: Any, obj: Any, where: str, depth: int = 0) -> Any:
     if isinstance(obj, h5py.Group):
         if cls not in (None, "struct"):
             return None
-        fields = [k for k in obj.keys() if not k.startswith("#")]
-        if len(fields) > _MAX_ELEMENTS:
+        names = [k for k in obj.keys() if not k.startswith("#")]
+        if len(names) > _MAX_ELEMENTS:
             raise LogError(f"{where}: more than {_MAX_ELEMENTS} fields")
-        members = [obj[k] for k in fields]
-        if fields and all(isinstance(m, h5py.Dataset) and h5py.check_ref_dtype(m.dtype) is not None
-                          and _class(m) is None for m in members):  # a struct array: one reference per element
-            values = {k: _deref(h5, m[()], f"{where}.{k}", depth) for k, m in zip(fields, members)}
+        members = [obj[k] for k in names]
+        array = bool(names) and all(isinstance(m, h5py.Dataset) and h5py.check_ref_dtype(m.dtype) is not None
+                                    and _class(m) is None for m in members)  # one reference per element
+        kept = [i for i, k in enumerate(names) if fields is None or k in fields]
+        names, members = [names[i] for i in kept], [members[i] for i in kept]
+        if array and names:
+            values = {k: _deref(h5, m[()], f"{where}.{k}", depth, fields) for k, m in zip(names, members)}
             sizes = {len(v) for v in values.values()}
             if len(sizes) != 1:
                 raise LogError(f"{where}: the fields of a struct array have different sizes")
             return [{k: v[i] for k, v in values.items()} for i in range(sizes.pop())]
-        return {k: mat73_value(h5, m, f"{where}.{k}", depth + 1) for k, m in zip(fields, members)}
+        return {k: mat73_value(h5, m, f"{where}.{k}", depth + 1, fields) for k, m in zip(names, members)}
     if obj.attrs.get("MATLAB_empty", 0):
         return "" if cls == "char" else np.zeros((0,))
     if obj.shape is None:
         return None
     if h5py.check_ref_dtype(obj.dtype) is not None:
-        return _deref(h5, obj[()], where, depth) if cls == "cell" else None
+        return _deref(h5, obj[()], where, depth, fields) if cls == "cell" else None
     if cls == "char":
         if obj.size > _MAX_TEXT:
             raise LogError(f"{where}: a char array of more than {_MAX_TEXT} characters")

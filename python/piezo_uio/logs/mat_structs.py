@@ -27,7 +27,11 @@ import numpy as np
 from piezo_uio.errors import LogError
 from piezo_uio.logs.signals import Signal
 
-__all__ = ["struct_signals"]
+__all__ = ["struct_signals", "STRUCT_FIELDS"]
+
+#: the struct fields the mapping reads (a v7.3 reader need not look at the others: Capture, Description)
+STRUCT_FIELDS = frozenset({"X", "Y", "Name", "Data", "Unit", "XIndex", "time", "signals", "values", "label",
+                           "blockName"})
 
 
 def _text(v: Any) -> str:
