@@ -4,6 +4,7 @@ per-sample loop of the definitions that the vectorised operators are tested agai
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Mapping, Sequence
 
@@ -76,14 +77,14 @@ def front_end(model) -> FrontEnd:
 
 
 _DRIVE_RANGE = 10.0  # V: the drive range of a model without a calibrated voltage range (+-10 V)
-_SWEEP = 400  # samples per leg of the sweep that finds the displacement range
+_SWEEP = 100  # samples per leg of the sweep (the largest output is at a leg's end: few samples suffice)
 
 
 def model_ranges(model) -> dict[str, float]:
     """The magnitudes a log of ``model`` should have, per canonical column: Uy, Uz its voltage range
     (the largest bound of ``voltage_range``, else the +-10 V drive range) [V]; y, z its displacement
-    range [um]: the largest |Gamma_i1(Uy)| + |Gamma_i2(Uz)| of the front end over a sweep of each input
-    0 -> +max -> -max -> +max (D has unit DC gain: the static gains are in Gamma). For the plausibility
+    range [um]: the largest |Gamma_i1(Uy)| + |Gamma_i2(Uz)| of the front end (without creep) over a sweep
+    of each input 0 -> +max -> -max -> +max (D has unit DC gain: the static gains are in Gamma). For the plausibility
     checks of a log read without units (:func:`piezo_uio.logs.units.implausible`)."""
     if not hasattr(model, "hysteresis") or not hasattr(model, "sample_time"):
         raise TypeError(f"model_ranges needs a Model, got {type(model).__name__}")
@@ -91,7 +92,13 @@ def model_ranges(model) -> dict[str, float]:
     volts = {c: max((abs(float(b)) for b in vr.get(c, ())), default=_DRIVE_RANGE) or _DRIVE_RANGE
              for c in ("Uy", "Uz")}
     legs = np.r_[np.linspace(0, 1, _SWEEP), np.linspace(1, -1, 2 * _SWEEP), np.linspace(-1, 1, 2 * _SWEEP)]
-    g = np.abs(front_end(model).run(np.c_[legs * volts["Uy"], legs * volts["Uz"]])).max(axis=0)
+    # without creep (a slow drift of a few per cent: nothing to a 100x check, and its loop is the cost)
+    params = parse_hysteresis_section(model.hysteresis, "model")
+    g = np.empty((legs.size, len(TRANSFERS)))
+    for j, k in enumerate(TRANSFERS):
+        u = legs * volts["Uy" if input_index(k) == 0 else "Uz"]
+        g[:, j] = build_operator(dataclasses.replace(params[k], creep=None)).run(u)
+    g = np.abs(g).max(axis=0)
     rows = {name: [TRANSFERS.index(k) for k in TRANSFERS if k[0] == name[0]] for name in ("y", "z")}
     disp = {name: float(sum(g[i] for i in idx)) for name, idx in rows.items()}
     return {**volts, **disp}
