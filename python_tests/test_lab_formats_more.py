@@ -237,6 +237,8 @@ def test_model_ranges_from_the_voltage_range_and_the_gains():
         model_ranges({"Uy": 1})
     with pytest.raises(ValueError, match=r"ranges\['y'\] must be a positive number"):
         logs.open_log("x.csv", ranges={"Uy": 1.0, "Uz": 1.0, "y": -1.0, "z": 1.0})
+    with pytest.raises(ValueError, match=r"ranges: unknown column 'Fy'"):
+        logs.open_log("x.csv", ranges={"Fy": 1.0})
 
 
 @pytest.mark.parametrize("unit,factor,hint", [("m", 1e-6, "m or mm"), ("mm", 1e-3, "m or mm"), ("nm", 1e3, "nm")])
@@ -252,6 +254,8 @@ def test_displacement_in_another_unit_warns_against_the_model(tmp_path, ref, uni
     assert f"is it in {hint}?" in w and "column z" not in w
     if unit == "mm":  # the fixed ranges (1 nm to 1 cm) let a log in mm through: only the model's range tells
         assert _warnings(p) == []
+        with logs.open_log(p, ranges={"Uy": 10.0, "Uz": 10.0}) as r:  # no displacement range: the fixed ones
+            assert r.warnings == []
     assert _warnings(_csv(tmp_path / "ok.csv", cols), paper_model()) == []
     c = {k: v for k, v in cols.items()}
     for k in ("y", "z", "Uy", "Uz"):

@@ -84,8 +84,9 @@ def model_ranges(model) -> dict[str, float]:
     """The magnitudes a log of ``model`` should have, per canonical column: Uy, Uz its voltage range
     (the largest bound of ``voltage_range``, else the +-10 V drive range) [V]; y, z its displacement
     range [um]: the largest |Gamma_i1(Uy)| + |Gamma_i2(Uz)| of the front end (without creep) over a sweep
-    of each input 0 -> +max -> -max -> +max (D has unit DC gain: the static gains are in Gamma). For the plausibility
-    checks of a log read without units (:func:`piezo_uio.logs.units.implausible`)."""
+    of each input 0 -> +max -> -max -> +max (D has unit DC gain: the static gains are in Gamma). For the
+    plausibility checks of a log read without units (:func:`piezo_uio.logs.units.implausible`); a
+    displacement range that is not a positive number (a front end of zero weights) is left out."""
     if not hasattr(model, "hysteresis") or not hasattr(model, "sample_time"):
         raise TypeError(f"model_ranges needs a Model, got {type(model).__name__}")
     vr = getattr(model, "voltage_range", None) or {}
@@ -101,7 +102,8 @@ def model_ranges(model) -> dict[str, float]:
     g = np.abs(g).max(axis=0)
     rows = {name: [TRANSFERS.index(k) for k in TRANSFERS if k[0] == name[0]] for name in ("y", "z")}
     disp = {name: float(sum(g[i] for i in idx)) for name, idx in rows.items()}
-    return {**volts, **disp}
+    # (a front end without output, or one beyond float range, has no range to check against: left out)
+    return {**volts, **{k: v for k, v in disp.items() if math.isfinite(v) and v > 0}}
 
 
 def sequential_reference(params, u: Sequence[float], sample_time: float | None = None) -> np.ndarray:

@@ -307,8 +307,9 @@ def _check_ranges(ranges: Mapping[str, float] | None) -> dict[str, float] | None
     if not isinstance(ranges, Mapping):
         raise ValueError(f"ranges must be a mapping of Uy, Uz, y, z to magnitudes, got {type(ranges).__name__}")
     out = {}
-    for c in ("Uy", "Uz", "y", "z"):
-        v = ranges.get(c)
+    for c, v in ranges.items():
+        if c not in ("Uy", "Uz", "y", "z"):
+            raise ValueError(f"ranges: unknown column {c!r} (expected Uy, Uz, y, z)")
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
             raise ValueError(f"ranges[{c!r}] must be a positive number, got {v!r}")
         out[c] = float(v)
@@ -329,8 +330,9 @@ def open_log(path: str | os.PathLike[str], columns: str | Mapping[str, str] | No
     a LogError, unless resample=True (then it is resampled onto the expected grid). The header, the column
     names, the sample time and the first ~10^4 samples are checked here, so most bad files fail at open;
     later errors are raised by iter_chunks. ranges: the magnitudes a log of the model should have
-    (:func:`piezo_uio.hysteresis.front_end.model_ranges`), for the warnings on columns without a unit
-    that look like another unit or another order (default: fixed ranges). Raises LogError on bad input,
+    (:func:`piezo_uio.hysteresis.front_end.model_ranges`; a column left out, or every one by default:
+    fixed ranges), for the warnings on columns without a unit that look like another unit or another
+    order. Raises LogError on bad input,
     ValueError on bad arguments.
     """
     return LogReader(path, columns=columns, expected_ts=expected_ts, ts_tolerance=ts_tolerance,

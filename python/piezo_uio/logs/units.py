@@ -114,14 +114,16 @@ def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping
     samples) looks like another unit.
 
     With ``ranges`` (the model's: canonical column -> largest magnitude,
-    :func:`~piezo_uio.hysteresis.front_end.model_ranges`): a voltage beyond 100x the model's voltage
+    :func:`~piezo_uio.hysteresis.front_end.model_ranges`; a column it leaves out has the fixed
+    ranges): a voltage beyond 100x the model's voltage
     range (a log in mV), a displacement beyond 100x the model's
     displacement range (nm), or under 1/100 of what the model predicts for the log's voltages (its
     displacement range scaled by the log's largest voltage over the voltage range: a log in m reads as
     1e-6 of it, in mm as 1e-3). Without them, fixed ranges: voltages up to 1 kV, displacements of 1 nm to
     1 cm."""
     out = []
-    drive = _most([_largest(raws, c) / ranges[c] for c in ("Uy", "Uz")]) if ranges else math.nan
+    ranges = ranges or {}
+    drive = _most([_largest(raws, c) / ranges[c] for c in ("Uy", "Uz") if c in ranges])
     for canon in ("Uy", "Uz", "y", "z"):
         if canon not in columns or units.get(canon):
             continue
@@ -129,7 +131,7 @@ def implausible(raws: list[RawBlock], columns: Mapping[str, str], units: Mapping
         m = _largest(raws, canon)
         if not math.isfinite(m) or m == 0.0:
             continue
-        if ranges:
+        if canon in ranges:
             lo = 0.0 if q == "V" or not math.isfinite(drive) else _SMALL * ranges[canon] * min(drive, 1.0)
             hi = _LARGE * ranges[canon]
             what = f"for the model (range {ranges[canon]:.3g} {q})"
@@ -168,7 +170,7 @@ def order_warnings(raws: list[RawBlock], path: str, ranges: Mapping[str, float] 
     d = _most([_largest(raws, "y"), _largest(raws, "z")])
     if not (math.isfinite(u) and math.isfinite(d) and u > 0 and d > 0):
         return []
-    if ranges:
+    if ranges and all(c in ranges for c in ("Uy", "Uz", "y", "z")):
         vr, dr = max(ranges["Uy"], ranges["Uz"]), max(ranges["y"], ranges["z"])
         as_is = abs(math.log(u / vr)) + abs(math.log(d / dr))
         swapped = abs(math.log(u / dr)) + abs(math.log(d / vr))
