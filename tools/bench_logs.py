@@ -80,8 +80,12 @@ elif discard:  # no staging writer: the output formatted as usual but written no
 t0, c0 = time.perf_counter(), time.process_time()
 res = estimate_log(obs, log, out, quiet=True, states=states)
 dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-print(json.dumps({"samples": res["samples"], "seconds": dt, "cpu_seconds": cpu,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+try:  # this process's own peak (ru_maxrss carries the parent's over the fork and exec)
+    with open("/proc/self/status") as f:
+        peak_kb = int([l for l in f if l.startswith("VmHWM")][0].split()[1])
+except (OSError, IndexError, ValueError):
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"samples": res["samples"], "seconds": dt, "cpu_seconds": cpu, "peak_rss_mb": peak_kb / 1024}))
 """
 
 
