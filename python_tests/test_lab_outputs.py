@@ -11,6 +11,7 @@ import pytest
 
 from piezo_uio import logs
 from piezo_uio.cli import main
+from piezo_uio.errors import UsageError
 from piezo_uio.logs import LogChunk, write_log_csv
 from piezo_uio.model.loader import load_model
 from piezo_uio.runtime.plant import Plant
@@ -159,3 +160,16 @@ def test_estimate_out_dir_writes_the_format_asked(tmp_path, log, monkeypatch, ca
         main(["estimate", "paper", str(log), "--out-dir", str(tmp_path / "y"), "--format", "xlsx"])
     assert exc.value.code == 2 and "invalid choice: 'xlsx'" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y").exists()
+
+
+def test_format_choices_are_the_pipelines():
+    from piezo_uio.cli import _parser
+    from piezo_uio.pipeline.outputs import OUT_DIR_FORMATS, out_dir_format
+
+    (est,) = [a for a in _parser()._actions if getattr(a, "choices", None) and "estimate" in a.choices]
+    (fmt,) = [a for a in est.choices["estimate"]._actions if "--format" in a.option_strings]
+    assert tuple(fmt.choices) == OUT_DIR_FORMATS  # (the parser spells them out to stay light at start-up)
+    assert [out_dir_format(p, "input") for p in ("a.csv.gz", "a.mat", "a.MF4", "a.dat", "-", "a.pq")] == \
+        ["csv", "mat", "csv", "csv", "csv", "parquet"]
+    with pytest.raises(UsageError, match="--format: expected one of"):
+        out_dir_format("a.csv", "xlsx")

@@ -2,12 +2,13 @@
 """Estimate a long lab log recorded as MDF4 or HDF5 against the same log as .npy: time and peak memory.
 
     python3 tools/bench_lab_formats.py --minutes 60            # the 1-hour 20 kHz log (72 M samples)
-    python3 tools/bench_lab_formats.py --minutes 5 --formats mf4,h5
+    python3 tools/bench_lab_formats.py --minutes 5 --formats npy,mf4,h5,mdf   # MDF3 too
     python3 tools/bench_lab_formats.py --minutes 60 --repeat 3   # on a shared machine: best of 3, in turn
 
 The log (tools/make_long_log.py's synthetic signals, t, Uy, Uz, y, z) is written once per format by its
 own library: numpy (.npy), h5py (.h5: one chunked dataset per signal in a group, with unit attributes)
-and asammdf (.mf4: one channel group, ControlDesk-style path names, units), chunk by chunk. Each is then
+and asammdf (.mf4: one channel group, ControlDesk-style path names, units; .mdf: the same as MDF 3.30),
+chunk by chunk. Each is then
 estimated by `estimate_log` in a fresh process (the output formatted as .npy rows but written nowhere:
 tools/bench_logs.py's "discard" mode, so the figures are the reading and the estimation); printed: wall
 seconds, CPU seconds, peak resident memory, and each format's time relative to .npy. The files are
@@ -68,10 +69,10 @@ def write_h5(path: str, samples: int, ts: float) -> None:
                 d[a:a + len(ch)] = cols[c]
 
 
-def write_mf4(path: str, samples: int, ts: float) -> None:
+def write_mf4(path: str, samples: int, ts: float, version: str = "4.10") -> None:
     import asammdf
 
-    mdf = asammdf.MDF(version="4.10")
+    mdf = asammdf.MDF(version=version)
     first = True
     for ch in _chunks(samples, ts):
         cols = _cols(ch)
@@ -101,7 +102,7 @@ def main() -> int:
     d = args.dir or tempfile.mkdtemp(prefix="bench_lab_")
     os.makedirs(d, exist_ok=True)
     writers = {"npy": lambda p: logs.write_npy(p, _chunks(samples, ts)), "h5": lambda p: write_h5(p, samples, ts),
-               "mf4": lambda p: write_mf4(p, samples, ts)}
+               "mf4": lambda p: write_mf4(p, samples, ts), "mdf": lambda p: write_mf4(p, samples, ts, "3.30")}
     print(f"{samples} samples ({args.minutes:g} min at {args.rate:g} Hz), t, Uy, Uz, y, z; estimate_log, paper "
           "observer, states written, output discarded")
     paths = {fmt: os.path.join(d, f"long.{fmt}") for fmt in formats}
