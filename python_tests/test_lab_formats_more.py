@@ -295,6 +295,15 @@ def test_npy_order_contradicted_by_the_models_ranges(tmp_path, ref):
     assert not any("read by position" in x for x in _warnings(p))  # under 20 V: the fixed rule cannot tell
     np.save(p, np.column_stack([c[k] for k in ("t", "Uy", "Uz", "y", "z")]))
     assert not any("read by position" in x for x in _warnings(p, model))
+    # the paper model at half drive, swapped: 29 um in the "voltage" columns, 5 V in the displacements
+    from piezo_uio.model.paper import paper_model
+
+    half = {k: cols[k] / np.nanmax(np.abs(cols[k])) * (5.0 if k in ("Uy", "Uz") else 29.0)
+            for k in ("Uy", "Uz", "y", "z")}
+    half["t"] = cols["t"]
+    np.save(p, np.column_stack([half[k] for k in ("t", "y", "z", "Uy", "Uz")]))
+    for m in (paper_model(), None):  # the model's voltage range (+-10 V), as the fixed rule
+        assert any("read by position" in x for x in _warnings(p, m)), m
 
 
 @pytest.mark.parametrize("smooth", [False, True])

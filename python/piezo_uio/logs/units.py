@@ -162,10 +162,10 @@ def order_warnings(raws: list[RawBlock], path: str, ranges: Mapping[str, float] 
     the order t, Uy, Uz, y, z.
 
     With ``ranges`` (the model's, :func:`~piezo_uio.hysteresis.front_end.model_ranges`): the voltage
-    columns carry the model's displacement range and the displacement columns its voltage range, a better fit by more than 10x
-    (the sum of the log ratios to the two ranges; when the two ranges are within ~3x of each other the
-    data cannot tell). Without them: a voltage column beyond the drive range (+-10 V, by twice) while a
-    displacement column stays within it."""
+    columns carry the model's displacement range and the displacement columns its voltage range, a
+    better fit by more than 10x (the sum of the log ratios to the two ranges; when the two ranges are
+    within ~3x of each other the data cannot tell), or a voltage column beyond twice the model's voltage
+    range while the displacements stay within it. Without them: the same with the +-10 V drive range."""
     u = _most([_largest(raws, "Uy"), _largest(raws, "Uz")])
     d = _most([_largest(raws, "y"), _largest(raws, "z")])
     if not (math.isfinite(u) and math.isfinite(d) and u > 0 and d > 0):
@@ -174,7 +174,9 @@ def order_warnings(raws: list[RawBlock], path: str, ranges: Mapping[str, float] 
         vr, dr = max(ranges["Uy"], ranges["Uz"]), max(ranges["y"], ranges["z"])
         as_is = abs(math.log(u / vr)) + abs(math.log(d / dr))
         swapped = abs(math.log(u / dr)) + abs(math.log(d / vr))
-        contradicted = swapped + math.log(10.0) < as_is
+        # (or, as without a model, voltages beyond twice the voltage range while the displacements stay
+        # within it: the swap of a log at a fraction of full drive, which the first test can miss)
+        contradicted = swapped + math.log(10.0) < as_is or (u > 2 * vr and d <= vr)
         reach = (f"{u:.3g}, about the model's displacement range ({dr:.3g} um), and the displacements {d:.3g}, "
                  f"about its voltage range ({vr:.3g} V)")
     else:
