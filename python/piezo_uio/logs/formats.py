@@ -7,9 +7,9 @@ extension                                   reader
                                             starts as an MDF file is MDF
 ``.mat``                                    MATLAB v5 (:mod:`~piezo_uio.logs.mat5`: vectors,
                                             ControlDesk / Simulink structs, one matrix) or, when it is
-                                            an HDF5 file, v7.3 (:mod:`~piezo_uio.logs.mat73`)
+                                            an HDF5 file, v7.3 (:mod:`~piezo_uio.logs.mat73`: the same)
 ``.npy``                                    the binary format (:mod:`~piezo_uio.logs.npy`)
-``.mf4 .mdf``                               ASAM MDF (:mod:`~piezo_uio.logs.mdf`, asammdf)
+``.mf4 .mdf``                               ASAM MDF4 or MDF3 (:mod:`~piezo_uio.logs.mdf`, asammdf)
 ``.tdms``                                   LabVIEW TDMS (:mod:`~piezo_uio.logs.tdms`, npTDMS)
 ``.h5 .hdf5 .hdf .he5``                     HDF5 named datasets (:mod:`~piezo_uio.logs.hdf5`)
 ``.parquet .pq``, ``.feather .arrow .ipc``  Parquet, Feather / Arrow IPC (:mod:`~piezo_uio.logs.arrow`)
