@@ -206,6 +206,22 @@ def test_mdf3_reads_the_same_numbers_as_csv(tmp_path, ref, ext):
     assert r.info.units == {"t": "s", "y": "um", "z": "um"}  # (MDF3 keeps units in the conversion block)
 
 
+@pytest.mark.parametrize("version,ext", [("4.10", "mf4"), ("3.30", "mdf")])
+def test_mdf_fragments_smaller_than_a_data_block(tmp_path, ref, monkeypatch, version, ext):
+    """One data block read in many fragments (asammdf refills the bytearray of a fragment when it reads
+    the next: kept views of it would then show later samples), to the same numbers."""
+    asammdf = _need("asammdf")
+    from piezo_uio.logs import mdf as mdf_reader
+
+    cols, reference = ref
+    m = asammdf.MDF(version=version)
+    m.append([asammdf.Signal(cols[c], cols["t"], name=f"Model Root/Plant IO/{c}") for c in COLS[1:]])
+    m.save(tmp_path / f"a.{ext}", overwrite=True)
+    m.close()
+    monkeypatch.setattr(mdf_reader, "_FRAGMENT_BYTES", 64 * 100)  # 100 records of 64 bytes per fragment
+    _same(tmp_path / f"a.{ext}", reference, "mdf")
+
+
 # ------------------------------------------------------------------------------------------ the model's ranges
 def _ranged_model(volts):
     from piezo_uio.model.model import Model

@@ -48,6 +48,16 @@ def _unit(ch: Any) -> str | None:
     return getattr(ch, "unit", "") or (getattr(conv, "unit", "") if conv is not None else "") or None
 
 
+def _frozen(frag: Any) -> Any:
+    """A fragment whose record bytes stay as they are: asammdf may hand out a bytearray that it fills
+    again when it reads the next fragment (one data block larger than a fragment), while the channels
+    still to read this fragment's samples hold it; such bytes are copied once (shared by the channels)."""
+    data = getattr(frag, "data", None)
+    if isinstance(data, (bytearray, memoryview)):
+        frag.data = bytes(data)
+    return frag
+
+
 def _clean(samples: Any, invalid: Any) -> Any:
     """Invalid samples (MDF4 invalidation bits) as NaN."""
     if invalid is not None and np.any(invalid):
@@ -87,7 +97,7 @@ class _Group:
                 if self.it is None:
                     self.it = iter(self.load(self.mdf.groups[self.g]))
                 try:
-                    self.fragments.append(next(self.it))
+                    self.fragments.append(_frozen(next(self.it)))
                 except StopIteration:
                     return
             frag = self.fragments[k - self.first]
@@ -97,8 +107,7 @@ class _Group:
                 self.fragments.pop(0)
                 self.first += 1
             offset = self._plain(i)
-            data = getattr(frag, "data", None)
-            count = getattr(frag, "record_count", -1)
+            data, count = self._records(frag)
             if offset is not None and data is not None and count >= 0 and len(data) == count * self.record:
                 # a little-endian float64 at a fixed place in each record, no conversion, no invalidation
                 # bits: a strided view of the records (what asammdf's get would copy out, byte for byte)
@@ -108,14 +117,44 @@ class _Group:
                                             ignore_invalidation_bits=True)
             yield _clean(samples, invalid)
 
+    def _records(self, frag: Any) -> tuple[Any, int]:
+        """(the record bytes, the record count) of a fragment asammdf read: an MDF4 fragment object, or
+        an MDF3 tuple (bytes, offset, ...) of whole records; (None, -1) when it is neither."""
+        if isinstance(frag, tuple) and frag and isinstance(frag[0], (bytes, bytearray, memoryview)):
+            n = len(frag[0])
+            return (frag[0], n // self.record) if self.record and n % self.record == 0 else (None, -1)
+        return getattr(frag, "data", None), getattr(frag, "record_count", -1)
+
+    def _plain3(self, i: int) -> int | None:
+        """As :meth:`_plain` for MDF3: a little-endian file's float64 (data type 3, 64 bits at a whole
+        byte, no conversion or the 1:1 one) in a sorted group without record ids."""
+        group = self.mdf.groups[self.g]
+        ch = group.channels[i]
+        inner = getattr(self.mdf, "_mdf", self.mdf)
+        if getattr(group.data_group, "record_id_len", 1) or not getattr(group, "sorted", False):
+            return None
+        if getattr(getattr(inner, "identification", None), "byte_order", 1) != 0:
+            return None
+        conv = ch.conversion
+        if conv is not None and getattr(conv, "conversion_type", None) != 65535:  # (65535: 1:1)
+            return None
+        if ch.data_type != 3 or ch.bit_count != 64 or ch.start_offset % 8:
+            return None
+        self.record = int(group.channel_group.samples_byte_nr)
+        offset = int(ch.start_offset) // 8 + int(ch.additional_byte_offset)
+        return offset if offset + 8 <= self.record else None
+
     def _plain(self, i: int) -> int | None:
         """The byte offset of channel ``i`` in a record when it is a plain little-endian float64 (MDF4 data
         type 4, 64 bits at bit 0, no conversion; a fixed-length or master channel) in a group without
-        invalidation bytes; else None (asammdf decodes it)."""
+        invalidation bytes; else None (asammdf decodes it). MDF3: :meth:`_plain3`."""
         group = self.mdf.groups[self.g]
         ch = group.channels[i]
         cg = group.channel_group
-        if not str(getattr(self.mdf, "version", "")).startswith("4") or getattr(cg, "invalidation_bytes_nr", 1):
+        version = str(getattr(self.mdf, "version", ""))
+        if version.startswith("3"):
+            return self._plain3(i)
+        if not version.startswith("4") or getattr(cg, "invalidation_bytes_nr", 1):
             return None
         if (ch.data_type, ch.bit_count, ch.bit_offset, ch.conversion, ch.channel_type) not in \
                 ((4, 64, 0, None, 0), (4, 64, 0, None, 2)):
