@@ -50,8 +50,9 @@ def _unit(ch: Any) -> str | None:
 
 def _frozen(frag: Any) -> Any:
     """A fragment whose record bytes stay as they are: asammdf may hand out a bytearray that it fills
-    again when it reads the next fragment (one data block larger than a fragment), while the channels
-    still to read this fragment's samples hold it; such bytes are copied once (shared by the channels)."""
+    again when it reads the next fragment (seen with one data block larger than a fragment), while the
+    channels still to read this fragment's samples hold it; such bytes are copied once (shared by the
+    channels; which fragments asammdf refills is its own business, so every bytearray is copied)."""
     data = getattr(frag, "data", None)
     if isinstance(data, (bytearray, memoryview)):
         frag.data = bytes(data)
