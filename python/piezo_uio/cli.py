@@ -101,6 +101,7 @@ def cmd_simulate(args) -> int:
     import numpy as np
 
     from piezo_uio.files.outputs import output_format
+    from piezo_uio.hysteresis.front_end import model_ranges
     from piezo_uio.limits import INPUT_LIMIT
     from piezo_uio.logs import LogChunk, read_log, write_npy
     from piezo_uio.logs.table_writer import write_table
@@ -110,7 +111,7 @@ def cmd_simulate(args) -> int:
     _check_paths([("MODEL", args.model), ("IN", args.input)], [("-o", args.output)])
     model = _load_model(args.model)
     log = read_log(args.input, columns=args.columns, required=("t", "Uy", "Uz"),
-                   expected_ts=model.sample_time)
+                   expected_ts=model.sample_time, ranges=model_ranges(model))
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
     with _NamingFile(args.model):
@@ -212,15 +213,17 @@ def cmd_estimate(args) -> int:
     from piezo_uio.pipeline.estimate import estimate_logs
     from piezo_uio.pipeline.outputs import ESTIMATE_SUFFIX, SMOOTHED_SUFFIX, check_options, estimate_outputs
 
-    check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth)
+    check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth, args.format)
     # every output (generated names included) against every input, before anything is read or written
     outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
-                            plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX)
+                            plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX,
+                            out_format=args.format)
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
-                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)
+                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
+                  out_format=args.format)
     return 0
 
 
@@ -401,6 +404,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", metavar="OUT",
                    help="one log: .csv, .npy, .mat, .parquet, '-' (no default: -o or --out-dir)")
     e.add_argument("--out-dir", metavar="DIR", help="DIR/<log>.estimate.csv per log (no default)")
+    e.add_argument("--format", choices=("csv", "npy", "mat", "parquet", "input"), metavar="FMT",
+                   help=more("--out-dir: csv, npy, mat, parquet or input: the log's own (default csv)"))
     e.add_argument("--summary", metavar="S.json", help="JSON summary, errors if Fy, Fz (default: none)")
     e.add_argument("--plot", metavar="P.png", help="figure; several logs: P-<log>.png (default: none)")
     e.add_argument("--jobs", type=int, default=1, metavar="N", help=more("logs in parallel (default %(default)s)"))

@@ -1,7 +1,8 @@
 """The ASAM MDF log reader (``.mf4``, ``.mdf``, ``.dat`` from ControlDesk, CANape, INCA), with asammdf.
 
-Every channel that is not a master (time) channel is a signal named as the file names it (ControlDesk
-writes paths: ``Model Root/Plant IO/Uy``, matched by the last component), with its unit; its time base
+MDF4 and MDF3 (3.x, e.g. the 3.30 asammdf writes). Every channel that is not a master (time) channel is a
+signal named as the file names it (ControlDesk writes paths: ``Model Root/Plant IO/Uy``, matched by the
+last component), with its unit (the channel's, else its conversion's: MDF3 keeps it there); its time base
 is the master channel of its channel group. The signals a log uses must share one group's time base;
 a log that spreads them over several groups is refused naming the groups (export them onto one raster).
 A group's records are read once, in fragments of 8 MB, and each channel's samples taken out of them
@@ -39,6 +40,23 @@ def _group_name(mdf: Any, g: int) -> str:
     cg = mdf.groups[g].channel_group
     name = getattr(cg, "acq_name", "") or ""
     return f"group {g} ({name})" if name else f"group {g}"
+
+
+def _unit(ch: Any) -> str | None:
+    """A channel's unit: its own (MDF4), else its conversion's (where MDF3 keeps it, and MDF4 may)."""
+    conv = getattr(ch, "conversion", None)
+    return getattr(ch, "unit", "") or (getattr(conv, "unit", "") if conv is not None else "") or None
+
+
+def _frozen(frag: Any) -> Any:
+    """A fragment whose record bytes stay as they are: asammdf may hand out a bytearray that it fills
+    again when it reads the next fragment (seen with one data block larger than a fragment), while the
+    channels still to read this fragment's samples hold it; such bytes are copied once (shared by the
+    channels; which fragments asammdf refills is its own business, so every bytearray is copied)."""
+    data = getattr(frag, "data", None)
+    if isinstance(data, (bytearray, memoryview)):
+        frag.data = bytes(data)
+    return frag
 
 
 def _clean(samples: Any, invalid: Any) -> Any:
@@ -80,7 +98,7 @@ class _Group:
                 if self.it is None:
                     self.it = iter(self.load(self.mdf.groups[self.g]))
                 try:
-                    self.fragments.append(next(self.it))
+                    self.fragments.append(_frozen(next(self.it)))
                 except StopIteration:
                     return
             frag = self.fragments[k - self.first]
@@ -90,8 +108,7 @@ class _Group:
                 self.fragments.pop(0)
                 self.first += 1
             offset = self._plain(i)
-            data = getattr(frag, "data", None)
-            count = getattr(frag, "record_count", -1)
+            data, count = self._records(frag)
             if offset is not None and data is not None and count >= 0 and len(data) == count * self.record:
                 # a little-endian float64 at a fixed place in each record, no conversion, no invalidation
                 # bits: a strided view of the records (what asammdf's get would copy out, byte for byte)
@@ -101,14 +118,44 @@ class _Group:
                                             ignore_invalidation_bits=True)
             yield _clean(samples, invalid)
 
+    def _records(self, frag: Any) -> tuple[Any, int]:
+        """(the record bytes, the record count) of a fragment asammdf read: an MDF4 fragment object, or
+        an MDF3 tuple (bytes, offset, ...) of whole records; (None, -1) when it is neither."""
+        if isinstance(frag, tuple) and frag and isinstance(frag[0], (bytes, bytearray, memoryview)):
+            n = len(frag[0])
+            return (frag[0], n // self.record) if self.record and n % self.record == 0 else (None, -1)
+        return getattr(frag, "data", None), getattr(frag, "record_count", -1)
+
+    def _plain3(self, i: int) -> int | None:
+        """As :meth:`_plain` for MDF3: a little-endian file's float64 (data type 3, 64 bits at a whole
+        byte, no conversion or the 1:1 one) in a sorted group without record ids."""
+        group = self.mdf.groups[self.g]
+        ch = group.channels[i]
+        inner = getattr(self.mdf, "_mdf", self.mdf)
+        if getattr(group.data_group, "record_id_len", 1) or not getattr(group, "sorted", False):
+            return None
+        if getattr(getattr(inner, "identification", None), "byte_order", 1) != 0:
+            return None
+        conv = ch.conversion
+        if conv is not None and getattr(conv, "conversion_type", None) != 65535:  # (65535: 1:1)
+            return None
+        if ch.data_type != 3 or ch.bit_count != 64 or ch.start_offset % 8:
+            return None
+        self.record = int(group.channel_group.samples_byte_nr)
+        offset = int(ch.start_offset) // 8 + int(ch.additional_byte_offset)
+        return offset if offset + 8 <= self.record else None
+
     def _plain(self, i: int) -> int | None:
         """The byte offset of channel ``i`` in a record when it is a plain little-endian float64 (MDF4 data
         type 4, 64 bits at bit 0, no conversion; a fixed-length or master channel) in a group without
-        invalidation bytes; else None (asammdf decodes it)."""
+        invalidation bytes; else None (asammdf decodes it). MDF3: :meth:`_plain3`."""
         group = self.mdf.groups[self.g]
         ch = group.channels[i]
         cg = group.channel_group
-        if not str(getattr(self.mdf, "version", "")).startswith("4") or getattr(cg, "invalidation_bytes_nr", 1):
+        version = str(getattr(self.mdf, "version", ""))
+        if version.startswith("3"):
+            return self._plain3(i)
+        if not version.startswith("4") or getattr(cg, "invalidation_bytes_nr", 1):
             return None
         if (ch.data_type, ch.bit_count, ch.bit_offset, ch.conversion, ch.channel_type) not in \
                 ((4, 64, 0, None, 0), (4, 64, 0, None, 2)):
@@ -156,7 +203,7 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
                 return reader.samples(i)
 
             tch = group.channels[master]
-            times[base] = Signal(tch.name, ChunkedVector(chunks, n, f"{path}: {base} time"), tch.unit or None, base)
+            times[base] = Signal(tch.name, ChunkedVector(chunks, n, f"{path}: {base} time"), _unit(tch), base)
             keys[id(times[base].data)] = (reader, master)
             for i, ch in enumerate(group.channels):
                 if i == master or not ch.name:
@@ -166,7 +213,7 @@ def open_mdf(path: str, mapping: Mapping[str, str], block_rows: int,
                     return reader.samples(i)
 
                 signals.append(Signal(ch.name, ChunkedVector(chunks_i, n, f"{path}: signal {ch.name}"),
-                                      ch.unit or None, base))
+                                      _unit(ch), base))
                 keys[id(signals[-1].data)] = (reader, i)
         src = signal_source(path, "mdf", signals, mapping, block_rows, required, times=times, closer=close)
         for vec in src.vectors.values():  # the channels the log reads share their groups' fragments

@@ -91,11 +91,14 @@ def _scaled_squares(F, F_hat, valid, largest: float) -> tuple[float, float]:
 def reader_options(model) -> dict:
     """The log reader's options of an estimate on ``model``: its warnings are printed from the summary (not
     also logged), and a model with a calibrated voltage range is checked against that range (by
-    :class:`VoltageRange`) instead of the reader's fixed +-10 V drive range: one warning, the right one."""
+    :class:`VoltageRange`) instead of the reader's fixed +-10 V drive range: one warning, the right one;
+    the unit and order warnings use the model's ranges (``model_ranges``)."""
+    from piezo_uio.hysteresis.front_end import model_ranges
     from piezo_uio.logs.schema import VOLTAGE_LIMIT
 
     calibrated = getattr(model, "voltage_range", None)
-    return {"voltage_limit": None if calibrated else VOLTAGE_LIMIT, "log_warnings": False}
+    return {"voltage_limit": None if calibrated else VOLTAGE_LIMIT, "log_warnings": False,
+            "ranges": model_ranges(model) if model is not None else None}
 
 
 class VoltageRange:
