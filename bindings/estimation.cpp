@@ -11,7 +11,9 @@
 #include "common.hpp"
 #include "outbuf.hpp"
 
+#include <array>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -375,6 +377,31 @@ void bind_observer(py::module_& m, const char* name) {
            "strides) with errors (6,) float64: the per-axis error sums of error_sums over the valid rows are "
            "accumulated into errors = [count y, count z, sum sq y, sum sq z, max y, max z].")
       .def("reset", &O::reset)
+      .def("start_at_rest",
+           [](O& o, double vy, double vz, int settle_samples, double y_rest, double z_rest) {
+             const pu::StartStatus s = o.start_at_rest(static_cast<Scalar>(vy), static_cast<Scalar>(vz), settle_samples,
+                                                       static_cast<Scalar>(y_rest), static_cast<Scalar>(z_rest));
+             if (s != pu::StartStatus::Ok) throw py::value_error(std::string("start_at_rest: ") + pu::to_string(s));
+           },
+           py::arg("vy"), py::arg("vz"), py::arg("settle_samples"),
+           py::arg("y_rest") = std::numeric_limits<double>::quiet_NaN(),
+           py::arg("z_rest") = std::numeric_limits<double>::quiet_NaN(),
+           "Reset into the remanent state of an earlier excursion (vy, vz) [V] at rest, then settle_samples "
+           "samples at U = 0 on the displacement at rest (y_rest, z_rest) [um] (NaN: the prediction).")
+      .def("find_rest_excursion",
+           [](O& o, double y, double z, const std::array<double, 2>& lo, const std::array<double, 2>& hi) {
+             const Scalar l[2] = {static_cast<Scalar>(lo[0]), static_cast<Scalar>(lo[1])};
+             const Scalar h[2] = {static_cast<Scalar>(hi[0]), static_cast<Scalar>(hi[1])};
+             Scalar v[2] = {0, 0}, rem[2] = {0, 0};
+             const pu::StartStatus s =
+                 pu::find_rest_excursion(o.hysteresis(), static_cast<Scalar>(y), static_cast<Scalar>(z), l, h, v, rem);
+             o.reset();
+             if (s != pu::StartStatus::Ok) throw py::value_error(std::string("find_rest_excursion: ") + pu::to_string(s));
+             return py::make_tuple(py::make_tuple(double(v[0]), double(v[1])), py::make_tuple(double(rem[0]), double(rem[1])));
+           },
+           py::arg("y"), py::arg("z"), py::arg("lo"), py::arg("hi"),
+           "The earlier excursion (vy, vz) [V] in [lo, hi] whose remanent displacement explains (y, z) [um] "
+           "at rest -> ((vy, vz), (rem_y, rem_z)); the observer is left reset.")
       .def_property_readonly("internal_size", &O::internal_size)
       .def_property_readonly("model_order", &O::model_order);
 }

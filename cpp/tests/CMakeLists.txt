@@ -19,7 +19,8 @@ if(NOT _peer_defs)
   message(STATUS "piezo_uio: ../shared/peer_vectors not found: the peer-vector C++ test is skipped")
 endif()
 
-add_executable(piezo_uio_tests test_main.cpp test_pi.cpp test_plant.cpp test_observer.cpp test_front_end.cpp test_everett.cpp)
+add_executable(piezo_uio_tests test_main.cpp test_pi.cpp test_plant.cpp test_observer.cpp test_front_end.cpp test_everett.cpp
+  test_initial_state.cpp)
 target_link_libraries(piezo_uio_tests PRIVATE piezo_uio::piezo_uio doctest::doctest)
 target_include_directories(piezo_uio_tests PRIVATE ${_gen_dir})
 target_compile_definitions(piezo_uio_tests PRIVATE ${_peer_defs})

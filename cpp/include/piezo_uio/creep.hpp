@@ -74,6 +74,9 @@ class Creep {
 
   void reset() noexcept { z_.setZero(); }
 
+  //! The modes at their fixed point on a held h [um] (z_m = h: the creep of a long rest has ended).
+  void settle(Scalar h) noexcept { z_.setConstant(h); }
+
   Eigen::Index size() const noexcept { return m_; }  //!< modes in use
   bool configured() const noexcept { return configured_; }
   bool active() const noexcept { return m_ > 0; }

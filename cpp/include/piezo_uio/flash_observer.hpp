@@ -383,6 +383,16 @@ class BasicFlashFrontEnd {
     for (int t = 0; t < 4; ++t) g_(t) = finish(t);
     return g_;
   }
+  //! The creep modes at their fixed point on the held hysteresis outputs (a long rest).
+  const Vector4& settle() noexcept {
+    for (int t = 0; t < 4; ++t) {
+      if constexpr (NC > 0) {
+        if (tr_[t].creep_on) tr_[t].creep.settle(tr_[t].h);
+      }
+      g_(t) = finish(t);
+    }
+    return g_;
+  }
   void reset() noexcept {
     for (int t = 0; t < 4; ++t) {
       Transfer& x = tr_[t];

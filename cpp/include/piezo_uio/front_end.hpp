@@ -187,6 +187,14 @@ class HysteresisOperator {
   //! A sample without a (finite) input: h held, the creep modes advance on it.
   Scalar hold() noexcept { return finish(); }
 
+  //! The creep modes at their fixed point on the current h (a long rest): g = h (1 + sum c_m).
+  Scalar settle() noexcept {
+    if constexpr (kHasCreep) {
+      if (creep_on_) creep_.settle(h_);
+    }
+    return finish();
+  }
+
   //! The initial state: plays at 0, relays demagnetised, creep modes at 0 (g = 0).
   void reset() noexcept {
     if constexpr (kHasPI) api_.reset();
@@ -291,6 +299,12 @@ class FrontEnd {
   //! A sample with U held (the last finite U used): the hysteresis outputs held, creep advancing.
   const Vector4& hold() noexcept {
     for (int t = 0; t < 4; ++t) g_(t) = op_[t].hold();
+    return g_;
+  }
+
+  //! The creep modes of every transfer at their fixed point on the held hysteresis outputs.
+  const Vector4& settle() noexcept {
+    for (int t = 0; t < 4; ++t) g_(t) = op_[t].settle();
     return g_;
   }
 

@@ -49,6 +49,9 @@ class HysteresisMatrix {
   //! A sample with U held (the last finite U used): a classical PI does not change (rate independent).
   const Vector4& hold() noexcept { return g_; }
 
+  //! A long rest: nothing to settle for a classical PI (no creep).
+  const Vector4& settle() noexcept { return g_; }
+
   void reset() noexcept {
     for (auto& p : pi_) p.reset();
     g_.setZero();

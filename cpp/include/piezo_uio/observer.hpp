@@ -4,9 +4,12 @@
 
 #include <Eigen/Core>
 
+#include <limits>
+
 #include "detail/common.hpp"
 #include "detail/gemv.hpp"
 #include "hysteresis_matrix.hpp"
+#include "initial_state.hpp"
 
 namespace piezo_uio {
 
@@ -160,19 +163,32 @@ class Observer {
       gamma_.hold();  // (no-op for the classical PI; creep modes advance on the held g)
       status |= StepStatus::VoltageHeld;
     }
-    w() = w_next();  // w[k], kept in wu_ for state()
-    auto u = wu_.template tail<kInputs>();
-    u.template tail<4>() = gamma_.output();
-    if (detail::usable(y) && detail::usable(z)) {
-      u(0) = y;
-      u(1) = z;
-    } else {
-      predict();
-      status |= StepStatus::MeasurementPredicted;
+    return status | update(y, z);
+  }
+
+  //! Start from the remanent state of a log that begins at rest (docs/initial_state.md), instead of the
+  //! demagnetised one of reset(): the front end in the state of an earlier excursion v = (vy, vz) [V]
+  //! now at U = 0 (set_excursion: 0 -> v -> 0, creep settled), then `settle_samples` samples at rest
+  //! (U = 0) that lead w to its steady state there, on the displacement measured at rest (y_rest,
+  //! z_rest) [um] (the mean of the first samples), or on the observer's own prediction when they are
+  //! not finite (the default). v = 0 with the prediction is reset(). Validates, then returns Ok or why
+  //! not (nothing changed on an error; Overflow: the state was reset to zero). Never throws, never
+  //! allocates; settle_samples + 2 steps of work (deterministic).
+  StartStatus start_at_rest(Scalar vy, Scalar vz, int settle_samples,
+                            Scalar y_rest = std::numeric_limits<Scalar>::quiet_NaN(),
+                            Scalar z_rest = std::numeric_limits<Scalar>::quiet_NaN()) noexcept {
+    if (!configured()) return StartStatus::NotConfigured;
+    if (!detail::usable(vy) || !detail::usable(vz)) return StartStatus::BadExcursion;
+    if (settle_samples < 0) return StartStatus::BadSettle;
+    reset();
+    set_excursion(gamma_, vy, vz);
+    bool overflow = false;
+    for (int k = 0; k < settle_samples; ++k) overflow |= has(update(y_rest, z_rest), StepStatus::Overflow);
+    if (overflow) {
+      reset();
+      return StartStatus::Overflow;
     }
-    mats_.product(wu_, res_);  // [w[k+1]; F_hat[k]; delta_hat[k]]
-    if (!detail::sum_finite(res_)) status |= recover();
-    return status;
+    return StartStatus::Ok;
   }
 
   //! Estimated force F_hat[k] = (Fy, Fz) [mN].
@@ -198,6 +214,24 @@ class Observer {
   Eigen::Index model_order() const noexcept { return mats_.model_order(); }
 
  private:
+  //! The linear update after the front end: u = [delta (or its prediction); g], [w[k+1]; out[k]].
+  EIGEN_ALWAYS_INLINE StepStatus update(Scalar y, Scalar z) noexcept {
+    StepStatus status = StepStatus::Ok;
+    w() = w_next();  // w[k], kept in wu_ for state()
+    auto u = wu_.template tail<kInputs>();
+    u.template tail<4>() = gamma_.output();
+    if (detail::usable(y) && detail::usable(z)) {
+      u(0) = y;
+      u(1) = z;
+    } else {
+      predict();
+      status |= StepStatus::MeasurementPredicted;
+    }
+    mats_.product(wu_, res_);  // [w[k+1]; F_hat[k]; delta_hat[k]]
+    if (!detail::sum_finite(res_)) status |= recover();
+    return status;
+  }
+
   //! The update overflowed (cold path): redo it from w[k] with the predicted measurement; when that
   //! overflows too (w[k] itself is out of range), restart from w = 0. Returns the flags to add.
   StepStatus recover() noexcept {

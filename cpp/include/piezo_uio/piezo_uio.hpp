@@ -9,6 +9,7 @@
 #include "everett.hpp"
 #include "front_end.hpp"
 #include "hysteresis_matrix.hpp"
+#include "initial_state.hpp"
 #include "observer.hpp"
 #include "plant.hpp"
 #include "prandtl_ishlinskii.hpp"

@@ -34,6 +34,17 @@ enum class StepStatus : std::uint8_t {
                             //!< too, the observer state was reset to zero); the state stays finite
 };
 
+//! Result of starting an observer from an initial hysteresis memory state (Observer::start_at_rest,
+//! find_rest_excursion): the initial state of a log that begins at rest (docs/initial_state.md).
+enum class StartStatus : std::uint8_t {
+  Ok = 0,
+  NotConfigured,   //!< called before a successful configure(): nothing changed
+  BadExcursion,    //!< an excursion or voltage bound not finite, beyond kInputLimit, or lo > hi: nothing changed
+  BadMeasurement,  //!< the displacement at rest to explain is not finite (search): nothing changed
+  BadSettle,       //!< settle_samples < 0: nothing changed
+  Overflow,        //!< the settling overflowed (an unstable prediction): the state was reset to zero
+};
+
 //! |U| [V] or |y|, |z| [um] beyond this is no measurement of a piezo actuator (stroke +-50 um, drive
 //! +-10 V.. a few 100 V): the observer treats such a finite sample as it treats a non-finite one (voltage
 //! held, displacement predicted), so that one corrupt sample (1e308, 3e38) cannot overflow its state.
@@ -61,6 +72,19 @@ constexpr const char* to_string(ConfigStatus s) noexcept {
     case ConfigStatus::TooManyModes: return "more creep modes than the fixed size holds (at most 4)";
     case ConfigStatus::BadEdges: return "Preisach edges must be strictly increasing";
     case ConfigStatus::BadTimeConstants: return "creep time constants and the sample time must be > 0";
+  }
+  return "unknown";
+}
+
+//! Human-readable name of a start status (static storage, never null).
+constexpr const char* to_string(StartStatus s) noexcept {
+  switch (s) {
+    case StartStatus::Ok: return "ok";
+    case StartStatus::NotConfigured: return "not configured";
+    case StartStatus::BadExcursion: return "excursion or voltage range not finite, beyond the input limit, or empty";
+    case StartStatus::BadMeasurement: return "displacement at rest not finite";
+    case StartStatus::BadSettle: return "settle samples must be >= 0";
+    case StartStatus::Overflow: return "the settling overflowed: state reset to zero";
   }
   return "unknown";
 }
