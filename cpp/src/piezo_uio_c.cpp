@@ -43,6 +43,25 @@ static_assert(to_c(pu::StepStatus::VoltageHeld) == PIEZO_UIO_VOLTAGE_HELD, "stat
 static_assert(to_c(pu::StepStatus::MeasurementPredicted) == PIEZO_UIO_MEASUREMENT_PREDICTED, "status values");
 static_assert(to_c(pu::StepStatus::NotConfigured) == PIEZO_UIO_NOT_CONFIGURED, "status values");
 
+#if defined(PIEZO_UIO_PARAMS_HAS_INITIAL_STATE)
+constexpr int kSettle = ex::params::kSettleSamples;
+constexpr const double* kRange = ex::params::kVoltageRange;
+#else
+// (a header without the initial-state constants: 1 s of rest, the paper's +-10 V)
+constexpr int kSettle = static_cast<int>(1.0 / ex::params::kTs + 0.5);
+constexpr double kRange[4] = {-10.0, 10.0, -10.0, 10.0};
+#endif
+static_assert(kSettle >= 0, "settle samples");
+
+int from_start(pu::StartStatus s) noexcept {
+  switch (s) {
+    case pu::StartStatus::Ok: return PIEZO_UIO_OK;
+    case pu::StartStatus::NotConfigured: return PIEZO_UIO_NOT_CONFIGURED;
+    case pu::StartStatus::Overflow: return PIEZO_UIO_OVERFLOW;
+    default: return PIEZO_UIO_INVALID_ARGUMENT;
+  }
+}
+
 bool valid(const piezo_uio_ctx* ctx) noexcept {
   return ctx != nullptr && ctx >= g_pool && ctx < g_pool + PIEZO_UIO_MAX_CONTEXTS && ctx->in_use;
 }
@@ -104,6 +123,31 @@ int piezo_uio_reset(piezo_uio_ctx* ctx) {
   ctx->obs.reset();
   return PIEZO_UIO_OK;
 }
+
+int piezo_uio_start_at_rest(piezo_uio_ctx* ctx, piezo_uio_real y_rest, piezo_uio_real z_rest,
+                            piezo_uio_real* excursion, piezo_uio_real* remanent) {
+  if (ctx == nullptr) return PIEZO_UIO_INVALID_ARGUMENT;
+  if (!valid(ctx)) return PIEZO_UIO_NOT_CONFIGURED;
+  const ex::Scalar lo[2] = {static_cast<ex::Scalar>(kRange[0]), static_cast<ex::Scalar>(kRange[2])};
+  const ex::Scalar hi[2] = {static_cast<ex::Scalar>(kRange[1]), static_cast<ex::Scalar>(kRange[3])};
+  ex::Scalar v[2] = {0, 0}, rem[2] = {0, 0};
+  pu::StartStatus s = pu::find_rest_excursion(ctx->obs.hysteresis(), y_rest, z_rest, lo, hi, v, rem);
+  if (s == pu::StartStatus::Ok) s = ctx->obs.start_at_rest(v[0], v[1], kSettle, y_rest, z_rest);
+  if (s != pu::StartStatus::Ok && s != pu::StartStatus::Overflow) ctx->obs.reset();  // (the search's scratch)
+  for (int j = 0; j < 2; ++j) {
+    if (excursion != nullptr) excursion[j] = v[j];
+    if (remanent != nullptr) remanent[j] = rem[j];
+  }
+  return from_start(s);
+}
+
+int piezo_uio_set_initial_state(piezo_uio_ctx* ctx, piezo_uio_real vy, piezo_uio_real vz) {
+  if (ctx == nullptr) return PIEZO_UIO_INVALID_ARGUMENT;
+  if (!valid(ctx)) return PIEZO_UIO_NOT_CONFIGURED;
+  return from_start(ctx->obs.start_at_rest(vy, vz, kSettle));
+}
+
+int piezo_uio_settle_samples(void) { return kSettle; }
 
 void piezo_uio_release(piezo_uio_ctx* ctx) {
   if (!valid(ctx)) return;

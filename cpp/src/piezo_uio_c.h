@@ -59,6 +59,25 @@ int piezo_uio_displacement(const piezo_uio_ctx* ctx, piezo_uio_real* y, piezo_ui
 /* Back to the initial state (PI states and observer state zero), parameters kept. */
 int piezo_uio_reset(piezo_uio_ctx* ctx);
 
+/* Start from the remanent state of a stack that sits at rest with no contact (a real stack is never
+ * demagnetised): y_rest, z_rest [um] the mean displacement over the first samples at 0 V (e.g. the
+ * first 20 ms after power-up). Searches the earlier excursion (vy, vz) within the compiled-in voltage
+ * range whose remanent displacement explains it, sets the hysteresis memory to its state and settles
+ * the observer at rest on (y_rest, z_rest): a fixed number of steps (piezo_uio_settle_samples()), no
+ * heap. excursion [V] and remanent [um] (2 values each, either may be NULL) receive what was found:
+ * a remanent far from (y_rest, z_rest) means the start is not explained (in contact, a sensor offset).
+ * Returns PIEZO_UIO_OK or an error code (INVALID_ARGUMENT: a non-finite displacement). */
+int piezo_uio_start_at_rest(piezo_uio_ctx* ctx, piezo_uio_real y_rest, piezo_uio_real z_rest,
+                            piezo_uio_real* excursion, piezo_uio_real* remanent);
+
+/* Start from the state of a known earlier excursion (vy, vz) [V] at rest, settled on its own remanent
+ * displacement ((0, 0) is the demagnetised state of piezo_uio_reset). Returns PIEZO_UIO_OK or an error
+ * code (INVALID_ARGUMENT: vy, vz not finite or beyond 1e6). */
+int piezo_uio_set_initial_state(piezo_uio_ctx* ctx, piezo_uio_real vy, piezo_uio_real vz);
+
+/* Steps the two calls above take to settle the observer at rest. */
+int piezo_uio_settle_samples(void);
+
 /* Return the context to the pool (ctx may be NULL). */
 void piezo_uio_release(piezo_uio_ctx* ctx);
 

@@ -218,3 +218,48 @@ TEST_CASE("C API with a version 2 front end: the exported front end is the one c
   }
 }
 #endif
+
+TEST_CASE("C API: the remanent start equals the C++ path (search, excursion, settling), then step for step") {
+  piezo_uio::ExportedObserver<true> ref;
+  REQUIRE(ref.configure() == piezo_uio::ConfigStatus::Ok);
+  Released a;
+  REQUIRE(piezo_uio_init(&a.ctx) == PIEZO_UIO_OK);
+  const int n = piezo_uio_settle_samples();
+  CHECK(n > 0);
+  // a displacement at rest that an excursion explains: the rest of the excursion (2.2 V, -1.3 V)
+  double d[2];
+  piezo_uio::rest_displacement(ref.hysteresis(), 2.2, -1.3, d);
+  double v[2] = {0, 0}, rem[2] = {0, 0};
+  REQUIRE(piezo_uio_start_at_rest(a.ctx, d[0], d[1], v, rem) == PIEZO_UIO_OK);
+  CHECK(rem[0] == doctest::Approx(d[0]).scale(1).epsilon(1e-3));  // (the search's grid: ~2 mV)
+  CHECK(rem[1] == doctest::Approx(d[1]).scale(1).epsilon(1e-3));
+  const double lo[2] = {-10, -10}, hi[2] = {10, 10};  // (the fixtures carry no voltage range: +-10 V)
+  double vr[2], rr[2];
+  REQUIRE(piezo_uio::find_rest_excursion(ref.hysteresis(), d[0], d[1], lo, hi, vr, rr) == piezo_uio::StartStatus::Ok);
+  CHECK(vr[0] == v[0]);
+  CHECK(vr[1] == v[1]);
+  REQUIRE(ref.start_at_rest(vr[0], vr[1], n, d[0], d[1]) == piezo_uio::StartStatus::Ok);
+  for (int k = 0; k < 500; ++k) {
+    const double uy = 3 * std::sin(0.01 * k), uz = -2 * std::sin(0.013 * k), y = d[0] + 0.01 * k, z = d[1];
+    ref.step(uy, uz, y, z);
+    double fy, fz;
+    piezo_uio_step(a.ctx, uy, uz, y, z, &fy, &fz);
+    REQUIRE(std::fabs(fy - ref.force()(0)) + std::fabs(fz - ref.force()(1)) <= 1e-12 * (1.0 + ref.force().norm()));
+  }
+  // a known excursion, settled on the prediction; (0, 0) is the reset state
+  REQUIRE(piezo_uio_set_initial_state(a.ctx, 0.0, 0.0) == PIEZO_UIO_OK);
+  double fy = 1, fz = 1;
+  piezo_uio::ExportedObserver<true> fresh;
+  REQUIRE(fresh.configure() == piezo_uio::ConfigStatus::Ok);
+  fresh.step(1.0, 1.0, 0.5, 0.5);
+  piezo_uio_step(a.ctx, 1.0, 1.0, 0.5, 0.5, &fy, &fz);
+  CHECK(fy == doctest::Approx(fresh.force()(0)).epsilon(1e-12));
+  REQUIRE(piezo_uio_set_initial_state(a.ctx, 4.0, -4.0) == PIEZO_UIO_OK);
+  // refusals
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  CHECK(piezo_uio_set_initial_state(a.ctx, nan, 0.0) == PIEZO_UIO_INVALID_ARGUMENT);
+  CHECK(piezo_uio_set_initial_state(nullptr, 0.0, 0.0) == PIEZO_UIO_INVALID_ARGUMENT);
+  CHECK(piezo_uio_start_at_rest(a.ctx, nan, 0.0, nullptr, nullptr) == PIEZO_UIO_INVALID_ARGUMENT);
+  CHECK(piezo_uio_start_at_rest(nullptr, 0.0, 0.0, nullptr, nullptr) == PIEZO_UIO_INVALID_ARGUMENT);
+  CHECK(piezo_uio_start_at_rest(a.ctx, 0.0, 0.0, nullptr, nullptr) == PIEZO_UIO_OK);
+}

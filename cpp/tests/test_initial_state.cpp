@@ -45,7 +45,7 @@ struct Design {
     bo = Eigen::MatrixXd::Random(nw, 6);
     co = Eigen::MatrixXd::Random(4 + nx, nw);
     d_o = Eigen::MatrixXd::Random(4 + nx, 6);
-    cp = 0.1 * Eigen::MatrixXd::Random(2, nw);  // (Ao + Bo_delta Cp stable too: the prediction's settling)
+    cp = Eigen::MatrixXd::Random(2, nw);
     dp = Eigen::MatrixXd::Random(2, 4);
   }
 };
@@ -94,14 +94,14 @@ TEST_CASE("start_at_rest: the front end in the excursion's state, w settled by t
     for (int k = 0; k < n; ++k) {
       u.tail<4>() = g;
       if (measured) u.head<2>() << y0, z0;
-      else u.head<2>() = d.cp * w + d.dp * g;
+      else u.head<2>() << g(0) + g(1), g(2) + g(3);  // (the state's own remanent displacement)
       w = d.ao * w + d.bo * u;
     }
     for (Eigen::Index i = 0; i < d.nw; ++i)
       CHECK(obs.internal_state()(i) == doctest::Approx(w(i)).epsilon(1e-12).scale(1));
     for (int t = 0; t < 4; ++t) CHECK(obs.hysteresis().output()(t) == doctest::Approx(g(t)).epsilon(1e-12).scale(1));
   }
-  // v = 0 with the prediction is the demagnetised start of reset()
+  // v = 0 by default is the demagnetised start of reset()
   REQUIRE(obs.start_at_rest(0.0, 0.0, 100) == StartStatus::Ok);
   CHECK(obs.internal_state().norm() == 0.0);
   CHECK(obs.hysteresis().output().norm() == 0.0);
@@ -121,7 +121,7 @@ TEST_CASE("start_at_rest validates and reports a status, changing nothing on an 
   CHECK(obs.start_at_rest(1.0, 1.0, -1) == StartStatus::BadSettle);
   CHECK((obs.internal_state() - w).norm() == 0.0);
   CHECK(std::string(piezo_uio::to_string(StartStatus::BadSettle)).find(">= 0") != std::string::npos);
-  // an unstable prediction overflows while settling: reported, the state reset to zero
+  // an unstable Ao overflows while settling: reported, the state reset to zero
   piezo_uio::Observer<double, Eigen::Dynamic, Eigen::Dynamic, 15, FE> bad;
   REQUIRE(bad.configure(10.0 * Eigen::MatrixXd::Identity(d.nw, d.nw), d.bo, d.co, d.d_o, d.cp, d.dp) == ConfigStatus::Ok);
   configure_front_end(bad.hysteresis());

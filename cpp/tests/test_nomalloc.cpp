@@ -46,7 +46,7 @@ void run_without_heap(PlantT& plant, ObsT& obs) {
     // the remanent start: the search over the front end and the settling allocate nothing either
     using S = typename ObsT::Vector2::Scalar;
     const S lo[2] = {S(-10), S(-10)}, hi[2] = {S(10), S(10)};
-    S v[2], rem[2];
+    S v[2] = {S(0), S(0)}, rem[2] = {S(0), S(0)};
     CHECK(piezo_uio::find_rest_excursion(obs.hysteresis(), S(0.3), S(-0.2), lo, hi, v, rem) ==
           piezo_uio::StartStatus::Ok);
     CHECK(obs.start_at_rest(v[0], v[1], 200, S(0.3), S(-0.2)) == piezo_uio::StartStatus::Ok);
@@ -136,7 +136,7 @@ void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
     // the remanent start: the search over the front end and the settling allocate nothing either
     using S = typename ObsT::Vector2::Scalar;
     const S lo[2] = {S(-10), S(-10)}, hi[2] = {S(10), S(10)};
-    S v[2], rem[2];
+    S v[2] = {S(0), S(0)}, rem[2] = {S(0), S(0)};
     CHECK(piezo_uio::find_rest_excursion(obs.hysteresis(), S(0.3), S(-0.2), lo, hi, v, rem) ==
           piezo_uio::StartStatus::Ok);
     CHECK(obs.start_at_rest(v[0], v[1], 200, S(0.3), S(-0.2)) == piezo_uio::StartStatus::Ok);

@@ -5,6 +5,8 @@
 
 #include <Eigen/Core>
 
+#include <limits>
+
 #include "detail/common.hpp"
 
 namespace piezo_uio {
@@ -12,12 +14,14 @@ namespace piezo_uio {
 //! Lead a front end (HysteresisMatrix, FrontEnd, the flash front end) from its demagnetised state into
 //! the state of an earlier excursion v = (v_y, v_z) [V], now at rest at U = 0: the inputs 0 -> v -> 0
 //! (the operators are rate independent: one sample per turning point), then the creep modes at their
-//! fixed point (the actuator rested long enough for the creep to end). The caller checks v.
+//! fixed point (the actuator rested long enough for the creep to end). An input with v_j = 0 is not
+//! stepped at all (held): its transfers stay in the demagnetised state of reset(). The caller checks v.
 template <typename FE, typename Scalar>
 inline void set_excursion(FE& fe, Scalar vy, Scalar vz) noexcept {
+  constexpr Scalar kHeld = std::numeric_limits<Scalar>::quiet_NaN();
   fe.reset();
-  fe.step(vy, vz);
-  fe.step(Scalar(0), Scalar(0));
+  fe.step(vy != Scalar(0) ? vy : kHeld, vz != Scalar(0) ? vz : kHeld);
+  fe.step(vy != Scalar(0) ? Scalar(0) : kHeld, vz != Scalar(0) ? Scalar(0) : kHeld);
   fe.settle();
 }
 

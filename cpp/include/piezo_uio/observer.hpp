@@ -169,11 +169,12 @@ class Observer {
   //! Start from the remanent state of a log that begins at rest (docs/initial_state.md), instead of the
   //! demagnetised one of reset(): the front end in the state of an earlier excursion v = (vy, vz) [V]
   //! now at U = 0 (set_excursion: 0 -> v -> 0, creep settled), then `settle_samples` samples at rest
-  //! (U = 0) that lead w to its steady state there, on the displacement measured at rest (y_rest,
-  //! z_rest) [um] (the mean of the first samples), or on the observer's own prediction when they are
-  //! not finite (the default). v = 0 with the prediction is reset(). Validates, then returns Ok or why
-  //! not (nothing changed on an error; Overflow: the state was reset to zero). Never throws, never
-  //! allocates; settle_samples + 2 steps of work (deterministic).
+  //! (U = 0) that lead w to its steady state there (the designed, stable Ao), on the displacement
+  //! measured at rest (y_rest, z_rest) [um] (the mean of the first samples), or, when they are not
+  //! finite (the default), on the state's own remanent displacement sum_j Gamma_ij(U_j) (D has unit DC
+  //! gain). v = 0 by default is reset(). Validates, then returns Ok or why not (nothing changed on an
+  //! error; Overflow: the state was reset to zero). Never throws, never allocates; settle_samples + 2
+  //! steps of work (deterministic).
   StartStatus start_at_rest(Scalar vy, Scalar vz, int settle_samples,
                             Scalar y_rest = std::numeric_limits<Scalar>::quiet_NaN(),
                             Scalar z_rest = std::numeric_limits<Scalar>::quiet_NaN()) noexcept {
@@ -182,6 +183,11 @@ class Observer {
     if (settle_samples < 0) return StartStatus::BadSettle;
     reset();
     set_excursion(gamma_, vy, vz);
+    if (!detail::usable(y_rest) || !detail::usable(z_rest)) {  // the state's own remanent displacement
+      const Vector4& g = gamma_.output();
+      y_rest = g(0) + g(1);
+      z_rest = g(2) + g(3);
+    }
     bool overflow = false;
     for (int k = 0; k < settle_samples; ++k) overflow |= has(update(y_rest, z_rest), StepStatus::Overflow);
     if (overflow) {

@@ -51,6 +51,8 @@ def start_operator(params, sample_time: float, v: float, u0: float):
     """A fresh operator of ``params`` in the state of an earlier excursion to ``v`` ending at ``u0``,
     creep modes (if any) settled on the hysteresis output there."""
     op = build_operator(params, sample_time)
+    if float(v) == 0.0 and float(u0) == 0.0:  # no excursion: the demagnetised state as built (no input)
+        return op
     ex = excursion(u0, v)
     if hasattr(op, "inner"):  # creep: the modes at their fixed point h (a long rest)
         h = op.inner.run(ex)
