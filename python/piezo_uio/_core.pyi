@@ -127,6 +127,15 @@ class _Observer:
         status: C-contiguous float64 (M >= N, 6 + nx) / uint8 (M >= N,) buffers to fill; F (N, 2) with
         errors (6,) float64: [count y, count z, sum sq y, sum sq z, max y, max z] accumulated."""
     def reset(self) -> None: ...
+    def start_at_rest(self, vy: float, vz: float, settle_samples: int, y_rest: float = ...,
+                      z_rest: float = ...) -> None:
+        """Reset into the remanent state of an earlier excursion (vy, vz) [V] at rest, then settle_samples
+        samples at U = 0 on the displacement at rest (y_rest, z_rest) [um] (NaN: the state's own remanent
+        displacement). ValueError (the core's StartStatus) when refused."""
+    def find_rest_excursion(self, y: float, z: float, lo: tuple[float, float],
+                            hi: tuple[float, float]) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The earlier excursion (vy, vz) [V] in [lo, hi] whose remanent displacement explains (y, z) [um]
+        at rest -> ((vy, vz), (rem_y, rem_z)); the observer is left reset."""
     @property
     def force(self) -> _F64:
         """F_hat[k] (2,) [mN]."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import functools
 import logging
+import math
 import os
 import sys
 from typing import Sequence
@@ -205,8 +206,26 @@ def cmd_estimate(args) -> int:
     observer = _load_observer_or_design(args.observer, args)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
-                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)
+                  resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
+                  initial_state="demagnetised" if args.initial_state == "zero" else "estimate",
+                  initial_force=_initial_force(args))
     return 0
+
+
+def _initial_force(args):
+    """--initial-force FY,FZ [mN] -> (2,) floats, or None; refused with --initial-state zero."""
+    if args.initial_force is None:
+        return None
+    parts = args.initial_force.split(",")
+    try:
+        f = [float(x) for x in parts]
+    except ValueError:
+        f = []
+    if len(f) != 2 or not all(math.isfinite(x) for x in f):
+        raise UsageError(f"--initial-force: expected FY,FZ, two finite numbers in mN, got {args.initial_force!r}")
+    if args.initial_state == "zero":
+        raise UsageError("--initial-force needs --initial-state estimate (the known force explains the start)")
+    return f
 
 
 # ------------------------------------------------------------------------------------------- identify
@@ -368,6 +387,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--smooth", action="store_true",
                    help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): "
                         "no lag, same columns (default: causal observer)")
+    e.add_argument("--initial-state", choices=["estimate", "zero"], default="estimate",
+                   help="start state: found from the first samples at rest, or demagnetised (default %(default)s)")
+    e.add_argument("--initial-force", metavar="FY,FZ", help="known contact force at the start [mN] (default: none)")
     design_options(e)
     e.set_defaults(func=cmd_estimate)
 

@@ -11,6 +11,8 @@ docs/ARCHITECTURE.md: s, V, um, mN)::
 
     using Scalar = float | double;
     kTs [s], kMethod, kNw, kNx, kNu (6), kNout (4 + nx), kNh (most hysterons of one PI)
+    kSettleSamples, kVoltageRange[4] [V] (Uy lo, hi, Uz lo, hi): the start at rest of the C API
+      (#define PIEZO_UIO_PARAMS_HAS_INITIAL_STATE 1)
     kAo[kNw * kNw], kBo[kNw * kNu], kCo[kNout * kNw], kDo[kNout * kNu], kCp[2 * kNw], kDp[2 * 4]
     kPiCount[4], kPiThresholds[4][kNh] [V], kPiWeights[4][kNh] [um/V]   (transfers yy, yz, zy, zz;
                                                               entries past kPiCount[t] are padding)
@@ -355,6 +357,17 @@ def _check_matrix(name, a, shape):
     return a
 
 
+def _initial_state_constants(observer, spec) -> tuple[int, list[float]]:
+    """The settling samples and the searched voltage range of a start at rest
+    (:mod:`piezo_uio.runtime.initial_state`): the model's calibrated range, else the operators'."""
+    from piezo_uio.runtime.initial_state import search_range, settle_samples
+
+    model = getattr(observer, "model", None)
+    vr = getattr(model, "voltage_range", None)
+    (ly, hy), (lz, hz) = search_range(spec, vr)
+    return settle_samples(observer), [ly, hy, lz, hz]
+
+
 def render_header(observer, scalar: str = "float", basis: str = "design", source: str = "",
                   front_end=None) -> str:
     """The text of the parameter header for ``observer`` (see the module docstring). ``front_end``: a
@@ -424,6 +437,7 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     L.append("")
     L.append(f"#define PIEZO_UIO_PARAMS_SCALAR_IS_DOUBLE {1 if scalar == 'double' else 0}")
     L.append("#define PIEZO_UIO_PARAMS_HAS_SPARSE 1  // kSp* below: the CSR of the stacked step matrix")
+    L.append("#define PIEZO_UIO_PARAMS_HAS_INITIAL_STATE 1  // kSettleSamples, kVoltageRange: the start at rest")
     L.append("")
     L.append(f"namespace {NAMESPACE} {{")
     L.append("")
@@ -436,6 +450,11 @@ def render_header(observer, scalar: str = "float", basis: str = "design", source
     L.append(f"inline constexpr int kNu = {RUNTIME_INPUTS};  //!< runtime inputs [y, z, g_yy, g_yz, g_zy, g_zz]")
     L.append(f"inline constexpr int kNout = {nout};  //!< outputs [Fy, Fz, y, z, x_hat]")
     L.append(f"inline constexpr int kNh = {nh};  //!< hysterons of the largest PI")
+    settle, vrange = _initial_state_constants(observer, spec)
+    L.append("//! The start at rest (piezo_uio_start_at_rest): samples that settle the observer at rest, and the")
+    L.append("//! voltages [V] (Uy lo, hi, Uz lo, hi) within which the earlier excursion is searched.")
+    L.append(f"inline constexpr int kSettleSamples = {settle};")
+    L.append("inline constexpr double kVoltageRange[4] = {" + ", ".join(repr(float(x)) for x in vrange) + "};")
     L.append("")
     L.extend(_array("kAo", Ao, scalar, "kNw * kNw"))
     L.extend(_array("kBo", Bo, scalar, "kNw * kNu"))

@@ -39,13 +39,14 @@ __all__ = ["estimate_log", "estimate_logs"]
 def estimate_log(observer, log_path: str, output: str, summary: str | None = None, plot: str | None = None,
                  columns: str | None = None, quiet: bool = False, resample: bool = False,
                  chunk_size: int = 65_536, echo: Callable[[str], None] | None = None,
-                 states: bool = True, initial_state: str = "estimate") -> dict:
+                 states: bool = True, initial_state: str = "estimate", initial_force=None) -> dict:
     """Estimate forces and states over one log; returns the summary dict (also written to ``summary``).
 
     ``initial_state``: "estimate" (default) starts the observer from the hysteresis memory state that
     explains the log's first samples, assumed at rest with no contact
     (:meth:`~piezo_uio.runtime.plant.Estimator.start`; the summary's ``initial_state`` reports it, a
-    start it cannot explain is a warning); "demagnetised" starts from zero.
+    start it cannot explain is a warning); "demagnetised" starts from zero. ``initial_force`` (2,)
+    [mN]: a known contact force at the start instead of no contact ("estimate" only).
 
     ``output`` ending in ``.npy`` writes the binary format (same columns); ``states=False`` leaves the
     state columns x1..xn out (they dominate the cost of writing CSV)."""
@@ -76,7 +77,7 @@ def estimate_log(observer, log_path: str, output: str, summary: str | None = Non
             for chunk in chunks:
                 n = len(chunk)
                 if first:
-                    found, first = est.start(chunk.U, chunk.delta, initial_state), False
+                    found, first = est.start(chunk.U, chunk.delta, initial_state, initial_force=initial_force), False
                 if not in_place:
                     rows, status = est.run_rows(chunk.t, chunk.U, chunk.delta, with_state=states,
                                                 out=row_pool.get(n, chunk_size),
@@ -127,7 +128,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
                   summary: str | None = None, plot: str | None = None, columns: str | None = None,
                   jobs: int = 1, quiet: bool = False, resample: bool = False,
                   echo: Callable[[str], None] | None = None, states: bool = True,
-                  smooth: bool = False, initial_state: str = "estimate") -> list[dict]:
+                  smooth: bool = False, initial_state: str = "estimate", initial_force=None) -> list[dict]:
     """One log to ``output``, or many logs to ``out_dir/<name>.estimate.csv`` (``jobs`` in parallel).
 
     With several logs, a log that fails is reported and the others go on; the call then raises a
@@ -144,9 +145,17 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     ``errors``: ``{"Fy": {"max_error_mN", "rms_error_mN", "samples"}, "Fz": {...}}``; a smoothed log has
     ``smoothed`` and ``smoother`` after ``method``; an estimate has ``initial_state`` (the state it
     started from, see :func:`estimate_log`). A log that failed (several logs only) is
-    ``{"log", "error"}``. ``initial_state``: "estimate" or "demagnetised" (the causal observer only)."""
+    ``{"log", "error"}``. ``initial_state``: "estimate" or "demagnetised"; ``initial_force`` (2,) [mN]: a
+    known contact force at the start (with "estimate"; :func:`estimate_log`)."""
     if initial_state not in ("estimate", "demagnetised"):
         raise PiezoUIOError(f"estimate: initial_state must be 'estimate' or 'demagnetised', got {initial_state!r}")
+    if initial_force is not None:
+        f = np.asarray(initial_force, float)
+        if f.shape != (2,) or not np.all(np.isfinite(f)):
+            raise PiezoUIOError(f"estimate: initial_force must be two finite values FY, FZ [mN], got {initial_force!r}")
+        if initial_state != "estimate":
+            raise PiezoUIOError("estimate: a known initial force needs the initial state 'estimate'")
+        initial_force = [float(x) for x in f]
     logs = [os.fspath(p) for p in logs]
     check_options(logs, output, out_dir, jobs, smooth)
     suffix = SMOOTHED_SUFFIX if smooth else ESTIMATE_SUFFIX
@@ -154,9 +163,9 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     # no output may be an input or another output (the same file, not just the same name)
     check_paths([("LOG", p) for p in logs], estimate_outputs(logs, output, out_dir, summary, plot, suffix))
     if output is not None:
-        extra = {} if smooth else {"initial_state": initial_state}
         res = run_log(observer, logs[0], output, summary=summary, plot=plot, columns=columns, quiet=quiet,
-                      resample=resample, echo=echo, states=states, **extra)
+                      resample=resample, echo=echo, states=states, initial_state=initial_state,
+                      initial_force=initial_force)
         return [res]
     names = output_stems(logs)
     if len(set(names)) != len(names):
@@ -169,9 +178,8 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
         os.makedirs(out_dir, exist_ok=True)
     except OSError as exc:
         raise PiezoUIOError(f"--out-dir {out_dir}: cannot create: {exc.strerror or exc}") from None
-    kw = {"columns": columns, "quiet": quiet or jobs > 1, "resample": resample, "states": states}
-    if not smooth:
-        kw["initial_state"] = initial_state
+    kw = {"columns": columns, "quiet": quiet or jobs > 1, "resample": resample, "states": states,
+          "initial_state": initial_state, "initial_force": initial_force}
     job_list = []
     for log, name in zip(logs, names):
         per = dict(kw, plot=plot_path_for(plot, name) if plot else None, echo=echo if jobs == 1 else None)

@@ -119,11 +119,14 @@ def _backward(sm: SmootherModel, store, echo_bar=None) -> None:
         end = start
 
 
-def smooth_arrays(observer, U, delta, model=None) -> dict:
+def smooth_arrays(observer, U, delta, model=None, initial_state="estimate", initial_force=None) -> dict:
     """The smoother on arrays in memory (tests, benchmarks): U, delta (N, 2) -> dict(F_hat (N, 2),
-    delta_hat (N, 2), x_hat (N, n), valid (N,), F_filtered (N, 2): the forward Kalman filter's)."""
+    delta_hat (N, 2), x_hat (N, n), valid (N,), F_filtered (N, 2): the forward Kalman filter's,
+    initial_state: the :class:`~piezo_uio.runtime.initial_state.InitialState` the forward pass started
+    from, or None). ``initial_state`` / ``initial_force`` as :meth:`Estimator.start`."""
     sm = observer if isinstance(observer, SmootherModel) else SmootherModel(observer, model)
     est = Estimator(sm.forward, sm.model)
+    found = est.start(U, delta, initial_state, initial_force=initial_force)
     ch = est.run(U, delta)
     store = np.zeros((ch.F_hat.shape[0], LEAD + sm.na + 2))
     store[:, 1] = ch.status
@@ -131,15 +134,18 @@ def smooth_arrays(observer, U, delta, model=None) -> dict:
     _backward(sm, _ArrayStore(store))
     xs = store[:, LEAD:LEAD + sm.na]
     return {"F_hat": xs[:, sm.force_index].copy(), "delta_hat": xs[:, :sm.n] @ sm.C.T,
-            "x_hat": xs[:, :sm.n].copy(), "valid": ch.valid, "F_filtered": ch.F_hat}
+            "x_hat": xs[:, :sm.n].copy(), "valid": ch.valid, "F_filtered": ch.F_hat, "initial_state": found}
 
 
 def smooth_log(observer, log_path: str, output: str, summary: str | None = None, columns: str | None = None,
                quiet: bool = False, resample: bool = False, chunk_size: int = 65_536,
-               echo: Callable[[str], None] | None = None, states: bool = True, plot: str | None = None) -> dict:
+               echo: Callable[[str], None] | None = None, states: bool = True, plot: str | None = None,
+               initial_state: str = "estimate", initial_force=None) -> dict:
     """``estimate --smooth`` of one log: the smoothed estimate written to ``output`` (CSV, or .npy), in
     the format of ``estimate``; returns (and writes to ``summary``) the summary of ``estimate_log``
-    (:mod:`piezo_uio.pipeline.summary`: the same checks and figures) with ``"smoothed": True``."""
+    (:mod:`piezo_uio.pipeline.summary`: the same checks and figures) with ``"smoothed": True``. The
+    forward pass starts from ``initial_state`` (with ``initial_force``) as ``estimate_log`` does, and
+    the summary reports it the same way."""
 
     if os.path.exists(output) and os.path.exists(log_path) and os.path.samefile(output, log_path):
         raise PiezoUIOError(f"{output}: the output is the input log {log_path}; refusing to overwrite it")
@@ -167,9 +173,12 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             has_force = info.has_force
             tally = LogTally(sm.model, has_force, bool(plot))
             n = 0
+            found = None
             with progress(info.n_samples or info.n_samples_estimate,
                           os.path.basename(log_path) + " (forward)", quiet) as bar:
                 for chunk in reader.iter_chunks():
+                    if n == 0:
+                        found = est.start(chunk.U, chunk.delta, initial_state, initial_force=initial_force)
                     ch = est.run(chunk.U, chunk.delta)
                     tally.add(chunk.U, ch.status)
                     blk = np.zeros((len(chunk), width))
@@ -213,8 +222,12 @@ def smooth_log(observer, log_path: str, output: str, summary: str | None = None,
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+    if found is not None and found.warning:
+        warnings.append(found.warning)
     result = tally.summary(log_path, output, observer.method, stats, sample_time, warnings,
                            extra={"smoothed": True, "smoother": "fixed-interval RTS on the Kalman model (x, F, dF/dt)"})
+    if found is not None:
+        result["initial_state"] = found.summary()
     tally.finish(result, log_path, output, summary, plot, "smoothed", echo, quiet, note="smoothed", fresh=fresh)
     return result
 

@@ -243,10 +243,15 @@ def echo_warnings(result: dict, log_path: str, echo: Callable[[str], None], quie
 
 def summary_line(result: dict, output: str | None = None, note: str = "") -> str:
     """The console line of one estimated log (the same for one log and for many, whatever --jobs):
-    ``LOG: N samples, K invalid[, NOTE][; Fy error max A mN, RMS B mN; Fz ...] -> OUTPUT``."""
+    ``LOG: N samples, K invalid[, NOTE][; start at rest (no contact): remanent Y / Z um][; Fy error max A
+    mN, RMS B mN; Fz ...] -> OUTPUT`` (the start when its state was found from the first samples at rest)."""
     line = f"{result['log']}: {result['samples']} samples, {result['invalid_samples']} invalid"
     if note:
         line += f", {note}"
+    start = result.get("initial_state")
+    if isinstance(start, dict) and start.get("at_rest"):
+        rem = " / ".join(f"{x:+.3g}" for x in start["remanent_um"])
+        line += f"; start at rest ({'known force' if 'initial_force_mN' in start else 'no contact'}): remanent {rem} um"
     for ax, e in result.get("errors", {}).items():
         line += f"; {ax} error max {_mN(e['max_error_mN'])} mN, RMS {_mN(e['rms_error_mN'])} mN"
     return line + f" -> {output if output is not None else result['output']}"

@@ -13,11 +13,23 @@ import numpy as np
 from piezo_uio.limits import INPUT_LIMIT
 from piezo_uio.observer.file import Observer
 
-__all__ = ["run_runtime_form"]
+__all__ = ["run_runtime_form", "settle_runtime_form"]
 
 
-def run_runtime_form(observer: Observer, delta, g) -> dict:
-    """Run the runtime form ``w[k+1] = Ao w + Bo u``, ``out = Co w + Do u`` over (N, 2), (N, 4).
+def settle_runtime_form(observer: Observer, g_rest, delta_rest, n: int) -> np.ndarray:
+    """The observer state after ``n`` samples at rest from w = 0: ``w <- Ao w + Bo [delta_rest; g_rest]``
+    (the settling of a start at rest: ``Observer::start_at_rest``)."""
+    u = np.r_[np.asarray(delta_rest, float).reshape(2), np.asarray(g_rest, float).reshape(4)]
+    bu = observer.Bo @ u
+    w = np.zeros(observer.nw)
+    for _ in range(int(n)):
+        w = observer.Ao @ w + bu
+    return w
+
+
+def run_runtime_form(observer: Observer, delta, g, w0=None) -> dict:
+    """Run the runtime form ``w[k+1] = Ao w + Bo u``, ``out = Co w + Do u`` over (N, 2), (N, 4), from
+    ``w0`` (nw,) (default 0).
 
     A non-finite delta[k] (any component, or one beyond ``limits.INPUT_LIMIT``) is replaced by
     ``Cp w[k] + Dp g[k]``; a non-finite g[k]
@@ -45,7 +57,7 @@ def run_runtime_form(observer: Observer, delta, g) -> dict:
     BoU = u @ Bo.T
     Bd = Bo[:, :2]
     W = np.empty((N, observer.nw))
-    w = np.zeros(observer.nw)
+    w = np.zeros(observer.nw) if w0 is None else np.array(w0, dtype=float)
     for k in range(N):
         W[k] = w
         if d_rep[k]:

@@ -10,12 +10,15 @@ sum_j Gamma_ij(v_j) (D has unit DC gain), matches it. The state, not only the of
 the branches of the next excursions start from it.
 
 :func:`find_initial_state` chooses v on a grid of the calibrated voltage range (each transfer's
-remanence is a curve in its own input's v; the two axes are solved together); :func:`prime` leads a
-compiled observer into that state: the excursion played with the displacement marked not finite (the
-observer then follows its own prediction, docs/robustness.md), slowly and then held until the dynamics
-and the creep have settled, as the actuator would have. Firmware does the same during its first
-milliseconds at rest: read the displacement, choose v (a table of the remanence curves computed
-offline), play the excursion through its observer with the "no measurement" flag.
+remanence is a curve in its own input's v; the two axes are solved together; a state that no voltage
+in that range could have produced is not searched); :func:`start_core` starts a compiled observer
+there (``Observer::start_at_rest`` of the C++ core: the front end in the excursion's state, creep
+settled, then :func:`settle_samples` samples at rest that lead the observer's state to its steady
+state on the displacement measured at rest). A known contact force at the start (``initial_force``)
+is taken out of the displacement at rest before the search (the static compliance), and the observer
+then settles on the measurement, so it starts estimating that force. Firmware does the same during
+its first milliseconds at rest: it averages the displacement and calls ``piezo_uio_start_at_rest``
+(the C API: the same search in C++ over the compiled-in voltage range, then the same settling).
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ from piezo_uio.errors import PiezoUIOError
 from piezo_uio.hysteresis.initial_state import start_operator
 from piezo_uio.model.conventions import TRANSFERS, input_index, output_index
 
-__all__ = ["REST_WINDOW_S", "InitialState", "find_initial_state", "prime", "excursion_input"]
+__all__ = ["REST_WINDOW_S", "InitialState", "find_initial_state", "settle_samples", "start_core", "excursion_input",
+           "rest_target", "search_range"]
 
 REST_WINDOW_S = 0.02  #: [s] the first samples of a log used to find its initial state
 _MIN_REST = 20  #: samples at rest needed
@@ -56,14 +60,20 @@ class InitialState:
     explained: bool
     warning: str | None = None
     note: str | None = None
+    at_rest: bool = False  #: the state was searched from samples at rest (the observer settles on them)
+    initial_force: np.ndarray | None = None  #: [mN] a known contact force at the start, or None
 
     def summary(self) -> dict:
-        return {"assumption": "the log starts at rest with no contact",
+        f = self.initial_force
+        assumption = ("the log starts at rest with no contact" if f is None else
+                      "the log starts at rest in contact with the known force " + " / ".join(f"{x:g}" for x in f) + " mN")
+        return {"assumption": assumption,
                 "excursion_V": [float(x) for x in self.excursion],
                 "remanent_um": [float(x) for x in self.remanent],
                 "measured_at_rest_um": [float(x) for x in self.measured],
-                "rest_samples": int(self.samples), "explained": bool(self.explained), "warning": self.warning,
-                "note": self.note}
+                "rest_samples": int(self.samples), "explained": bool(self.explained), "at_rest": bool(self.at_rest),
+                "warning": self.warning,
+                "note": self.note} | ({} if f is None else {"initial_force_mN": [float(x) for x in f]})
 
 
 def _demagnetised(measured, n, warning, note=None) -> InitialState:
@@ -72,7 +82,7 @@ def _demagnetised(measured, n, warning, note=None) -> InitialState:
 
 
 def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_range=None,
-                       window_s: float = REST_WINDOW_S) -> InitialState:
+                       window_s: float = REST_WINDOW_S, force_shift=None) -> InitialState:
     """The earlier excursion whose remanent displacement explains the first ``window_s`` of a log.
 
     hysteresis: {key: parameter object} (a model's, DC-normalised); U, delta (N, 2) [V], [um]: the
@@ -80,7 +90,8 @@ def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_r
     (default: the thresholds / edges of the operators). When the log does not start at rest (voltages
     not at 0 V, or the displacement moving) or the remanence cannot explain the displacement (in
     contact, a sensor offset, outside the calibrated range), the state is the demagnetised one and
-    ``warning`` says why in one line."""
+    ``warning`` says why in one line. ``force_shift`` (2,) [um]: what a known contact force takes away
+    from the displacement at rest (:func:`rest_target`), added to the measurement before the search."""
     U = np.asarray(U, float)
     delta = np.asarray(delta, float)
     if U.ndim != 2 or U.shape[1] != 2 or delta.shape != U.shape:
@@ -104,13 +115,7 @@ def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_r
         return _demagnetised(measured, k, "the log starts in motion (the displacement drifts by "
                              + " / ".join(f"{x:.3g}" for x in drift) + " um over its first samples): the "
                              "estimate starts from the demagnetised state")
-    grids = []
-    for j, name in enumerate(("Uy", "Uz")):
-        if voltage_range and name in voltage_range:
-            lo, hi = (float(x) for x in voltage_range[name])
-        else:
-            lo, hi = _operator_range(hysteresis, j)
-        grids.append(np.linspace(min(lo, 0.0), max(hi, 0.0), _GRID))
+    grids = [np.linspace(lo, hi, _GRID) for lo, hi in search_range(hysteresis, voltage_range)]
     # the remanent displacement of every transfer over its input's grid: R[i] = Ry(v_y) + Rz(v_z)
     curves = {key: np.array([_remanence(hysteresis[key], ts, v) for v in grids[input_index(key)]])
               for key in TRANSFERS}
@@ -118,7 +123,9 @@ def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_r
     for key in TRANSFERS:
         i, j = output_index(key), input_index(key)
         pred[:, :, i] += curves[key][:, None] if j == 0 else curves[key][None, :]
-    cost = np.sum((pred - measured) ** 2, axis=2)
+    shift = np.zeros(2) if force_shift is None else np.asarray(force_shift, float).reshape(2)
+    target = measured + shift
+    cost = np.sum((pred - target) ** 2, axis=2)
     a, b = np.unravel_index(int(np.argmin(cost)), cost.shape)
     v = np.array([grids[0][a], grids[1][b]])
     rem = pred[a, b]
@@ -128,24 +135,39 @@ def find_initial_state(hysteresis: dict, sample_time: float, U, delta, voltage_r
     hi_b = np.minimum(v + step, [grids[0][-1], grids[1][-1]])
 
     def resid(w):
-        return _displacement_at_rest(hysteresis, ts, w) - measured
+        return _displacement_at_rest(hysteresis, ts, w) - target
 
     if np.all(hi_b > lo_b):
         import scipy.optimize
 
         res = scipy.optimize.least_squares(resid, np.clip(v, lo_b + 1e-12, hi_b - 1e-12), bounds=(lo_b, hi_b),
                                            diff_step=1e-4, xtol=1e-10)
-        if np.sum(res.fun ** 2) < np.sum((rem - measured) ** 2):
-            v, rem = res.x, res.fun + measured
-    tol = np.maximum(4 * noise, 0.01 + 0.02 * np.abs(measured))
-    resid = np.abs(rem - measured)
+        if np.sum(res.fun ** 2) < np.sum((rem - target) ** 2):
+            v, rem = res.x, res.fun + target
+    tol = np.maximum(4 * noise, 0.01 + 0.02 * np.abs(target))
+    resid = np.abs(rem - target)
     if np.any(resid > tol):
         return InitialState(v, rem, measured, k, False,
                             "the displacement at rest (" + " / ".join(f"{x:+.3g}" for x in measured)
                             + " um) is not a remanent state of the model (closest " + " / ".join(
                                 f"{x:+.3g}" for x in rem) + " um: in contact, a sensor offset, or outside the "
-                            "calibrated range?): the estimate starts from that closest state")
-    return InitialState(v, rem, measured, k, True, None)
+                            "calibrated range?): the estimate starts from that closest state", at_rest=True)
+    return InitialState(v, rem, measured, k, True, None, at_rest=True)
+
+
+def search_range(hysteresis: dict, voltage_range=None) -> list[tuple[float, float]]:
+    """[(lo, hi) of Uy, (lo, hi) of Uz] [V]: the earlier excursions searched, the calibrated
+    ``voltage_range`` ({"Uy": (lo, hi), ...}, a model's) where given, else the range the operators
+    describe (thresholds, edges), each extended to contain 0: a state that no voltage in that range
+    could have produced is not physical."""
+    out = []
+    for j, name in enumerate(("Uy", "Uz")):
+        if voltage_range and name in voltage_range:
+            lo, hi = (float(x) for x in voltage_range[name])
+        else:
+            lo, hi = _operator_range(hysteresis, j)
+        out.append((min(lo, 0.0), max(hi, 0.0)))
+    return out
 
 
 def _operator_range(hysteresis, j) -> tuple[float, float]:
@@ -192,9 +214,38 @@ def excursion_input(v, sample_time: float, hysteresis: dict | None = None) -> np
     return np.column_stack([v[0] * shape, v[1] * shape])
 
 
-def prime(core, v, sample_time: float, hysteresis: dict | None = None) -> None:
-    """Lead a compiled observer (``_core`` observer object, just reset) into the state of an earlier
-    excursion ``v`` (2,) [V]: :func:`excursion_input` run with the displacement not finite (the
-    observer follows its own prediction)."""
-    Up = excursion_input(v, sample_time, hysteresis)
-    core.run(Up, np.full_like(Up, np.nan), False)
+def settle_samples(observer, tol: float = 1e-7) -> int:
+    """Samples at rest after which the transient of the observer's state (its designed, stable Ao) has
+    decayed to ``tol`` of its start: the settling of :func:`start_core` (and of the exported header's
+    ``kSettleSamples``); at most _SETTLE_MAX_S."""
+    Ao = np.asarray(observer.Ao, float)
+    cap = int(round(_SETTLE_MAX_S / float(observer.Ts)))
+    rho = float(np.max(np.abs(np.linalg.eigvals(Ao)))) if Ao.size else 0.0
+    if not rho < 1.0:
+        return cap
+    if rho == 0.0:
+        return 1
+    return int(min(cap, max(1, math.ceil(math.log(tol) / math.log(rho)))))
+
+
+def rest_target(measured, compliance, initial_force) -> np.ndarray:
+    """The remanent displacement [um] to explain: the displacement measured at rest (2,) plus what a
+    known contact force ``initial_force`` (2,) [mN] takes away at DC (delta_i = sum_j Gamma_ij -
+    s_ij F_j, D with unit DC gain; ``compliance`` the 2 x 2 s_ij [um/mN], rows y, z)."""
+    f = np.asarray(initial_force, float).reshape(2)
+    if not np.all(np.isfinite(f)):
+        raise PiezoUIOError(f"initial force: expected two finite values [mN], got {initial_force!r}")
+    s = np.asarray(compliance, float).reshape(2, 2)
+    return np.asarray(measured, float) + s @ f
+
+
+def start_core(core, v, observer, rest=None) -> None:
+    """Start a compiled observer (``_core`` observer object) from the state of an earlier excursion
+    ``v`` (2,) [V] at rest, settled (:func:`settle_samples`) on ``rest`` (2,) [um], the displacement
+    measured at rest (None: the state's own remanent displacement)."""
+    v = np.asarray(v, float).reshape(2)
+    y, z = (float("nan"), float("nan")) if rest is None else (float(rest[0]), float(rest[1]))
+    try:
+        core.start_at_rest(float(v[0]), float(v[1]), settle_samples(observer), y, z)
+    except ValueError as exc:
+        raise PiezoUIOError(f"initial state: {exc}") from None

@@ -242,11 +242,13 @@ class Estimator:
     def reset(self) -> None:
         self._core.reset()
 
-    def start(self, U=None, delta=None, initial_state="estimate", window_s: float | None = None):
+    def start(self, U=None, delta=None, initial_state="estimate", window_s: float | None = None,
+              initial_force=None):
         """Reset and start from the hysteresis memory state a log begins in
         (:mod:`piezo_uio.runtime.initial_state`). ``initial_state``: "estimate" (default: found from the
         first samples of U, delta (N, 2), which must start at rest with no contact), "demagnetised"
-        (start from zero), or an earlier excursion (v_y, v_z) [V]. Returns the
+        (start from zero), or an earlier excursion (v_y, v_z) [V]. ``initial_force`` (2,) [mN]: a known
+        contact force at the start ("estimate" only; the observer starts estimating it). Returns the
         :class:`~piezo_uio.runtime.initial_state.InitialState` (its ``warning`` says, in one line, when the
         start could not be explained and the closest or the demagnetised state was taken), or None for
         "demagnetised"."""
@@ -254,26 +256,37 @@ class Estimator:
 
         self._core.reset()
         ts = float(self.observer.Ts)
+        usage = (f"Estimator.start: initial_state must be 'estimate', 'demagnetised' or (v_y, v_z) volts, "
+                 f"got {initial_state!r}")
+        if isinstance(initial_state, str) and initial_state not in ("estimate", "demagnetised"):
+            raise PiezoUIOError(usage)
+        if initial_force is not None and not (isinstance(initial_state, str) and initial_state == "estimate"):
+            raise PiezoUIOError("Estimator.start: initial_force needs initial_state='estimate'")
         if isinstance(initial_state, str) and initial_state == "demagnetised":
             return None
         if isinstance(initial_state, str):
-            if initial_state != "estimate":
-                raise PiezoUIOError(f"Estimator.start: initial_state must be 'estimate', 'demagnetised' or "
-                                    f"(v_y, v_z) volts, got {initial_state!r}")
             if U is None or delta is None:
                 raise PiezoUIOError("Estimator.start: initial_state='estimate' needs the log's first U and delta")
             vr = getattr(self.model, "voltage_range", None)
+            shift, force = None, None
+            if initial_force is not None:
+                if self.model is None:
+                    raise PiezoUIOError("Estimator.start: initial_force needs the model's compliance")
+                force = np.asarray(initial_force, float).reshape(2)
+                shift = ist.rest_target(np.zeros(2), self.model.compliance, force)
             found = ist.find_initial_state(self.front_end, ts, U, delta, vr,
-                                           ist.REST_WINDOW_S if window_s is None else window_s)
+                                           ist.REST_WINDOW_S if window_s is None else window_s, shift)
+            found.initial_force = force
         else:
             try:
                 v = np.asarray(initial_state, float).reshape(2)
             except (TypeError, ValueError):
-                raise PiezoUIOError(f"Estimator.start: initial_state must be 'estimate', 'demagnetised' or "
-                                    f"(v_y, v_z) volts, got {initial_state!r}") from None
+                raise PiezoUIOError(usage) from None
             if not np.all(np.isfinite(v)):
                 raise PiezoUIOError(f"Estimator.start: the excursion must be finite, got {initial_state!r}")
             found = ist.InitialState(v, np.full(2, np.nan), np.full(2, np.nan), 0, True, None)
-        if np.any(found.excursion != 0):
-            ist.prime(self._core, found.excursion, ts, self.front_end)
+        if found.at_rest:
+            ist.start_core(self._core, found.excursion, self.observer, found.measured)
+        elif np.any(found.excursion != 0):
+            ist.start_core(self._core, found.excursion, self.observer)
         return found
