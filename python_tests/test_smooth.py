@@ -62,14 +62,16 @@ def test_smoother_equals_an_independent_rts(paper, observers):
     lab = simulate_lab(paper, sc, seed=3)
     kal = observers["kalman"]
     XS = _rts_reference(kal, sc["U"], lab["delta"], paper)
-    r = smooth_arrays(kal, sc["U"], lab["delta"], model=paper)
+    # (the reference starts from zero: so does the smoother here; its remanent start has its own test,
+    # test_initial_state_core.py)
+    r = smooth_arrays(kal, sc["U"], lab["delta"], model=paper, initial_state="demagnetised")
     n = kal.nx
     # two implementations of one linear smoother in double precision: forces ~10 mN, agreement to
     # 1e-9 mN (rounding of 16-state recursions over 6000 samples, no approximation in either)
     np.testing.assert_allclose(r["F_hat"], XS[:, n:n + 2], rtol=0, atol=1e-9)
     np.testing.assert_allclose(r["x_hat"], XS[:, :n], rtol=0, atol=1e-9)
     # the smoother of a uio observer runs on the Kalman model of the same model: the same numbers
-    r2 = smooth_arrays(observers["uio"], sc["U"], lab["delta"], model=paper)
+    r2 = smooth_arrays(observers["uio"], sc["U"], lab["delta"], model=paper, initial_state="demagnetised")
     np.testing.assert_allclose(r2["F_hat"], r["F_hat"], rtol=0, atol=1e-12)
 
 

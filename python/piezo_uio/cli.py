@@ -375,7 +375,7 @@ def _parser() -> argparse.ArgumentParser:
                         "(no default: -o or --out-dir)")
     e.add_argument("--out-dir", metavar="DIR", help="several logs: DIR/<log>.estimate.csv (no default)")
     e.add_argument("--summary", metavar="S.json",
-                   help="JSON summary, errors if the log has Fy, Fz (default: none)")
+                   help="JSON summary, errors if Fy, Fz logged (default: none)")
     e.add_argument("--plot", metavar="P.png",
                    help="PNG figure; several logs: P-<log>.png (default: none)")
     e.add_argument("--columns", metavar="MAP", help=_COLUMNS_HELP)
@@ -385,11 +385,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-states", action="store_true",
                    help="leave out the state columns x1..xn (default: written)")
     e.add_argument("--smooth", action="store_true",
-                   help="offline, non-causal estimate (fixed-interval RTS smoother on the Kalman model): "
-                        "no lag, same columns (default: causal observer)")
-    e.add_argument("--initial-state", choices=["estimate", "zero"], default="estimate",
-                   help="start state: found from the first samples at rest, or demagnetised (default %(default)s)")
-    e.add_argument("--initial-force", metavar="FY,FZ", help="known contact force at the start [mN] (default: none)")
+                   help="offline RTS smoother, no lag (default: causal)")
+    e.add_argument("--initial-state", choices=["estimate", "zero"], default="estimate", metavar="S",
+                   help="estimate (found at rest) or zero (default %(default)s)")
+    e.add_argument("--initial-force", metavar="F", help="known start contact force FY,FZ [mN] (default: none)")
     design_options(e)
     e.set_defaults(func=cmd_estimate)
 
