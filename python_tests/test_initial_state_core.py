@@ -86,8 +86,9 @@ def test_the_core_search_agrees_with_the_numpy_search(observer):
     est = Estimator(observer)
     found = find_initial_state(est.front_end, model.sample_time, U, d, {"Uy": (-10, 10), "Uz": (-10, 10)})
     (vy, vz), rem = est._core.find_rest_excursion(*found.measured, (-10.0, -10.0), (10.0, 10.0))
-    # both explain the rest within their grids (numpy: 201 points and a least-squares polish; C++: 33
-    # points and four finer levels, ~2 mV): 5 nm apart, far below the 5 nm sensor noise's mean over 20 ms
+    # both explain the rest within their grids (numpy: 201 points and a least-squares polish; C++: 17
+    # points and five finer levels, ~1 mV): within 5 nm of each other, half the 10 nm the numpy search
+    # itself accepts as explained (runtime.initial_state: 0.01 um + 2 %)
     np.testing.assert_allclose(rem, found.remanent, atol=5e-3)
     np.testing.assert_allclose([vy, vz], found.excursion, atol=0.05)
     with pytest.raises(ValueError, match="not finite"):

@@ -5,7 +5,9 @@
 #     from -fcallgraph-info, must fit the reservation), no malloc / free / new / delete in the link;
 #  2. the replay built for 32-bit ARM Linux (arm-linux-gnueabihf-g++ -static) and run under qemu-arm
 #     on a 10 s log (200k samples: voltage steps, pushes, 5 nm noise, from the paper model through
-#     piezo_uio.Plant): float estimate vs the x86 double estimate (piezo_uio.Estimator) <= 1e-3 mN.
+#     piezo_uio.Plant, the stack remanent after an earlier excursion the log does not hold), started as
+#     the firmware starts (piezo_uio_start_at_rest on the mean of the first 400 samples at rest): float
+#     estimate vs the x86 double estimate (piezo_uio.Estimator, the same start) <= 1e-3 mN.
 # Three front ends, each checked as above: FRONT_END=pi (the paper's classical PI observer) and
 # FRONT_END=preisach (the same observer on a model file version 2 front end: 20-cell Preisach with 2
 # creep modes on yy and zz, the paper's PIs on the cross transfers; docs/hysteresis.md); FRONT_END=everett
@@ -129,11 +131,23 @@ for i, ts in enumerate(np.arange(0.2, 10.0, 0.5)):  # +-5 V voltage steps, z 0.1
 F = np.zeros((N, 2))
 F[:, 0] = scenarios._smooth_push(t, 1.0, 0.3, 0.6, 10.0) + scenarios._smooth_push(t, 6.0, 0.3, 0.6, 8.0)
 F[:, 1] = scenarios._smooth_push(t, 3.0, 0.3, 0.6, 10.0) + scenarios._smooth_push(t, 7.5, 0.3, 0.4, -6.0)
-delta = Plant(model, front_end=front_end).simulate(U, F) + 0.005 * np.random.default_rng(6).standard_normal((N, 2))
-np.column_stack([U, delta]).astype("<f8").tofile(f"{work}/log.bin")
-ref = Estimator(obs).run(U, delta, with_state=False)
-ref.F_hat.astype("<f8").tofile(f"{work}/ref_double.bin")
+# the stack starts where an earlier excursion (3 V / -2 V, not in the log) left it: remanent
+from piezo_uio.runtime.initial_state import excursion_input, search_range, settle_samples
 est = Estimator(obs)
+H = excursion_input((3.0, -2.0), Ts, est.front_end)
+delta = Plant(model, front_end=front_end).simulate(np.r_[H, U], np.r_[np.zeros_like(H), F])[H.shape[0]:]
+delta += 0.005 * np.random.default_rng(6).standard_normal((N, 2))
+np.column_stack([U, delta]).astype("<f8").tofile(f"{work}/log.bin")
+# the firmware's start (piezo_uio_start_at_rest over the first 400 samples) in double: the core's search
+# over the header's voltage range, then the settling on the mean displacement at rest
+rest = delta[:400].mean(axis=0)
+(ly, hy), (lz, hz) = search_range(est.front_end, getattr(obs.model, "voltage_range", None))
+(vy, vz), rem = est._core.find_rest_excursion(float(rest[0]), float(rest[1]), (ly, lz), (hy, hz))
+est._core.start_at_rest(vy, vz, settle_samples(obs), float(rest[0]), float(rest[1]))
+ref = est.run(U, delta, with_state=False)
+print(f"start at rest: excursion {vy:.4g} / {vz:.4g} V, remanent {rem[0]:.4g} / {rem[1]:.4g} um "
+      f"(measured {rest[0]:.4g} / {rest[1]:.4g})")
+ref.F_hat.astype("<f8").tofile(f"{work}/ref_double.bin")
 print(f"observer {obs.method}, nw {obs.nw}, front end {kind} ({type(est._core).__name__}), {N} samples, "
       f"|F| max {np.abs(F).max():.3g} mN")
 PYEOF
@@ -199,7 +213,7 @@ echo "flash=$flash (text $text + data $data), ram=$ram (data $data + bss $bss, o
 echo "== [$KIND] 32-bit ARM Linux replay under qemu-arm"
 (cd "$WORK" && arm-linux-gnueabihf-g++ -Os -mfpu=vfpv4-d16 -static "${COMMON[@]}" \
   "$SRC/piezo_uio_c.cpp" "$SRC/replay.cpp" -o replay_arm)
-qemu-arm "$WORK/replay_arm" "$WORK/log.bin" "$WORK/est_float_arm.bin"
+qemu-arm "$WORK/replay_arm" "$WORK/log.bin" "$WORK/est_float_arm.bin" 400
 diff_mn=$($PY - "$WORK" <<'PYEOF'
 import sys
 import numpy as np

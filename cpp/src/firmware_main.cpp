@@ -3,6 +3,10 @@
 //
 // The sample path is a stub: g_sample is where the ADC/DMA leaves (Uy, Uz, y, z) [V, V, um, um] and
 // g_force where the controller reads (Fy, Fz) [mN]; volatile so the build keeps the real data flow.
+// A real stack is never demagnetised at power-up: the first kRestSamples samples (20 ms at 50 us, the
+// actuator at rest at 0 V with no contact) are averaged, then main() starts the observer from the
+// remanent state that explains that displacement (piezo_uio_start_at_rest: a fixed amount of work, no
+// heap) and the interrupt steps it from then on (g_force is 0 until then).
 // Built by tools/firmware_check.sh with arm-none-eabi-g++ (-mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 // -mfloat-abi=hard -Os -fno-exceptions -fno-rtti, newlib nano, startup_cortex_m4f.cpp, cortex_m4f.ld).
 #include <cstdint>
@@ -14,11 +18,19 @@ volatile float g_sample[4];     //!< Uy, Uz [V], y, z [um] of the current sample
 volatile float g_force[2];      //!< Fy, Fz [mN] estimate of the last sample
 volatile std::uint32_t g_status; //!< status flags of the last step (piezo_uio_status)
 volatile std::uint32_t g_errors; //!< steps that returned an error
+volatile float g_remanent[2];    //!< remanent displacement found at power-up [um]
+volatile std::int32_t g_start_status; //!< status of the start at rest (piezo_uio_status)
 }
 
 namespace {
 
 piezo_uio_ctx* g_obs = nullptr;
+
+constexpr std::uint32_t kRestSamples = 400;  //!< samples averaged at rest before the start (20 ms at 50 us)
+enum Phase : std::uint32_t { kAveraging = 0, kStarting = 1, kRunning = 2 };
+volatile std::uint32_t g_phase = kAveraging;
+volatile std::uint32_t g_rest_count = 0;
+volatile float g_rest_sum[2];  //!< sums of y, z over the rest samples [um]
 
 // SysTick registers (ARMv7-M architecture reference manual, B3.3)
 volatile std::uint32_t& reg(std::uintptr_t addr) { return *reinterpret_cast<volatile std::uint32_t*>(addr); }
@@ -30,6 +42,15 @@ constexpr std::uint32_t kCoreClockHz = 168000000u;  // e.g. an STM32F4 at full s
 }  // namespace
 
 extern "C" void SysTick_Handler(void) {
+  if (g_phase != kRunning) {  // power-up: average the displacement at rest, then wait for main's start
+    if (g_phase == kAveraging) {
+      g_rest_sum[0] = g_rest_sum[0] + g_sample[2];
+      g_rest_sum[1] = g_rest_sum[1] + g_sample[3];
+      g_rest_count = g_rest_count + 1u;
+      if (g_rest_count == kRestSamples) g_phase = kStarting;
+    }
+    return;
+  }
   float fy = 0.0f, fz = 0.0f;
   const int st = piezo_uio_step(g_obs, g_sample[0], g_sample[1], g_sample[2], g_sample[3], &fy, &fz);
   g_force[0] = fy;
@@ -47,6 +68,15 @@ int main() {
   reg(kSysTickLoad) = static_cast<std::uint32_t>(ts * kCoreClockHz + 0.5) - 1u;
   reg(kSysTickVal) = 0u;
   reg(kSysTickCtrl) = 0x7u;  // processor clock, interrupt, enable
+  while (g_phase != kStarting) {
+    __asm volatile("wfi");
+  }
+  float v[2] = {0.0f, 0.0f}, rem[2] = {0.0f, 0.0f};
+  const float n = static_cast<float>(kRestSamples);
+  g_start_status = piezo_uio_start_at_rest(g_obs, g_rest_sum[0] / n, g_rest_sum[1] / n, v, rem);
+  g_remanent[0] = rem[0];
+  g_remanent[1] = rem[1];
+  g_phase = kRunning;  // (a refused start leaves the demagnetised state of init: the estimate runs anyway)
   for (;;) {
     __asm volatile("wfi");
   }

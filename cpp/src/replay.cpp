@@ -1,15 +1,18 @@
 // Replay a log through the C API: reads N samples of (Uy, Uz, y, z) as little-endian doubles, writes N
 // samples of (Fy, Fz, status) as doubles. Built for the host, and for 32-bit ARM Linux (run under
 // qemu-arm) to compare the float build with the x86 double estimate (tools/firmware_check.sh).
-//   piezo_uio_replay IN.bin OUT.bin
+//   piezo_uio_replay IN.bin OUT.bin [REST]
+// REST > 0: start as the firmware does (firmware_main.cpp): the mean displacement of the first REST
+// samples to piezo_uio_start_at_rest, then every sample from the first is stepped.
 #include <cstdio>
+#include <cstdlib>
 
 #include "piezo_uio_c.h"
 
 int main(int argc, char** argv) {
-  if (argc != 3) {
-    std::fprintf(stderr, "usage: %s IN.bin OUT.bin  (IN: N x 4 doubles Uy Uz y z; OUT: N x 3 doubles Fy Fz status)\n",
-                 argv[0]);
+  if (argc != 3 && argc != 4) {
+    std::fprintf(stderr, "usage: %s IN.bin OUT.bin [REST]  (IN: N x 4 doubles Uy Uz y z; OUT: N x 3 doubles Fy Fz "
+                 "status; REST: samples averaged for the start at rest)\n", argv[0]);
     return 2;
   }
   std::FILE* in = std::fopen(argv[1], "rb");
@@ -30,6 +33,26 @@ int main(int argc, char** argv) {
     return 1;
   }
   double row[4];
+  const long rest = argc == 4 ? std::strtol(argv[3], nullptr, 10) : 0;
+  if (rest > 0) {
+    double sum[2] = {0, 0};
+    long k = 0;
+    for (; k < rest && std::fread(row, sizeof(double), 4, in) == 4; ++k) {
+      sum[0] += row[2];
+      sum[1] += row[3];
+    }
+    piezo_uio_real v[2], rem[2];
+    st = piezo_uio_start_at_rest(obs, static_cast<piezo_uio_real>(sum[0] / k), static_cast<piezo_uio_real>(sum[1] / k),
+                                 v, rem);
+    if (st != PIEZO_UIO_OK) {
+      std::fprintf(stderr, "piezo_uio_start_at_rest: %s\n", piezo_uio_status_string(st));
+      return 1;
+    }
+    std::printf("replay: start at rest over %ld samples: excursion %g / %g V, remanent %g / %g um\n", k,
+                static_cast<double>(v[0]), static_cast<double>(v[1]), static_cast<double>(rem[0]),
+                static_cast<double>(rem[1]));
+    std::rewind(in);
+  }
   long n = 0;
   long flagged = 0;
   while (std::fread(row, sizeof(double), 4, in) == 4) {

@@ -231,7 +231,7 @@ TEST_CASE("C API: the remanent start equals the C++ path (search, excursion, set
   piezo_uio::rest_displacement(ref.hysteresis(), 2.2, -1.3, d);
   double v[2] = {0, 0}, rem[2] = {0, 0};
   REQUIRE(piezo_uio_start_at_rest(a.ctx, d[0], d[1], v, rem) == PIEZO_UIO_OK);
-  CHECK(rem[0] == doctest::Approx(d[0]).scale(1).epsilon(1e-3));  // (the search's grid: ~2 mV)
+  CHECK(rem[0] == doctest::Approx(d[0]).scale(1).epsilon(1e-3));  // (the search's grid: ~1 mV)
   CHECK(rem[1] == doctest::Approx(d[1]).scale(1).epsilon(1e-3));
   const double lo[2] = {-10, -10}, hi[2] = {10, 10};  // (the fixtures carry no voltage range: +-10 V)
   double vr[2], rr[2];

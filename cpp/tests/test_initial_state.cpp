@@ -139,7 +139,7 @@ TEST_CASE("find_rest_excursion finds the excursion whose remanent displacement e
     piezo_uio::rest_displacement(fe, vt(0), vt(1), d);
     double v[2], rem[2];
     REQUIRE(piezo_uio::find_rest_excursion(fe, d[0], d[1], lo, hi, v, rem) == StartStatus::Ok);
-    CHECK(rem[0] == doctest::Approx(d[0]).scale(1).epsilon(2e-3));  // (grid resolution 20 V / 32 / 256 = 2.4 mV)
+    CHECK(rem[0] == doctest::Approx(d[0]).scale(1).epsilon(2e-3));  // (grid resolution 20 V / 16 / 4^5 = 1.2 mV)
     CHECK(rem[1] == doctest::Approx(d[1]).scale(1).epsilon(2e-3));
     CHECK(std::abs(v[0] - vt(0)) < 0.02);
     CHECK(std::abs(v[1] - vt(1)) < 0.02);

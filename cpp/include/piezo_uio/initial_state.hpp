@@ -37,18 +37,18 @@ inline void rest_displacement(FE& fe, Scalar vy, Scalar vz, Scalar (&d)[2]) noex
 
 //! Grid points of the search: kRestGrid per input on the first level, then kRestRefine levels of
 //! kRestFine points over +-1 step of the best point (each level a quarter of the previous step).
-inline constexpr int kRestGrid = 33;
+inline constexpr int kRestGrid = 17;
 inline constexpr int kRestFine = 9;
-inline constexpr int kRestRefine = 4;
+inline constexpr int kRestRefine = 5;
 
 //! The earlier excursion v = (v_y, v_z) [V] within [lo_j, hi_j] (extended to contain 0) whose remanent
 //! displacement rem [um] is closest (least squares over y, z) to the displacement measured at rest
 //! (y, z) [um]; among equally close excursions the smallest (a remanent plateau: the most modest
 //! history). The two inputs are searched together: a grid of kRestGrid points per input, then
-//! kRestRefine finer grids around the best point (resolution (hi - lo) / 32 / 4^4, ~1 mV over 20 V).
+//! kRestRefine finer grids around the best point (resolution (hi - lo) / 16 / 4^5, ~1 mV over 20 V).
 //! The transfers of one input share its grid, so each level costs one excursion per grid point
 //! (rest_displacement on the diagonal (v_y[i], v_z[i])) and the pairs are summed from the per-input
-//! parts: 33 + 4 x 9 excursions in all; stack 4 x 33 scalars; no heap. Leaves `fe` in the state of v;
+//! parts: 17 + 5 x 9 excursions in all; stack 4 x 17 scalars (a firmware's 1 KB); no heap. Leaves `fe` in the state of v;
 //! on an error status nothing is changed. The caller judges whether |rem - (y, z)| is within its noise.
 template <typename FE, typename Scalar>
 inline StartStatus find_rest_excursion(FE& fe, Scalar y, Scalar z, const Scalar (&lo)[2], const Scalar (&hi)[2],
