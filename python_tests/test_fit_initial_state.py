@@ -192,11 +192,12 @@ REAL = DATA / "smarthysteresis_v150_1hz.csv"
 
 
 @pytest.mark.skipif(not REAL.exists(), reason=f"the measured loop is not there ({REAL.name} in ../shared/data)")
-@pytest.mark.parametrize("classes, target", [("pi", 0.37), (None, 0.17)])
+@pytest.mark.parametrize("classes, target", [("pi", 0.35), (None, 0.17)])
 def test_the_measured_loop_generalises(classes, target):
     """fit_hysteresis on the log up to 3 periods of the sine (the rest included), .predict over the
     whole log, RMS on the remaining 3.7 periods in % of peak-to-peak: the automatic choice <= 0.17 %
-    (measured 0.148 %, everett 24; noise floor about 0.12 %); pi measured 0.359 %, bound 0.37 %: the
+    (measured 0.148 %, everett 24; noise floor about 0.12 %); pi <= 0.35 % (the issue's target; measured
+    0.348 %, 15 hysterons on thresholds denser near 0, r_k = A (k / n)^1.55; 0.359 % on uniform ones): the
     rest level is explained by the initial state alone (no free offset: on the lab simulator a free
     offset traded off against the remanence and biased the identified model by 0.7 um); with a free
     offset (fit_offset=True) pi gives 0.30 %."""

@@ -9,7 +9,7 @@ from piezo_uio.errors import PiezoUIOError
 from piezo_uio.hysteresis.front_end import build_operator
 from piezo_uio.hysteresis.preisach import preisach_centres
 from piezo_uio.identification.excitation import quasistatic_profile
-from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes
+from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes, pi_thresholds
 from piezo_uio.model.hysteresis_params import CreepParams, PIParams, PreisachParams
 
 TS = 1e-3  # coarse, to keep the logs short; the method does not depend on it
@@ -72,7 +72,7 @@ def test_a_preisach_truth_is_recovered_and_chosen():
 
 def test_creep_is_fitted_and_chosen_when_present():
     u = _log()
-    r = 6.0 * np.arange(10) / 10
+    r = pi_thresholds(6.0, 10)  # (the fit's own thresholds: the truth inside the class)
     w = np.r_[3.0, 0.4 * np.exp(-r[1:] / 2.0)]
     gains = [0.02, 0.015, 0.01]
     truth = PIParams(r, w, CreepParams(list(CREEP_TAUS), gains))
@@ -86,7 +86,7 @@ def test_creep_is_fitted_and_chosen_when_present():
 
 def test_a_log_not_at_rest_gets_a_fitted_offset():
     u = _log()[400:]  # starts inside the first held step (rest: samples 0..249)
-    r = 6.0 * np.arange(10) / 10
+    r = pi_thresholds(6.0, 10)  # (the fit's own thresholds: the truth inside the class)
     truth = PIParams(r, np.r_[3.0, 0.2 * np.ones(9)])
     y = _through_d(build_operator(truth).run(u)) - 1.25
     fit = fit_hysteresis(u, y, TS, dynamics=(NUM, DEN), compliance=1.0, classes="pi", sizes={"pi": (10,)})

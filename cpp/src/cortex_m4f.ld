@@ -10,8 +10,9 @@ MEMORY
 }
 
 /* Stack reserved for main + the sample interrupt (checked against -fstack-usage by
- * tools/firmware_check.sh). */
-_stack_size = DEFINED(_stack_size) ? _stack_size : 0x400;
+ * tools/firmware_check.sh): 1.5 KB, main's start at rest (piezo_uio_start_at_rest: the search's
+ * curves, ~0.4 KB) below the interrupt's step. */
+_stack_size = DEFINED(_stack_size) ? _stack_size : 0x600;
 
 SECTIONS
 {

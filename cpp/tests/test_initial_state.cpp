@@ -147,8 +147,8 @@ TEST_CASE("find_rest_excursion finds the excursion whose remanent displacement e
     FE again;
     configure_front_end(again);
     piezo_uio::rest_displacement(again, v[0], v[1], back);
-    CHECK(back[0] == doctest::Approx(rem[0]).epsilon(1e-12));  // (fe is left in the state of v)
-    CHECK(fe.output()(0) + fe.output()(1) == doctest::Approx(rem[0]).epsilon(1e-12));
+    CHECK(back[0] == doctest::Approx(rem[0]).epsilon(1e-12));  // (rem is the rest of v)
+    CHECK(back[1] == doctest::Approx(rem[1]).epsilon(1e-12));
   }
   // the demagnetised rest is found as v = 0 (the smallest excursion on a flat stretch)
   double v[2], rem[2];

@@ -1,4 +1,4 @@
-// piezo_uio: the remanent initial state of a log that starts at rest (docs/initial_state.md): the
+// piezo_uio: the remanent initial state of a log that starts at rest (docs/calibration.md, "The initial state"): the
 // hysteresis memory state of an earlier excursion, and the search for the excursion whose remanent
 // displacement explains the displacement measured at rest.
 #pragma once
@@ -20,8 +20,10 @@ template <typename FE, typename Scalar>
 inline void set_excursion(FE& fe, Scalar vy, Scalar vz) noexcept {
   constexpr Scalar kHeld = std::numeric_limits<Scalar>::quiet_NaN();
   fe.reset();
-  fe.step(vy != Scalar(0) ? vy : kHeld, vz != Scalar(0) ? vz : kHeld);
-  fe.step(vy != Scalar(0) ? Scalar(0) : kHeld, vz != Scalar(0) ? Scalar(0) : kHeld);
+  for (int k = 0; k < 2; ++k) {  // (one step call site: the step is inlined, firmware flash is small)
+    const Scalar a = k == 0 ? vy : Scalar(0), b = k == 0 ? vz : Scalar(0);
+    fe.step(vy != Scalar(0) ? a : kHeld, vz != Scalar(0) ? b : kHeld);
+  }
   fe.settle();
 }
 
@@ -48,8 +50,8 @@ inline constexpr int kRestRefine = 5;
 //! kRestRefine finer grids around the best point (resolution (hi - lo) / 16 / 4^5, ~1 mV over 20 V).
 //! The transfers of one input share its grid, so each level costs one excursion per grid point
 //! (rest_displacement on the diagonal (v_y[i], v_z[i])) and the pairs are summed from the per-input
-//! parts: 17 + 5 x 9 excursions in all; stack 4 x 17 scalars (a firmware's 1 KB); no heap. Leaves `fe` in the state of v;
-//! on an error status nothing is changed. The caller judges whether |rem - (y, z)| is within its noise.
+//! parts: 17 + 5 x 9 excursions in all; stack 4 x 17 scalars; no heap. Leaves `fe` in the state of
+//! the last excursion tried (Observer::start_at_rest resets it); on an error status nothing is changed. The caller judges whether |rem - (y, z)| is within its noise.
 template <typename FE, typename Scalar>
 inline StartStatus find_rest_excursion(FE& fe, Scalar y, Scalar z, const Scalar (&lo)[2], const Scalar (&hi)[2],
                                        Scalar (&v)[2], Scalar (&rem)[2]) noexcept {
@@ -90,6 +92,8 @@ inline StartStatus find_rest_excursion(FE& fe, Scalar y, Scalar z, const Scalar 
           best_n = n;
           best_v[0] = vy;
           best_v[1] = vz;
+          rem[0] = py[i] + qy[k];  // (= rest_displacement of (vy, vz): the transfers of one input are separable)
+          rem[1] = pz[i] + qz[k];
         }
       }
     }
@@ -106,7 +110,6 @@ inline StartStatus find_rest_excursion(FE& fe, Scalar y, Scalar z, const Scalar 
   }
   v[0] = best_v[0];
   v[1] = best_v[1];
-  rest_displacement(fe, v[0], v[1], rem);
   return StartStatus::Ok;
 }
 

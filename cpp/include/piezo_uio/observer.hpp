@@ -166,7 +166,7 @@ class Observer {
     return status | update(y, z);
   }
 
-  //! Start from the remanent state of a log that begins at rest (docs/initial_state.md), instead of the
+  //! Start from the remanent state of a log that begins at rest (docs/calibration.md, "The initial state"), instead of the
   //! demagnetised one of reset(): the front end in the state of an earlier excursion v = (vy, vz) [V]
   //! now at U = 0 (set_excursion: 0 -> v -> 0, creep settled), then `settle_samples` samples at rest
   //! (U = 0) that lead w to its steady state there (the designed, stable Ao), on the displacement

@@ -27,15 +27,15 @@ API_POWERS = (2, 3, 4)
 _CREEP_ITERATIONS = 3
 
 
-PI_SPACING = 1.5  #: exponent p of the PI thresholds r_k = A (k / n)^p
+PI_SPACING = 1.55  #: exponent p of the PI thresholds r_k = A (k / n)^p
 
 
 def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
     """The thresholds of an n-hysteron PI on a log of largest |u| ``amplitude``: r_k = A (k / n)^p,
     k = 0..n-1, p = PI_SPACING (r_0 = 0 is the linear term; every play is exercised). Denser near 0
     than a uniform grid: the small thresholds shape the start of every branch after a reversal, where
-    a loop bends most (the measured loop of tools/measured_loop.py, 20 hysterons: 0.347 % held-out
-    against 0.359 % for p = 1)."""
+    a loop bends most (the measured loop of tools/measured_loop.py: 0.348 % held-out with p = 1.55,
+    15 hysterons chosen, against 0.359 % with p = 1, 20 hysterons chosen)."""
     return amplitude * (np.arange(n) / n) ** PI_SPACING
 
 

@@ -6,7 +6,7 @@ A voltage / displacement pair is enough (``fit_hysteresis(u, y, sample_time)``);
 quasi-static log of input j (``--sine-j``) with the identified D_ij (unit DC gain) and the direct
 compliance s_ii:
 
-* **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A (k / n)^1.5, A the
+* **classes** (docs/hysteresis.md): ``pi`` (classical PI, n hysterons, thresholds r_k = A (k / n)^1.55, A the
   largest |u|), ``api`` (the PI plus a_2 u^2 + a_3 u^3 + a_4 u^4), ``everett`` (continuous Preisach:
   N x N cells of uniform density on the calibrated voltage range, N (N + 1) / 2 cell masses plus the
   linear term a_1 u), ``preisach`` (the discrete relays on the same kind of grid; not in the default
@@ -333,7 +333,7 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     explained by the initial state, and a free offset would trade off against it. mask (N,) bool:
     the samples that may enter the fit (default all). sign: +1 / -1 forces the weights' sign (default:
     the sign of the least-squares gain of y on u). thresholds: a classical PI's thresholds (pi / api;
-    default r_k = A (k / n)^1.5).
+    default r_k = A (k / n)^1.55).
 
     Returns a :class:`HysteresisFit`; ``fit.predict(u)`` is the displacement over the same log from the
     fitted initial state.

@@ -2,7 +2,7 @@
 ``piezo_uio.fit_prandtl_ishlinskii``): :func:`piezo_uio.identification.hysteresis_fit.fit_hysteresis`
 with the class ``pi`` alone, so that a script and ``identify`` fit a PI the same way.
 
-y ~ offset + D[Gamma(u)]: n hysterons, thresholds r_k = A (k / n)^1.5 (k = 0..n-1, A the largest |u|),
+y ~ offset + D[Gamma(u)]: n hysterons, thresholds r_k = A (k / n)^1.55 (k = 0..n-1, A the largest |u|),
 weights of one sign (the sign of the least-squares gain of y on u; the cross transfers have a negative
 static gain, written as a PI negative as a whole, see :mod:`piezo_uio.model.model`), the displacement
 sensor's zero fitted and reported for a log that does not start at rest (not part of the operator),
@@ -28,7 +28,7 @@ __all__ = ["PIFit", "default_thresholds", "fit_prandtl_ishlinskii"]
 
 
 def default_thresholds(u, n_hysterons: int = DEFAULT_PI_SIZE) -> np.ndarray:
-    """r_k = A (k / n)^1.5, k = 0..n-1, A = max |u| (r_0 = 0 is the linear term; every play is exercised)."""
+    """r_k = A (k / n)^1.55, k = 0..n-1, A = max |u| (r_0 = 0 is the linear term; every play is exercised)."""
     a = float(np.max(np.abs(np.asarray(u, float))))
     if not (a > 0 and math.isfinite(a)):
         raise PiezoUIOError("fit_prandtl_ishlinskii: the input is zero (nothing to fit)")
@@ -73,7 +73,7 @@ def fit_prandtl_ishlinskii(u, y, n_hysterons: int = DEFAULT_PI_SIZE, thresholds=
 
     u, y (N,): input [V] and output [um]; ``mask`` (N,) bool: the samples that may enter the fit
     (default all; the rest before the excitation only decides the initial state). thresholds: default
-    :func:`default_thresholds` (r_k = A (k / n)^1.5). sign: "auto" (the sign of the gain of y on u), +1
+    :func:`default_thresholds` (r_k = A (k / n)^1.55). sign: "auto" (the sign of the gain of y on u), +1
     (weights >= 0) or -1 (weights <= 0). fit_offset: "auto" (a constant only for a log that does not
     start at rest), True or False. filter: optional linear map of a
     whole signal applied to every play column (e.g. the dynamics D with unit DC gain: y = D[Gamma(u)] +

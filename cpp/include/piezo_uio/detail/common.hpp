@@ -35,7 +35,7 @@ enum class StepStatus : std::uint8_t {
 };
 
 //! Result of starting an observer from an initial hysteresis memory state (Observer::start_at_rest,
-//! find_rest_excursion): the initial state of a log that begins at rest (docs/initial_state.md).
+//! find_rest_excursion): the initial state of a log that begins at rest (docs/calibration.md, "The initial state").
 enum class StartStatus : std::uint8_t {
   Ok = 0,
   NotConfigured,   //!< called before a successful configure(): nothing changed
