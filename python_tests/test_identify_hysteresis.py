@@ -9,7 +9,13 @@ from piezo_uio.errors import PiezoUIOError
 from piezo_uio.hysteresis.front_end import build_operator
 from piezo_uio.hysteresis.preisach import preisach_centres
 from piezo_uio.identification.excitation import quasistatic_profile
-from piezo_uio.identification.hysteresis_fit import CREEP_TAUS, fit_hysteresis, heldout_mask, parse_classes, pi_thresholds
+from piezo_uio.identification.hysteresis_fit import (
+    CREEP_TAUS,
+    fit_hysteresis,
+    heldout_mask,
+    parse_classes,
+    pi_thresholds,
+)
 from piezo_uio.model.hysteresis_params import CreepParams, PIParams, PreisachParams
 
 TS = 1e-3  # coarse, to keep the logs short; the method does not depend on it
