@@ -64,8 +64,10 @@ int main() {
     for (;;) {
     }  // parameters refused: stay here (a real board would signal it)
   }
-  const double ts = piezo_uio_sample_time();  // 50 us for the paper's model
-  reg(kSysTickLoad) = static_cast<std::uint32_t>(ts * kCoreClockHz + 0.5) - 1u;
+  // 50 us for the paper's model; in float (the FPU's precision: 8400 cycles exactly), so that no soft
+  // double arithmetic is linked (2 KB of flash)
+  const float ts = static_cast<float>(piezo_uio_sample_time());
+  reg(kSysTickLoad) = static_cast<std::uint32_t>(ts * static_cast<float>(kCoreClockHz) + 0.5f) - 1u;
   reg(kSysTickVal) = 0u;
   reg(kSysTickCtrl) = 0x7u;  // processor clock, interrupt, enable
   while (g_phase != kStarting) {

@@ -143,7 +143,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     The object: ``log``, ``output`` (file names), ``method``, ``samples``, ``invalid_samples``,
     ``duration_s``, ``sample_time_s``, ``warnings`` (list of strings) and, when the log has Fy, Fz,
     ``errors``: ``{"Fy": {"max_error_mN", "rms_error_mN", "samples"}, "Fz": {...}}``; a smoothed log has
-    ``smoothed`` and ``smoother`` after ``method``; an estimate has ``initial_state`` (the state it
+    ``smoothed`` and ``smoother`` after ``method``; an estimate (smoothed too) has ``initial_state`` (the state it
     started from, see :func:`estimate_log`). A log that failed (several logs only) is
     ``{"log", "error"}``. ``initial_state``: "estimate" or "demagnetised"; ``initial_force`` (2,) [mN]: a
     known contact force at the start (with "estimate"; :func:`estimate_log`)."""
