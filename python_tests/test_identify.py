@@ -53,7 +53,8 @@ def test_pi_fit_negative_transfer_and_api():
     from piezo_uio import _core
 
     y = _core.PrandtlIshlinskii(np.asarray(pi.thresholds), np.asarray(pi.weights)).run(u) + 0.3
-    f = fit_prandtl_ishlinskii(u, y, n_hysterons=15)
+    # (the paper's PI has uniform thresholds: given, so that the truth is inside the fitted class)
+    f = fit_prandtl_ishlinskii(u, y, n_hysterons=15, thresholds=pi.thresholds)
     assert f.sign == -1 and np.all(f.weights <= 0)
     np.testing.assert_allclose(f.weights, pi.weights, rtol=1e-6, atol=1e-9)
     assert abs(f.offset - 0.3) < 1e-9
