@@ -63,7 +63,15 @@ def test_pi_fit_negative_transfer_and_api():
 
 # --------------------------------------------------------------------------------- inside the model class
 def _model_class_chunks(noise=0.001, seed=0):
-    m = paper_model()
+    # the paper model with its PIs on identify's threshold grid for a 10 V sine (pi_thresholds: denser
+    # near 0 than the paper's 10 k / 15): the truth inside the identified class
+    from piezo_uio.identification.hysteresis_fit import pi_thresholds
+    from piezo_uio.model.model import Model
+
+    d = paper_model().to_dict()
+    for key in TRANSFERS:
+        d["hysteresis"][key]["thresholds"] = [float(x) for x in pi_thresholds(10.0, 15)]
+    m = Model.from_dict(d)
     Ts = m.sample_time
     rng = np.random.default_rng(seed)
 
@@ -81,7 +89,7 @@ def _model_class_chunks(noise=0.001, seed=0):
         f = 0.5
         t = np.arange(int(1.25 / f / Ts)) * Ts
         U = np.zeros((t.size, 2))
-        U[:, j] = 10 * np.sin(2 * np.pi * f * t)  # 10 V: thresholds 10 k / 15 as in the paper model
+        U[:, j] = 10 * np.sin(2 * np.pi * f * t)  # 10 V: the grid of the truth's thresholds
         ch["sine_" + ax] = mk(U)
         t = np.arange(int(1.0 / Ts)) * Ts
         F = np.zeros((t.size, 2))
