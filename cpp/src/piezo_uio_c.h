@@ -2,6 +2,8 @@
  *
  *   piezo_uio_ctx* obs;
  *   if (piezo_uio_init(&obs) != PIEZO_UIO_OK) fail();
+ *   once, after ~20 ms at rest at 0 V (y_mean, z_mean: the mean displacement over them):
+ *     piezo_uio_start_at_rest(obs, y_mean, z_mean, NULL, NULL);   // the remanent state, not zero
  *   every Ts (piezo_uio_sample_time(), 50 us for the paper's model):
  *     int st = piezo_uio_step(obs, Uy, Uz, y, z, &Fy, &Fz);   // V, V, um, um -> mN, mN
  *
