@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import functools
 import logging
+import math
 import os
 import sys
 from typing import Sequence
@@ -28,7 +29,7 @@ from typing import Sequence
 from piezo_uio import __version__
 from piezo_uio.cli_help import Formatter, LevelFormatter, add_help_options, finish_help, folder_mb, more
 from piezo_uio.cli_help import warnings_only as _warnings_only
-from piezo_uio.errors import PiezoUIOError, UsageError
+from piezo_uio.errors import NamingFile, PiezoUIOError, UsageError
 
 _LOG = logging.getLogger("piezo_uio")
 
@@ -55,44 +56,10 @@ def _check_paths(inputs, outputs) -> None:
         _ECHO["stream"] = sys.stderr
 
 
-class _NamingFile:
-    """``with _NamingFile(path):`` an error while using the file ``path`` names it: a PiezoUIOError that does
-    not yet name it gets it in front; a numerical failure (an overflow, a decomposition that does not
-    converge on extreme coefficients) becomes one line naming the file instead of a traceback."""
-
-    def __init__(self, path: str, numeric: bool = False):
-        self.path = str(path)
-        self._errstate = None
-        if numeric:  # a design: an overflow is an error naming the file, not a raw RuntimeWarning
-            import numpy as np
-
-            self._errstate = np.errstate(over="raise", invalid="raise", divide="raise")
-
-    def __enter__(self) -> "_NamingFile":
-        if self._errstate is not None:
-            self._errstate.__enter__()
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        import numpy as np
-
-        if self._errstate is not None:
-            self._errstate.__exit__(exc_type, exc, tb)
-        if exc_type is None or self.path == "paper":
-            return
-        if isinstance(exc, PiezoUIOError):
-            if self.path not in str(exc):
-                raise type(exc)(f"{self.path}: {exc}") from None
-            return
-        if isinstance(exc, (np.linalg.LinAlgError, ArithmeticError, ValueError)):
-            raise PiezoUIOError(f"{self.path}: cannot be used numerically ({type(exc).__name__}: "
-                                f"{str(exc)[:100]})") from None
-
-
 def _load_model(spec: str):
     from piezo_uio.model.loader import load_model
 
-    with _NamingFile(spec):
+    with NamingFile(spec):
         return load_model(spec)
 
 
@@ -114,7 +81,7 @@ def cmd_simulate(args) -> int:
                    expected_ts=model.sample_time, ranges=model_ranges(model))
     U = log.U
     F = log.F if log.F is not None else np.zeros_like(U)
-    with _NamingFile(args.model):
+    with NamingFile(args.model):
         delta, status = Plant(model).simulate_with_status(U, F)
     held = int(np.count_nonzero(status))
     if held:  # (a sample beyond the input limit or not finite: held, as the observers hold it)
@@ -179,7 +146,7 @@ def cmd_design(args) -> int:
     output_format(args.output, "json")
     _check_paths([("MODEL", args.model)], [("-o", args.output)])
     model = _load_model(args.model)
-    with _NamingFile(args.model, numeric=True):
+    with NamingFile(args.model, numeric=True):
         obs = design_observer(model, **_design_kwargs(args))
     obs.save(args.output)
     if not args.quiet:
@@ -202,10 +169,10 @@ def _load_observer_or_design(spec: str, args):
             if given:
                 raise UsageError(f"{spec}: an observer file is already designed; {', '.join(given)} would be "
                                  "ignored: run 'piezo-uio design MODEL' with them, or pass the model file instead")
-            with _NamingFile(spec):
+            with NamingFile(spec):
                 return load_observer(spec)
     model = _load_model(spec)
-    with _NamingFile(spec, numeric=True):
+    with NamingFile(spec, numeric=True):
         return design_observer(model, **_design_kwargs(args))
 
 
@@ -223,8 +190,26 @@ def cmd_estimate(args) -> int:
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
                   resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
-                  out_format=args.format)
+                  out_format=args.format,
+                  initial_state="demagnetised" if args.initial_state == "zero" else "estimate",
+                  initial_force=_initial_force(args))
     return 0
+
+
+def _initial_force(args):
+    """--initial-force FY,FZ [mN] -> (2,) floats, or None; refused with --initial-state zero."""
+    if args.initial_force is None:
+        return None
+    parts = args.initial_force.split(",")
+    try:
+        f = [float(x) for x in parts]
+    except ValueError:
+        f = []
+    if len(f) != 2 or not all(math.isfinite(x) for x in f):
+        raise UsageError(f"--initial-force: expected FY,FZ, two finite numbers in mN, got {args.initial_force!r}")
+    if args.initial_state == "zero":
+        raise UsageError("--initial-force needs --initial-state estimate (the known force explains the start)")
+    return f
 
 
 # ------------------------------------------------------------------------------------------- identify
@@ -253,7 +238,7 @@ def cmd_identify(args) -> int:
     if args.compliance is not None:
         from piezo_uio.identification.compliance import known_compliance
 
-        with _NamingFile(args.compliance):
+        with NamingFile(args.compliance):
             compliance = known_compliance(args.compliance)
     model, report = identify_model(args.step_y, args.step_z, args.quasistatic_y, args.quasistatic_z, args.push_y,
                                    args.push_z, n_hysterons=args.hysterons, order=args.order,
@@ -414,6 +399,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--columns", metavar="MAP", help=more(_COLUMNS_HELP))
     e.add_argument("--resample", action="store_true", help=more("resample a log of another Ts (default: refuse)"))
     e.add_argument("--no-states", action="store_true", help=more("no state columns x1..xn (default: written)"))
+    e.add_argument("--initial-state", choices=["estimate", "zero"], default="estimate", metavar="S",
+                   help="estimate (found at rest) or zero (default %(default)s)")
+    e.add_argument("--initial-force", metavar="F", help=more("known start contact force FY,FZ [mN] (default: none)"))
     _design_options(e)
     e.set_defaults(func=cmd_estimate)
 
