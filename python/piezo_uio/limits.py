@@ -4,7 +4,8 @@ treated as invalid. One place, so that the readers, the observers and the docume
 from __future__ import annotations
 
 __all__ = ["INPUT_LIMIT", "MODEL_OUTPUT_LIMIT", "MODEL_VOLTAGE_LIMIT", "MAX_LINE_BYTES", "MAT5_MAX_BYTES",
-           "JSON_MAX_BYTES"]
+           "JSON_MAX_BYTES", "JSON_MAX_CONTAINERS", "JSON_MAX_STRINGS", "MAX_TRANSFER_ORDER", "MAX_HYSTERONS",
+           "MAX_CELLS", "HEADER_MAX_BYTES"]
 
 #: |U| [V] or |y|, |z| [um] beyond this is not a measurement of a piezo actuator (stroke +-50 um, drive
 #: +-10 V to a few 100 V): the observers (C++ ``piezo_uio::kInputLimit``, the C API, the Python
@@ -35,6 +36,27 @@ MAX_LINE_BYTES = 1 << 20
 #: Longer logs: MATLAB v7.3 (HDF5), CSV or .npy, which are streamed.
 MAT5_MAX_BYTES = 512 << 20
 
-#: Model and observer files (JSON) larger than this are refused before parsing (64 MiB; a paper-size
-#: observer file is about 40 kB).
-JSON_MAX_BYTES = 64 << 20
+#: Model and observer files (JSON) larger than this are refused before parsing (16 MiB; a paper-size
+#: observer file is about 40 kB, an identified model about 30 kB, four grids of MAX_CELLS cells about
+#: 13 MB). The tool never writes a model or observer file it would refuse to read: beyond this it
+#: writes without indentation, and refuses when even that is too large. With the two counts below, a
+#: file of this size is parsed within a few hundred MB whatever it holds (tools/bench_hostile.py).
+JSON_MAX_BYTES = 16 << 20
+#: Arrays and objects of one JSON file at most (each costs about 60 bytes parsed, whatever its text: an
+#: observer file holds a few hundred); counted from the brackets before parsing.
+JSON_MAX_CONTAINERS = 100_000
+#: Strings (keys included) of one JSON file at most (each about 60 bytes parsed; counted from the quotes
+#: before parsing).
+JSON_MAX_STRINGS = 200_000
+
+#: Degree of a transfer function's denominator D_ij(s) at most (identify fits 3 or 4, at most 8; its
+#: poles cost cubic time, the observer's states grow with it).
+MAX_TRANSFER_ORDER = 20
+#: Hysterons of one PI / asymmetric PI at most (identify: at most 200).
+MAX_HYSTERONS = 10_000
+#: Cells N of one Preisach / Everett grid at most (N (N + 1) / 2 weights: 125 250; identify fits 16 or 24;
+#: the run time per sample grows as N squared).
+MAX_CELLS = 500
+#: export-header refuses a header larger than this (16 MiB, before writing it; four grids of MAX_CELLS
+#: cells in double are about 13 MB).
+HEADER_MAX_BYTES = 16 << 20

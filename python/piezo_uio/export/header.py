@@ -63,6 +63,7 @@ import numpy as np
 
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import AtomicWriter
+from piezo_uio.limits import HEADER_MAX_BYTES
 from piezo_uio.model.conventions import CELL_KINDS, KIND_CODE, RUNTIME_INPUTS, TRANSFERS
 from piezo_uio.runtime.front_end import front_end_spec, is_classical_pi, model_front_end
 
@@ -496,6 +497,10 @@ def export_header(observer, path, scalar: str = "float", basis: str = "design", 
         if msg.startswith("observer: "):  # (_check_configures names "observer" when it has no file)
             msg = msg[len("observer: "):]
         raise PiezoUIOError(f"{where}: {msg}") from None
+    if len(text) > HEADER_MAX_BYTES:  # (no firmware build takes it; checked before anything is written)
+        raise PiezoUIOError(f"{where or 'observer'}: the header would be {len(text) / (1 << 20):.1f} MiB, over the "
+                            f"{HEADER_MAX_BYTES >> 20} MiB a parameter header may have (smaller grids or fewer "
+                            "hysterons)")
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):

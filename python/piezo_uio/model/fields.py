@@ -46,7 +46,10 @@ def get_key(d, key: str, src: str, path: str):
 def number(x, src: str, path: str) -> float:
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
         raise field_error(src, path, f"expected a number, got {x!r}")
-    v = float(x)
+    try:
+        v = float(x)
+    except OverflowError:
+        raise field_error(src, path, "an integer beyond the float range") from None
     if not math.isfinite(v):
         raise field_error(src, path, f"non-finite number ({v!r})")
     return v
@@ -59,6 +62,14 @@ def vector(x, src: str, path: str) -> np.ndarray:
         x = x.tolist()
     if not isinstance(x, (list, tuple)):
         raise field_error(src, path, f"wrong shape: expected a list of numbers, got {type(x).__name__}")
+    if set(map(type, x)) <= {int, float}:  # (the common case, without a Python float per element)
+        try:
+            a = np.array(x, dtype=np.float64)
+        except OverflowError:  # an integer beyond float range: the loop below names it
+            pass
+        else:
+            finite(a, src, path)
+            return a
     out = []
     for i, e in enumerate(x):
         if isinstance(e, (list, tuple, dict, np.ndarray)):

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from piezo_uio.errors import ModelError
-from piezo_uio.limits import INPUT_LIMIT, MODEL_OUTPUT_LIMIT, MODEL_VOLTAGE_LIMIT
+from piezo_uio.limits import INPUT_LIMIT, MAX_CELLS, MAX_HYSTERONS, MODEL_OUTPUT_LIMIT, MODEL_VOLTAGE_LIMIT
 from piezo_uio.model.conventions import KINDS, MAX_CREEP_MODES, MAX_POLY, TRANSFERS
 from piezo_uio.model.fields import (
     as_object,
@@ -229,6 +229,8 @@ def _check_thresholds_weights(r, w, src, path):
         raise field_error(src, f"{path}.weights", "empty PI (at least one hysteron is needed)")
     if r.size != w.size:
         raise field_error(src, path, f"thresholds ({r.size}) and weights ({w.size}) differ in length")
+    if r.size > MAX_HYSTERONS:
+        raise field_error(src, f"{path}.thresholds", f"{r.size} hysterons: at most {MAX_HYSTERONS}")
     finite(r, src, f"{path}.thresholds")
     finite(w, src, f"{path}.weights")
     neg = np.flatnonzero(r < 0.0)
@@ -258,6 +260,8 @@ def check_params(p, src: str = "<hysteresis>", path: str = "hysteresis") -> None
         e, w = p.edges, p.weights
         if e.ndim != 1 or e.size < 2:
             raise field_error(src, f"{path}.edges", "at least 2 edges (1 cell) are needed")
+        if e.size - 1 > MAX_CELLS:
+            raise field_error(src, f"{path}.edges", f"{e.size - 1} cells: at most {MAX_CELLS} ({e.size} edges)")
         finite(e, src, f"{path}.edges")
         dec = np.flatnonzero(np.diff(e) <= 0.0)
         if dec.size:
@@ -345,6 +349,27 @@ _KEYS = {"pi": ("thresholds", "weights"), "api": ("thresholds", "weights", "poly
 _OPTIONAL = {"pi": (), "api": (), "preisach": ("linear",), "everett": ("linear",)}
 
 
+def _check_lengths(d, kind, src, path) -> None:
+    """The sizes of a section's lists bounded before they are converted (a file of 16 MiB can hold 8 M
+    numbers): hysterons at most MAX_HYSTERONS, cells at most MAX_CELLS, weights as many as the cells
+    need."""
+    def length(key):
+        x = d.get(key)
+        return len(x) if isinstance(x, (list, tuple)) else None
+
+    if kind in ("pi", "api"):
+        n = length("thresholds")
+        if n is not None and n > MAX_HYSTERONS:
+            raise field_error(src, f"{path}.thresholds", f"{n} hysterons: at most {MAX_HYSTERONS}")
+    else:
+        n = length("edges")
+        if n is not None and n - 1 > MAX_CELLS:
+            raise field_error(src, f"{path}.edges", f"{n - 1} cells: at most {MAX_CELLS} ({n} edges)")
+    w = length("weights")
+    if w is not None and w > max(MAX_HYSTERONS, MAX_CELLS * (MAX_CELLS + 1) // 2):
+        raise field_error(src, f"{path}.weights", f"{w} weights: more than any operator may have")
+
+
 def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hysteresis",
                      version: int = 2):
     """Parameter object from a model-file dictionary (version 1: {"thresholds", "weights"} = pi)."""
@@ -372,6 +397,7 @@ def parse_hysteresis(d: Mapping[str, Any], src: str = "<dict>", path: str = "hys
             if k not in ("time_constants", "gains"):
                 raise field_error(src, f"{path}.creep.{k}", "unexpected key (expected time_constants, gains)")
         creep = CreepParams(tau, gains)
+    _check_lengths(d, kind, src, path)
     vals = {k: vector(get_key(d, k, src, path), src, f"{path}.{k}") for k in _KEYS[kind]}
     for k in _OPTIONAL[kind]:
         if k in d:

@@ -49,8 +49,6 @@ compared by ``==``.
 
 from __future__ import annotations
 
-import copy
-import json
 import logging
 import math
 from dataclasses import dataclass, field
@@ -61,6 +59,8 @@ import numpy as np
 
 from piezo_uio.errors import ModelError
 from piezo_uio.files.atomic import AtomicWriter
+from piezo_uio.files.jsonfile import copy_json, readable_text
+from piezo_uio.limits import MAX_TRANSFER_ORDER
 from piezo_uio.model.conventions import DC_GAIN_TOLERANCE, TRANSFERS, UNITS, force_input_matrix
 from piezo_uio.model.fields import (
     as_object,
@@ -172,6 +172,8 @@ def _check_transfer(tr: Transfer, src: str, path: str) -> Transfer:
     den = tr.den
     if den.size == 0:
         raise field_error(src, f"{path}.den", "empty polynomial")
+    if den.size > MAX_TRANSFER_ORDER + 1:
+        raise field_error(src, f"{path}.den", f"order {den.size - 1}: at most {MAX_TRANSFER_ORDER}")
     if den[0] == 0.0:
         raise field_error(src, f"{path}.den", "leading coefficient den[0] is 0")
     if num.size == 0:
@@ -357,6 +359,11 @@ class Model:
         for key in TRANSFERS:
             path = f"dynamics.{key}"
             tr = get_key(dyn_d, key, src, "dynamics")
+            for part in ("num", "den"):
+                x = get_key(tr, part, src, path)
+                if isinstance(x, (list, tuple)) and len(x) > MAX_TRANSFER_ORDER + 1:
+                    raise field_error(src, f"{path}.{part}", f"{len(x)} coefficients: the order of D_ij is at "
+                                      f"most {MAX_TRANSFER_ORDER}")
             num = vector(get_key(tr, "num", src, path), src, f"{path}.num")
             den = vector(get_key(tr, "den", src, path), src, f"{path}.den")
             dynamics[key] = _check_transfer(Transfer(num, den), src, path)
@@ -390,7 +397,7 @@ class Model:
         for key in TRANSFERS:
             check_params(hysteresis[key], src, f"hysteresis.{key}")
 
-        metadata = {k: copy.deepcopy(v) for k, v in d.items() if k not in _RESERVED and k != _NOTE}
+        metadata = {k: copy_json(v) for k, v in d.items() if k not in _RESERVED and k != _NOTE}
         if note:
             metadata[_NOTE] = note
         return cls(
@@ -458,7 +465,7 @@ class Model:
             d["voltage_range"] = {k: list(v) for k, v in self.voltage_range.items()}
         for k, v in self.metadata.items():
             if k != _NOTE:
-                d[k] = copy.deepcopy(v)
+                d[k] = copy_json(v)
         return d
 
     def __eq__(self, other):
@@ -487,7 +494,7 @@ class Model:
         path = Path(path)
         src = str(path)
         try:
-            text = json.dumps(self.to_dict(), indent=1, allow_nan=False) + "\n"
+            text = readable_text(self.to_dict(), 1, src, ModelError) + "\n"
         except (TypeError, ValueError) as e:
             raise ModelError(f"{src}: cannot save: {e}") from None
         with AtomicWriter(path, "w", error=ModelError, verb="save", fsync=True) as f:

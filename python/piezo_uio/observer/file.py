@@ -87,7 +87,7 @@ class Observer:
 
     def save(self, path) -> None:
         """Write the observer file atomically (temporary file in the same directory, then rename)."""
-        save_json(os.fspath(path), self.to_dict(), indent=1, verb="save", fsync=True)
+        save_json(os.fspath(path), self.to_dict(), indent=1, verb="save", fsync=True, readable=True)
 
 
 def _numeric(value, key, where, dtype=float) -> np.ndarray:
