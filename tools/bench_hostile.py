@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Time and memory of the tool on hostile inputs (the targets of docs/robustness.md), each run as the CLI does it.
 
-    python3 tools/bench_hostile.py [--dir DIR] [--nul-gb 2] [--bomb-gb 1] [--keep]
+    python3 tools/bench_hostile.py [--dir DIR] [--nul-gb 2] [--bomb-gb 1] [--keep] [--models | --models-only]
 
 * a CSV log of 20 000 good rows followed by a NUL tail of --nul-gb GB (a crashed log of a recorder that
   preallocated its file: written as real zero bytes, not a sparse hole, unless --sparse), run through
@@ -9,6 +9,12 @@
 * the same with CR-only line ends (20 MB) and with /dev/zero behind a .csv name;
 * a MATLAB v5 log with an extra compressed variable that inflates to --bomb-gb GB from a few MB, read
   by ``read_log`` (the bomb is skipped without inflating it): wall time and peak resident memory.
+
+* model files (``--models``): the 34 MiB version 2 model of a 6000-cell grid, four grids at the cell
+  bound (MAX_CELLS, full precision), four PIs at the hysteron bound, and files of JSON_MAX_BYTES whose
+  metadata is the costliest JSON to parse (numbers, empty arrays, short strings up to the counts
+  allowed), each run through ``design``, ``estimate`` (a 2000-sample log) and ``export-header`` (the
+  metadata files as observer files): exit code, wall time and peak resident memory per command.
 
 Peak memory is the child's own VmHWM (Linux /proc/self/status), printed by the child at exit. Files go to --dir (default: a temporary folder next
 to the current directory), removed at the end unless --keep. Prints one line per case.
@@ -79,6 +85,89 @@ def _mat_element(name: str, n: int, data: bytes | None, nbytes: int | None = Non
     return struct.pack("<II", 14, len(body)) + body
 
 
+def _model_files(d: str) -> dict:
+    """{name: (model file or None, observer file or None)}: the hostile model files of ``--models``
+    (written into ``d``; an observer file where design cannot make one: refused, or beyond the cap)."""
+    import json
+
+    from piezo_uio.limits import JSON_MAX_BYTES, JSON_MAX_CONTAINERS, JSON_MAX_STRINGS, MAX_CELLS, MAX_HYSTERONS
+    from piezo_uio.model.loader import load_model
+
+    base = load_model("paper").to_dict()
+    base["version"] = 2
+    sign = {"yy": 1.0, "yz": -1.0, "zy": -1.0, "zz": 1.0}
+    out = {}
+
+    def write(name, text):
+        with open(os.path.join(d, name), "w") as f:
+            f.write(text)
+        return name
+
+    # the issue's case: one 6000-cell grid, weights 0 but one (34 MiB)
+    n = 6000
+    m = dict(base, hysteresis=dict(base["hysteresis"], yy="@@"))
+    grid = (f'{{"kind": "everett", "edges": {json.dumps(np.linspace(-10, 10, n + 1).tolist())}, "weights": [1'
+            + ",0" * (n * (n + 1) // 2 - 1) + "]}")
+    big = json.dumps(m).replace('"@@"', grid)
+    out["6000-cell grid (34 MiB)"] = (write("grid6000.json", big), None)
+    subprocess.run(CLI + ["design", "paper", "-o", "paper_obs.json", "-q"], cwd=d, env=_env(), check=True,
+                   capture_output=True)
+    with open(os.path.join(d, "paper_obs.json")) as f:
+        obs = json.dumps(json.load(f), separators=(",", ":"))
+    i = obs.index('"model":{')
+    j = obs.index(',"gains":')
+    out["6000-cell grid (34 MiB) in an observer file"] = (None, write("grid6000_obs.json",
+                                                                      obs[:i] + '"model":' + big + obs[j:]))
+    del big, grid
+    rng = np.random.default_rng(1)
+    m = dict(base, hysteresis={})
+    n = MAX_CELLS
+    for k in sign:
+        w = sign[k] * rng.uniform(0, 14.0 / (n * (n + 1) / 2), n * (n + 1) // 2)
+        m["hysteresis"][k] = {"kind": "everett", "edges": np.linspace(-10, 10, n + 1).tolist(), "weights": w.tolist(),
+                              "linear": 0.1 * sign[k], "creep": {"time_constants": [0.01, 0.1, 1.0, 10.0],
+                                                                 "gains": [0.01] * 4}}
+    out[f"4 grids of {MAX_CELLS} cells"] = (write("grids.json", json.dumps(m, separators=(",", ":"))), None)
+    m = dict(base, hysteresis={})
+    for k in sign:
+        m["hysteresis"][k] = {"kind": "pi", "thresholds": np.linspace(0, 10, MAX_HYSTERONS).tolist(),
+                              "weights": [sign[k] / MAX_HYSTERONS] * MAX_HYSTERONS}
+    out[f"4 PIs of {MAX_HYSTERONS} hysterons"] = (write("pis.json", json.dumps(m, separators=(",", ":"))), None)
+    # metadata of JSON_MAX_BYTES (as an observer file: the model's design would be beyond the cap)
+    i = obs.index('"model":{') + len('"model":{')
+    room = JSON_MAX_BYTES - len(obs) - 200
+    k_lists = JSON_MAX_CONTAINERS - obs.count("[") - obs.count("{") - 10
+    k_strings = JSON_MAX_STRINGS - obs.count('"') // 2 - 10
+    for name, body in (("integers", ",".join(["1"] * (room // 2))),
+                       ("floats", ",".join(["1.5"] * (room // 4))),
+                       ("empty arrays", ",".join(["[]"] * k_lists + ["1.5"] * ((room - 3 * k_lists) // 4))),
+                       ("short strings", ",".join(['"ab"'] * k_strings + ["1.5"] * ((room - 5 * k_strings) // 4)))):
+        text = obs[:i] + '"notes":[' + body + "]," + obs[i:]
+        out[f"{len(text) / (1 << 20):.1f} MiB of {name}"] = (None, write(f"meta_{name[:5]}.json", text))
+    with open(os.path.join(d, "log.csv"), "wb") as f:
+        f.write(_good_rows(2000))
+    return out
+
+
+def bench_models(d: str) -> None:
+    """One line per model file and command: exit code, wall time, peak RSS (and the error line)."""
+    for name, (model, obs) in _model_files(d).items():
+        runs = []
+        if model is not None:
+            runs.append(("design", CLI + ["design", model, "-o", "o.json", "-q"]))
+            obs = "o.json"
+        runs += [("estimate", CLI + ["estimate", obs, "log.csv", "-o", "e.csv", "-q"]),
+                 ("export-header", CLI + ["export-header", obs, "-o", "e.hpp", "-q"])]
+        for cmd, args in runs:
+            if cmd != "design" and model is not None and not os.path.exists(os.path.join(d, "o.json")):
+                break  # (design refused: nothing to estimate with)
+            rc, dt, peak, err = _run(args, d)
+            print(f"{name}: {cmd}: exit {rc} in {dt:.1f} s, peak RSS {peak / 1024:.0f} MB{': ' + err if rc else ''}",
+                  flush=True)
+        if os.path.exists(os.path.join(d, "o.json")):
+            os.remove(os.path.join(d, "o.json"))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dir", help="where to write the files (default: a temporary folder here)")
@@ -87,10 +176,16 @@ def main(argv=None) -> int:
                     "(default %(default)s)")
     ap.add_argument("--sparse", action="store_true", help="the NUL tail as a sparse hole (fast to create)")
     ap.add_argument("--keep", action="store_true", help="keep the files")
+    ap.add_argument("--models", action="store_true", help="the model files too (design, estimate, export-header)")
+    ap.add_argument("--models-only", action="store_true", help="the model files only")
     args = ap.parse_args(argv)
     d = args.dir or tempfile.mkdtemp(prefix="bench_hostile_", dir=".")
     os.makedirs(d, exist_ok=True)
     try:
+        if args.models or args.models_only:
+            bench_models(d)
+            if args.models_only:
+                return 0
         # an observer file, once
         rc, dt, _, err = _run(CLI + ["design", "paper", "-o", "obs.json", "-q"], d)
         if rc != 0:
