@@ -71,7 +71,6 @@ def test_every_profile_excitation_writes_passes_identify_checks(here, capsys, ar
     # identify's checks of the six calibration logs (identification.checks.check_logs)
     from piezo_uio.identification.checks import LOG_NAMES, check_logs
     from piezo_uio.logs import read_log
-
     from piezo_uio.model.loader import load_model
 
     rc, _out, err = run(["excitation", "-o", "exc", "-q"] + args, capsys)
