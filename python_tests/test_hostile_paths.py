@@ -146,3 +146,93 @@ def test_a_summary_or_plot_failing_on_a_full_disk_leaves_nothing_new(ws, capsys,
     rc, _o, err = run(["estimate", "obs.json", "good.csv", "-o", "e.csv", "--summary", "s.json", "--plot",
                        "p.png"] + smooth + ["-q"], capsys)
     assert rc == 1 and os.path.isfile("e.csv") and not os.path.exists("p.png") and not os.path.exists("s.json")
+
+
+def _disk_full_for(monkeypatch, *names):
+    """os.write / os.pwrite fail with ENOSPC on a file whose name starts with one of ``names`` (its
+    temporary file included): a disk that is full from that output on."""
+    import errno
+
+    def full_for(real):
+        def write(fd, *a, **k):
+            try:
+                target = os.readlink(f"/proc/self/fd/{fd}")
+            except OSError:
+                target = ""
+            if os.path.basename(target).lstrip(".").startswith(names):  # (the output or its temporary file)
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return real(fd, *a, **k)
+        return write
+
+    monkeypatch.setattr(os, "write", full_for(os.write))
+    monkeypatch.setattr(os, "pwrite", full_for(os.pwrite))
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+@pytest.mark.parametrize("full_from", [["b."], ["b.", "c."]], ids=["one log", "from the second log on"])
+def test_several_logs_on_a_full_disk_keep_the_done_ones_and_leave_nothing_of_the_failing(ws, capsys, monkeypatch,
+                                                                                         jobs, full_from):
+    # per log all or nothing: each log's output is complete (renamed into place) or absent; the logs done
+    # stay valid, the failing ones are named, nothing half-written is left (docs/robustness.md)
+    if not os.path.isdir("/proc/self/fd"):
+        pytest.skip("no /proc/self/fd")
+    import shutil
+
+    for name in ("a", "b", "c"):
+        shutil.copy("good.csv", f"{name}.csv")
+    rc, _o, err = run(["estimate", "obs.json", "a.csv", "b.csv", "c.csv", "--out-dir", "ref", "-q"], capsys)
+    assert rc == 0, err
+    _disk_full_for(monkeypatch, *full_from)
+    rc, _o, err = run(["estimate", "obs.json", "a.csv", "b.csv", "c.csv", "--out-dir", "out", "--jobs", jobs, "-q"],
+                      capsys)
+    assert rc == 1
+    assert "Traceback" not in err and "No space left on device" in err
+    for name in ("a", "b", "c"):
+        out = f"out/{name}.estimate.csv"
+        if any(n == f"{name}." for n in full_from):
+            assert not os.path.exists(out) and f"{name}.estimate.csv" in err
+        else:
+            assert hostile.rd(out) == hostile.rd(f"ref/{name}.estimate.csv")
+    assert not [n for n in os.listdir("out") if n.endswith(".tmp")]
+
+
+def test_several_logs_on_a_disk_full_from_the_start_leave_no_folder(ws, capsys, monkeypatch):
+    if not os.path.isdir("/proc/self/fd"):
+        pytest.skip("no /proc/self/fd")
+    import shutil
+
+    for name in ("a", "b"):
+        shutil.copy("good.csv", f"{name}.csv")
+    _disk_full_for(monkeypatch, "a.", "b.")
+    before = hostile.snapshot(ws)
+    rc, _o, err = run(["estimate", "obs.json", "a.csv", "b.csv", "--out-dir", "out", "-q"], capsys)
+    assert rc == 1 and "No space left on device" in err
+    assert hostile.snapshot(ws) == before  # (the folder it created, empty, is removed again)
+
+
+def test_several_logs_whose_plot_fails_on_a_full_disk_keep_the_done_ones(ws, capsys, monkeypatch):
+    if not os.path.isdir("/proc/self/fd"):
+        pytest.skip("no /proc/self/fd")
+    import errno
+    import shutil
+
+    import matplotlib.figure
+
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(self, fname, *a, **k):
+        name = os.readlink(f"/proc/self/fd/{fname.fileno()}") if hasattr(fname, "fileno") else str(fname)
+        if "-b." in os.path.basename(name):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, fname, *a, **k)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    for name in ("a", "b", "c"):
+        shutil.copy("good.csv", f"{name}.csv")
+    rc, _o, err = run(["estimate", "obs.json", "a.csv", "b.csv", "c.csv", "--out-dir", "out", "--plot", "p.png",
+                       "-q"], capsys)
+    assert rc == 1 and "No space left on device" in err and "Traceback" not in err
+    left = sorted(os.listdir("out"))
+    assert "b.estimate.csv" not in left and not [n for n in left if n.endswith(".tmp")], left
+    assert {"a.estimate.csv", "c.estimate.csv"} <= set(left), left
+    assert not [n for n in os.listdir(".") if n.endswith(".tmp") or (n.startswith("p") and "b" in n)]

@@ -165,6 +165,7 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
     if cap < jobs and echo is not None and not quiet:
         echo(f"note: --jobs {jobs} capped at {cap} (at most one worker per log and per CPU)")
     jobs = cap
+    created = not os.path.isdir(out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as exc:
@@ -189,6 +190,11 @@ def estimate_logs(observer, logs: Sequence[str], output: str | None = None, out_
                 echo_warnings(r, r["log"], echo, quiet)
                 if not quiet:
                     echo(summary_line(r, os.path.join(out_dir, r["output"])))
+    if failed and len(failed) == len(results) and created:
+        try:  # every log failed: the folder this command created goes too (only when empty: nothing else is touched)
+            os.rmdir(out_dir)
+        except OSError:
+            pass
     if summary:
         write_summary(summary, results)
     if failed:
