@@ -100,3 +100,18 @@ def test_a_coarse_2_hz_profile_passes_the_hysteresis_fit_inputs(here):
     y = Plant(load_model("paper")).simulate(U)[:, 0]
     fit = fit_hysteresis(U[:, 0], y, 1e-3, classes=("pi",))
     assert fit is not None
+
+
+def test_excitation_to_standard_output_writes_one_csv_profile_and_creates_nothing(here, capsys):
+    rc, out, err = run(["excitation", "-o", "-", "--profile", "step-z"], capsys)
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "# piezo_uio excitation: step_z" and "t,Uy,Uz" in lines[:4]
+    assert "excitation: -" in err  # (the status line on stderr: stdout holds the profile only)
+    assert os.listdir(here) == []
+
+
+@pytest.mark.parametrize("name", ["a.csv/", "p.npy/", "x.mat//"])
+def test_excitation_refuses_a_folder_named_like_a_file(here, capsys, name):
+    refused(here, ["excitation", "-o", name, "-q"], capsys, name.rstrip("/"), "folder")
+    assert os.listdir(here) == []

@@ -240,6 +240,8 @@ def cmd_identify(args) -> int:
 def cmd_excitation(args) -> int:
     from piezo_uio.identification.excitation import write_profiles
 
+    if args.output == "-":  # (the profile on standard output: the status line on stderr)
+        _ECHO["stream"] = sys.stderr
     paths = write_profiles(args.output, profile=args.profile, sample_time=args.sample_time,
                            amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
                            hold=args.hold, step=args.step)

@@ -225,7 +225,8 @@ def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DE
 def write_profiles(output: str, profile: str | None = None, digits: int = 10, **options) -> list[str]:
     """Write the profiles (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a folder
     (every profile, ``NAME.csv``) or one file by its extension, ``.csv``, ``.npy``, ``.mat`` or
-    ``.parquet`` (the profile named by ``profile``, default quasistatic_y). A ``.mat`` file holds the
+    ``.parquet`` (the profile named by ``profile``, default quasistatic_y), or ``-`` (that profile as CSV on
+    standard output). A ``.mat`` file holds the
     columns as variables and, for a Simulink From Workspace block, the matrix ``[t Uy Uz]`` named as the
     profile (``quasistatic_y``). Another extension is refused. Returns the paths written."""
     from piezo_uio.logs.table_writer import TABLE_EXTENSIONS, write_table
@@ -234,8 +235,13 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
     if profile is not None and profile.replace("-", "_") not in PROFILES:
         raise PiezoUIOError(f"excitation: unknown profile {profile!r} (expected one of "
                             f"{', '.join(p.replace('_', '-') for p in PROFILES)})")
-    ext = os.path.splitext(str(output))[1].lower()
-    single = ext in TABLE_EXTENSIONS
+    output = os.fspath(output)
+    ext = os.path.splitext(output)[1].lower()
+    single = ext in TABLE_EXTENSIONS or output == "-"  # ("-": one profile, CSV on standard output)
+    bare = output.rstrip("/" + os.sep)
+    if bare != output and os.path.splitext(bare)[1].lower() in TABLE_EXTENSIONS and not os.path.isdir(output):
+        raise PiezoUIOError(f"-o {output}: a folder named like a file ({os.path.splitext(bare)[1]}): give the file "
+                            f"{bare}, or a folder name without an extension")
     if ext and not single and not os.path.isdir(output):
         raise PiezoUIOError(f"-o {output}: unknown output extension {ext!r} (expected a folder, or a file "
                             f"ending in {', '.join(sorted(TABLE_EXTENSIONS))})")
