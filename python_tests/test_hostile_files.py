@@ -103,3 +103,22 @@ def test_json_nesting_is_capped_naming_the_file(ws, capsys):
     wr("deep.json", json.dumps(d))
     refused(ws, ["estimate", "deep.json", "good.csv", "-o", "e.csv"], capsys, "deep.json", "nested")
     refused(ws, ["export-header", "deep.json", "-o", "e.hpp"], capsys, "deep.json", "nested")
+
+
+@pytest.mark.parametrize("ts", [5e-324, 1e-4, 1e300])
+def test_an_observer_whose_model_has_another_sample_time_is_refused(ws, capsys, ts):
+    # the runtime matrices are of the observer's sample time; the smoother redesigns from the model's
+    d = json.loads(rd("obs.json"))
+    d["model"]["sample_time"] = ts
+    wr("t.json", json.dumps(d))
+    for args in _commands("t.json"):
+        if args[0] not in ("design", "simulate"):
+            refused(ws, args + ["-q"], capsys, "t.json", "sample_time", "differs")
+
+
+@pytest.mark.parametrize("compliance", [1e-300, 5e-324])
+def test_a_smoother_that_overflows_on_the_model_is_one_line_naming_the_file(ws, capsys, compliance):
+    d = json.loads(rd("obs.json"))
+    d["model"]["compliance"] = [[compliance, 0.0], [0.0, compliance]]
+    wr("c.json", json.dumps(d))
+    refused(ws, ["estimate", "c.json", "good.csv", "-o", "e.csv", "--smooth", "-q"], capsys, "c.json")

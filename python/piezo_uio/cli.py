@@ -203,6 +203,11 @@ def cmd_estimate(args) -> int:
                             plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX)
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
+    if args.smooth:  # the smoother's model, checked once here: one it cannot be designed on is one line naming the file
+        from piezo_uio.observer.smoother import SmootherModel
+
+        with _NamingFile(args.observer, numeric=True):
+            SmootherModel(observer)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
                   resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth)

@@ -168,6 +168,9 @@ def observer_from_dict(d: dict, where: str = "observer", allow_unstable: bool = 
     gains = _gains_from_json(d["gains"], where)
     _check_gains(d["method"], gains, nx, where)
     model = Model.from_dict(d["model"], source=f"{where}: model")
+    if abs(model.sample_time - Ts) > 1e-9 * Ts:
+        raise ModelError(f"{where}: key 'sample_time' ({Ts:.9g} s) differs from the model's ({model.sample_time:.9g} "
+                         "s): the observer was designed at another sample time than its model section says")
     return Observer(method=d["method"], Ts=Ts, nx=nx, Ao=Ao, Bo=Bo, Co=Co, Do=Do, Cp=Cp, Dp=Dp,
                     gains=gains, report=d["report"], model=model)
 
