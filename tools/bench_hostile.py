@@ -135,6 +135,7 @@ def _model_files(d: str) -> dict:
     out[f"4 PIs of {MAX_HYSTERONS} hysterons"] = (write("pis.json", json.dumps(m, separators=(",", ":"))), None)
     # metadata of JSON_MAX_BYTES (as an observer file: the model's design would be beyond the cap)
     i = obs.index('"model":{') + len('"model":{')
+    model_text = json.dumps(base, separators=(",", ":"))
     room = JSON_MAX_BYTES - len(obs) - 200
     k_lists = JSON_MAX_CONTAINERS - obs.count("[") - obs.count("{") - 10
     k_strings = JSON_MAX_STRINGS - obs.count('"') // 2 - 10
@@ -143,7 +144,9 @@ def _model_files(d: str) -> dict:
                        ("empty arrays", ",".join(["[]"] * k_lists + ["1.5"] * ((room - 3 * k_lists) // 4))),
                        ("short strings", ",".join(['"ab"'] * k_strings + ["1.5"] * ((room - 5 * k_strings) // 4)))):
         text = obs[:i] + '"notes":[' + body + "]," + obs[i:]
-        out[f"{len(text) / (1 << 20):.1f} MiB of {name}"] = (None, write(f"meta_{name[:5]}.json", text))
+        mtext = model_text[:-1] + ',"notes":[' + body + "]}"
+        out[f"{len(text) / (1 << 20):.1f} MiB of {name}"] = (write(f"model_{name[:5]}.json", mtext),
+                                                             write(f"meta_{name[:5]}.json", text))
     with open(os.path.join(d, "log.csv"), "wb") as f:
         f.write(_good_rows(2000))
     return out
@@ -155,11 +158,11 @@ def bench_models(d: str) -> None:
         runs = []
         if model is not None:
             runs.append(("design", CLI + ["design", model, "-o", "o.json", "-q"]))
-            obs = "o.json"
-        runs += [("estimate", CLI + ["estimate", obs, "log.csv", "-o", "e.csv", "-q"]),
-                 ("export-header", CLI + ["export-header", obs, "-o", "e.hpp", "-q"])]
+        target = obs or "o.json"  # (metadata files: design refuses the observer; a prepared one is read)
+        runs += [("estimate", CLI + ["estimate", target, "log.csv", "-o", "e.csv", "-q"]),
+                 ("export-header", CLI + ["export-header", target, "-o", "e.hpp", "-q"])]
         for cmd, args in runs:
-            if cmd != "design" and model is not None and not os.path.exists(os.path.join(d, "o.json")):
+            if cmd != "design" and not os.path.exists(os.path.join(d, target)):
                 break  # (design refused: nothing to estimate with)
             rc, dt, peak, err = _run(args, d)
             print(f"{name}: {cmd}: exit {rc} in {dt:.1f} s, peak RSS {peak / 1024:.0f} MB{': ' + err if rc else ''}",
