@@ -159,3 +159,15 @@ def test_four_grids_at_the_cell_bound_are_designed_estimated_and_exported(ws, ca
         assert rc == 0, (args, err)
     assert os.path.getsize("o.json") < JSON_MAX_BYTES
     hostile.no_temp_files(ws)
+
+
+def test_long_integers_are_refused_and_long_digit_strings_kept(ws, capsys):
+    # integers are checked one by one only when the text has a run of digits that long: the same answers
+    model = json.loads(rd("model.json"))
+    model["serial"] = "7" * 150  # (a string of digits: no number)
+    wr("s.json", json.dumps(model))
+    rc, _out, err = run(["design", "s.json", "-o", "o.json", "-q"], capsys)
+    assert rc == 0, err
+    assert json.loads(rd("o.json"))["model"]["serial"] == "7" * 150
+    wr("i.json", json.dumps(model).replace('"' + "7" * 150 + '"', "7" * 101))
+    refused(ws, ["design", "i.json", "-o", "o2.json", "-q"], capsys, "i.json", "101 digits")
