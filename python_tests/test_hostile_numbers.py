@@ -173,3 +173,22 @@ def test_a_header_value_beyond_float_names_the_file(ws, capsys):
     m["compliance"] = [[1e300, 0.0], [0.0, 1e300]]
     wr("m.json", json.dumps(m))
     refused(ws, ["export-header", "m.json", "-o", "h.hpp"], capsys, "m.json", "single precision")
+
+
+@pytest.mark.parametrize("smooth", [[], ["--smooth"]])
+@pytest.mark.parametrize("quiet", [[], ["-q"]])
+def test_a_warning_names_the_log_once_and_stderr_says_it_once(ws, smooth, quiet):
+    import subprocess
+
+    a = log_arrays()
+    a[100, 3] = 1e7  # y beyond the input limit (and an implausible magnitude in um: the reader's warning)
+    a[300, 4] = np.nan
+    write_csv("bad.csv", a)
+    res = subprocess.run(hostile.CLI + ["estimate", "obs.json", "bad.csv", "-o", "e.csv"] + smooth + quiet,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    text = res.stdout + res.stderr
+    assert "bad.csv: bad.csv:" not in text and "Traceback" not in text
+    lines = [ln for ln in res.stderr.splitlines() if "implausible" in ln]
+    assert len(lines) == 1, res.stderr  # (the reader's warning, on stderr once; with -q nowhere else)
+    assert sum("treated as invalid" in ln for ln in text.splitlines()) == 1, text

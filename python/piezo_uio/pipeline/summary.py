@@ -235,10 +235,12 @@ def echo_warnings(result: dict, log_path: str, echo: Callable[[str], None], quie
     import sys
 
     for w in result.get("warnings", ()):
+        named = w.startswith(f"{log_path}: ")  # (a reader's warning names the log already)
         if quiet:
-            print(f"piezo-uio: warning: {log_path}: {w}", file=sys.stderr, flush=True)
+            if not named:  # (a reader's warning is on stderr already: its logger printed it)
+                print(f"piezo-uio: warning: {log_path}: {w}", file=sys.stderr, flush=True)
         else:
-            echo(f"warning: {log_path}: {w}")
+            echo(f"warning: {w}" if named else f"warning: {log_path}: {w}")
 
 
 def summary_line(result: dict, output: str | None = None, note: str = "") -> str:
