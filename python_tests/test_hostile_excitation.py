@@ -34,6 +34,8 @@ def here(tmp_path, monkeypatch):
     (["--amplitude", "1e-13"], "--amplitude"),
     (["--step", "1e-13", "--profile", "step-z"], "--step"),
     (["--step", "0", "--profile", "step-z"], "step"),
+    (["--hold", "0", "--amplitude", "0.5"], "--hold 0"),  # (the decaying sine alone peaks below 0.5 V)
+    (["--hold", "0", "--amplitude", "0.6", "--periods", "1", "--sample-time", "1e-3"], "--amplitude"),
 ])
 def test_excitation_parameters_are_bounded_before_allocating(here, capsys, args, says):
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
@@ -61,7 +63,7 @@ _COARSE = ["--sample-time", "1e-3"]
 _EDGES = [["--amplitude", "0.5"], ["--step", "-0.5"], ["--step", "1000"], ["--hold", "0"]]
 ACCEPTED = ([["--frequency", "2"], ["--frequency", "2", "--periods", "1", "--hold", "0"], _COARSE,
              _COARSE + ["--frequency", "2", "--amplitude", "1000"], _COARSE + ["--frequency", "0.01", "--periods", "1"]]
-            + [_COARSE + a for a in _EDGES]
+            + [_COARSE + a for a in _EDGES] + [_COARSE + ["--hold", "0", "--amplitude", "0.7", "--periods", "1"]]
             + [pytest.param(a, marks=pytest.mark.slow) for a in [[]] + _EDGES])
 
 

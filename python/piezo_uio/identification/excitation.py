@@ -148,6 +148,15 @@ def _step_times() -> tuple[float, float]:
     return step_profile.__defaults__[1], step_profile.__defaults__[2]
 
 
+def _sine_peak(Ts: float, A: float, f: float, P: float) -> float:
+    """max |u| of the decaying sine A (1 - t / T) sin(2 pi f t), T = P / f, at the sample instants of its
+    first half period (where its largest lobe is; at most 1 M samples evaluated: beyond, the continuous
+    peak on as fine a grid)."""
+    n = int(min(round(0.5 / (f * Ts)) + 1, 1_000_000))
+    t = np.arange(n) * (Ts if n < 1_000_000 else 0.5 / f / (n - 1))
+    return float(np.max(np.abs(A * (1.0 - t * f / P) * np.sin(2 * math.pi * f * t))))
+
+
 def check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_levels) -> None:
     """Refuse (PiezoUIOError, one line naming the option) profiles that are too large to hold (more than
     MAX_PROFILE_SAMPLES samples, counted before anything is allocated) or that ``identify`` would refuse:
@@ -186,6 +195,11 @@ def check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_
         if n < MIN_LOG_SAMPLES:
             raise PiezoUIOError(f"excitation: the {name} profile would have {int(n)} samples at --sample-time {Ts:g} s "
                                 f"(identify needs {MIN_LOG_SAMPLES})")
+    if hold == 0:  # the excitation is the decaying sine alone: its sampled first peak is below A
+        peak = _sine_peak(Ts, A, f, P)
+        if peak < MIN_AMPLITUDE_V:
+            raise PiezoUIOError(f"excitation: with --hold 0 the decaying sine peaks at {peak:.3g} V, below the "
+                                f"{MIN_AMPLITUDE_V:g} V identify needs: raise --amplitude (or hold the steps)")
 
 
 def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DEFAULTS["amplitude"],
