@@ -187,6 +187,11 @@ def cmd_estimate(args) -> int:
                             out_format=args.format)
     _check_paths([("OBS", args.observer)] + [("LOG", p) for p in args.logs], outs)
     observer = _load_observer_or_design(args.observer, args)
+    if args.smooth:  # the smoother's model, checked once here: one it cannot be designed on is one line naming the file
+        from piezo_uio.observer.smoother import SmootherModel
+
+        with NamingFile(args.observer, numeric=True):
+            SmootherModel(observer)
     estimate_logs(observer, args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                   plot=args.plot, columns=args.columns, jobs=args.jobs, quiet=args.quiet,
                   resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
@@ -263,6 +268,8 @@ def cmd_excitation(args) -> int:
                          + ("both" if args.output else "neither"))
     if args.out_dir is not None and os.path.splitext(args.out_dir)[1].lower() in TABLE_EXTENSIONS:
         raise UsageError(f"--out-dir {args.out_dir}: names a file; -o FILE writes one profile")
+    if args.output == "-":  # (the profile on standard output: the status line on stderr)
+        _ECHO["stream"] = sys.stderr
     paths = write_profiles(args.out_dir or args.output, profile=args.profile, sample_time=args.sample_time,
                            amplitude=args.amplitude, frequency=args.frequency, periods=args.periods,
                            hold=args.hold, step=args.step)

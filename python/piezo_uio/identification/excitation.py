@@ -148,6 +148,15 @@ def _step_times() -> tuple[float, float]:
     return step_profile.__defaults__[1], step_profile.__defaults__[2]
 
 
+def _sine_peak(Ts: float, A: float, f: float, P: float) -> float:
+    """max |u| of the decaying sine A (1 - t / T) sin(2 pi f t), T = P / f, at the sample instants of its
+    first half period (where its largest lobe is; at most 1 M samples evaluated: beyond, the continuous
+    peak on as fine a grid)."""
+    n = int(min(round(0.5 / (f * Ts)) + 1, 1_000_000))
+    t = np.arange(n) * (Ts if n < 1_000_000 else 0.5 / f / (n - 1))
+    return float(np.max(np.abs(A * (1.0 - t * f / P) * np.sin(2 * math.pi * f * t))))
+
+
 def check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_levels) -> None:
     """Refuse (PiezoUIOError, one line naming the option) profiles that are too large to hold (more than
     MAX_PROFILE_SAMPLES samples, counted before anything is allocated) or that ``identify`` would refuse:
@@ -186,6 +195,11 @@ def check_profiles(sample_time, amplitude, frequency, periods, hold, step, push_
         if n < MIN_LOG_SAMPLES:
             raise PiezoUIOError(f"excitation: the {name} profile would have {int(n)} samples at --sample-time {Ts:g} s "
                                 f"(identify needs {MIN_LOG_SAMPLES})")
+    if hold == 0:  # the excitation is the decaying sine alone: its sampled first peak is below A
+        peak = _sine_peak(Ts, A, f, P)
+        if peak < MIN_AMPLITUDE_V:
+            raise PiezoUIOError(f"excitation: with --hold 0 the decaying sine peaks at {peak:.3g} V, below the "
+                                f"{MIN_AMPLITUDE_V:g} V identify needs: raise --amplitude (or hold the steps)")
 
 
 def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DEFAULTS["amplitude"],
@@ -225,7 +239,8 @@ def profiles(sample_time: float = DEFAULTS["sample_time"], amplitude: float = DE
 def write_profiles(output: str, profile: str | None = None, digits: int = 10, **options) -> list[str]:
     """Write the profiles (t, Uy, Uz; the push profiles add the planned Fy, Fz): ``output`` a folder
     (every profile, ``NAME.csv``) or one file by its extension, ``.csv``, ``.npy``, ``.mat`` or
-    ``.parquet`` (the profile named by ``profile``, default quasistatic_y). A ``.mat`` file holds the
+    ``.parquet`` (the profile named by ``profile``, default quasistatic_y), or ``-`` (that profile as CSV on
+    standard output). A ``.mat`` file holds the
     columns as variables and, for a Simulink From Workspace block, the matrix ``[t Uy Uz]`` named as the
     profile (``quasistatic_y``). Another extension is refused. Returns the paths written."""
     from piezo_uio.logs.table_writer import TABLE_EXTENSIONS, write_table
@@ -234,8 +249,13 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
     if profile is not None and profile.replace("-", "_") not in PROFILES:
         raise PiezoUIOError(f"excitation: unknown profile {profile!r} (expected one of "
                             f"{', '.join(p.replace('_', '-') for p in PROFILES)})")
-    ext = os.path.splitext(str(output))[1].lower()
-    single = ext in TABLE_EXTENSIONS
+    output = os.fspath(output)
+    ext = os.path.splitext(output)[1].lower()
+    single = ext in TABLE_EXTENSIONS or output == "-"  # ("-": one profile, CSV on standard output)
+    bare = output.rstrip("/" + os.sep)
+    if bare != output and os.path.splitext(bare)[1].lower() in TABLE_EXTENSIONS and not os.path.isdir(output):
+        raise PiezoUIOError(f"-o {output}: a folder named like a file ({os.path.splitext(bare)[1]}): give the file "
+                            f"{bare}, or a folder name without an extension")
     if ext and not single and not os.path.isdir(output):
         raise PiezoUIOError(f"-o {output}: unknown output extension {ext!r} (expected a folder, or a file "
                             f"ending in {', '.join(sorted(TABLE_EXTENSIONS))})")
