@@ -130,6 +130,33 @@ py::array_t<double> run_front_end(FrontEndDyn& fe, const Array& u) {
 }
 
 // ------------------------------------------------------------------------------------------------
+// Every play output of Eq. 6 over a signal (the regressor columns of a PI fit): s_i[k] = clip(s_i[k-1],
+// u[k] - r_i, u[k] + r_i), as min(max(s, u - r), u + r) (numpy's order: bit for bit the numpy scan of
+// piezo_uio.hysteresis.play); a non-finite u[k] holds every play.
+py::array_t<double> play_outputs(const Array& u, const Array& r, const Array& s0) {
+  if (u.ndim() != 1) throw py::value_error("play_outputs: u must be a 1-D array");
+  if (r.ndim() != 1 || s0.ndim() != 1 || s0.shape(0) != r.shape(0))
+    throw py::value_error("play_outputs: thresholds and initial must be 1-D arrays of one length");
+  const py::ssize_t n = u.shape(0), m = r.shape(0);
+  py::array_t<double> out({n, m});
+  const double* in = u.data();
+  const double* rr = r.data();
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    std::vector<double> s(s0.data(), s0.data() + m);
+    for (py::ssize_t k = 0; k < n; ++k) {
+      const double x = in[k];
+      if (std::isfinite(x)) {
+        for (py::ssize_t i = 0; i < m; ++i) s[i] = std::min(std::max(s[i], x - rr[i]), x + rr[i]);
+      }
+      std::copy(s.begin(), s.end(), o + k * m);
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
 using PIdyn = pu::DynamicPI<double>;
 
 PIdyn make_pi(const Eigen::VectorXd& thresholds, const Eigen::VectorXd& weights) {
@@ -406,6 +433,10 @@ void init_estimation(py::module_& m) {
       .def_property_readonly("output", &PIdyn::output)
       .def("__len__", [](const PIdyn& p) { return p.size(); })
       .def("__repr__", [](const PIdyn& p) { return "PrandtlIshlinskii(" + std::to_string(p.size()) + " hysterons)"; });
+
+  m.def("play_outputs", &play_outputs, py::arg("u"), py::arg("thresholds"), py::arg("initial"),
+        "Play outputs (N, n) of Eq. 6 for u (N,), thresholds (n,) from the states initial (n,); a non-finite\n"
+        "u[k] holds every play (bit for bit piezo_uio.hysteresis.play.play_outputs's scan).");
 
   m.def("InversePrandtlIshlinskii",
         [](const Eigen::VectorXd& thresholds, const Eigen::VectorXd& weights) { return inverse_of(make_pi(thresholds, weights)); },

@@ -10,7 +10,7 @@ import pytest
 
 from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.front_end import build_operator, sequential_reference
-from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.play import play_outputs, play_outputs_scan
 from piezo_uio.hysteresis.preisach import preisach_centres, preisach_initial, relay_outputs
 from piezo_uio.model.hysteresis_params import (
     APIParams,
@@ -69,6 +69,10 @@ def test_play_scan_is_bit_exact_and_matches_the_peer_vectors():
             s = np.maximum(x - r, np.minimum(x + r, s))
         want[k] = s
     np.testing.assert_array_equal(play_outputs(u, r), want)
+    # the compiled recursion and the numpy scan: the same bits, from any initial state
+    s0 = np.array([0.3, -2.0, 0.5, 1.5])
+    np.testing.assert_array_equal(play_outputs(u, r, s0), play_outputs_scan(u, r, s0))
+    np.testing.assert_array_equal(play_outputs_scan(u, r), want)
     if not PEER.exists():
         pytest.skip(f"peer vectors not found at {PEER}")
     cases = json.loads(PEER.read_text())["cases"]

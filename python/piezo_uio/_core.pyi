@@ -55,6 +55,10 @@ class PrandtlIshlinskii:
     def output(self) -> float: ...
     def __len__(self) -> int: ...
 
+def play_outputs(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike) -> _F64:
+    """Play outputs (N, n) of Eq. 6 from the states ``initial``; a non-finite u[k] holds every play
+    (bit for bit the numpy scan of piezo_uio.hysteresis.play)."""
+
 def InversePrandtlIshlinskii(thresholds: _ArrayLike, weights: _ArrayLike) -> PrandtlIshlinskii:
     """The inverse (a PrandtlIshlinskii) of the PI with these thresholds and weights, for feedforward
     compensation."""

@@ -4,7 +4,8 @@
 The play outputs are computed by a parallel prefix scan: s[k] = clip(s[k-1], u[k] - r, u[k] + r) is the
 composition of clip maps, and clip(clip(x, l1, h1), l2, h2) = clip(x, clip(l1, l2, h2), clip(h1, l2, h2))
 holds exactly in floating point (min / max only select), so log2(N) doubling steps give bit-for-bit the
-sequential recursion.
+sequential recursion. :func:`play_outputs` runs that recursion in the compiled core (the same numbers,
+~100x faster on a long log); :func:`play_outputs_scan` is the numpy scan.
 """
 
 from __future__ import annotations
@@ -15,20 +16,33 @@ from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.base import OperatorBase, as_input, held_input
 from piezo_uio.model.hysteresis_params import PIParams, check_params
 
-__all__ = ["play_outputs", "PIOperator", "APIOperator"]
+__all__ = ["play_outputs", "play_outputs_scan", "PIOperator", "APIOperator"]
 
 _SCAN_BLOCK = 32  #: samples per block of the play scan (log2 of it doubling steps, then one clip per block)
 
 
-def play_outputs(u, thresholds, initial=None) -> np.ndarray:
-    """Play outputs s (N, n) of Eq. 6 for u (N,) and thresholds (n,), from s[-1] = ``initial`` (n,)
-    (default 0). A non-finite u[k] holds every play. Bit-for-bit the sequential recursion (parallel
-    prefix scan of clip maps, see the module doc)."""
+def _checked(u, thresholds, initial):
     u = as_input(u)
     r = np.asarray(thresholds, dtype=np.float64).reshape(-1)
     s0 = np.zeros(r.size) if initial is None else np.asarray(initial, dtype=np.float64).reshape(-1)
     if s0.shape != r.shape:
         raise ModelError(f"play_outputs: initial has {s0.size} states for {r.size} thresholds")
+    return u, r, s0
+
+
+def play_outputs(u, thresholds, initial=None) -> np.ndarray:
+    """Play outputs s (N, n) of Eq. 6 for u (N,) and thresholds (n,), from s[-1] = ``initial`` (n,)
+    (default 0). A non-finite u[k] holds every play. The sequential recursion in the compiled core
+    (bit for bit :func:`play_outputs_scan`)."""
+    from piezo_uio import _core
+
+    u, r, s0 = _checked(u, thresholds, initial)
+    return _core.play_outputs(u, r, s0)
+
+
+def play_outputs_scan(u, thresholds, initial=None) -> np.ndarray:
+    """:func:`play_outputs` by the parallel prefix scan of clip maps in numpy (see the module doc)."""
+    u, r, s0 = _checked(u, thresholds, initial)
     n, m = u.size, r.size
     if n == 0:
         return np.zeros((0, m))
