@@ -33,12 +33,41 @@ def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
     return amplitude * np.arange(n) / n
 
 
+#: relative size of a filter's free response (after its input changed) below which it is rounding: a
+#: column computed on a head of the log is the full computation to this (see Columns, ``reference``)
+_ROUNDING = 1e-16
+
+
+def _decay_samples(dyn) -> int:
+    """Samples after which the free response of the filter ``dyn`` ((b, a) or None) is below
+    _ROUNDING of where it started; -1 when it does not decay."""
+    if dyn is None:
+        return 0
+    a = np.atleast_1d(np.asarray(dyn[1], float))
+    if a.size <= 1:
+        return 0
+    rho = float(np.max(np.abs(np.roots(a))))
+    if not rho < 1.0:
+        return -1
+    if rho == 0.0:
+        return a.size
+    return int(math.ceil(math.log(_ROUNDING) / math.log(rho))) + a.size
+
+
 class Columns:
     """Regressor columns of one transfer over the log, from the state of an earlier excursion (the
     ``prefix`` ahead of the log: :mod:`piezo_uio.hysteresis.initial_state`), passed through D and
-    taken at the decimated ``rows`` of the log (computed once per class / size)."""
+    taken at the decimated ``rows`` of the log (computed once per class / size).
 
-    def __init__(self, u, prefix, dyn, Ts, rows, thresholds=None):
+    ``reference``: the Columns of the same log, rows and dynamics from another earlier excursion (a
+    prefix of the same length). The operators forget their initial state at a known sample of the log
+    (the plays when their clip interval closes, the everett memory at the largest voltage, a
+    polynomial at once); from there on the inputs of both column sets agree, and once the filter's free
+    response of the difference is below rounding (:data:`_ROUNDING`) so do the columns: only the head of
+    the log before that is computed, the rest is the reference's. A block the reference has not computed
+    is computed in full."""
+
+    def __init__(self, u, prefix, dyn, Ts, rows, thresholds=None, reference: "Columns | None" = None):
         self.log = u
         self.u = np.r_[prefix, u]
         self.p = prefix.size
@@ -50,6 +79,13 @@ class Columns:
         self.thresholds = thresholds
         self.lo, self.hi = float(np.min(u)), float(np.max(u))
         self._cache: dict = {}
+        self.ref = None
+        if (reference is not None and reference.log is u and reference.p == self.p and not callable(dyn)
+                and reference.dyn is dyn and reference.rows is rows and reference.thresholds is thresholds):
+            self.ref = reference
+            self._decay = reference._decay
+        else:
+            self._decay = None if callable(dyn) else _decay_samples(dyn)
 
     def filt(self, x) -> np.ndarray:
         if self.dyn is None:
@@ -58,34 +94,103 @@ class Columns:
             return np.asarray(self.dyn(np.asarray(x, float)[self.p:]), float)[self.rows]
         return scipy.signal.lfilter(*self.dyn, x)[self.ext_rows]
 
+    def _head(self, key, forget: int):
+        """(samples of the extended input to compute, its rows) when the block ``key`` can be taken from
+        the reference after the log's sample ``forget`` (where the operator has forgotten its initial
+        state); None to compute it in full."""
+        if self.ref is None or key not in self.ref._cache or self._decay is None or self._decay < 0:
+            return None
+        L = self.p + forget + self._decay
+        if L >= self.u.size:
+            return None
+        return L, int(np.searchsorted(self.ext_rows, L))
+
+    def _with_head(self, key, forget, full, head):
+        """The block ``key``: ``full()`` in full, or ``head(L)`` (its columns at the rows before the
+        extended sample L) over the head, the rest from the reference."""
+        h = self._head(key, forget)
+        if h is None:
+            return full()
+        L, nr = h
+        ref = self.ref._cache[key]
+        cols = ref[-1].copy()
+        cols[:nr] = head(L, nr)
+        return ref[:-1] + (cols,)
+
+    def _filt_head(self, x, L, nr):
+        if self.dyn is None:
+            return np.asarray(x, float)[self.ext_rows[:nr]]
+        return scipy.signal.lfilter(*self.dyn, x[:L])[self.ext_rows[:nr]]
+
     def pi(self, n):
         key = ("pi", n)
         if key not in self._cache:
             r = (pi_thresholds(float(np.max(np.abs(self.log))), n) if self.thresholds is None
                  else np.asarray(self.thresholds, float))
-            S = play_outputs(self.u, r)
-            self._cache[key] = (r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)]))
+
+            def full():
+                S = play_outputs(self.u, r)
+                return r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)])
+
+            def head(L, nr):
+                S = play_outputs(self.u[:L], r)
+                return np.column_stack([self._filt_head(S[:, i], L, nr) for i in range(r.size)])
+
+            self._cache[key] = self._with_head(key, self._play_forget(r), full, head)
         return self._cache[key]
+
+    def _play_forget(self, r) -> int:
+        """The log's first sample from which every play of thresholds r has forgotten its state there
+        (its clip interval closed: the plays from the lowest and the highest state agree), or the log's
+        length."""
+        if self.ref is None:
+            return self.log.size
+        key = ("forget", tuple(np.asarray(r, float).tolist()))
+        if key not in self.ref._cache:
+            big = np.full(len(r), 1e300)
+            lo, hi = play_outputs(self.log, r, -big), play_outputs(self.log, r, big)
+            apart = np.flatnonzero(np.any(lo != hi, axis=1))
+            self.ref._cache[key] = int(apart[-1] + 1) if apart.size else 0
+        return self.ref._cache[key]
 
     def poly(self):
         key = ("poly",)
         if key not in self._cache:
-            self._cache[key] = np.column_stack([self.filt(self.u ** p) for p in API_POWERS])
-        return self._cache[key]
+            def full():
+                return (np.column_stack([self.filt(self.u ** p) for p in API_POWERS]),)
+
+            def head(L, nr):
+                return np.column_stack([self._filt_head(self.u[:L] ** p, L, nr) for p in API_POWERS])
+
+            self._cache[key] = self._with_head(key, 0, full, head)  # (the log's part does not depend on it)
+        return self._cache[key][0]
 
     def everett(self, N):
         key = ("everett", N)
         if key not in self._cache:
             # the calibrated range exactly (the relays saturate outside it; no centre rule for everett)
             edges = np.linspace(self.lo, self.hi, N + 1)
-            cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
-            if self.dyn is None or not callable(self.dyn):
-                cols[:, :-1] = everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows)
-            else:
-                full = everett_cell_columns(self.u, edges)
-                cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
-            cols[:, -1] = self.filt(self.u)
-            self._cache[key] = (edges, cols)
+
+            def full():
+                cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
+                if self.dyn is None or not callable(self.dyn):
+                    cols[:, :-1] = everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows)
+                else:
+                    full = everett_cell_columns(self.u, edges)
+                    cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
+                cols[:, -1] = self.filt(self.u)
+                return edges, cols
+
+            def head(L, nr):
+                cols = np.empty((nr, N * (N + 1) // 2 + 1))
+                cols[:, :-1] = everett_cell_columns(self.u[:L], edges, filt=self.dyn, rows=self.ext_rows[:nr])
+                cols[:, -1] = self._filt_head(self.u, L, nr)
+                return cols
+
+            # the memory holds only the largest voltage (the upper edge) once the log reaches it: every
+            # earlier turning point is wiped out (the prefix lies in the log's range and 0)
+            forget = int(np.argmax(self.log)) + 1 if self.lo <= 0.0 <= self.hi else self.log.size
+            self._cache[key] = self._with_head(key, forget, full, head)
         return self._cache[key]
 
     def preisach(self, N):

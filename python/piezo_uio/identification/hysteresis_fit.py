@@ -49,6 +49,7 @@ compliance s_ii:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,6 +67,7 @@ from piezo_uio.identification.hysteresis_columns import (
     fit_class,
     pi_thresholds,
 )
+from piezo_uio.identification.start_prediction import StartPrediction
 from piezo_uio.model.realization import discretize_transfer
 
 __all__ = ["CLASSES", "DEFAULT_CLASSES", "CREEP_TAUS", "PI_SIZES", "API_SIZES", "PREISACH_SIZES", "EVERETT_SIZES",
@@ -281,14 +283,18 @@ def _estimate_excursion(u, yr, ts, dyn, hold, rows, fit_rows, rest_rows, sign, o
     hysterons (cheap, and it has the asymmetry a classical PI lacks) fitted from each candidate state (a grid over the log's voltage range, then a bounded
     scalar search), scored on the fitted rows and, as much, on the rows at rest before the excitation
     (where the remanent displacement shows)."""
+    base = Columns(u, _prefix(float(u[0]), 0.0, hold), dyn, ts, rows)  # (the demagnetised start)
+    base.pi(DEFAULT_PI_SIZE)  # computed in full once: every other start computes the head of the log only
+    base.poly()
+
     def cost(v):
-        cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows)
+        cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, reference=base)
         _, _, pred = fit_class(cols, yr, "api", DEFAULT_PI_SIZE, False, sign, fit_rows, offset_col, ts)
         e = pred - yr
         c = float(np.mean(e[fit_rows] ** 2))
         return c + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
 
-    return _search_excursion(cost, u)
+    return _search_excursion(cost, u), base
 
 
 def _search_excursion(cost, u) -> float:
@@ -414,11 +420,15 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
         # the transfer's sign: least-squares gain of y on u over the excitation (both centred)
         du = u[rows][exc] - np.mean(u[rows][exc])
         sign = 1 if float(du @ (yr[exc] - np.mean(yr[exc]))) >= 0 else -1
+    seconds = {}
+    t0 = time.perf_counter()
+    base = None
     if initial_state == "estimate":
-        v = _estimate_excursion(u, yr, ts, dyn, hold, rows, fit_rows, rest_rows, sign, offset_col)
+        v, base = _estimate_excursion(u, yr, ts, dyn, hold, rows, fit_rows, rest_rows, sign, offset_col)
+        seconds["initial state"] = time.perf_counter() - t0
     else:
         v = 0.0 if initial_state == "demagnetised" else v_given
-    cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds)
+    cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=base)
     scale = compliance if compliance is not None else None
 
     def model_error(params, off):
@@ -428,6 +438,7 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     for name in classes:
         kind, creep = name.split("+")[0], name.endswith("+creep")
         for n in sizes[kind]:
+            t0 = time.perf_counter()
             params, off, _ = fit_class(cols, yr, kind, int(n), creep, sign, fit_rows, offset_col, ts)
             # scored on the model returned (its operator run over the log), not on the last least squares
             e = model_error(params, off)
@@ -442,6 +453,8 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
             if bound:
                 row["creep_on_bound_s"] = bound
             table.append(row)
+            seconds[f"{name} {int(n)}"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     chosen = _choose(table)
     for row in table:
         row["chosen"] = row is chosen
@@ -449,16 +462,22 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
     if initial_state == "estimate":
         # the initial state again, now for the chosen model (the PI's was shared by every candidate)
+        # (the model's prediction from each state on the head of the log only: StartPrediction)
+        predict = [None]
+
         def cost(w):
-            e = model_filter(gamma_from(params, ts, u, w))[rows] + off - yr
+            p = predict[0](w) if predict[0] is not None else model_filter(gamma_from(params, ts, u, w))[rows]
+            e = p + off - yr
             return float(np.mean(e[exc] ** 2)) + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
 
         for _ in range(_REFINE_ROUNDS):
+            if not callable(dyn):
+                predict[0] = StartPrediction(params, ts, u, dyn, rows, w_ref=v)
             w = _search_excursion(cost, u)
             if not (w != v and cost(w) < cost(v)):
                 break
             v = w
-            cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds)
+            cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=cols)
             params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
     e = model_error(params, off)[exc]
     g0 = float(gamma_from(params, ts, u[:1], v)[0])
@@ -469,7 +488,8 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
                                "selection": selection, "filter": model_filter,
                                "heldout_fraction": float(held.sum() / max(exc.sum(), 1)),
                                "compliance": compliance, "initial_state": initial_state, "u0": float(u[0]),
-                               "fitted_samples": int(exc_full.sum())})
+                               "fitted_samples": int(exc_full.sum()),
+                               "seconds": {**seconds, "choice, initial state again, refit": time.perf_counter() - t0}})
 
 
 def _choose(table) -> dict:

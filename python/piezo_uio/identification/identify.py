@@ -19,6 +19,8 @@ with a report folder it also draws the figures (:mod:`piezo_uio.identification.f
 from __future__ import annotations
 
 import os
+import signal
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -26,12 +28,14 @@ import numpy as np
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.jsonfile import json_ready
 from piezo_uio.hysteresis.front_end import build_operator
+from piezo_uio.hysteresis.initial_state import at_rest_filter
 from piezo_uio.identification.checks import LOG_NAMES, check_logs
 from piezo_uio.identification.compliance import fit_compliance
 from piezo_uio.identification.figures import write_figures
-from piezo_uio.identification.hysteresis_fit import fit_hysteresis, parse_classes
+from piezo_uio.identification.hysteresis_fit import dynamics_filter, fit_hysteresis, parse_classes
 from piezo_uio.identification.selection import select_dynamics
 from piezo_uio.identification.steps import check_method
+from piezo_uio.logs.progress import Stages
 from piezo_uio.model.hysteresis_params import hysteresis_to_dict
 from piezo_uio.model.model import Model
 
@@ -49,6 +53,19 @@ def _checked_options(n_hysterons, order, method) -> tuple[int | None, int | None
         raise PiezoUIOError(f"--order must be in 1..8, got {order}")
     check_method(method, "--method")
     return n_hysterons, order
+
+
+def _checked_workers(workers) -> int:
+    """The processes for the Gamma fits: ``workers`` (an int >= 1) or, when None, the usable CPUs (<= 4)."""
+    if workers is None:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # pragma: no cover - not Linux
+            cpus = os.cpu_count() or 1
+        return max(1, min(4, cpus))
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise PiezoUIOError(f"identify: workers must be an int >= 1 or None, got {workers!r}")
+    return workers
 
 
 def _require_positive_direct_compliance(S) -> None:
@@ -87,35 +104,91 @@ def _identify_dynamics(report: dict, chunks, checks, Ts: float, S, order, method
     return dyn, fits
 
 
+def _fit_transfer(job) -> tuple[str, Any, float]:
+    """One transfer's Gamma fit (in a worker process or here): (key, HysteresisFit without its
+    prediction filter (a closure: the caller puts it back), wall seconds)."""
+    key, u, y, Ts, classes, dynamics, compliance, sizes, where = job
+    t0 = time.perf_counter()
+    pf = fit_hysteresis(u, y, Ts, classes=classes, dynamics=dynamics, compliance=compliance, sizes=sizes,
+                        where=where)
+    pf.info = {k: v for k, v in pf.info.items() if k != "filter"}
+    return key, pf, time.perf_counter() - t0
+
+
+def _worker_init() -> None:
+    """A Gamma-fit worker leaves SIGINT to the command (which ends the workers) and ends on SIGTERM."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
+def _fit_transfers(jobs, stages: Stages, workers: int) -> dict:
+    """{key: HysteresisFit} of every job (:func:`_fit_transfer`), in ``workers`` processes when > 1 (the
+    transfers are independent); a stage line as each one ends."""
+    out = {}
+    stages.end()
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        stages.note(f"Gamma {', '.join(job[0] for job in jobs)} ({min(workers, len(jobs))} processes)")
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init)
+        try:
+            futures = [pool.submit(_fit_transfer, job) for job in jobs]
+            for f in as_completed(futures):
+                key, pf, dt = f.result()
+                out[key] = pf
+                stages.done(f"Gamma {key}: {pf.name} {pf.size}", dt)
+        except BaseException:  # an error or an interruption here: the workers end now, not after their fits
+            procs = list(getattr(pool, "_processes", None) or {})
+            pool.shutdown(wait=False, cancel_futures=True)
+            for pid in procs:
+                try:
+                    os.kill(pid, signal.SIGTERM)
+                except OSError:
+                    pass
+            raise
+        pool.shutdown(wait=True)
+    else:
+        for job in jobs:
+            stages.note(f"Gamma {job[0]}")
+            key, pf, dt = _fit_transfer(job)
+            out[key] = pf
+            stages.done(f"Gamma {key}: {pf.name} {pf.size}", dt)
+    return out
+
+
 def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S, classes,
-                         n_hysterons) -> tuple[dict, dict]:
+                         n_hysterons, stages: Stages, workers: int) -> tuple[dict, dict]:
     """Gamma from the quasi-static logs (:func:`fit_hysteresis`, through the identified D) -> (hyst {key:
     parameters}, pifits {key: (HysteresisFit, u, y)}); fills report "hysteresis_selection" and
     "hysteresis"."""
     hyst, pifits = {}, {}
     sizes = None if n_hysterons is None else {"pi": (n_hysterons,), "api": (n_hysterons,)}
     report["hysteresis_selection"] = {}
+    jobs = []
     for j, ax in enumerate("yz"):
-        u = chunks[f"sine_{ax}"].U[:, j]
-        amp = checks[f"step_{ax}"]["amplitude_V"]
         for i, out in enumerate("yz"):
             key = out + ax
-            y = chunks[f"sine_{ax}"].delta[:, i]
-            pf = fit_hysteresis(u, y, Ts, classes=classes, dynamics=dyn[key], compliance=float(S[i, i]),
-                                sizes=sizes, where=f"{names[f'sine_{ax}']}: {key}")
-            pifits[key] = (pf, u, y)
-            hyst[key] = pf.params
-            g_pi = float(build_operator(pf.params, Ts).run(np.array([amp]))[0]) / amp
-            report["hysteresis_selection"][key] = pf.table
-            report["hysteresis"][key] = {
-                "class": pf.name, "size": pf.size, "selection": pf.info["selection"],
-                "rms_um": pf.rms, "range_um": pf.range, "rms_pct_range": pf.rms_pct, "offset_um": pf.offset,
-                "initial_excursion_V": pf.excursion, "remanent_um": pf.remanent, "started_at_rest": pf.at_rest,
-                "sign": pf.sign, "n_hysterons": pf.size, "amplitude_V": float(np.max(np.abs(u))),
-                "parameters": hysteresis_to_dict(pf.params),
-                "step_gain_from_pi_um_per_V": g_pi,
-                "step_gain_measured_um_per_V": report["dynamics"][key]["step_static_gain_um_per_V"],
-            }
+            jobs.append((key, chunks[f"sine_{ax}"].U[:, j], chunks[f"sine_{ax}"].delta[:, i], Ts, classes, dyn[key],
+                         float(S[i, i]), sizes, f"{names[f'sine_{ax}']}: {key}"))
+    fits = _fit_transfers(jobs, stages, workers)
+    for key, u, y, *_ in jobs:
+        pf = fits[key]
+        pf.info["filter"] = at_rest_filter(*dynamics_filter(*dyn[key], Ts))
+        amp = checks[f"step_{key[1]}"]["amplitude_V"]
+        pifits[key] = (pf, u, y)
+        hyst[key] = pf.params
+        g_pi = float(build_operator(pf.params, Ts).run(np.array([amp]))[0]) / amp
+        report["hysteresis_selection"][key] = pf.table
+        report["hysteresis"][key] = {
+            "class": pf.name, "size": pf.size, "selection": pf.info["selection"],
+            "rms_um": pf.rms, "range_um": pf.range, "rms_pct_range": pf.rms_pct, "offset_um": pf.offset,
+            "initial_excursion_V": pf.excursion, "remanent_um": pf.remanent, "started_at_rest": pf.at_rest,
+            "sign": pf.sign, "n_hysterons": pf.size, "amplitude_V": float(np.max(np.abs(u))),
+            "parameters": hysteresis_to_dict(pf.params),
+            "step_gain_from_pi_um_per_V": g_pi,
+            "step_gain_measured_um_per_V": report["dynamics"][key]["step_static_gain_um_per_V"],
+        }
     return hyst, pifits
 
 
@@ -131,9 +204,12 @@ def _voltage_range(chunks) -> dict:
 
 def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | None = None,
                          n_hysterons: int | None = None, order: int | None = None,
-                         method: str = "auto", report_dir=None, hysteresis="auto") -> tuple[Model, dict]:
+                         method: str = "auto", report_dir=None, hysteresis="auto", stages: Stages | None = None,
+                         workers: int | None = None) -> tuple[Model, dict]:
     """:func:`identify_model` on LogChunks already read ({"step_y": chunk, ...}); ``names`` label them."""
     classes = parse_classes(hysteresis)
+    stages = Stages(quiet=True) if stages is None else stages
+    workers = _checked_workers(workers)
     names = {k: (names or {}).get(k, k.replace("_", "-") + " log") for k in LOG_NAMES}
     missing = [k for k in LOG_NAMES if k not in chunks]
     if missing:
@@ -148,12 +224,15 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
     for k in LOG_NAMES:
         report["logs"][k] = {"file": os.path.basename(str(names[k])),
                              **{a: b for a, b in checks[k].items() if a != "k0"}}
+    stages.start("compliance from the pushes")
     comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
                            (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
     S = comp["compliance"]
+    stages.start("D(s) from the steps")
     dyn, fits = _identify_dynamics(report, chunks, checks, Ts, S, order, method)
     _require_positive_direct_compliance(S)
-    hyst, pifits = _identify_hysteresis(report, chunks, checks, names, dyn, Ts, S, classes, n_hysterons)
+    hyst, pifits = _identify_hysteresis(report, chunks, checks, names, dyn, Ts, S, classes, n_hysterons, stages,
+                                        workers)
     vrange = _voltage_range(chunks)
     report["voltage_range"] = {k: list(v) for k, v in vrange.items()}
     report["compliance"] = {"value": S.tolist(), "stderr": comp["stderr"].tolist(),
@@ -164,15 +243,18 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
     # built (and so validated) before any figure is drawn
     model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     if report_dir is not None:
+        stages.start("figures")
         report["figures"] = write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts)
         meta["identification"]["figures"] = [os.path.basename(f) for f in report["figures"]]
         model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
+    stages.end()
     return model, report
 
 
 def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: int | None = None,
                    order: int | None = None, report_dir=None, method: str = "auto",
-                   columns=None, hysteresis="auto") -> tuple[Model, dict]:
+                   columns=None, hysteresis="auto", stages: Stages | None = None,
+                   workers: int | None = None) -> tuple[Model, dict]:
     """The model from the six calibration logs (paths). Returns (Model, report).
 
     The report (also stored, JSON-ready, in ``model.metadata["identification"]``) holds per transfer the
@@ -186,9 +268,15 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
     whose sampled force path is invertible (:mod:`piezo_uio.identification.selection`; the table of every
     candidate is ``report["selection"]``). ``report["warnings"]`` says when the model written is not
     invertible (and what works) or the chosen fit sits on a bound of its parametrisation.
+
+    ``stages``: a :class:`piezo_uio.logs.progress.Stages` that shows each stage as it ends (default:
+    nothing shown). ``workers``: processes for the four Gamma fits (default: the CPUs this process may
+    use, at most 4; 1 fits them here, one after another: the same results).
     """
     from piezo_uio.logs import read_log
 
+    stages = Stages(quiet=True) if stages is None else stages
+    stages.start("reading the logs")
     paths = dict(zip(LOG_NAMES, (step_y, step_z, sine_y, sine_z, push_y, push_z)))
     chunks = {}
     for k, p in paths.items():
@@ -197,4 +285,4 @@ def identify_model(step_y, step_z, sine_y, sine_z, push_y, push_z, n_hysterons: 
         chunks[k] = read_log(p, columns=columns) if columns is not None else read_log(p)
     return identify_from_chunks(chunks, names={k: str(p) for k, p in paths.items()},
                                 n_hysterons=n_hysterons, order=order, method=method, report_dir=report_dir,
-                                hysteresis=hysteresis)
+                                hysteresis=hysteresis, stages=stages, workers=workers)
