@@ -17,7 +17,6 @@ import math
 
 import numpy as np
 
-from piezo_uio.hysteresis.base import lfilter
 from piezo_uio.hysteresis.initial_state import at_rest_filter, start_operator
 from piezo_uio.hysteresis.play import play_outputs
 
