@@ -212,8 +212,7 @@ def cmd_estimate(args) -> int:
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.identification.identify import identify_model
-    from piezo_uio.identification.report import format_identification_report
+    from piezo_uio.logs.progress import Stages
 
     output_format(args.output, "json")
     logs = [("--step-y", args.step_y), ("--step-z", args.step_z), ("--sine-y", args.sine_y),
@@ -223,11 +222,17 @@ def cmd_identify(args) -> int:
         if os.path.lexists(args.report) and not os.path.isdir(args.report):
             raise PiezoUIOError(f"--report {args.report}: exists and is not a directory")
         outs += [("--report", os.path.join(args.report, f)) for f in REPORT_FIGURES]
-    _check_paths(logs, outs)
-    model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y, args.push_z,
-                                   n_hysterons=args.hysterons, order=args.order, report_dir=args.report,
-                                   method=args.method, columns=args.columns, hysteresis=args.hysteresis)
-    model.save(args.output)
+    _check_paths(logs, outs)  # (before the fitting code is even imported: a bad path fails at once)
+    from piezo_uio.identification.identify import identify_model
+    from piezo_uio.identification.report import format_identification_report
+
+    with Stages("identify", quiet=args.quiet) as stages:
+        model, report = identify_model(args.step_y, args.step_z, args.sine_y, args.sine_z, args.push_y,
+                                       args.push_z, n_hysterons=args.hysterons, order=args.order,
+                                       report_dir=args.report, method=args.method, columns=args.columns,
+                                       hysteresis=args.hysteresis, stages=stages)
+        stages.start("writing the model")
+        model.save(args.output)
     for w in report.get("warnings") or ():
         print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:

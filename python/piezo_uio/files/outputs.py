@@ -18,7 +18,7 @@ from typing import Iterable, Mapping, Sequence
 from piezo_uio.errors import PiezoUIOError
 from piezo_uio.files.atomic import STDOUT, write_target
 
-__all__ = ["output_format", "check_paths", "FORMATS", "DIR_OPTIONS"]
+__all__ = ["output_format", "check_paths", "check_writable", "FORMATS", "DIR_OPTIONS"]
 
 #: The outputs generated inside a folder that the command creates (``estimate --out-dir``,
 #: ``identify --report``): their missing folders are allowed (not gone through with ``..``).
@@ -91,6 +91,7 @@ def check_paths(inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
     """
     import stat
 
+    outputs = list(outputs)
     seen_in: dict[tuple, tuple[str, str]] = {}
     for label, p in inputs:
         if p is None:
@@ -125,6 +126,42 @@ def check_paths(inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
             olabel, op = seen_out[key]
             raise PiezoUIOError(f"{label} {p}: is the same file as the output {olabel} {op}")
         seen_out[key] = (label, p)
+    check_writable(outputs)
+
+
+def check_writable(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+                   make_dirs: bool | None = None) -> None:
+    """Refuse (PiezoUIOError naming the option and the path) an output that cannot be written, before
+    any work: its folders must exist (or be created by the command: ``make_dirs``, by default the
+    options of DIR_OPTIONS) and the deepest one
+    that exists must take a new file (a file is created there and removed at once: the test the
+    atomic write will pass). ``-``, devices and FIFOs are skipped (written through); None is skipped."""
+    import tempfile
+
+    probed: dict[str, str | None] = {}  # folder -> the error, None when writable
+    for label, p in outputs:
+        if p is None:
+            continue
+        p = os.fspath(p)
+        if p == STDOUT or _special(p):
+            continue
+        try:
+            target = write_target(p, make_dirs=label in DIR_OPTIONS if make_dirs is None else bool(make_dirs))
+        except PiezoUIOError as exc:
+            raise PiezoUIOError(f"{label} {exc}" if label else str(exc)) from None
+        folder = os.path.dirname(target)
+        while folder and not os.path.isdir(folder):
+            folder = os.path.dirname(folder)
+        if folder not in probed:
+            try:
+                fd, tmp = tempfile.mkstemp(dir=folder or ".", prefix=".piezo-uio-check-")
+                os.close(fd)
+                os.unlink(tmp)
+                probed[folder] = None
+            except OSError as exc:
+                probed[folder] = exc.strerror or str(exc)
+        if probed[folder] is not None:
+            raise PiezoUIOError(f"{label + ' ' if label else ''}{p}: cannot write in {folder!r}: {probed[folder]}")
 
 
 def inputs_of(label: str, paths: Sequence[str | os.PathLike[str] | None] | None) -> list[tuple[str, str]]:

@@ -228,6 +228,7 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
     ``.parquet`` (the profile named by ``profile``, default quasistatic_y). A ``.mat`` file holds the
     columns as variables and, for a Simulink From Workspace block, the matrix ``[t Uy Uz]`` named as the
     profile (``quasistatic_y``). Another extension is refused. Returns the paths written."""
+    from piezo_uio.files.outputs import check_writable
     from piezo_uio.logs.table_writer import TABLE_EXTENSIONS, write_table
 
     Ts = options.get("sample_time", DEFAULTS["sample_time"])
@@ -239,7 +240,6 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
     if ext and not single and not os.path.isdir(output):
         raise PiezoUIOError(f"-o {output}: unknown output extension {ext!r} (expected a folder, or a file "
                             f"ending in {', '.join(sorted(TABLE_EXTENSIONS))})")
-    table = profiles(**options)
     if single:
         names = [(profile or "quasistatic_y").replace("-", "_")]
         paths = [str(output)]
@@ -250,8 +250,12 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
             names = list(PROFILES)
         if os.path.exists(output) and not os.path.isdir(output):
             raise PiezoUIOError(f"{output}: exists and is not a folder (give a folder, or a file ending in .csv)")
-        os.makedirs(output, exist_ok=True)
         paths = [os.path.join(output, f"{n}.csv") for n in names]
+    # every output writable (its folder created by this command) before the profiles are computed
+    check_writable([("-o", p) for p in paths], make_dirs=not single)
+    table = profiles(**options)
+    if not single:
+        os.makedirs(output, exist_ok=True)
     for name, path in zip(names, paths):
         U, F, comment = table[name]
         t = np.arange(U.shape[0]) * float(Ts)
