@@ -59,6 +59,11 @@ def play_outputs(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike) -> 
     """Play outputs (N, n) of Eq. 6 from the states ``initial``; a non-finite u[k] holds every play
     (bit for bit the numpy scan of piezo_uio.hysteresis.play)."""
 
+def everett_moving_columns(a: _ArrayLike, b: _ArrayLike, sign: _ArrayLike, edges: _ArrayLike, filter_b: _ArrayLike,
+                           filter_a: _ArrayLike, rows: _ArrayLike) -> _F64:
+    """The moving part of the everett fit's columns (len(rows), N (N + 1) / 2): sign times the cell
+    fractions of E(a, b), each through the filter (b, a) from rest, at the rows."""
+
 def InversePrandtlIshlinskii(thresholds: _ArrayLike, weights: _ArrayLike) -> PrandtlIshlinskii:
     """The inverse (a PrandtlIshlinskii) of the PI with these thresholds and weights, for feedforward
     compensation."""

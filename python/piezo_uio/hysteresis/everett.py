@@ -386,6 +386,15 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
         lag = rows[:, None] - change[None, :]
         H = np.where(lag >= 0, step[np.maximum(lag, 0)], 0.0)
         out += H @ delta
+    if frozen_apart and u.size and (rows.size < 2 or np.all(np.diff(rows) > 0)) and (
+            rows.size == 0 or (rows[0] >= 0 and rows[-1] < u.size)):
+        # the moving part in the compiled core: the same fractions and filter, one pass over the samples
+        from piezo_uio import _core
+
+        one = np.ones(1)
+        out += _core.everett_moving_columns(A, B, sg, e, one if fb is None else fb, one if fa is None else fa,
+                                            rows.astype(np.int64))
+        return out
     zi = None
     if filt is not None:
         zi = np.zeros((ncell, max(fa.size, fb.size) - 1))

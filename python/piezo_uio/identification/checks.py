@@ -184,11 +184,18 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
     # a single sine? (the fit is only informative)
     kind = "quasi-static excitation"
     try:
-        def resid(p):
-            return p[0] * np.sin(2 * math.pi * p[1] * ta + p[2]) + p[3] - ua
+        w = 2 * math.pi * ta
 
-        sol = scipy.optimize.least_squares(resid, [amp, f0, 0.0, 0.0], x_scale=[amp, max(f0, 1e-3), 1.0, amp],
-                                           max_nfev=50)
+        def resid(p):
+            return p[0] * np.sin(w * p[1] + p[2]) + p[3] - ua
+
+        def jac(p):  # (analytic: one pass over the log per iteration instead of five)
+            th = w * p[1] + p[2]
+            c = p[0] * np.cos(th)
+            return np.column_stack([np.sin(th), c * w, c, np.ones_like(th)])
+
+        sol = scipy.optimize.least_squares(resid, [amp, f0, 0.0, 0.0], jac=jac,
+                                           x_scale=[amp, max(f0, 1e-3), 1.0, amp], max_nfev=50)
         if float(np.sqrt(np.mean(sol.fun ** 2))) <= 0.05 * abs(sol.x[0]):
             kind = "sine"
     except (ValueError, np.linalg.LinAlgError):
