@@ -193,7 +193,8 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
   const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
   {
     py::gil_scoped_release release;
-    std::vector<double> h(N), S(N), R(N), x(ncell), z(static_cast<size_t>(ncell) * std::max(order, 1), 0.0);
+    // filter states by delay, then cell (z[m * ncell + c]): the update runs across the cells (vectorised)
+    std::vector<double> h(N), S(N), R(N), x(ncell), y(ncell), z(static_cast<size_t>(ncell) * std::max(order, 1), 0.0);
     for (int i = 0; i < N; ++i) h[i] = e[i + 1] - e[i];
     py::ssize_t next = 0;
     for (py::ssize_t k = 0; k < n && next < nr; ++k) {
@@ -206,26 +207,32 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
       int q = 0;
       for (int i = 0; i < N; ++i) {
         const double si = S[i] * sk;
-        for (int j = 0; j < i; ++j) x[q++] = si * R[j];
+        for (int j = 0; j < i; ++j) x[q + j] = si * R[j];
+        q += i;
         const double d = std::max(S[i] + R[i] - 1.0, 0.0);
         x[q++] = d * d * sk;
       }
-      const bool take = rr[next] == k;
-      double* orow = take ? o + next * ncell : nullptr;
-      for (int c = 0; c < ncell; ++c) {
-        double* zc = z.data() + static_cast<size_t>(c) * std::max(order, 1);
-        const double xn = x[c];
-        double y;
-        if (order == 0) {
-          y = b[0] * xn;
-        } else {
-          y = zc[0] + b[0] * xn;
-          for (int m = 0; m < order - 1; ++m) zc[m] = zc[m + 1] + b[m + 1] * xn - a[m + 1] * y;
-          zc[order - 1] = b[order] * xn - a[order] * y;
+      double* __restrict yy = y.data();
+      const double* __restrict xx = x.data();
+      if (order == 0) {
+        for (int c = 0; c < ncell; ++c) yy[c] = b[0] * xx[c];
+      } else {
+        double* __restrict z0 = z.data();
+        for (int c = 0; c < ncell; ++c) yy[c] = z0[c] + b[0] * xx[c];
+        for (int m = 0; m < order - 1; ++m) {
+          double* __restrict zm = z.data() + static_cast<size_t>(m) * ncell;
+          const double* __restrict zn = zm + ncell;
+          const double bm = b[m + 1], am = a[m + 1];
+          for (int c = 0; c < ncell; ++c) zm[c] = zn[c] + bm * xx[c] - am * yy[c];
         }
-        if (take) orow[c] = y;
+        double* __restrict zl = z.data() + static_cast<size_t>(order - 1) * ncell;
+        const double bl = b[order], al = a[order];
+        for (int c = 0; c < ncell; ++c) zl[c] = bl * xx[c] - al * yy[c];
       }
-      if (take) ++next;
+      if (rr[next] == k) {
+        std::copy(y.begin(), y.end(), o + next * ncell);
+        ++next;
+      }
     }
   }
   return out;
