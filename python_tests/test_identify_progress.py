@@ -67,9 +67,10 @@ def test_identify_shows_each_stage_once_piped_and_nothing_with_q(tmp_path, lab_l
     lines = [ln for ln in err.splitlines() if ln.startswith("identify: ")]
     names = [re.sub(r" \(\d+\.\d s\)$", "", ln)[len("identify: "):] for ln in lines]
     assert all(re.search(r" \(\d+\.\d s\)$", ln) for ln in lines), lines
-    assert names[:3] == ["reading the logs", "compliance from the pushes", "D(s) from the steps"], names
-    assert sorted(n.split(":")[0] for n in names[3:7]) == ["Gamma yy", "Gamma yz", "Gamma zy", "Gamma zz"], names
-    assert names[7:] == ["writing the model"], names
+    assert names[:4] == ["reading the logs", "checking the logs", "compliance from the pushes",
+                         "D(s) from the steps"], names
+    assert sorted(n.split(":")[0] for n in names[4:8]) == ["Gamma yy", "Gamma yz", "Gamma zy", "Gamma zz"], names
+    assert names[8:] == ["writing the model"], names
     assert main(["-q", *_identify_args(lab_logs, tmp_path / "m2.json", *fast)]) == 0
     assert not [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("identify: ")]
 

@@ -215,6 +215,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
     if missing:
         raise PiezoUIOError(f"identify: missing log(s) {', '.join(missing)}")
     n_hysterons, order = _checked_options(n_hysterons, order, method)
+    stages.start("checking the logs")
     checks, Ts = check_logs(chunks, names)
 
     report: dict[str, Any] = {"sample_time": Ts, "order": order, "n_hysterons": n_hysterons,
