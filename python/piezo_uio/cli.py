@@ -220,8 +220,7 @@ def _initial_force(args):
 # ------------------------------------------------------------------------------------------- identify
 def cmd_identify(args) -> int:
     from piezo_uio.files.outputs import output_format
-    from piezo_uio.identification.identify import identify_model
-    from piezo_uio.identification.report import format_identification_report
+    from piezo_uio.logs.progress import Stages
 
     output_format(args.output, "json")
     pushes = [("--push-y", args.push_y), ("--push-z", args.push_z)]
@@ -238,18 +237,23 @@ def cmd_identify(args) -> int:
         if os.path.lexists(args.out_dir) and not os.path.isdir(args.out_dir):
             raise PiezoUIOError(f"--out-dir {args.out_dir}: exists and is not a directory")
         outs += [("--out-dir", os.path.join(args.out_dir, f)) for f in REPORT_FIGURES]
-    _check_paths(logs, outs)
+    _check_paths(logs, outs)  # (before the fitting code is even imported: a bad path fails at once)
     compliance = None
     if args.compliance is not None:
         from piezo_uio.identification.compliance import known_compliance
 
         with NamingFile(args.compliance):
             compliance = known_compliance(args.compliance)
-    model, report = identify_model(args.step_y, args.step_z, args.quasistatic_y, args.quasistatic_z, args.push_y,
-                                   args.push_z, n_hysterons=args.hysterons, order=args.order,
-                                   report_dir=args.out_dir, method=args.method, columns=args.columns,
-                                   hysteresis=args.hysteresis, compliance=compliance)
-    model.save(args.output)
+    from piezo_uio.identification.identify import identify_model
+    from piezo_uio.identification.report import format_identification_report
+
+    with Stages("identify", quiet=args.quiet) as stages:
+        model, report = identify_model(args.step_y, args.step_z, args.quasistatic_y, args.quasistatic_z,
+                                       args.push_y, args.push_z, n_hysterons=args.hysterons, order=args.order,
+                                       report_dir=args.out_dir, method=args.method, columns=args.columns,
+                                       hysteresis=args.hysteresis, compliance=compliance, stages=stages)
+        stages.start("writing the model")
+        model.save(args.output)
     for w in report.get("warnings") or ():  # (on stderr, -q or not; the printed report leaves them out)
         print(f"piezo-uio: warning: {w}", file=sys.stderr)
     if not args.quiet:
