@@ -69,7 +69,10 @@ def test_identify_refuses_a_log_given_in_the_wrong_role(tmp_path, lab_logs, caps
     logs["step_y"], logs["step_z"] = lab_logs["step_z"], lab_logs["step_y"]
     assert main(_identify_args(logs, tmp_path / "m.json")) == 1
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "step" in err
+    # one error line (stderr also holds the progress line of the stage that ended before it: reading)
+    errors = [ln for ln in err.splitlines() if ln.startswith("piezo-uio: error:")]
+    assert len(errors) == 1 and "step" in errors[0], err
+    assert all(ln.startswith(("piezo-uio: error:", "identify: ")) for ln in err.splitlines()), err
     assert not (tmp_path / "m.json").exists()
 
 
