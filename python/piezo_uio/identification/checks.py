@@ -186,6 +186,10 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
                        "down: one period of a sine)")
     # a single sine? (the fit is only informative)
     kind = "quasi-static excitation"
+    # (on at most ~1e5 samples of the log, as the turning points in _sine_periods: a label, not a fit of the
+    # model, and a quasi-static excitation of <= _MAX_SINE_HZ keeps hundreds of samples per period there)
+    step = max(1, ua.size // 100_000)
+    ua, ta = ua[::step], ta[::step]
     try:
         w = 2 * math.pi * ta
 
