@@ -181,6 +181,7 @@ def cmd_estimate(args) -> int:
     from piezo_uio.pipeline.outputs import ESTIMATE_SUFFIX, SMOOTHED_SUFFIX, check_options, estimate_outputs
 
     check_options(args.logs, args.output, args.out_dir, args.jobs, args.smooth, args.format)
+    initial_force = _initial_force(args)  # (a bad option before any file is opened)
     # every output (generated names included) against every input, before anything is read or written
     outs = estimate_outputs(args.logs, output=args.output, out_dir=args.out_dir, summary=args.summary,
                             plot=args.plot, suffix=SMOOTHED_SUFFIX if args.smooth else ESTIMATE_SUFFIX,
@@ -197,7 +198,7 @@ def cmd_estimate(args) -> int:
                   resample=args.resample, echo=_echo, states=not args.no_states, smooth=args.smooth,
                   out_format=args.format,
                   initial_state="demagnetised" if args.initial_state == "zero" else "estimate",
-                  initial_force=_initial_force(args))
+                  initial_force=initial_force)
     return 0
 
 
