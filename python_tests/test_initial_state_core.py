@@ -164,6 +164,10 @@ def test_cli_initial_state_and_initial_force(tmp_path, capsys):
         assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "b.csv")] + bad) == 2
         err = capsys.readouterr().err
         assert "--initial-force" in err and err.count("\n") == 1
+    # checked with the other options: before the observer file is opened (a missing one is not named)
+    assert main(["estimate", str(tmp_path / "no_obs.json"), str(log), "-o", str(tmp_path / "b.csv"),
+                 "--initial-force", "1"]) == 2
+    assert "no_obs" not in capsys.readouterr().err
     # a start in contact that the remanence cannot explain: one warning line
     write_log_csv(log, LogChunk(t=t, U=U, delta=d + 30.0, F=np.zeros_like(U), first_row=0))
     assert main(["estimate", "paper", str(log), "-o", str(tmp_path / "c.csv")]) == 0
