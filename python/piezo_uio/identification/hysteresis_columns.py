@@ -14,6 +14,7 @@ from piezo_uio.hysteresis.everett import everett_cell_columns
 from piezo_uio.hysteresis.play import play_outputs
 from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
 from piezo_uio.identification.bounded_lsq import bounded_lsq
+from piezo_uio.identification.start_prediction import decay_samples
 from piezo_uio.model.hysteresis_params import APIParams, CreepParams, EverettParams, PIParams, PreisachParams
 
 __all__ = ["CREEP_TAUS", "CREEP_MAX_GAIN", "API_POWERS", "Columns", "fit_class", "pi_thresholds"]
@@ -39,27 +40,6 @@ def pi_thresholds(amplitude: float, n: int) -> np.ndarray:
     return amplitude * (np.arange(n) / n) ** PI_SPACING
 
 
-#: relative size of a filter's free response (after its input changed) below which it is rounding: a
-#: column computed on a head of the log is the full computation to this (see Columns, ``reference``)
-_ROUNDING = 1e-16
-
-
-def _decay_samples(dyn) -> int:
-    """Samples after which the free response of the filter ``dyn`` ((b, a) or None) is below
-    _ROUNDING of where it started; -1 when it does not decay."""
-    if dyn is None:
-        return 0
-    a = np.atleast_1d(np.asarray(dyn[1], float))
-    if a.size <= 1:
-        return 0
-    rho = float(np.max(np.abs(np.roots(a))))
-    if not rho < 1.0:
-        return -1
-    if rho == 0.0:
-        return a.size
-    return int(math.ceil(math.log(_ROUNDING) / math.log(rho))) + a.size
-
-
 class Columns:
     """Regressor columns of one transfer over the log, from the state of an earlier excursion (the
     ``prefix`` ahead of the log: :mod:`piezo_uio.hysteresis.initial_state`), passed through D and
@@ -69,7 +49,7 @@ class Columns:
     prefix of the same length). The operators forget their initial state at a known sample of the log
     (the plays when their clip interval closes, the everett memory at the largest voltage, a
     polynomial at once); from there on the inputs of both column sets agree, and once the filter's free
-    response of the difference is below rounding (:data:`_ROUNDING`) so do the columns: only the head of
+    response of the difference is below rounding (``start_prediction.decay_samples``) so do the columns: only the head of
     the log before that is computed, the rest is the reference's. A block the reference has not computed
     is computed in full."""
 
@@ -91,7 +71,7 @@ class Columns:
             self.ref = reference
             self._decay = reference._decay
         else:
-            self._decay = None if callable(dyn) else _decay_samples(dyn)
+            self._decay = None if callable(dyn) else (0 if dyn is None else decay_samples(dyn[1]))
 
     def filt(self, x) -> np.ndarray:
         if self.dyn is None:

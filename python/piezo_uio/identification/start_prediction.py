@@ -20,12 +20,15 @@ import numpy as np
 from piezo_uio.hysteresis.initial_state import at_rest_filter, start_operator
 from piezo_uio.hysteresis.play import play_outputs
 
-__all__ = ["StartPrediction", "forget_sample"]
+__all__ = ["StartPrediction", "decay_samples", "forget_sample"]
 
-_ROUNDING = 1e-16  #: relative size of a free response taken as rounding
+#: relative size of a filter's free response (after its input changed) below which it is rounding: a
+#: prediction or a regressor column computed on a head of the log is the full computation to this
+#: (StartPrediction; hysteresis_columns.Columns, ``reference``)
+_ROUNDING = 1e-16
 
 
-def _decay_samples(a) -> int:
+def decay_samples(a) -> int:
     """Samples until the free response of the denominator ``a`` is below _ROUNDING (-1: it does not decay)."""
     a = np.atleast_1d(np.asarray(a, float))
     if a.size <= 1:
@@ -68,7 +71,7 @@ class StartPrediction:
         self.b, self.a = (None, None) if dyn is None else (np.asarray(dyn[0], float), np.asarray(dyn[1], float))
         self.filt = at_rest_filter(self.b, self.a)
         forget = forget_sample(params, self.u)
-        decay = 0 if dyn is None else _decay_samples(self.a)
+        decay = 0 if dyn is None else decay_samples(self.a)
         self.L = None
         if forget is not None and decay >= 0 and forget + 2 * decay < self.u.size:
             self.L, self.decay = max(forget, 1), decay
