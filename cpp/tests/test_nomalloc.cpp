@@ -14,6 +14,18 @@ using piezo_uio::ConfigStatus;
 
 namespace {
 
+// The remanent start of ``obs`` (the search over its front end, then the settling): both Ok; its force.
+template <typename ObsT>
+double start_at_rest(ObsT& obs) {
+  using S = typename ObsT::Vector2::Scalar;
+  const S lo[2] = {S(-10), S(-10)}, hi[2] = {S(10), S(10)};
+  S v[2] = {S(0), S(0)}, rem[2] = {S(0), S(0)};
+  CHECK(piezo_uio::find_rest_excursion(obs.hysteresis(), S(0.3), S(-0.2), lo, hi, v, rem) ==
+        piezo_uio::StartStatus::Ok);
+  CHECK(obs.start_at_rest(v[0], v[1], 200, S(0.3), S(-0.2)) == piezo_uio::StartStatus::Ok);
+  return double(obs.force()(0));
+}
+
 struct AllocationGuard {
   AllocationGuard() { Eigen::internal::set_is_malloc_allowed(false); }
   ~AllocationGuard() { Eigen::internal::set_is_malloc_allowed(true); }
@@ -43,14 +55,7 @@ void run_without_heap(PlantT& plant, ObsT& obs) {
       obs.step(uy, (k % 1013 == 0) ? NAN : uz, y, plant.displacement()(1));
       acc += obs.force()(0) + obs.state()(0);
     }
-    // the remanent start: the search over the front end and the settling allocate nothing either
-    using S = typename ObsT::Vector2::Scalar;
-    const S lo[2] = {S(-10), S(-10)}, hi[2] = {S(10), S(10)};
-    S v[2] = {S(0), S(0)}, rem[2] = {S(0), S(0)};
-    CHECK(piezo_uio::find_rest_excursion(obs.hysteresis(), S(0.3), S(-0.2), lo, hi, v, rem) ==
-          piezo_uio::StartStatus::Ok);
-    CHECK(obs.start_at_rest(v[0], v[1], 200, S(0.3), S(-0.2)) == piezo_uio::StartStatus::Ok);
-    acc += obs.force()(0);
+    acc += start_at_rest(obs);  // the remanent start: the search and the settling allocate nothing either
     plant.reset();
     obs.reset();
   }
@@ -133,14 +138,7 @@ void run_front_end_without_heap(PlantT& plant, ObsT& obs) {
       obs.step(uy, (k % 1013 == 0) ? NAN : uz, plant.displacement()(0), plant.displacement()(1));
       acc += obs.force()(0) + obs.state()(0);
     }
-    // the remanent start: the search over the front end and the settling allocate nothing either
-    using S = typename ObsT::Vector2::Scalar;
-    const S lo[2] = {S(-10), S(-10)}, hi[2] = {S(10), S(10)};
-    S v[2] = {S(0), S(0)}, rem[2] = {S(0), S(0)};
-    CHECK(piezo_uio::find_rest_excursion(obs.hysteresis(), S(0.3), S(-0.2), lo, hi, v, rem) ==
-          piezo_uio::StartStatus::Ok);
-    CHECK(obs.start_at_rest(v[0], v[1], 200, S(0.3), S(-0.2)) == piezo_uio::StartStatus::Ok);
-    acc += obs.force()(0);
+    acc += start_at_rest(obs);  // the remanent start: the search and the settling allocate nothing either
     plant.reset();
     obs.reset();
   }
