@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 
 def pytest_addoption(parser):
     parser.addoption("--full", action="store_true", default=False,
@@ -36,3 +38,14 @@ LONGEST_FIRST = ("test_labsim.py", "test_design.py", "test_reference.py", "test_
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # (stable: the rest as collected)
+
+
+@pytest.fixture(scope="module")
+def lab_logs(tmp_path_factory):
+    """The lab simulator's six calibration logs (seed 0; {role: path}), one set per test module, on a short
+    protocol: a 2 Hz decaying sine (2 periods, 0.1 s holds) keeps the tests short: the log checks accept
+    quasi-static excitations up to 2 Hz, and its 10 monotone runs still give a held-out class selection."""
+    from piezo_uio.sim.labsim import write_lab_logs
+
+    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=2.0, sine_periods=2,
+                          hold=0.1)

@@ -11,15 +11,8 @@ import pytest
 
 import test_hostile as hostile
 from piezo_uio.identification.checks import LOG_NAMES
-from piezo_uio.sim.labsim import write_lab_logs
 
 refused = hostile.refused
-
-
-@pytest.fixture(scope="module")
-def lab_logs(tmp_path_factory):
-    d = str(tmp_path_factory.mktemp("lab"))
-    return write_lab_logs(d, seed=0, sine_frequency=2.0, sine_periods=2, hold=0.1)
 
 
 def _spiked(src, dst, sample, column, value):

@@ -5,20 +5,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from piezo_uio.cli import main
 from piezo_uio.model.model import Model
-from piezo_uio.sim.labsim import write_lab_logs
 from sizes import FULL
-
-
-@pytest.fixture(scope="module")
-def lab_logs(tmp_path_factory):
-    # a 2 Hz decaying sine (2 periods, 0.1 s holds) keeps the test short: the log checks accept
-    # quasi-static excitations up to 2 Hz, and its 10 monotone runs still give a held-out class selection
-    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=2.0, sine_periods=2,
-                          hold=0.1)
 
 
 def _identify_args(logs, out, *extra):

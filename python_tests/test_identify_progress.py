@@ -12,23 +12,11 @@ import pytest
 
 from piezo_uio.cli import main
 from piezo_uio.logs.progress import Stages
-from piezo_uio.sim.labsim import write_lab_logs
+from test_identify_cli import _identify_args
 
 #: the issue's bound for a bad output path: refused before any work (measured ~0.05 s in-process)
 FAIL_FAST_S = 1.0
 
-
-@pytest.fixture(scope="module")
-def lab_logs(tmp_path_factory):
-    # the short protocol of test_identify_cli (2 Hz decaying sine, 2 periods, 0.1 s holds)
-    return write_lab_logs(str(tmp_path_factory.mktemp("lab")), seed=0, sine_frequency=2.0, sine_periods=2,
-                          hold=0.1)
-
-
-def _identify_args(logs, out, *extra):
-    return ["identify", "--step-y", logs["step_y"], "--step-z", logs["step_z"], "--sine-y", logs["sine_y"],
-            "--sine-z", logs["sine_z"], "--push-y", logs["push_y"], "--push-z", logs["push_z"], "-o", str(out),
-            *extra]
 
 
 class _Terminal(io.StringIO):
