@@ -60,7 +60,9 @@ def test_excitation_cli_bad_option_writes_nothing(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     assert main(["excitation", "-o", str(f)]) == 1
-    assert "not a folder" in capsys.readouterr().err and f.read_text() == "x"
+    err = capsys.readouterr().err
+    assert "not a folder" in err and f.read_text() == "x"
+    assert ".mat" in err and ".npy" in err  # (every extension -o writes, not only .csv)
 
 
 def _Chunk(U, delta, Ts=TS):

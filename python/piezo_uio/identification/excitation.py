@@ -269,7 +269,8 @@ def write_profiles(output: str, profile: str | None = None, digits: int = 10, **
         else:
             names = list(PROFILES)
         if os.path.exists(output) and not os.path.isdir(output):
-            raise PiezoUIOError(f"{output}: exists and is not a folder (give a folder, or a file ending in .csv)")
+            raise PiezoUIOError(f"{output}: exists and is not a folder (give a folder, or a file ending in "
+                                f"{', '.join(sorted(TABLE_EXTENSIONS))})")
         paths = [os.path.join(output, f"{n}.csv") for n in names]
     # every output writable (its folder created by this command) before the profiles are computed
     check_writable([("-o", p) for p in paths], make_dirs=not single)
