@@ -5,9 +5,11 @@ default observer) and prints its estimation table: every validation log with the
 from its first samples at rest (the default), and the remanent-start logs also from the demagnetised
 state ("(from 0)"). ``--quick`` restricts identify to the classes pi, api+creep and D(s) order 3 with
 short quasi-static logs (minutes less; the test suite's quick end to end); the default is the full
-class search on 0.5 Hz / 4-period quasi-static logs (the suite's --full run).
+class search on 0.5 Hz / 4-period quasi-static logs (the suite's --full run); ``--recommended``
+calibrates with the profiles ``piezo-uio excitation`` writes by default (0.1 Hz decaying sine of 5
+periods after 1.5 s holds).
 
-    python tools/bench_remanent.py [--quick] [--seed 0] [--start estimate|demagnetised]
+    python tools/bench_remanent.py [--quick | --recommended] [--seed 0] [--start estimate|demagnetised]
 """
 
 from __future__ import annotations
@@ -24,14 +26,21 @@ sys.path.insert(0, str(HERE.parent / "python"))
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true")
+    mode.add_argument("--recommended", action="store_true", help="the default excitation profiles")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--start", default="estimate", choices=["estimate", "demagnetised"])
     a = ap.parse_args(argv)
     import piezo_uio.identification.identify as ident
     from piezo_uio.sim import labsim
 
-    if a.quick:
+    if a.recommended:
+        from piezo_uio.identification.excitation import DEFAULTS
+
+        signals = {"sine_amplitude": DEFAULTS["amplitude"], "sine_frequency": DEFAULTS["frequency"],
+                   "sine_periods": DEFAULTS["periods"], "hold": DEFAULTS["hold"]}
+    elif a.quick:
         ident.identify_model = functools.partial(ident.identify_model, hysteresis="pi,api+creep", order=3)
         signals = {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1}
     else:
