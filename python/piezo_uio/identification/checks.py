@@ -11,7 +11,9 @@ import math
 from typing import Any, Mapping
 
 import numpy as np
+import scipy.fft
 import scipy.optimize
+import scipy.signal
 
 from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
@@ -172,10 +174,7 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
     t = chunk.t - chunk.t[0]
     act = np.flatnonzero(np.abs(u) > 1e-3 * amp)
     ua, ta = u[act[0]:], t[act[0]:]
-    # dominant frequency from the spectrum (zero-padded)
-    nfft = 1 << int(math.ceil(math.log2(8 * ua.size)))
-    spec = np.abs(np.fft.rfft(ua - ua.mean(), nfft))
-    f0 = float(np.fft.rfftfreq(nfft, Ts)[int(np.argmax(spec[1:]) + 1)])
+    f0 = _dominant_frequency(ua, Ts)
     if f0 > _MAX_SINE_HZ:
         raise LogError(f"{where}: the excitation on {_UNAME[j]} is dominated by {f0:.3g} Hz; a quasi-static "
                        f"excitation (<= {_MAX_SINE_HZ:g} Hz; 0.1 Hz in the paper) is needed for Gamma")
@@ -213,6 +212,23 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
             "Ts": Ts, "samples": int(u.size)}
 
 
+def _dominant_frequency(u, Ts: float) -> float:
+    """The frequency [Hz] of the largest peak of the spectrum of u (its mean removed, DC left out): the
+    largest bin of an FFT of a fast length (no padding), then the largest of _ZOOM_POINTS frequencies
+    over +-1 bin around it (a zoom FFT, scipy.signal.zoom_fft: 1/16 of a bin, as a zero-padded FFT of 16
+    times the length would give, at a tenth of its cost on a 1 M-sample log)."""
+    x = u - np.mean(u)
+    n = scipy.fft.next_fast_len(max(x.size, 2), real=True)
+    spec = np.abs(scipy.fft.rfft(x, n, workers=1))
+    if spec.size < 2:
+        return 0.0
+    k = int(np.argmax(spec[1:]) + 1)
+    lo, hi = (k - 1) / (n * Ts), (k + 1) / (n * Ts)
+    zoom = np.abs(scipy.signal.zoom_fft(x, [lo, hi], m=_ZOOM_POINTS, fs=1.0 / Ts, endpoint=True))
+    return float(lo + (hi - lo) * int(np.argmax(zoom)) / (_ZOOM_POINTS - 1)) if hi > lo else 0.0
+
+
+_ZOOM_POINTS = 33  #: frequencies of the zoom over +-1 bin of the spectrum's peak (1/16 of a bin apart)
 _HOLD_S = 0.05  #: [s] a held voltage (the quasistatic profile's creep steps) lasts at least this
 
 

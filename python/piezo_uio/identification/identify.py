@@ -18,6 +18,7 @@ with a report folder it also draws the figures (:mod:`piezo_uio.identification.f
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -75,11 +76,11 @@ def _require_positive_direct_compliance(S) -> None:
                                 "positive: check the sign convention of the force sensor in the push logs")
 
 
-def _identify_dynamics(report: dict, chunks, checks, Ts: float, S, order, method) -> tuple[dict, dict]:
+def _identify_dynamics(report: dict, chunks, checks, Ts: float, S, order, method, pool=None) -> tuple[dict, dict]:
     """D(s) from the steps (:func:`select_dynamics`) -> (dyn {key: (num, den)}, fits {key: fit_step-like
     dict}); fills report "order", "selection", "warnings", "minimum_phase" and "dynamics"."""
     try:
-        dyn, fits, selection = select_dynamics(chunks, checks, Ts, S, order=order, method=method)
+        dyn, fits, selection = select_dynamics(chunks, checks, Ts, S, order=order, method=method, pool=pool)
     except ValueError as exc:
         raise PiezoUIOError(f"identify: {exc}") from None
     chosen = selection["candidates"][selection["chosen"]]
@@ -122,32 +123,45 @@ def _worker_init() -> None:
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
-def _fit_transfers(jobs, stages: Stages, workers: int) -> dict:
-    """{key: HysteresisFit} of every job (:func:`_fit_transfer`), in ``workers`` processes when > 1 (the
-    transfers are independent); a stage line as each one ends."""
+@contextlib.contextmanager
+def _worker_pool(workers: int):
+    """A process pool of ``workers`` (None when 1) for the step fits and the Gamma fits, its size as
+    ``pool.size``; on an error or an interruption the workers end at once, not after their fits."""
+    if workers <= 1:
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+    pool.size = workers
+    try:
+        yield pool
+    except BaseException:
+        procs = list(getattr(pool, "_processes", None) or {})
+        pool.shutdown(wait=False, cancel_futures=True)
+        for pid in procs:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except OSError:
+                pass
+        raise
+    pool.shutdown(wait=True)
+
+
+def _fit_transfers(jobs, stages: Stages, pool) -> dict:
+    """{key: HysteresisFit} of every job (:func:`_fit_transfer`), in ``pool`` when given (the transfers are
+    independent); a stage line as each one ends."""
     out = {}
     stages.end()
-    if workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    if pool is not None and len(jobs) > 1:
+        from concurrent.futures import as_completed
 
-        stages.note(f"Gamma {', '.join(job[0] for job in jobs)} ({min(workers, len(jobs))} processes)")
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init)
-        try:
-            futures = [pool.submit(_fit_transfer, job) for job in jobs]
-            for f in as_completed(futures):
-                key, pf, dt = f.result()
-                out[key] = pf
-                stages.done(f"Gamma {key}: {pf.name} {pf.size}", dt)
-        except BaseException:  # an error or an interruption here: the workers end now, not after their fits
-            procs = list(getattr(pool, "_processes", None) or {})
-            pool.shutdown(wait=False, cancel_futures=True)
-            for pid in procs:
-                try:
-                    os.kill(pid, signal.SIGTERM)
-                except OSError:
-                    pass
-            raise
-        pool.shutdown(wait=True)
+        stages.note(f"Gamma {', '.join(job[0] for job in jobs)} ({min(pool.size, len(jobs))} processes)")
+        futures = [pool.submit(_fit_transfer, job) for job in jobs]
+        for f in as_completed(futures):
+            key, pf, dt = f.result()
+            out[key] = pf
+            stages.done(f"Gamma {key}: {pf.name} {pf.size}", dt)
     else:
         for job in jobs:
             stages.note(f"Gamma {job[0]}")
@@ -158,7 +172,7 @@ def _fit_transfers(jobs, stages: Stages, workers: int) -> dict:
 
 
 def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S, classes,
-                         n_hysterons, stages: Stages, workers: int) -> tuple[dict, dict]:
+                         n_hysterons, stages: Stages, pool) -> tuple[dict, dict]:
     """Gamma from the quasi-static logs (:func:`fit_hysteresis`, through the identified D) -> (hyst {key:
     parameters}, pifits {key: (HysteresisFit, u, y)}); fills report "hysteresis_selection" and
     "hysteresis"."""
@@ -171,7 +185,7 @@ def _identify_hysteresis(report: dict, chunks, checks, names, dyn, Ts: float, S,
             key = out + ax
             jobs.append((key, chunks[f"sine_{ax}"].U[:, j], chunks[f"sine_{ax}"].delta[:, i], Ts, classes, dyn[key],
                          float(S[i, i]), sizes, f"{names[f'sine_{ax}']}: {key}"))
-    fits = _fit_transfers(jobs, stages, workers)
+    fits = _fit_transfers(jobs, stages, pool)
     for key, u, y, *_ in jobs:
         pf = fits[key]
         pf.info["filter"] = at_rest_filter(*dynamics_filter(*dyn[key], Ts))
@@ -251,11 +265,12 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
         comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
                                (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
     S = comp["compliance"] if known is None else known
-    stages.start("D(s) from the steps")
-    dyn, fits = _identify_dynamics(report, chunks, checks, Ts, S, order, method)
-    _require_positive_direct_compliance(S)
-    hyst, pifits = _identify_hysteresis(report, chunks, checks, names, dyn, Ts, S, classes, n_hysterons, stages,
-                                        workers)
+    with _worker_pool(workers) as pool:
+        stages.start("D(s) from the steps")
+        dyn, fits = _identify_dynamics(report, chunks, checks, Ts, S, order, method, pool)
+        _require_positive_direct_compliance(S)
+        hyst, pifits = _identify_hysteresis(report, chunks, checks, names, dyn, Ts, S, classes, n_hysterons,
+                                            stages, pool)
     vrange = _voltage_range(chunks)
     report["voltage_range"] = {k: list(v) for k, v in vrange.items()}
     if known is None:

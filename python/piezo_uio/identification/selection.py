@@ -138,8 +138,15 @@ def _best(cands: list[dict]) -> dict | None:
     return min(near, key=lambda c: (c["order"], -c["fit_pct"]))
 
 
+def _fit_step_job(args) -> dict:
+    """One transfer's step fit (:func:`fit_step`), in a worker process or here: args = (y, k0, Ts,
+    order, n_pre, minimum_phase)."""
+    y, k0, Ts, n, n_pre, minimum_phase = args
+    return fit_step(y, k0, Ts, n, "auto", n_pre=n_pre, minimum_phase=minimum_phase)
+
+
 def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, method: str = "auto",
-                    margin: float | None = None) -> tuple[dict, dict, dict]:
+                    margin: float | None = None, pool=None) -> tuple[dict, dict, dict]:
     """Fit, judge and choose D(s) (module doc). ``chunks`` / ``checks``: the step logs and their
     check results (``k0``) as in :func:`piezo_uio.identification.identify.identify_from_chunks`; ``S``: the compliance
     of the push logs; ``order``: one order, or None for :data:`SELECT_ORDERS`; ``method``: "auto"
@@ -149,7 +156,8 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
     selection (JSON-ready) has "candidates" (every candidate: order, method, fit_pct (mean over the
     four transfers), fit_pct_min, max_zero_abs, worst_zero, invertible, on_bound, constrained, note),
     "chosen" (its index), "reason", "margin", "warnings" (the model is not invertible: what to do) and
-    "notes" (the chosen fit sits on a bound).
+    "notes" (the chosen fit sits on a bound). ``pool``: a concurrent.futures executor for the step fits
+    (independent per transfer and order: the same results as without).
     """
     check_method(method)
     margin = zero_margin(Ts) if margin is None else float(margin)
@@ -158,22 +166,31 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
     orders = SELECT_ORDERS if order is None else (int(order),)
     ests = ESTIMATORS if method == "auto" else (method,)
 
-    def fit_order(n, constrained=(), reuse=None):
-        out = {}
-        for ax in "yz":
-            ch, k0 = chunks[f"step_{ax}"], checks[f"step_{ax}"]["k0"]
-            for i, o in enumerate("yz"):
-                key = o + ax
-                if reuse is not None and key in reuse:  # the same fit (same constraint) already done
-                    out[key] = reuse[key]
-                    continue
-                out[key] = fit_step(ch.delta[:, i], k0, Ts, n, "auto", n_pre=min(k0, BASELINE_SAMPLES),
-                                    minimum_phase=key in constrained)
-        return out
+    def fit_orders(ns, constrained=(), reuse=None) -> dict:
+        """{n: {key: fit_step result}} for each order of ns: the transfers not in ``reuse`` fitted, in
+        ``pool`` when given (each fit is independent)."""
+        jobs, out = [], {n: {} for n in ns}
+        for n in ns:
+            for ax in "yz":
+                ch, k0 = chunks[f"step_{ax}"], checks[f"step_{ax}"]["k0"]
+                for i, o in enumerate("yz"):
+                    key = o + ax
+                    if reuse is not None and key in reuse:  # the same fit (same constraint) already done
+                        out[n][key] = reuse[key]
+                    else:
+                        jobs.append((n, key, (ch.delta[:, i], k0, Ts, n, min(k0, BASELINE_SAMPLES),
+                                              key in constrained)))
+        args = [job[2] for job in jobs]
+        results = pool.map(_fit_step_job, args) if pool is not None and len(jobs) > 1 else map(_fit_step_job, args)
+        for (n, key, _), res in zip(jobs, results):
+            out[n][key] = res
+        order_ = [o + ax for ax in "yz" for o in "yz"]  # (the loop's order: yy, zy, yz, zz)
+        return {n: {key: out[n][key] for key in order_} for n in ns}
 
     cands, fits_by = [], {}
+    fitted = fit_orders(orders)
     for n in orders:
-        fits_by[(n, ())] = fit_order(n)
+        fits_by[(n, ())] = fitted[n]
         for est in ests:
             cands.append(_evaluate(fits_by[(n, ())], est, n, Ts, S, margin))
     best = _best(cands)
@@ -183,7 +200,7 @@ def select_dynamics(chunks, checks, Ts: float, S, order: int | None = None, meth
             for n in orders[:1] if order is None else orders:  # (the fallback at the lowest order only)
                 base = fits_by[(n, prev[n])]
                 same = {k: base[k] for k in TRANSFERS if (k in constrained) == (k in prev[n])}
-                fits_by[(n, constrained)] = fit_order(n, constrained, reuse=same)
+                fits_by[(n, constrained)] = fit_orders((n,), constrained, reuse=same)[n]
                 prev[n] = constrained
                 for est in ests:
                     if est == "armax":
