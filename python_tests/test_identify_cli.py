@@ -73,7 +73,7 @@ def test_export_header_rejects_a_bad_observer_file(tmp_path, capsys):
     assert not (tmp_path / "p.hpp").exists()
 
 
-def test_identify_with_a_known_compliance_needs_no_pushes(tmp_path, lab_logs, capsys):
+def test_identify_with_a_known_compliance_needs_no_pushes(tmp_path, lab_logs, capsys, monkeypatch):
     """--compliance (four numbers, or a model / observer file): the push logs, the only ones that need a
     force sensor, are left out; the report opens with its verdict and says where the compliance came from.
     The current spellings (--quasistatic-y/z, --out-dir) throughout."""
@@ -81,10 +81,22 @@ def test_identify_with_a_known_compliance_needs_no_pushes(tmp_path, lab_logs, ca
     args = ["identify", "--step-y", lab_logs["step_y"], "--step-z", lab_logs["step_z"], "--quasistatic-y",
             lab_logs["sine_y"], "--quasistatic-z", lab_logs["sine_z"], "--compliance", "0.84,0.035,0.024,1.06",
             "-o", str(out), "--hysteresis", "pi", "--order", "3", "--method", "oe"]
+    titles = []
     if FULL:
+        from piezo_uio import plots
+
         args += ["--out-dir", str(tmp_path / "figs")]
+        inner = plots.save_step_responses
+
+        def kept(*a, **k):
+            titles.append(k.get("title"))
+            return inner(*a, **k)
+
+        monkeypatch.setattr(plots, "save_step_responses", kept)
     assert main(args) == 0
     printed = capsys.readouterr().out
+    if FULL:  # the step figure names the D(s) chosen (--order 3, --method oe)
+        assert titles == ["Step responses: measured and identified D(s), order 3, output error"], titles
     lines = printed.splitlines()
     assert lines[0].startswith("verdict: ") and "mN" in lines[0]
     assert "compliance given (--compliance)" in "\n".join(lines[:3])

@@ -84,6 +84,8 @@ def test_lab_plant_is_outside_the_model_class_and_quantised():
 
 #: the hysteresis classes of the quick end-to-end run (see the e2e fixture)
 QUICK_CLASSES = "pi,api+creep"
+#: the full run's quasi-static profiles: the recommended ones (piezo_uio.identification.excitation.DEFAULTS)
+RECOMMENDED = {"sine_amplitude": 7.0, "sine_frequency": 0.1, "sine_periods": 5.0, "hold": 1.5}
 
 
 @pytest.fixture(scope="module", params=["quick", pytest.param("full", marks=pytest.mark.slow)])
@@ -107,9 +109,9 @@ def e2e(request, tmp_path_factory):
             # (and D(s) of order 3, the one the full run's comparison of 3 and 4 chooses on these step logs)
             mp.setattr(ident, "identify_model", functools.partial(ident.identify_model, hysteresis=QUICK_CLASSES,
                                                                   order=3))
-        # full: a 0.5 Hz decaying sine (4 periods) and 0.5 s holds keep the logs small (the recommended
-        # protocol is 0.1 Hz, 5 periods, 1.5 s holds); the check accepts quasi-static excitations <= 2 Hz
-        signals = ({"sine_frequency": 0.5, "sine_periods": 4, "hold": 0.5} if request.param == "full" else
+        # full: the recommended profiles (what `piezo-uio excitation` writes by default: a 0.1 Hz decaying
+        # sine of 5 periods after 1.5 s holds), on which the issues state their targets
+        signals = (RECOMMENDED if request.param == "full" else
                    {"sine_frequency": 2.0, "sine_periods": 2, "hold": 0.1})
         files = end_to_end(str(out), echo=lines.append, **signals)
     return out, files, lines, end_to_end.last_result
@@ -147,27 +149,46 @@ def test_lab_targets_tracking_and_compliance(e2e):
     assert np.max(np.abs(res["compliance_error_pct"])) <= 5.0
 
 
-#: the issue-12 targets that depend on the hysteresis model: on the default pipeline (the full run) only
-#: (everett+creep chosen; on the recommended protocol, `piezo-uio demo` measures null-force max 0.18 / 0.16
-#: mN and sines + pushes RMS 0.15 / 0.15 mN on this plant, seed 0)
+#: the targets that depend on the hysteresis model: on the default pipeline (the full run) only, with
+#: the recommended profiles (measured with `python tools/bench_remanent.py --recommended`, seed 0:
+#: null-force max 0.118 / 0.105 mN from a demagnetised start, 0.119 / 0.118 after an earlier excursion
+#: the log does not contain; sines + pushes RMS 0.155 / 0.153 and 0.068 / 0.115; tracking 0.027 / 0.027)
 FULL_RUN_ONLY = pytest.mark.parametrize("e2e", [pytest.param("full", marks=pytest.mark.slow)], indirect=True)
+
+
+@FULL_RUN_ONLY
+def test_recommended_profiles_are_the_full_runs():
+    from piezo_uio.identification.excitation import DEFAULTS
+
+    assert RECOMMENDED == {"sine_amplitude": DEFAULTS["amplitude"], "sine_frequency": DEFAULTS["frequency"],
+                           "sine_periods": DEFAULTS["periods"], "hold": DEFAULTS["hold"]}
+
 
 @FULL_RUN_ONLY
 def test_lab_target_combined(e2e):
     _, _, _, res = e2e
-    assert max(res["metrics"]["combined"]["rms"]) <= 0.4
+    assert max(res["metrics"]["combined"]["rms"]) <= 0.4  # [mN] the sines + pushes target of a demagnetised start
 
 
 @FULL_RUN_ONLY
-def test_lab_target_null_force_z(e2e):
+@pytest.mark.parametrize("axis", [0, 1])
+def test_lab_target_null_force_demagnetised_start(e2e, axis):
     _, _, _, res = e2e
-    assert res["metrics"]["null_force"]["max_excluding"][1] <= 0.5
+    # [mN] the target for logs that start demagnetised (outside 30 ms after the voltage steps)
+    assert res["metrics"]["null_force"]["max_excluding"][axis] <= 0.15
 
 
 @FULL_RUN_ONLY
-def test_lab_target_null_force_y(e2e):
+def test_lab_targets_remanent_start(e2e):
+    """Logs that start after an earlier excursion the log does not contain (Uy 4 V, Uz -3 V), the
+    initial state found from their first samples at rest (the default): the issue's targets [mN]."""
     _, _, _, res = e2e
-    assert res["metrics"]["null_force"]["max_excluding"][0] <= 0.5
+    m = res["metrics"]
+    assert max(m["null_force_remanent"]["max_excluding"]) <= 0.3
+    assert max(m["pushes_remanent"]["rms"]) <= 0.05
+    assert max(m["combined_remanent"]["rms"]) <= 0.3
+    # from the demagnetised state instead, the remanence is a bias of several mN (measured 6.6 / 3.6)
+    assert max(m["null_force_remanent (from 0)"]["max_excluding"]) > 1.0
 
 
 def test_no_lab_log_is_clipped(e2e):

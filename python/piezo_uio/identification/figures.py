@@ -15,12 +15,16 @@ from piezo_uio.identification.selection import BASELINE_SAMPLES
 
 __all__ = ["write_figures"]
 
+_METHOD_NAMES = {"armax": "ARMAX", "oe": "output error"}
 
-def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts, classes: str = "") -> list[str]:
+
+def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts, classes: str = "",
+                  order: int | None = None) -> list[str]:
     """The three PNGs into ``report_dir`` (created); returns their paths. ``fits``: {key: fit_step-like
     dict with "chosen"}; ``pifits``: {key: (HysteresisFit, u, y)}; ``comp``: the
     result of :func:`piezo_uio.identification.compliance.fit_compliance` (None: a known compliance, no
-    push figure); ``classes``: the chosen Gamma class(es), for the hysteresis figure's title."""
+    push figure); ``classes``: the chosen Gamma class(es), for the hysteresis figure's title; ``order``:
+    the chosen D(s) order, for the step figure's title (with each transfer's estimator)."""
     from piezo_uio import plots  # (matplotlib: only when figures are asked for)
 
     os.makedirs(report_dir, exist_ok=True)
@@ -41,8 +45,14 @@ def write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts, classes: s
             m[:, i] = ch.delta[k0:k0 + n, i]
         meas["U" + ax], mod["U" + ax] = m, d
     amp = checks["step_y"]["amplitude_V"]
+    methods: dict[str, list[str]] = {}
+    for key in ("yy", "yz", "zy", "zz"):
+        methods.setdefault(_METHOD_NAMES.get(fits[key]["chosen"].method, fits[key]["chosen"].method), []).append(key)
+    chosen = ((f"order {order}, " if order is not None else "")
+              + ", ".join(f"{m} ({' '.join(keys)})" if len(methods) > 1 else m for m, keys in methods.items()))
     files.append(plots.save_step_responses(os.path.join(report_dir, "identify_steps.png"), t, mod, amp,
-                                           measured=meas, title="Step responses: measured and identified D(s)",
+                                           measured=meas,
+                                           title=f"Step responses: measured and identified D(s), {chosen}",
                                            zoom_s=0.02))
     # Fig. 3 style: loops
     U, meas, mod = {}, {}, {}

@@ -288,7 +288,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
     if report_dir is not None:
         stages.start("figures")
         report["figures"] = write_figures(report_dir, chunks, checks, fits, pifits, comp, Ts,
-                                          classes=_chosen_classes(report))
+                                          classes=_chosen_classes(report), order=report["order"])
         meta["identification"]["figures"] = [os.path.basename(f) for f in report["figures"]]
         model = Model.build(Ts, dyn, S, hyst, metadata=meta, name="identified", voltage_range=vrange)
     stages.end()

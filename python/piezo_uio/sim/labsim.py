@@ -553,8 +553,8 @@ def end_to_end(out_dir, echo: Callable[[str], None] = print, seed: int = 0, plan
                                                         title=f"Lab-like plant: {_TITLES.get(name, name)}",
                                                         marks=steps or None, U=ch.U))
     echo("estimation on the validation logs (mN, y / z):")
-    echo("  log          max               max excl. 30 ms after steps   RMS            bound the tests check")
-    targets = {"null_force": "max excl. <= 0.5", "pushes": "RMS <= 0.05 (tracking)",
+    echo("  log          max               max excl. 30 ms after steps   RMS            target (recommended profiles)")
+    targets = {"null_force": "max excl. <= 0.15", "pushes": "RMS <= 0.05 (tracking)",
                "combined": "RMS <= 0.4 (sines + pushes)", "null_force_remanent": "max excl. <= 0.3",
                "pushes_remanent": "RMS <= 0.05 (tracking)", "combined_remanent": "RMS <= 0.3 (sines + pushes)"}
     for name, m in table.items():
