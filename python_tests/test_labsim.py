@@ -156,7 +156,6 @@ def test_lab_targets_tracking_and_compliance(e2e):
 FULL_RUN_ONLY = pytest.mark.parametrize("e2e", [pytest.param("full", marks=pytest.mark.slow)], indirect=True)
 
 
-@FULL_RUN_ONLY
 def test_recommended_profiles_are_the_full_runs():
     from piezo_uio.identification.excitation import DEFAULTS
 
