@@ -59,43 +59,65 @@ Eigen::VectorXd dict_vector(const py::dict& d, const char* key, const std::strin
   throw py::value_error(where + "." + key + ": expected a list of numbers");
 }
 
+// One transfer's operator from its dict (the kind's parameters, then its creep or none). Target: a
+// HysteresisOperator, or TransferOf (one transfer t of a front end): the same configure_* calls.
+template <typename Target>
+void configure_transfer(Target&& op, const py::handle& item, double ts, const std::string& where) {
+  if (!py::isinstance<py::dict>(item)) throw py::value_error(where + ": expected a dict");
+  const py::dict d = py::reinterpret_borrow<py::dict>(item);
+  const std::string kind = d.contains("kind") ? py::str(d["kind"]).cast<std::string>() : std::string("pi");
+  if (kind == "pi") {
+    check(op.configure_pi(dict_vector(d, "thresholds", where), dict_vector(d, "weights", where)), where + " (pi)");
+  } else if (kind == "api") {
+    check(op.configure_api(dict_vector(d, "thresholds", where), dict_vector(d, "weights", where),
+                           dict_vector(d, "poly", where, false)),
+          where + " (api)");
+  } else if (kind == "preisach") {
+    const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
+    check(op.configure_preisach(dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
+          where + " (preisach)");
+  } else if (kind == "everett") {
+    const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
+    check(op.configure_everett(dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
+          where + " (everett)");
+  } else {
+    throw py::value_error(where + ".kind: expected 'pi', 'api', 'preisach' or 'everett', got '" + kind + "'");
+  }
+  Eigen::VectorXd tau(0), gains(0);
+  if (d.contains("creep") && !d["creep"].is_none()) {
+    if (!py::isinstance<py::dict>(d["creep"])) throw py::value_error(where + ".creep: expected a dict");
+    const py::dict c = d["creep"].cast<py::dict>();
+    tau = dict_vector(c, "time_constants", where + ".creep");
+    gains = dict_vector(c, "gains", where + ".creep");
+  }
+  check(op.configure_creep(tau, gains, ts), where + ".creep");
+}
+
+// Transfer t of a front end as a configure_transfer target.
+template <typename FE>
+struct TransferOf {
+  FE& fe;
+  int t;
+  template <typename... A>
+  pu::ConfigStatus configure_pi(const A&... a) { return fe.configure_pi(t, a...); }
+  template <typename... A>
+  pu::ConfigStatus configure_api(const A&... a) { return fe.configure_api(t, a...); }
+  template <typename... A>
+  pu::ConfigStatus configure_preisach(const A&... a) { return fe.configure_preisach(t, a...); }
+  template <typename... A>
+  pu::ConfigStatus configure_everett(const A&... a) { return fe.configure_everett(t, a...); }
+  template <typename... A>
+  pu::ConfigStatus configure_creep(const A&... a) { return fe.configure_creep(t, a...); }
+};
+
 template <typename FE>
 void configure_front_end(FE& fe, const py::sequence& transfers, double ts) {
   if (py::len(transfers) != 4)
     throw py::value_error("hysteresis: expected 4 transfer dicts (yy, yz, zy, zz), got " +
                           std::to_string(py::len(transfers)));
-  for (int t = 0; t < 4; ++t) {
-    const std::string where = std::string("hysteresis.") + kKeys[t];
-    py::object item = transfers[static_cast<std::size_t>(t)];
-    if (!py::isinstance<py::dict>(item)) throw py::value_error(where + ": expected a dict");
-    const py::dict d = item.cast<py::dict>();
-    const std::string kind = d.contains("kind") ? py::str(d["kind"]).cast<std::string>() : std::string("pi");
-    if (kind == "pi") {
-      check(fe.configure_pi(t, dict_vector(d, "thresholds", where), dict_vector(d, "weights", where)), where + " (pi)");
-    } else if (kind == "api") {
-      check(fe.configure_api(t, dict_vector(d, "thresholds", where), dict_vector(d, "weights", where),
-                             dict_vector(d, "poly", where, false)),
-            where + " (api)");
-    } else if (kind == "preisach") {
-      const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
-      check(fe.configure_preisach(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
-            where + " (preisach)");
-    } else if (kind == "everett") {
-      const double linear = d.contains("linear") ? py::float_(d["linear"]).cast<double>() : 0.0;
-      check(fe.configure_everett(t, dict_vector(d, "edges", where), dict_vector(d, "weights", where), linear),
-            where + " (everett)");
-    } else {
-      throw py::value_error(where + ".kind: expected 'pi', 'api', 'preisach' or 'everett', got '" + kind + "'");
-    }
-    Eigen::VectorXd tau(0), gains(0);
-    if (d.contains("creep") && !d["creep"].is_none()) {
-      if (!py::isinstance<py::dict>(d["creep"])) throw py::value_error(where + ".creep: expected a dict");
-      const py::dict c = d["creep"].cast<py::dict>();
-      tau = dict_vector(c, "time_constants", where + ".creep");
-      gains = dict_vector(c, "gains", where + ".creep");
-    }
-    check(fe.configure_creep(t, tau, gains, ts), where + ".creep");
-  }
+  for (int t = 0; t < 4; ++t)
+    configure_transfer(TransferOf<FE>{fe, t}, transfers[static_cast<std::size_t>(t)], ts,
+                       std::string("hysteresis.") + kKeys[t]);
   fe.reset();
 }
 
@@ -126,6 +148,88 @@ py::array_t<double> run_front_end(FrontEndDyn& fe, const Array& u) {
     for (py::ssize_t k = 0; k < n; ++k) {
       const auto& g = fe.step(U[2 * k], U[2 * k + 1]);
       for (int t = 0; t < 4; ++t) o[4 * k + t] = g(t);
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
+// One transfer's operator on its own (the hysteresis fit scores every candidate on it:
+// piezo_uio.hysteresis.initial_state.gamma_from): the dynamic front end's HysteresisOperator, configured
+// from the same transfer dict, led into the state of an earlier excursion by start(prefix) (the prefix
+// run, then the creep modes at their fixed point, as initial_state.start_operator does).
+using TransferOp = FrontEndDyn::Operator;
+
+TransferOp make_transfer(const py::dict& transfer, double ts) {
+  TransferOp op;
+  configure_transfer(op, transfer, ts, "transfer");
+  op.reset();
+  return op;
+}
+
+void start_transfer(TransferOp& op, const Array& prefix) {
+  if (prefix.ndim() != 1) throw py::value_error("start: prefix must be a 1-D array");
+  const double* x = prefix.data();
+  const py::ssize_t n = prefix.shape(0);
+  py::gil_scoped_release release;
+  op.reset();
+  if (n == 0) return;
+  for (py::ssize_t k = 0; k < n; ++k) op.step(x[k]);
+  op.settle();
+}
+
+py::array_t<double> run_transfer(TransferOp& op, const Array& u) {
+  if (u.ndim() != 1) throw py::value_error("run: u must be a 1-D array");
+  const py::ssize_t n = u.shape(0);
+  py::array_t<double> out(n);
+  const double* in = u.data();
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    for (py::ssize_t k = 0; k < n; ++k) o[k] = op.step(in[k]);
+  }
+  return out;
+}
+
+// g = the operator's output over u, then D at rest on g[0] (g[0] + lfilter(b, a, g - g[0]):
+// initial_state.at_rest_filter, direct form II transposed as scipy's, no fused multiply-add) taken at
+// the increasing sample indices rows; the full-rate g is never stored.
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("fp-contract=off")))
+#endif
+py::array_t<double> run_transfer_rows(TransferOp& op, const Array& u, const Array& fb, const Array& fa,
+                                      const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& rows) {
+  if (u.ndim() != 1) throw py::value_error("run_rows: u must be a 1-D array");
+  if (fb.ndim() != 1 || fa.ndim() != 1 || fb.shape(0) < 1 || fa.shape(0) < 1 || fa.data()[0] == 0.0)
+    throw py::value_error("run_rows: the filter needs b and a (1-D, a[0] != 0)");
+  if (rows.ndim() != 1) throw py::value_error("run_rows: rows must be a 1-D array");
+  const py::ssize_t n = u.shape(0), nr = rows.shape(0);
+  const int64_t* rr = rows.data();
+  for (py::ssize_t q = 0; q < nr; ++q)
+    if (rr[q] < 0 || rr[q] >= n || (q && rr[q] <= rr[q - 1]))
+      throw py::value_error("run_rows: rows must be increasing sample indices of u");
+  const int order = static_cast<int>(std::max(fb.shape(0), fa.shape(0))) - 1;
+  std::vector<double> b(order + 1, 0.0), a(order + 1, 0.0), z(std::max(order, 1), 0.0);
+  for (py::ssize_t i = 0; i < fb.shape(0); ++i) b[i] = fb.data()[i] / fa.data()[0];
+  for (py::ssize_t i = 0; i < fa.shape(0); ++i) a[i] = fa.data()[i] / fa.data()[0];
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#endif
+  py::array_t<double> out(nr);
+  double* o = out.mutable_data();
+  const double* in = u.data();
+  {
+    py::gil_scoped_release release;
+    double g0 = 0.0;
+    py::ssize_t next = 0;
+    for (py::ssize_t k = 0; k < n && next < nr; ++k) {
+      const double g = op.step(in[k]);
+      if (k == 0) g0 = g;
+      const double x = g - g0;
+      const double y = z[0] + b[0] * x;
+      for (int m = 0; m + 1 < order; ++m) z[m] = z[m + 1] + b[m + 1] * x - a[m + 1] * y;
+      if (order > 0) z[order - 1] = b[order] * x - a[order] * y;
+      if (rr[next] == k) o[next++] = g0 + y;
     }
   }
   return out;
@@ -592,6 +696,25 @@ void init_estimation(py::module_& m) {
         py::list l;
         for (int t = 0; t < 4; ++t) l.append(fe[t].has_creep() ? fe[t].creep().size() : 0);
         return l;
+      });
+  py::class_<TransferOp>(m, "HysteresisTransfer",
+                         "One transfer's operator of the front end (Hysteresis): a pi / api / preisach / everett operator and\n"
+                         "optional creep, from one transfer dict and Ts [s]; start(prefix) leads it into the state of an\n"
+                         "earlier excursion (piezo_uio.hysteresis.initial_state).")
+      .def(py::init(&make_transfer), py::arg("transfer"), py::arg("Ts"))
+      .def("start", &start_transfer, py::arg("prefix"),
+           "Reset, run the prefix (N,) [V], then the creep modes at their fixed point (settle); an empty prefix: reset.")
+      .def("step", [](TransferOp& op, double u) { return op.step(u); }, py::arg("u"),
+           "One sample: u [V] -> g [um] (a non-finite u holds the hysteresis, the creep runs on).")
+      .def("run", &run_transfer, py::arg("u"), "Batch: u (N,) [V] -> g (N,) [um]; state carries over.")
+      .def("run_rows", &run_transfer_rows, py::arg("u"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"),
+           "Batch: u (N,) [V] -> D[g] at rows (len(rows),) [um], D = (b, a) at rest on g[0] before the first sample\n"
+           "(g[0] + lfilter(b, a, g - g[0])); state carries over.")
+      .def("reset", &TransferOp::reset)
+      .def_property_readonly("output", &TransferOp::output)
+      .def_property_readonly("kind", [](const TransferOp& op) { return kind_name(op.kind()); })
+      .def_property_readonly("creep_state", [](const TransferOp& op) {
+        return op.has_creep() ? Eigen::VectorXd(op.creep().state()) : Eigen::VectorXd(0);
       });
   bind_plant<double, pu::DynamicGeneralPlant<double>, true>(m, "PlantGeneral");
   bind_plant<float, pu::GeneralPlant<float>, true>(m, "PlantGeneralFloat");

@@ -88,6 +88,34 @@ class Hysteresis:
     @property
     def creep_modes(self) -> list[int]: ...
 
+class HysteresisTransfer:
+    """One transfer's operator of the front end (Hysteresis): a pi / api / preisach / everett operator and
+    optional creep, from one transfer dict and Ts [s]; start(prefix) leads it into the state of an
+    earlier excursion (piezo_uio.hysteresis.initial_state)."""
+
+    def __init__(self, transfer: dict[str, Any], Ts: float) -> None:
+        """One transfer dict of docs/hysteresis.md and the sample time Ts [s]."""
+    def start(self, prefix: _ArrayLike) -> None:
+        """Reset, run the prefix (N,) [V], then the creep modes at their fixed point (settle); an empty
+        prefix: reset."""
+    def step(self, u: float) -> float:
+        """One sample: u [V] -> g [um] (a non-finite u holds the hysteresis, the creep runs on)."""
+    def run(self, u: _ArrayLike) -> _F64:
+        """Batch: u (N,) [V] -> g (N,) [um]; state carries over."""
+    def run_rows(self, u: _ArrayLike, filter_b: _ArrayLike, filter_a: _ArrayLike, rows: _ArrayLike) -> _F64:
+        """Batch: u (N,) [V] -> D[g] at rows (len(rows),) [um], D = (b, a) at rest on g[0] before the
+        first sample (g[0] + lfilter(b, a, g - g[0])); state carries over."""
+    def reset(self) -> None: ...
+    @property
+    def output(self) -> float:
+        """g [um] of the last sample."""
+    @property
+    def kind(self) -> str:
+        """'pi', 'api', 'preisach' or 'everett'."""
+    @property
+    def creep_state(self) -> _F64:
+        """The creep modes z_m [um] (empty without creep)."""
+
 class _Plant:
     """2-DoF plant of Eq. 1 (discrete, exact ZOH): see piezo_uio.Plant."""
 

@@ -58,7 +58,7 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.initial_state import at_rest_filter, excursion, gamma_from, settle_samples
+from piezo_uio.hysteresis.initial_state import at_rest_filter, excursion, gamma_from, gamma_rows, settle_samples
 from piezo_uio.identification.excitation import MIN_REST_SAMPLES
 from piezo_uio.identification.hysteresis_columns import (
     CREEP_MAX_GAIN,
@@ -431,8 +431,14 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=base)
     scale = compliance if compliance is not None else None
 
+    def model_rows(params, w):
+        """The model's displacement at the rows from the state of the excursion w (D[Gamma], no offset)."""
+        if callable(dyn):
+            return model_filter(gamma_from(params, ts, u, w))[rows]
+        return gamma_rows(params, ts, u, w, dyn, rows)
+
     def model_error(params, off):
-        return model_filter(gamma_from(params, ts, u, v))[rows] + off - yr
+        return model_rows(params, v) + off - yr
 
     table = []
     for name in classes:
@@ -466,7 +472,7 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
         predict = [None]
 
         def cost(w):
-            p = predict[0](w) if predict[0] is not None else model_filter(gamma_from(params, ts, u, w))[rows]
+            p = predict[0](w) if predict[0] is not None else model_rows(params, w)
             e = p + off - yr
             return float(np.mean(e[exc] ** 2)) + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
 

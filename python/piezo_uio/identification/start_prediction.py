@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from piezo_uio.hysteresis.initial_state import at_rest_filter, start_operator
+from piezo_uio.hysteresis.initial_state import at_rest_filter, core_operator, gamma_rows
 from piezo_uio.hysteresis.play import play_outputs
 
 __all__ = ["StartPrediction", "decay_samples", "forget_sample"]
@@ -79,12 +79,13 @@ class StartPrediction:
             self.g_ref, self.z_ref = self._head(w_ref)
 
     def _full(self, w):
-        return self.filt(start_operator(self.params, self.ts, w, float(self.u[0])).run(self.u))[self.rows]
+        dyn = None if self.b is None else (self.b, self.a)
+        return gamma_rows(self.params, self.ts, self.u, w, dyn, self.rows)
 
     def _head(self, w):
-        op = start_operator(self.params, self.ts, w, float(self.u[0]))
+        op = core_operator(self.params, self.ts, w, float(self.u[0]))
         g = op.run(self.u[:self.L])
-        return g, (np.array(op.z, float) if hasattr(op, "inner") else None)
+        return g, (np.array(op.creep_state, float) if self.params.creep is not None else None)
 
     def __call__(self, w) -> np.ndarray:
         if self.L is None:
