@@ -34,12 +34,19 @@ def _penalty_rows(N, ncols, lam_ridge, lam_smooth, m):
     return np.vstack(rows)
 
 
-def bounded_lsq(X, y, lb, ub, penalty=None, gram=None):
+def bounded_lsq(X, y, lb, ub, penalty=None, gram=None, n_rows=None):
     """Bounded least squares; ``penalty`` (N cells, ridge, smooth) adds the Preisach penalty rows,
     scaled like the data (the relay columns share one physical scale: the penalty acts on the
     unscaled weights, mean squared column norm m). ``gram`` = (X'X, X'y) when the caller has it (the
-    same rows: a creep iteration reuses the core columns' blocks, see _fit_class)."""
-    n = X.shape[0]
+    same rows: a creep iteration reuses the core columns' blocks, see fit_class); X may then be a
+    callable that returns the rows, with ``n_rows`` their number: the rows are needed only when the Gram
+    matrix is not numerically positive definite (a QR of the rows instead)."""
+    if callable(X):
+        if gram is None or n_rows is None:
+            raise ValueError("bounded_lsq: rows given as a callable need gram and n_rows")
+        n = int(n_rows)
+    else:
+        n = X.shape[0]
     G, b = gram if gram is not None else (X.T @ X, X.T @ y)
     scale = np.sqrt(np.diag(G) / n)
     scale[scale == 0] = 1.0
@@ -49,13 +56,13 @@ def bounded_lsq(X, y, lb, ub, penalty=None, gram=None):
         N, lam_r, lam_s = penalty
         nr = N * (N + 1) // 2
         m = float(np.sum(np.diag(G)[:nr]) / nr)  # mean squared column norm of the cells
-        P = _penalty_rows(N, X.shape[1], lam_r, lam_s, m) / scale  # on scaled coefficients
+        P = _penalty_rows(N, G.shape[0], lam_r, lam_s, m) / scale  # on scaled coefficients
         Gs = Gs + P.T @ P
     # the same objective on the triangular factor (||X t - y||^2 = ||R t - q||^2 + const): NNLS then
     # works on a p x p system instead of the rows
     tri = _cholesky(Gs, bs)
     if tri is None:  # not numerically positive definite: a QR of the scaled rows
-        Xs = X / scale
+        Xs = (X() if callable(X) else X) / scale
         yy = y
         if penalty is not None:
             Xs = np.vstack([Xs, P])

@@ -201,11 +201,18 @@ class Columns:
         return self._cache[key]
 
 
-def fit_class(cols: Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time):
-    """(params, offset, prediction at every row) for one candidate fitted on the rows ``fit_rows``."""
+def fit_class(cols: Columns, y_rows, kind, size, creep, sign, fit_rows, offset_col, sample_time, reference=None):
+    """(params, offset, prediction at every row) for one candidate fitted on the rows ``fit_rows``.
+    ``reference``: the Columns of the same log and rows from another initial state, fitted before with
+    this kind and size on the same rows (its Gram blocks are updated on the rows that differ)."""
     if kind in ("pi", "api"):
         r, P = cols.pi(size)
-        X = P if kind == "pi" else np.column_stack([P, cols.poly()])
+        if kind == "pi":
+            X = P
+        else:  # (kept with the columns: the Gram blocks of fit_class's cache belong to this array)
+            X = cols._cache.get(("api", size))
+            if X is None:
+                X = cols._cache[("api", size)] = np.column_stack([P, cols.poly()])
         nb = size  # sign-bounded columns
     else:
         edges, X = cols.everett(size) if kind == "everett" else cols.preisach(size)
@@ -230,25 +237,33 @@ def fit_class(cols: Columns, y_rows, kind, size, creep, sign, fit_rows, offset_c
 
     # the Gram blocks of the core columns on the fitted rows, shared by every solve below and by the
     # other candidate of this kind and size (with / without creep)
-    Xf, yf = X[fit_rows], y_rows[fit_rows]
-    gkey = (kind, size, "gram", hash(fit_rows.tobytes()))
-    if gkey not in cols._cache:
-        cols._cache[gkey] = (Xf.T @ Xf, Xf.T @ yf)
-    G0, b0 = cols._cache[gkey]
+    yf = y_rows[fit_rows]
+    G0, b0 = _gram(cols, (kind, size, "gram"), X, y_rows, fit_rows, reference)
+    nfit = int(np.count_nonzero(fit_rows))
+    noff = int(offset_col is not None)
 
-    def solve(Xc, extra_free):
-        Xa = Xc if offset_col is None else np.column_stack([Xc, offset_col])
+    def solve(Z):
+        """(theta over [core columns, creep columns Z (rows, m) or none, offset]) on the fitted rows. Only
+        the few extra columns are touched: their Gram blocks from the extra columns zeroed off the fitted
+        rows (X' E_f without copying X's rows), the core block cached; the rows themselves only when the
+        Gram matrix is not numerically positive definite (bounded_lsq's QR)."""
+        parts = ([] if Z is None else [Z]) + ([offset_col[:, None]] if noff else [])
+        m = 0 if Z is None else Z.shape[1]
         # creep gains in [0, CREEP_MAX_GAIN] each (a creep of a few % is physical and goes the way of the
         # step; the bound stops the modes from fitting what is not creep), the offset free
-        lba = np.r_[lb, np.full(extra_free, CREEP_MIN_GAIN), np.full(int(offset_col is not None), -np.inf)]
-        uba = np.r_[ub, np.full(extra_free, CREEP_MAX_GAIN), np.full(int(offset_col is not None), np.inf)]
-        E = Xa[fit_rows][:, ncore:]  # the extra columns (creep, offset) on the fitted rows
-        XtE = Xf.T @ E
-        G = np.block([[G0, XtE], [XtE.T, E.T @ E]])
-        th = bounded_lsq(Xa[fit_rows], yf, lba, uba, penalty, gram=(G, np.r_[b0, E.T @ yf]))
-        return th, Xa @ th
+        lba = np.r_[lb, np.full(m, CREEP_MIN_GAIN), np.full(noff, -np.inf)]
+        uba = np.r_[ub, np.full(m, CREEP_MAX_GAIN), np.full(noff, np.inf)]
+        if not parts:
+            return bounded_lsq(lambda: X[fit_rows], yf, lba, uba, penalty, gram=(G0, b0), n_rows=nfit), None
+        E = np.column_stack(parts)
+        Ef = np.where(fit_rows[:, None], E, 0.0)
+        XtE = X.T @ Ef
+        G = np.block([[G0, XtE], [XtE.T, Ef.T @ Ef]])
+        th = bounded_lsq(lambda: np.column_stack([X, E])[fit_rows], yf, lba, uba, penalty,
+                         gram=(G, np.r_[b0, Ef.T @ y_rows]), n_rows=nfit)
+        return th, E
 
-    theta, pred = solve(X, 0)
+    theta, E = solve(None)
     gains = None
     if creep:
         for _ in range(_CREEP_ITERATIONS):
@@ -261,13 +276,48 @@ def fit_class(cols: Columns, y_rows, kind, size, creep, sign, fit_rows, offset_c
                 am = math.exp(-sample_time * cols.step / tau)
                 # from the fixed point on the first row (the actuator rested in its initial state)
                 Z.append(scipy.signal.lfilter([1 - am], [1, -am], dh, zi=[am * dh[0]])[0])
-            th, pred = solve(np.column_stack([X, np.column_stack(Z)]), len(CREEP_TAUS))
+            th, E = solve(np.column_stack(Z))
             theta, gains = th[:ncore], th[ncore:ncore + len(CREEP_TAUS)]
             if offset_col is not None:
                 theta = np.r_[theta, th[-1]]
         gains = [float(g) for g in gains]
+    else:
+        th = theta
+    pred = X @ th[:ncore] + (E @ th[ncore:] if E is not None else 0.0)
     offset = float(theta[-1]) if offset_col is not None else 0.0
     return make(theta, gains), offset, pred
+
+
+def _gram(cols, key, X, y_rows, fit_rows, reference=None):
+    """(X_f' X_f, X_f' y_f) of the columns X on the rows ``fit_rows``, kept in ``cols`` under ``key`` per
+    set of rows. Computed from one already there when it can be: on a subset of these rows, only the
+    rows added (the refit on every excitation row after the held-out fit); from ``reference`` (Columns
+    of another initial state) on the same rows, only the rows whose columns differ (the head of the log
+    before the operators forget their initial state): G = G_ref - H_ref' H_ref + H' H. The same sums to
+    rounding, in another order."""
+    grams = cols._cache.setdefault(key, [])
+    for mask, X0, G, b in grams:
+        if X0 is X and np.array_equal(mask, fit_rows):
+            return G, b
+    G = b = None
+    for mask, X0, G1, b1 in grams:
+        if X0 is X and not np.any(mask & ~fit_rows):  # a subset of the rows: add the others
+            add = fit_rows & ~mask
+            Xa = X[add]
+            G, b = G1 + Xa.T @ Xa, b1 + Xa.T @ y_rows[add]
+            break
+    if G is None and reference is not None:
+        for mask, Xr, G1, b1 in reference._cache.get(key, []):
+            if Xr.shape == X.shape and np.array_equal(mask, fit_rows):
+                head = fit_rows & np.any(X != Xr, axis=1)
+                H, Hr, yh = X[head], Xr[head], y_rows[head]
+                G, b = G1 - Hr.T @ Hr + H.T @ H, b1 - Hr.T @ yh + H.T @ yh
+                break
+    if G is None:
+        Xf = X[fit_rows]
+        G, b = Xf.T @ Xf, Xf.T @ y_rows[fit_rows]
+    grams.append((fit_rows.copy(), X, G, b))
+    return G, b
 
 
 def _clean(w, sign):

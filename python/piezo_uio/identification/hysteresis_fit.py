@@ -483,8 +483,9 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
             if not (w != v and cost(w) < cost(v)):
                 break
             v = w
-            cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=cols)
-            params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
+            cols, before = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=cols), cols
+            params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts,
+                                       reference=before)
     e = model_error(params, off)[exc]
     g0 = float(gamma_from(params, ts, u[:1], v)[0])
     return HysteresisFit(params=params, name=chosen["class"], size=chosen["size"], offset=off, sign=sign,
