@@ -49,7 +49,7 @@ def test_compiled_operator_is_the_numpy_one(kind, creep, v):
     ref = start_operator(p, TS, v, float(u[0])).run(u)
     g = gamma_from(p, TS, u, v)
     assert np.max(np.abs(g - ref)) < TOL_UM
-    if v != 0.0:  # (the state matters: not the demagnetised start's output)
+    if v != 0.0:  # the state matters: outputs apart from the demagnetised start's by > 1e-3 um (measured > 1 um)
         assert np.max(np.abs(ref - start_operator(p, TS, 0.0, float(u[0])).run(u))) > 1e-3
     # D at rest on the first sample, at rows: one compiled pass
     b, a = [1e-3, 2e-3], [1.0, -1.9, 0.903]
@@ -155,7 +155,7 @@ def test_fit_class_solves_are_the_plain_least_squares(kind, size, creep, offset)
     assert (off != 0.0) == offset
     if offset:
         assert abs(off - th[-1]) < 1e-9 * scale
-    if creep:
+    if creep:  # creep gains (relative, <= 0.25) to 1e-8 (measured ~1e-12)
         np.testing.assert_allclose(params.creep.gains, th[-3 - int(offset):len(th) - int(offset)], atol=1e-8)
 
 
@@ -171,6 +171,7 @@ def test_gram_from_a_subset_and_from_a_reference_state():
     assert _gram(cols, key, X, yr, fit_rows)[0] is G1  # kept per set of rows
     every = np.ones_like(fit_rows)
     G2, b2 = _gram(cols, key, X, yr, every)  # from the subset: only the held-out rows added
+    # (the same sums in another order: 1e-12 relative, measured ~1e-15)
     for got, want in zip((G2, b2), direct(X, every)):
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
     # another initial state (an excursion to -4 V): only the head rows differ
@@ -192,6 +193,6 @@ def test_bounded_lsq_rows_as_a_callable():
     lb, ub = np.array([0, 0, -np.inf, 0, -np.inf]), np.full(5, np.inf)
     want = bounded_lsq(X, y, lb, ub)
     got = bounded_lsq(lambda: X, y, lb, ub, gram=(X.T @ X, X.T @ y), n_rows=200)
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)  # the same Gram: the same solve (weights ~1)
     with pytest.raises(ValueError, match="n_rows"):
         bounded_lsq(lambda: X, y, lb, ub)
