@@ -37,7 +37,8 @@ compliance s_ii:
 * **held-out selection**: the excitation is cut at its turning points (monotone runs of u after the
   rest; held steps belong to the run they end); every third run, from the second, is held out of the
   fit (every second when that is less than a quarter of the excitation samples). Every candidate is
-  scored on the model it returns (its operator run over the log from the initial state, through D),
+  scored on the model it returns (its operator run over the log from the initial state, through D:
+  the runtime's compiled operator, :func:`piezo_uio.hysteresis.initial_state.gamma_rows`),
   on the held-out excitation rows; with a compliance s_ii the table also gives the error in mN (error
   in um / s_ii: at null force that is the force error no observer can remove). The smallest held-out
   RMS wins; a larger candidate must beat a smaller one by 2 %; a candidate with a creep gain on its
