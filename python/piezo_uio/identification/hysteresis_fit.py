@@ -37,7 +37,8 @@ compliance s_ii:
 * **held-out selection**: the excitation is cut at its turning points (monotone runs of u after the
   rest; held steps belong to the run they end); every third run, from the second, is held out of the
   fit (every second when that is less than a quarter of the excitation samples). Every candidate is
-  scored on the model it returns (its operator run over the log from the initial state, through D),
+  scored on the model it returns (its operator run over the log from the initial state, through D:
+  the runtime's compiled operator, :func:`piezo_uio.hysteresis.initial_state.gamma_rows`),
   on the held-out excitation rows; with a compliance s_ii the table also gives the error in mN (error
   in um / s_ii: at null force that is the force error no observer can remove). The smallest held-out
   RMS wins; a larger candidate must beat a smaller one by 2 %; a candidate with a creep gain on its
@@ -58,7 +59,7 @@ import scipy.optimize
 import scipy.signal
 
 from piezo_uio.errors import PiezoUIOError
-from piezo_uio.hysteresis.initial_state import at_rest_filter, excursion, gamma_from, settle_samples
+from piezo_uio.hysteresis.initial_state import at_rest_filter, excursion, gamma_from, gamma_rows, settle_samples
 from piezo_uio.identification.excitation import MIN_REST_SAMPLES
 from piezo_uio.identification.hysteresis_columns import (
     CREEP_MAX_GAIN,
@@ -431,8 +432,14 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
     cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=base)
     scale = compliance if compliance is not None else None
 
+    def model_rows(params, w):
+        """The model's displacement at the rows from the state of the excursion w (D[Gamma], no offset)."""
+        if callable(dyn):
+            return model_filter(gamma_from(params, ts, u, w))[rows]
+        return gamma_rows(params, ts, u, w, dyn, rows)
+
     def model_error(params, off):
-        return model_filter(gamma_from(params, ts, u, v))[rows] + off - yr
+        return model_rows(params, v) + off - yr
 
     table = []
     for name in classes:
@@ -466,7 +473,7 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
         predict = [None]
 
         def cost(w):
-            p = predict[0](w) if predict[0] is not None else model_filter(gamma_from(params, ts, u, w))[rows]
+            p = predict[0](w) if predict[0] is not None else model_rows(params, w)
             e = p + off - yr
             return float(np.mean(e[exc] ** 2)) + (float(np.mean(e[rest_rows] ** 2)) if rest_rows.any() else 0.0)
 
@@ -477,8 +484,9 @@ def fit_hysteresis(u, y, sample_time: float, classes=None, *, dynamics=None, com
             if not (w != v and cost(w) < cost(v)):
                 break
             v = w
-            cols = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=cols)
-            params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts)
+            cols, before = Columns(u, _prefix(float(u[0]), v, hold), dyn, ts, rows, thresholds, reference=cols), cols
+            params, off, _ = fit_class(cols, yr, kind, chosen["size"], creep, sign, exc, offset_col, ts,
+                                       reference=before)
     e = model_error(params, off)[exc]
     g0 = float(gamma_from(params, ts, u[:1], v)[0])
     return HysteresisFit(params=params, name=chosen["class"], size=chosen["size"], offset=off, sign=sign,
