@@ -13,7 +13,6 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.fft
 import scipy.optimize
-import scipy.signal
 
 from piezo_uio.errors import LogError
 from piezo_uio.identification.compliance import quasi_static
@@ -214,9 +213,11 @@ def check_sine_log(chunk, axis: str, where: str) -> dict:
 
 def _dominant_frequency(u, Ts: float) -> float:
     """The frequency [Hz] of the largest peak of the spectrum of u (its mean removed, DC left out): the
-    largest bin of an FFT of a fast length (no padding), then the largest of _ZOOM_POINTS frequencies
-    over +-1 bin around it (a zoom FFT, scipy.signal.zoom_fft: 1/16 of a bin, as a zero-padded FFT of 16
-    times the length would give, at a tenth of its cost on a 1 M-sample log)."""
+    largest bin of an FFT of a fast length (no padding), then the largest of _ZOOM_POINTS frequencies over +-1 bin around it (1/16 of a bin apart, as a zero-padded
+    FFT of 16 times the length would give), the spectrum there evaluated on sums of blocks of samples
+    short against its period (phase error <= 2 pi 1e-3 / 2; the same peak as the full sum on the
+    recommended logs and on random sines; for a quasi-static peak a hundredth of the cost of the padded
+    FFT)."""
     x = u - np.mean(u)
     n = scipy.fft.next_fast_len(max(x.size, 2), real=True)
     spec = np.abs(scipy.fft.rfft(x, n, workers=1))
@@ -224,8 +225,13 @@ def _dominant_frequency(u, Ts: float) -> float:
         return 0.0
     k = int(np.argmax(spec[1:]) + 1)
     lo, hi = (k - 1) / (n * Ts), (k + 1) / (n * Ts)
-    zoom = np.abs(scipy.signal.zoom_fft(x, [lo, hi], m=_ZOOM_POINTS, fs=1.0 / Ts, endpoint=True))
-    return float(lo + (hi - lo) * int(np.argmax(zoom)) / (_ZOOM_POINTS - 1)) if hi > lo else 0.0
+    m = max(1, int(1e-3 / (hi * Ts)))  # samples per block: hi * m * Ts <= 1e-3 periods
+    nb = x.size // m
+    sums = np.r_[x[:nb * m].reshape(nb, m).sum(axis=1), x[nb * m:]]
+    t = np.r_[(np.arange(nb) * m + 0.5 * (m - 1)), np.arange(nb * m, x.size)] * Ts
+    freqs = np.linspace(lo, hi, _ZOOM_POINTS)
+    mag = [abs(np.exp(-2j * np.pi * f * t) @ sums) for f in freqs]
+    return float(freqs[int(np.argmax(mag))])
 
 
 _ZOOM_POINTS = 33  #: frequencies of the zoom over +-1 bin of the spectrum's peak (1/16 of a bin apart)
