@@ -90,9 +90,9 @@ RECOMMENDED = {"sine_amplitude": 7.0, "sine_frequency": 0.1, "sine_periods": 5.0
 
 @pytest.fixture(scope="module", params=["quick", pytest.param("full", marks=pytest.mark.slow)])
 def e2e(request, tmp_path_factory):
-    """end_to_end on the lab plant, twice: "full" is the default pipeline, identify's search over every
-    hysteresis class included (the everett + creep fits alone take minutes on 2 cores: marked slow,
-    run by ``pytest --full``, which .ci/run does); "quick" (the default ``pytest``) is the same
+    """end_to_end on the lab plant, twice: "full" is the default pipeline on the recommended profiles,
+    identify's search over every hysteresis class included (about two minutes with the simulation of
+    the logs on 2 cores: marked slow, run by ``pytest --full``); "quick" (the default ``pytest``) is the same
     end_to_end with identify restricted to QUICK_CLASSES and D(s) order 3, and shorter quasi-static
     logs (2 Hz, 2 periods, 0.1 s holds: 10 monotone runs, still a held-out selection; the step, push and validation
     logs are the same samples as the full run's), which proves the same pipeline (logs, identify,
