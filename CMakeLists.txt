@@ -92,7 +92,8 @@ if(SKBUILD)
   # -------------------------------------------------------------------------------------------------
   find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE bindings/module.cpp bindings/estimation.cpp bindings/log_kernels.cpp)
+  pybind11_add_module(_core MODULE bindings/module.cpp bindings/estimation.cpp bindings/log_kernels.cpp
+                      bindings/fit_kernels.cpp)
   target_link_libraries(_core PRIVATE piezo_uio::piezo_uio)
   target_compile_definitions(_core PRIVATE PIEZO_UIO_VERSION="${PROJECT_VERSION}")
   # The module is compiled on the machine that installs it (pip install .): use its vector unit (the

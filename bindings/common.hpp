@@ -18,6 +18,8 @@ namespace py = pybind11;
 void init_estimation(py::module_& m);
 //! Defines the log kernels (CSV parse and format, block summary, error sums) in m.
 void init_log_kernels(py::module_& m);
+//! Defines the fit kernels (the hysteresis fit's regressor columns through D, at decimated rows) in m.
+void init_fit_kernels(py::module_& m);
 
 //! C-contiguous float64 input (converted when needed).
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;

@@ -159,88 +159,6 @@ py::array_t<double> play_outputs(const Array& u, const Array& r, const Array& s0
 }
 
 // ------------------------------------------------------------------------------------------------
-// The moving part of the everett fit's regressor columns (piezo_uio.hysteresis.everett.everett_cell_columns):
-// per sample k the cell fractions of E(a[k], b[k]) times sign[k] (cells in numpy's tril_indices order:
-// s_i(a) r_j(b) off the diagonal, max(s_i(a) + r_i(b) - 1, 0)^2 on it), each passed through the filter
-// (b, a) from rest (scipy.signal.lfilter's direct form II transposed, a[0] = 1) and taken at the rows.
-// No fused multiply-add here (-march=native allows it): the filter gives scipy's numbers bit for bit.
-#if defined(__GNUC__) && !defined(__clang__)
-__attribute__((optimize("fp-contract=off")))
-#endif
-py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const Array& sg, const Array& edges,
-                                           const Array& fb, const Array& fa, const py::array_t<int64_t>& rows) {
-  const py::ssize_t n = A.shape(0);
-  if (A.ndim() != 1 || B.ndim() != 1 || sg.ndim() != 1 || B.shape(0) != n || sg.shape(0) != n)
-    throw py::value_error("everett_moving_columns: a, b, sign must be 1-D arrays of one length");
-  if (edges.ndim() != 1 || edges.shape(0) < 2) throw py::value_error("everett_moving_columns: edges must have >= 2 values");
-  if (fb.ndim() != 1 || fa.ndim() != 1 || fa.shape(0) < 1 || fb.shape(0) < 1)
-    throw py::value_error("everett_moving_columns: the filter needs b and a (1-D, a[0] = 1)");
-  const int N = static_cast<int>(edges.shape(0) - 1);
-  const int ncell = N * (N + 1) / 2;
-  const py::ssize_t nr = rows.shape(0);
-  const int64_t* rr = rows.data();
-  for (py::ssize_t q = 0; q < nr; ++q)
-    if (rr[q] < 0 || rr[q] >= n || (q && rr[q] <= rr[q - 1]))
-      throw py::value_error("everett_moving_columns: rows must be increasing sample indices");
-  const int order = static_cast<int>(std::max(fb.shape(0), fa.shape(0))) - 1;
-  std::vector<double> b(order + 1, 0.0), a(order + 1, 0.0);
-  for (py::ssize_t i = 0; i < fb.shape(0); ++i) b[i] = fb.data()[i] / fa.data()[0];
-  for (py::ssize_t i = 0; i < fa.shape(0); ++i) a[i] = fa.data()[i] / fa.data()[0];
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#endif
-  py::array_t<double> out({nr, static_cast<py::ssize_t>(ncell)});
-  double* o = out.mutable_data();
-  const double* e = edges.data();
-  const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
-  {
-    py::gil_scoped_release release;
-    // filter states by delay, then cell (z[m * ncell + c]): the update runs across the cells (vectorised)
-    std::vector<double> h(N), S(N), R(N), x(ncell), y(ncell), z(static_cast<size_t>(ncell) * std::max(order, 1), 0.0);
-    for (int i = 0; i < N; ++i) h[i] = e[i + 1] - e[i];
-    py::ssize_t next = 0;
-    for (py::ssize_t k = 0; k < n && next < nr; ++k) {
-      const double ak = std::min(std::max(pa[k], e[0]), e[N]), bk = std::min(std::max(pb[k], e[0]), e[N]);
-      const double sk = ps[k];
-      for (int i = 0; i < N; ++i) {
-        S[i] = std::min(std::max((ak - e[i]) / h[i], 0.0), 1.0);
-        R[i] = std::min(std::max((e[i + 1] - bk) / h[i], 0.0), 1.0);
-      }
-      int q = 0;
-      for (int i = 0; i < N; ++i) {
-        const double si = S[i] * sk;
-        for (int j = 0; j < i; ++j) x[q + j] = si * R[j];
-        q += i;
-        const double d = std::max(S[i] + R[i] - 1.0, 0.0);
-        x[q++] = d * d * sk;
-      }
-      double* __restrict yy = y.data();
-      const double* __restrict xx = x.data();
-      if (order == 0) {
-        for (int c = 0; c < ncell; ++c) yy[c] = b[0] * xx[c];
-      } else {
-        double* __restrict z0 = z.data();
-        for (int c = 0; c < ncell; ++c) yy[c] = z0[c] + b[0] * xx[c];
-        for (int m = 0; m < order - 1; ++m) {
-          double* __restrict zm = z.data() + static_cast<size_t>(m) * ncell;
-          const double* __restrict zn = zm + ncell;
-          const double bm = b[m + 1], am = a[m + 1];
-          for (int c = 0; c < ncell; ++c) zm[c] = zn[c] + bm * xx[c] - am * yy[c];
-        }
-        double* __restrict zl = z.data() + static_cast<size_t>(order - 1) * ncell;
-        const double bl = b[order], al = a[order];
-        for (int c = 0; c < ncell; ++c) zl[c] = bl * xx[c] - al * yy[c];
-      }
-      if (rr[next] == k) {
-        std::copy(y.begin(), y.end(), o + next * ncell);
-        ++next;
-      }
-    }
-  }
-  return out;
-}
-
-// ------------------------------------------------------------------------------------------------
 using PIdyn = pu::DynamicPI<double>;
 
 PIdyn make_pi(const Eigen::VectorXd& thresholds, const Eigen::VectorXd& weights) {
@@ -546,11 +464,6 @@ void init_estimation(py::module_& m) {
   m.def("play_outputs", &play_outputs, py::arg("u"), py::arg("thresholds"), py::arg("initial"),
         "Play outputs (N, n) of Eq. 6 for u (N,), thresholds (n,) from the states initial (n,); a non-finite\n"
         "u[k] holds every play (bit for bit piezo_uio.hysteresis.play.play_outputs's scan).");
-
-  m.def("everett_moving_columns", &everett_moving_columns, py::arg("a"), py::arg("b"), py::arg("sign"),
-        py::arg("edges"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"),
-        "The moving part of the everett fit's columns: sign[k] times the cell fractions of E(a[k], b[k])\n"
-        "(cells in numpy's tril_indices order), each through the filter (b, a) from rest, at the rows.");
 
   m.def("InversePrandtlIshlinskii",
         [](const Eigen::VectorXd& thresholds, const Eigen::VectorXd& weights) { return inverse_of(make_pi(thresholds, weights)); },

@@ -9,4 +9,5 @@ PYBIND11_MODULE(_core, m) {
   m.attr("__version__") = PIEZO_UIO_VERSION;
   piezo_uio_bindings::init_estimation(m);
   piezo_uio_bindings::init_log_kernels(m);
+  piezo_uio_bindings::init_fit_kernels(m);
 }

@@ -1,0 +1,459 @@
+// piezo_uio._core, fit kernels: the regressor columns of the hysteresis fit
+// (piezo_uio.identification.hysteresis_columns.Columns) computed in C++: every column is the output of one
+// operator (a play, an everett cell fraction) through the linear filter D = (b, a), taken at the decimated
+// rows only.
+//
+// The block jump. D as a state space (A, B, C, D) of order n: z[k+1] = A z[k] + B x[k], y[k] = C z[k] + D x[k].
+// A column whose input x holds the value c for g samples is advanced in one jump,
+//   z[k+g] = A^g z[k] + (sum_{i<g} A^i B) c,
+// with (A^g, sum A^i B) computed once per block length (<= kMaxBlock). Between two output rows only a few
+// columns' inputs move (the plays engaged with the input, the cells in the row / column of the moving
+// end's cell); those are stepped sample by sample, every other column jumps: per block ~columns x n^2 +
+// moving columns x g x n^2 operations instead of columns x g x 2n.
+// The state space is D's modal form (real 2 x 2 blocks per pole pair; |A^g| <= 1): the direct form II
+// transposed of scipy.signal.lfilter is ill conditioned for lightly damped poles near 1 (its A^g has
+// entries ~1e3 for order 5 at |p| = 0.9989), and a jump in it loses ~1e-10; the modal form's jumps keep
+// the columns within ~1e-12 of an extended-precision filter (lfilter's own error is of that size). The
+// numbers are lfilter's to rounding, not bit for bit (except for D = b_0, order 0).
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+#include <Eigen/SVD>
+
+#include "common.hpp"
+
+#include <algorithm>
+#include <complex>
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace piezo_uio_bindings {
+namespace {
+
+constexpr int kMaxBlock = 64;  //!< longest block of samples advanced by one jump (longer gaps: several)
+constexpr double kMaxJumpGain = 1e3;  //!< largest entry of A^g allowed in a jump (see BlockFilter)
+constexpr double kMaxModalCondition = 1e6;  //!< the modal form only when its eigenvectors are this well conditioned
+
+//! D = (b, a) as a state space (A, B, C, D) for the block jump: the modal (real block-diagonal) form
+//! when D's poles are distinct (the eigenvectors of the DF2T's companion matrix well conditioned), else the
+//! DF2T itself; the jump matrices per block length.
+class BlockFilter {
+ public:
+  BlockFilter(const Array& fb, const Array& fa, const char* where) {
+    if (fb.ndim() != 1 || fa.ndim() != 1 || fa.shape(0) < 1 || fb.shape(0) < 1 || !(fa.data()[0] != 0.0))
+      throw py::value_error(std::string(where) + ": the filter needs b and a (1-D, a[0] != 0)");
+    n_ = static_cast<int>(std::max(fb.shape(0), fa.shape(0))) - 1;
+    Eigen::VectorXd b = Eigen::VectorXd::Zero(n_ + 1), a = Eigen::VectorXd::Zero(n_ + 1);
+    for (py::ssize_t i = 0; i < fb.shape(0); ++i) b[i] = fb.data()[i] / fa.data()[0];
+    for (py::ssize_t i = 0; i < fa.shape(0); ++i) a[i] = fa.data()[i] / fa.data()[0];
+    if (!b.allFinite() || !a.allFinite())
+      throw py::value_error(std::string(where) + ": the filter's coefficients must be finite");
+    d_ = b[0];
+    // the DF2T: z[k+1] = A z[k] + B x[k], y = z_0 + b_0 x; A = [-a_{1..n} | I over 0], B_m = b_{m+1} - a_{m+1} b_0
+    A_ = Eigen::MatrixXd::Zero(n_, n_);
+    B_ = Eigen::VectorXd::Zero(n_);
+    C_ = Eigen::VectorXd::Zero(n_);
+    for (int m = 0; m < n_; ++m) {
+      A_(m, 0) = -a[m + 1];
+      if (m + 1 < n_) A_(m, m + 1) = 1.0;
+      B_[m] = b[m + 1] - a[m + 1] * b[0];
+    }
+    if (n_ > 0) C_[0] = 1.0;
+    if (n_ > 1) to_modal();
+    // the jump matrices of every block length up to the longest whose A^g stays small (a jump's rounding
+    // is that of its entries; the modal form has |A^g| <= 1 for a stable D; the DF2T of a D with repeated
+    // poles can grow a lot over a few samples: it is then stepped in shorter blocks, down to one sample)
+    const int w = n_ * n_ + n_;
+    jumps_.assign(static_cast<size_t>(kMaxBlock + 1) * w, 0.0);
+    Eigen::MatrixXd P = Eigen::MatrixXd::Identity(n_, n_);
+    Eigen::VectorXd q = Eigen::VectorXd::Zero(n_);
+    max_block_ = n_ == 0 ? kMaxBlock : 1;
+    for (int g = 1; g <= kMaxBlock && n_ > 0; ++g) {
+      q = (A_ * q + B_).eval();  // sum_{i<g} A^i B
+      P = (A_ * P).eval();       // A^g
+      if (!(P.cwiseAbs().maxCoeff() <= kMaxJumpGain) && g > 1) break;
+      double* J = jumps_.data() + static_cast<size_t>(g) * w;
+      for (int m = 0; m < n_; ++m)
+        for (int l = 0; l < n_; ++l) J[m * n_ + l] = P(m, l);
+      for (int m = 0; m < n_; ++m) J[n_ * n_ + m] = q[m];
+      max_block_ = g;
+    }
+    a_.resize(static_cast<size_t>(n_) * n_);
+    for (int m = 0; m < n_; ++m)
+      for (int l = 0; l < n_; ++l) a_[m * n_ + l] = A_(m, l);
+    b_.assign(B_.data(), B_.data() + n_);
+    c_.assign(C_.data(), C_.data() + n_);
+  }
+
+  int order() const { return n_; }
+  //! The longest block advanced by one jump.
+  int max_block() const { return max_block_; }
+  //! True when the state space is the modal form (false: the DF2T).
+  bool modal() const { return modal_; }
+
+  //! One sample of a column with state z (n values): z <- A z + B x; tmp: n values.
+  void step(double* z, double x, double* tmp) const {
+    for (int m = 0; m < n_; ++m) {
+      double s = b_[m] * x;
+      const double* am = a_.data() + m * n_;
+      for (int l = 0; l < n_; ++l) s += am[l] * z[l];
+      tmp[m] = s;
+    }
+    std::copy(tmp, tmp + n_, z);
+  }
+  //! The output C z + D x.
+  double output(const double* z, double x) const {
+    double y = d_ * x;
+    for (int m = 0; m < n_; ++m) y += c_[m] * z[m];
+    return y;
+  }
+
+  //! z <- A^g z + (sum_{i<g} A^i B) x, 1 <= g <= max_block(); tmp: n values.
+  void jump(double* z, double x, int g, double* tmp) const {
+    const double* P = jumps_.data() + static_cast<size_t>(g) * (n_ * n_ + n_);
+    const double* Q = P + n_ * n_;
+    for (int m = 0; m < n_; ++m) {
+      double s = Q[m] * x;
+      for (int l = 0; l < n_; ++l) s += P[m * n_ + l] * z[l];
+      tmp[m] = s;
+    }
+    std::copy(tmp, tmp + n_, z);
+  }
+
+ private:
+  //! (A, B, C) <- (M, T^-1 B, C T) with A T = T M, M block diagonal: sigma for a real pole, [[sigma, omega],
+  //! [-omega, sigma]] for a pair sigma +- i omega (T's columns: the eigenvectors, real and imaginary parts).
+  //! Kept as the DF2T when the poles are not distinct enough (T ill conditioned).
+  void to_modal() {
+    Eigen::EigenSolver<Eigen::MatrixXd> es(A_);
+    if (es.info() != Eigen::Success) return;
+    const Eigen::VectorXcd lam = es.eigenvalues();
+    const Eigen::MatrixXcd V = es.eigenvectors();
+    Eigen::MatrixXd T(n_, n_), M = Eigen::MatrixXd::Zero(n_, n_);
+    for (int k = 0; k < n_; ++k) {
+      if (lam[k].imag() == 0.0) {
+        T.col(k) = V.col(k).real();
+        M(k, k) = lam[k].real();
+        continue;
+      }
+      if (k + 1 >= n_ || lam[k + 1] != std::conj(lam[k])) return;
+      T.col(k) = V.col(k).real();
+      T.col(k + 1) = V.col(k).imag();
+      M(k, k) = M(k + 1, k + 1) = lam[k].real();
+      M(k, k + 1) = lam[k].imag();
+      M(k + 1, k) = -lam[k].imag();
+      ++k;
+    }
+    Eigen::JacobiSVD<Eigen::MatrixXd> svd(T);
+    const Eigen::VectorXd sv = svd.singularValues();
+    if (!(sv[n_ - 1] > 0.0) || !(sv[0] / sv[n_ - 1] <= kMaxModalCondition)) return;
+    const Eigen::PartialPivLU<Eigen::MatrixXd> lu(T);
+    const Eigen::VectorXd Bm = lu.solve(B_);
+    const Eigen::VectorXd Cm = (C_.transpose() * T).transpose();
+    if (!Bm.allFinite() || !Cm.allFinite()) return;
+    A_ = M, B_ = Bm, C_ = Cm, modal_ = true;
+  }
+
+  int n_ = 0, max_block_ = 1;
+  bool modal_ = false;
+  double d_ = 0.0;
+  Eigen::MatrixXd A_;
+  Eigen::VectorXd B_, C_;
+  std::vector<double> a_, b_, c_, jumps_;
+};
+
+const int64_t* checked_rows(const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& rows,
+                            py::ssize_t n, const char* where) {
+  if (rows.ndim() != 1) throw py::value_error(std::string(where) + ": rows must be a 1-D array");
+  const int64_t* rr = rows.data();
+  for (py::ssize_t q = 0; q < rows.shape(0); ++q)
+    if (rr[q] < 0 || rr[q] >= n || (q && rr[q] <= rr[q - 1]))
+      throw py::value_error(std::string(where) + ": rows must be increasing sample indices of the input");
+  return rr;
+}
+
+using Rows = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
+
+// ------------------------------------------------------------------------------------------------
+// The moving part of the everett fit's regressor columns (piezo_uio.hysteresis.everett.everett_cell_columns):
+// per sample k the cell fractions of E(a[k], b[k]) times sign[k] (cells in numpy's tril_indices order:
+// s_i(a) r_j(b) off the diagonal, max(s_i(a) + r_i(b) - 1, 0)^2 on it; s_i(a) = clip((a - e_i) / h_i, 0, 1),
+// r_j(b) = clip((e_{j+1} - b) / h_j, 0, 1)), each through the filter (b, a) from rest, at the rows.
+// Over a block of samples with one sign, s_i moves only where [min a, max a] meets cell i's interval and r_j
+// where [min b, max b] meets cell j's (monotone in a, b): the cells of those rows / columns are stepped,
+// the others (their fraction held) jump.
+class EverettFractions {
+ public:
+  EverettFractions(const double* e, int N) : e_(e), N_(N), h_(N), S_(N), R_(N) {
+    for (int i = 0; i < N; ++i) h_[i] = e[i + 1] - e[i];
+  }
+  double clip_edges(double v) const { return std::min(std::max(v, e_[0]), e_[N_]); }
+  double s(int i, double a) const { return std::min(std::max((a - e_[i]) / h_[i], 0.0), 1.0); }
+  double r(int j, double b) const { return std::min(std::max((e_[j + 1] - b) / h_[j], 0.0), 1.0); }
+  //! S_, R_ at (a, b) (clipped already)
+  void set(double a, double b) {
+    for (int i = 0; i < N_; ++i) {
+      S_[i] = s(i, a);
+      R_[i] = r(i, b);
+    }
+  }
+  //! The fraction of cell (i, j) from S_, R_, times the sign.
+  double cell(int i, int j, double sk) const {
+    if (j < i) return S_[i] * sk * R_[j];
+    const double d = std::max(S_[i] + R_[i] - 1.0, 0.0);
+    return d * d * sk;
+  }
+  void all(double sk, double* x) const {
+    int q = 0;
+    for (int i = 0; i < N_; ++i) {
+      const double si = S_[i] * sk;
+      for (int j = 0; j < i; ++j) x[q + j] = si * R_[j];
+      q += i;
+      const double d = std::max(S_[i] + R_[i] - 1.0, 0.0);
+      x[q++] = d * d * sk;
+    }
+  }
+  std::vector<double>& S() { return S_; }
+  std::vector<double>& R() { return R_; }
+
+ private:
+  const double* e_;
+  int N_;
+  std::vector<double> h_, S_, R_;
+};
+
+py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const Array& sg, const Array& edges,
+                                           const Array& fb, const Array& fa, const Rows& rows) {
+  const char* where = "everett_moving_columns";
+  const py::ssize_t n = A.shape(0);
+  if (A.ndim() != 1 || B.ndim() != 1 || sg.ndim() != 1 || B.shape(0) != n || sg.shape(0) != n)
+    throw py::value_error("everett_moving_columns: a, b, sign must be 1-D arrays of one length");
+  if (edges.ndim() != 1 || edges.shape(0) < 2) throw py::value_error("everett_moving_columns: edges must have >= 2 values");
+  BlockFilter F(fb, fa, where);
+  const int64_t* rr = checked_rows(rows, n, where);
+  const int N = static_cast<int>(edges.shape(0) - 1);
+  const int ncell = N * (N + 1) / 2;
+  const py::ssize_t nr = rows.shape(0);
+  py::array_t<double> out({nr, static_cast<py::ssize_t>(ncell)});
+  double* o = out.mutable_data();
+  const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
+  {
+    py::gil_scoped_release release;
+    EverettFractions fr(edges.data(), N);
+    const int ord = F.order();
+    std::vector<double> x(ncell), z(static_cast<size_t>(ncell) * std::max(ord, 1), 0.0), tmp(std::max(ord, 1));
+    std::vector<int> cell_i(ncell), cell_j(ncell), rowstart(N + 1);
+    for (int i = 0, q = 0; i < N; ++i) {
+      rowstart[i] = q;
+      for (int j = 0; j <= i; ++j, ++q) cell_i[q] = i, cell_j[q] = j;
+    }
+    std::vector<char> moving(ncell, 0);
+    std::vector<int> list, vs, vr;
+    list.reserve(ncell);
+    auto at = [&](py::ssize_t k) {  // S, R and the fractions x at sample k
+      fr.set(fr.clip_edges(pa[k]), fr.clip_edges(pb[k]));
+      fr.all(ps[k], x.data());
+    };
+    auto emit = [&](py::ssize_t q) {  // output row q (x at its sample)
+      double* oq = o + q * ncell;
+      if (ord == 0) {
+        for (int c = 0; c < ncell; ++c) oq[c] = F.output(nullptr, x[c]);
+      } else {
+        for (int c = 0; c < ncell; ++c) oq[c] = F.output(&z[static_cast<size_t>(c) * ord], x[c]);
+      }
+    };
+    py::ssize_t cur = 0;  // x holds the fractions at sample cur; z the state before cur
+    if (nr) at(0);
+    for (py::ssize_t q = 0; q < nr; ++q) {
+      const py::ssize_t target = rr[q];
+      while (ord > 0 && cur < target) {
+        // block: the inputs of samples cur .. end-1 (one sign, <= kMaxBlock samples)
+        py::ssize_t end = std::min<py::ssize_t>(target, cur + F.max_block());
+        const double s0 = ps[cur];
+        double amin = fr.clip_edges(pa[cur]), amax = amin, bmin = fr.clip_edges(pb[cur]), bmax = bmin;
+        for (py::ssize_t k = cur + 1; k < end; ++k) {
+          if (ps[k] != s0) {
+            end = k;
+            break;
+          }
+          const double ak = fr.clip_edges(pa[k]), bk = fr.clip_edges(pb[k]);
+          amin = std::min(amin, ak), amax = std::max(amax, ak);
+          bmin = std::min(bmin, bk), bmax = std::max(bmax, bk);
+        }
+        const int g = static_cast<int>(end - cur);
+        // the moving cells: rows i whose s_i moves (and r_j not 0 throughout), columns j whose r_j moves
+        // (and s_i not 0 throughout), and their diagonal cells
+        list.clear();
+        vs.clear();
+        vr.clear();
+        if (g > 1 && s0 != 0.0) {
+          auto mark = [&](int c) {
+            if (!moving[c]) moving[c] = 1, list.push_back(c);
+          };
+          for (int i = 0; i < N; ++i) {
+            const bool si = fr.s(i, amin) != fr.s(i, amax), ri = fr.r(i, bmin) != fr.r(i, bmax);
+            if (si) vs.push_back(i);
+            if (ri) vr.push_back(i);
+            if (si || ri) mark(rowstart[i] + i);
+          }
+          for (int i : vs)
+            for (int j = 0; j < i; ++j)
+              if (fr.r(j, bmin) > 0.0) mark(rowstart[i] + j);
+          for (int j : vr)
+            for (int i = j + 1; i < N; ++i)
+              if (fr.s(i, amax) > 0.0) mark(rowstart[i] + j);
+        }
+        // step the moving cells sample by sample (their states from before the block)
+        if (!list.empty()) {
+          std::vector<double>& S = fr.S();
+          std::vector<double>& R = fr.R();
+          for (py::ssize_t k = cur; k < end; ++k) {
+            const double ak = fr.clip_edges(pa[k]), bk = fr.clip_edges(pb[k]);
+            for (int i : vs) S[i] = fr.s(i, ak);
+            for (int j : vr) R[j] = fr.r(j, bk);
+            for (int c : list) F.step(&z[static_cast<size_t>(c) * ord], fr.cell(cell_i[c], cell_j[c], s0), tmp.data());
+          }
+        }
+        // the others jump with the fraction they hold (x at cur)
+        for (int c = 0; c < ncell; ++c)
+          if (!moving[c]) F.jump(&z[static_cast<size_t>(c) * ord], x[c], g, tmp.data());
+        for (int c : list) moving[c] = 0;
+        cur = end;
+        at(cur);
+      }
+      if (ord == 0 && cur != target) cur = target, at(cur);
+      emit(q);
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
+// The PI columns: the play outputs s_i (Eq. 6, from the states initial; a non-finite u holds every play)
+// each through the filter (b, a) from rest, at the rows. A play holds its state over a block when every
+// input of the block lies within its band [s - r, s + r]: it jumps; the others are stepped.
+py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, const Array& fb, const Array& fa,
+                               const Rows& rows) {
+  const char* where = "pi_columns";
+  if (u.ndim() != 1) throw py::value_error("pi_columns: u must be a 1-D array");
+  if (r.ndim() != 1 || s0.ndim() != 1 || s0.shape(0) != r.shape(0))
+    throw py::value_error("pi_columns: thresholds and initial must be 1-D arrays of one length");
+  BlockFilter F(fb, fa, where);
+  const py::ssize_t n = u.shape(0), m = r.shape(0), nr = rows.shape(0);
+  const int64_t* rr = checked_rows(rows, n, where);
+  py::array_t<double> out({nr, m});
+  double* o = out.mutable_data();
+  const double* in = u.data();
+  const double* th = r.data();
+  {
+    py::gil_scoped_release release;
+    const int ord = F.order();
+    std::vector<double> s(s0.data(), s0.data() + m), z(static_cast<size_t>(m) * std::max(ord, 1), 0.0),
+        tmp(std::max(ord, 1));
+    std::vector<py::ssize_t> engaged;
+    auto advance = [&](py::ssize_t k) {  // the plays at sample k
+      const double x = in[k];
+      if (std::isfinite(x))
+        for (py::ssize_t i = 0; i < m; ++i) s[i] = std::min(std::max(s[i], x - th[i]), x + th[i]);
+    };
+    py::ssize_t cur = 0;  // s: the plays at sample cur; z: the states before cur
+    if (nr) advance(0);
+    for (py::ssize_t q = 0; q < nr; ++q) {
+      const py::ssize_t target = rr[q];
+      while (cur < target) {
+        const py::ssize_t end = ord > 0 ? std::min<py::ssize_t>(target, cur + F.max_block()) : target;
+        if (ord == 0) {
+          for (py::ssize_t k = cur + 1; k <= end; ++k) advance(k);
+          cur = end;
+          break;
+        }
+        // inputs of the block: s at cur .. end-1; the plays move at samples cur+1 .. end-1
+        double umin = INFINITY, umax = -INFINITY;
+        for (py::ssize_t k = cur + 1; k < end; ++k)
+          if (std::isfinite(in[k])) umin = std::min(umin, in[k]), umax = std::max(umax, in[k]);
+        const int g = static_cast<int>(end - cur);
+        engaged.clear();
+        for (py::ssize_t i = 0; i < m; ++i) {
+          double* zi = &z[static_cast<size_t>(i) * ord];
+          if (umin > umax || (umax - th[i] <= s[i] && s[i] <= umin + th[i])) {
+            F.jump(zi, s[i], g, tmp.data());
+          } else {
+            engaged.push_back(i);
+          }
+        }
+        for (py::ssize_t i : engaged) {
+          double* zi = &z[static_cast<size_t>(i) * ord];
+          double si = s[i];
+          F.step(zi, si, tmp.data());
+          for (py::ssize_t k = cur + 1; k < end; ++k) {
+            const double x = in[k];
+            if (std::isfinite(x)) si = std::min(std::max(si, x - th[i]), x + th[i]);
+            F.step(zi, si, tmp.data());
+          }
+          s[i] = si;
+        }
+        cur = end;
+        advance(cur);
+      }
+      double* oq = o + q * m;
+      if (ord == 0) {
+        for (py::ssize_t i = 0; i < m; ++i) oq[i] = F.output(nullptr, s[i]);
+      } else {
+        for (py::ssize_t i = 0; i < m; ++i) oq[i] = F.output(&z[static_cast<size_t>(i) * ord], s[i]);
+      }
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
+// The first sample of u from which every play of thresholds r has forgotten its initial state: the plays
+// from -1e300 and from +1e300 agree there (and from then on: one recursion), or len(u).
+py::ssize_t play_forget_sample(const Array& u, const Array& r) {
+  if (u.ndim() != 1) throw py::value_error("play_forget_sample: u must be a 1-D array");
+  if (r.ndim() != 1) throw py::value_error("play_forget_sample: thresholds must be a 1-D array");
+  const py::ssize_t n = u.shape(0), m = r.shape(0);
+  const double* in = u.data();
+  const double* th = r.data();
+  py::gil_scoped_release release;
+  std::vector<double> lo(m, -1e300), hi(m, 1e300);
+  py::ssize_t apart = m;  // plays whose two states differ
+  for (py::ssize_t k = 0; k < n; ++k) {
+    const double x = in[k];
+    if (std::isfinite(x)) {
+      apart = 0;
+      for (py::ssize_t i = 0; i < m; ++i) {
+        lo[i] = std::min(std::max(lo[i], x - th[i]), x + th[i]);
+        hi[i] = std::min(std::max(hi[i], x - th[i]), x + th[i]);
+        apart += lo[i] != hi[i];
+      }
+    }
+    if (apart == 0) return k;
+  }
+  return n;
+}
+
+}  // namespace
+
+void init_fit_kernels(py::module_& m) {
+  m.def("everett_moving_columns", &everett_moving_columns, py::arg("a"), py::arg("b"), py::arg("sign"),
+        py::arg("edges"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"),
+        "The moving part of the everett fit's columns: sign[k] times the cell fractions of E(a[k], b[k])\n"
+        "(cells in numpy's tril_indices order), each through the filter (b, a) from rest, at the rows\n"
+        "(scipy.signal.lfilter's numbers to rounding).");
+  m.def("pi_columns", &pi_columns, py::arg("u"), py::arg("thresholds"), py::arg("initial"), py::arg("filter_b"),
+        py::arg("filter_a"), py::arg("rows"),
+        "The PI fit's columns (len(rows), n): the play outputs of Eq. 6 from the states initial (a non-finite\n"
+        "u[k] holds every play), each through the filter (b, a) from rest, at the rows (lfilter's numbers\n"
+        "to rounding).");
+  m.def("play_forget_sample", &play_forget_sample, py::arg("u"), py::arg("thresholds"),
+        "The first sample of u from which the plays of these thresholds no longer depend on their initial\n"
+        "state (those from -1e300 and from +1e300 agree), or len(u).");
+}
+
+}  // namespace piezo_uio_bindings
