@@ -62,7 +62,16 @@ def play_outputs(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike) -> 
 def everett_moving_columns(a: _ArrayLike, b: _ArrayLike, sign: _ArrayLike, edges: _ArrayLike, filter_b: _ArrayLike,
                            filter_a: _ArrayLike, rows: _ArrayLike) -> _F64:
     """The moving part of the everett fit's columns (len(rows), N (N + 1) / 2): sign times the cell
-    fractions of E(a, b), each through the filter (b, a) from rest, at the rows."""
+    fractions of E(a, b), each through the filter (b, a) from rest, at the rows (lfilter's numbers to
+    rounding)."""
+
+def pi_columns(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike, filter_b: _ArrayLike,
+               filter_a: _ArrayLike, rows: _ArrayLike) -> _F64:
+    """The PI fit's columns (len(rows), n): the play outputs of Eq. 6 from the states ``initial`` (a
+    non-finite u[k] holds every play), each through the filter (b, a) from rest, at the rows."""
+
+def play_forget_sample(u: _ArrayLike, thresholds: _ArrayLike) -> int:
+    """The first sample of u from which the plays no longer depend on their initial state, or len(u)."""
 
 def InversePrandtlIshlinskii(thresholds: _ArrayLike, weights: _ArrayLike) -> PrandtlIshlinskii:
     """The inverse (a PrandtlIshlinskii) of the PI with these thresholds and weights, for feedforward

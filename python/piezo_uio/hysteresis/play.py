@@ -16,7 +16,7 @@ from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.base import OperatorBase, as_input, held_input
 from piezo_uio.model.hysteresis_params import PIParams, check_params
 
-__all__ = ["play_outputs", "play_outputs_scan", "PIOperator", "APIOperator"]
+__all__ = ["play_outputs", "play_outputs_scan", "play_columns", "play_forget_sample", "PIOperator", "APIOperator"]
 
 _SCAN_BLOCK = 32  #: samples per block of the play scan (log2 of it doubling steps, then one clip per block)
 
@@ -38,6 +38,28 @@ def play_outputs(u, thresholds, initial=None) -> np.ndarray:
 
     u, r, s0 = _checked(u, thresholds, initial)
     return _core.play_outputs(u, r, s0)
+
+
+def play_columns(u, thresholds, filt=None, rows=None, initial=None) -> np.ndarray:
+    """The play outputs of :func:`play_outputs` (from ``initial``, default 0) each passed through the linear
+    filter ``filt = (b, a)`` from rest (scipy.signal.lfilter's numbers to rounding; None: no filter),
+    taken at the increasing sample indices ``rows`` (default: every sample): (len(rows), n). One pass in
+    the compiled core that steps only the plays the input moves (bindings/fit_kernels.cpp)."""
+    from piezo_uio import _core
+
+    u, r, s0 = _checked(u, thresholds, initial)
+    b, a = (np.ones(1), np.ones(1)) if filt is None else (np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
+    rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
+    return _core.pi_columns(u, r, s0, b, a, rows)
+
+
+def play_forget_sample(u, thresholds) -> int:
+    """The first sample of u from which every play of ``thresholds`` no longer depends on its initial
+    state (the plays from -1e300 and from +1e300 agree there, and so from then on), or len(u)."""
+    from piezo_uio import _core
+
+    u, r, _ = _checked(u, thresholds, None)
+    return int(_core.play_forget_sample(u, r))
 
 
 def play_outputs_scan(u, thresholds, initial=None) -> np.ndarray:

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 
 from piezo_uio.hysteresis.everett import everett_cell_columns
-from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs
 from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
 from piezo_uio.identification.bounded_lsq import bounded_lsq
 from piezo_uio.identification.start_prediction import decay_samples
@@ -115,12 +115,13 @@ class Columns:
                  else np.asarray(self.thresholds, float))
 
             def full():
-                S = play_outputs(self.u, r)
-                return r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)])
+                if callable(self.dyn):
+                    S = play_outputs(self.u, r)
+                    return r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)])
+                return r, play_columns(self.u, r, self.dyn, self.ext_rows)
 
             def head(L, nr):
-                S = play_outputs(self.u[:L], r)
-                return np.column_stack([self._filt_head(S[:, i], L, nr) for i in range(r.size)])
+                return play_columns(self.u[:L], r, self.dyn, self.ext_rows[:nr])
 
             self._cache[key] = self._with_head(key, self._play_forget(r), full, head)
         return self._cache[key]
@@ -133,10 +134,7 @@ class Columns:
             return self.log.size
         key = ("forget", tuple(np.asarray(r, float).tolist()))
         if key not in self.ref._cache:
-            big = np.full(len(r), 1e300)
-            lo, hi = play_outputs(self.log, r, -big), play_outputs(self.log, r, big)
-            apart = np.flatnonzero(np.any(lo != hi, axis=1))
-            self.ref._cache[key] = int(apart[-1] + 1) if apart.size else 0
+            self.ref._cache[key] = play_forget_sample(self.log, r)
         return self.ref._cache[key]
 
     def poly(self):

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from piezo_uio.hysteresis.initial_state import at_rest_filter, start_operator
-from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.play import play_forget_sample
 
 __all__ = ["StartPrediction", "decay_samples", "forget_sample"]
 
@@ -46,10 +46,7 @@ def forget_sample(params, u) -> int | None:
     depends on its initial state, or None when that is not known (or never)."""
     kind = getattr(params, "kind", "pi")
     if kind in ("pi", "api"):
-        r = np.asarray(params.thresholds, float)
-        big = np.full(r.size, 1e300)
-        apart = np.flatnonzero(np.any(play_outputs(u, r, -big) != play_outputs(u, r, big), axis=1))
-        return int(apart[-1] + 1) if apart.size else 0
+        return play_forget_sample(u, params.thresholds)
     if kind == "everett":
         lo, hi = float(np.min(u)), float(np.max(u))
         e = np.asarray(params.edges, float)
