@@ -10,23 +10,23 @@
 // columns' inputs move (the plays engaged with the input, the cells in the row / column of the moving
 // end's cell); those are stepped sample by sample, every other column jumps: per block ~columns x n^2 +
 // moving columns x g x n^2 operations instead of columns x g x 2n.
-// The state space is D's modal form (real 2 x 2 blocks per pole pair; |A^g| <= 1): the direct form II
-// transposed of scipy.signal.lfilter is ill conditioned for lightly damped poles near 1 (its A^g has
-// entries ~1e3 for order 5 at |p| = 0.9989), and a jump in it loses ~1e-10; the modal form's jumps keep
-// the columns within ~1e-12 of an extended-precision filter (lfilter's own error is of that size). The
-// numbers are lfilter's to rounding, not bit for bit (except for D = b_0, order 0).
+// The state space is D's balanced realisation (BlockFilter::to_balanced): the direct form II transposed of
+// scipy.signal.lfilter is ill conditioned for lightly damped poles near 1 (its A^g has entries ~1e3 for
+// order 5 at |p| = 0.9989 and its state is ~10x the output): a jump in it loses ~1e-9, D's modal form
+// (cancelling partial fractions) ~1e-10 when stepped; the balanced form's steps and jumps stay within
+// ~1e-11 of an extended-precision filter, as lfilter's own do. The numbers are lfilter's to rounding, not
+// bit for bit (except for D = b_0, order 0).
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <Eigen/SVD>
 
 #include "common.hpp"
 
 #include <algorithm>
-#include <complex>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -36,12 +36,12 @@ namespace piezo_uio_bindings {
 namespace {
 
 constexpr int kMaxBlock = 64;  //!< longest block of samples advanced by one jump (longer gaps: several)
+constexpr int kMarkovCheck = 512;  //!< samples of impulse response compared (BlockFilter)
+constexpr int kCheckSamples = 8192;  //!< samples of the jumps' check (BlockFilter)
 constexpr double kMaxJumpGain = 1e3;  //!< largest entry of A^g allowed in a jump (see BlockFilter)
-constexpr double kMaxModalCondition = 1e6;  //!< the modal form only when its eigenvectors are this well conditioned
 
-//! D = (b, a) as a state space (A, B, C, D) for the block jump: the modal (real block-diagonal) form
-//! when D's poles are distinct (the eigenvectors of the DF2T's companion matrix well conditioned), else the
-//! DF2T itself; the jump matrices per block length.
+//! D = (b, a) as a state space (A, B, C, D) for the block jump: its balanced realisation (else the DF2T
+//! itself) and the jump matrices per block length.
 class BlockFilter {
  public:
   BlockFilter(const Array& fb, const Array& fa, const char* where) {
@@ -64,23 +64,28 @@ class BlockFilter {
       B_[m] = b[m + 1] - a[m + 1] * b[0];
     }
     if (n_ > 0) C_[0] = 1.0;
-    if (n_ > 1) to_modal();
+    if (n_ > 1) to_balanced();
     // the jump matrices of every block length up to the longest whose A^g stays small (a jump's rounding
-    // is that of its entries; the modal form has |A^g| <= 1 for a stable D; the DF2T of a D with repeated
-    // poles can grow a lot over a few samples: it is then stepped in shorter blocks, down to one sample)
+    // is that of its entries times the state's; the balanced form has |A^g| <= 1; the DF2T, where it is
+    // kept, can grow a lot over a few samples: it is then stepped in shorter blocks, down to one sample)
     const int w = n_ * n_ + n_;
     jumps_.assign(static_cast<size_t>(kMaxBlock + 1) * w, 0.0);
-    Eigen::MatrixXd P = Eigen::MatrixXd::Identity(n_, n_);
-    Eigen::VectorXd q = Eigen::VectorXd::Zero(n_);
+    // (in extended precision: P and q rounded once to double)
+    using Mld = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
+    using Vld = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
+    const Mld Ald = A_.cast<long double>();
+    const Vld Bld = B_.cast<long double>();
+    Mld P = Mld::Identity(n_, n_);
+    Vld q = Vld::Zero(n_);
     max_block_ = n_ == 0 ? kMaxBlock : 1;
     for (int g = 1; g <= kMaxBlock && n_ > 0; ++g) {
-      q = (A_ * q + B_).eval();  // sum_{i<g} A^i B
-      P = (A_ * P).eval();       // A^g
-      if (!(P.cwiseAbs().maxCoeff() <= kMaxJumpGain) && g > 1) break;
+      q = (Ald * q + Bld).eval();  // sum_{i<g} A^i B
+      P = (Ald * P).eval();        // A^g
+      if (!(static_cast<double>(P.cwiseAbs().maxCoeff()) <= kMaxJumpGain) && g > 1) break;
       double* J = jumps_.data() + static_cast<size_t>(g) * w;
       for (int m = 0; m < n_; ++m)
-        for (int l = 0; l < n_; ++l) J[m * n_ + l] = P(m, l);
-      for (int m = 0; m < n_; ++m) J[n_ * n_ + m] = q[m];
+        for (int l = 0; l < n_; ++l) J[m * n_ + l] = static_cast<double>(P(m, l));
+      for (int m = 0; m < n_; ++m) J[n_ * n_ + m] = static_cast<double>(q[m]);
       max_block_ = g;
     }
     a_.resize(static_cast<size_t>(n_) * n_);
@@ -88,13 +93,15 @@ class BlockFilter {
       for (int l = 0; l < n_; ++l) a_[m * n_ + l] = A_(m, l);
     b_.assign(B_.data(), B_.data() + n_);
     c_.assign(C_.data(), C_.data() + n_);
+    // the jumps as rounded, checked: shorter blocks while they are off (see jumps_agree)
+    while (n_ > 0 && max_block_ > 1 && !jumps_agree(b, a, max_block_)) max_block_ /= 2;
   }
 
   int order() const { return n_; }
   //! The longest block advanced by one jump.
   int max_block() const { return max_block_; }
-  //! True when the state space is the modal form (false: the DF2T).
-  bool modal() const { return modal_; }
+  //! True when the state space is the balanced realisation (false: the DF2T).
+  bool balanced() const { return balanced_; }
 
   //! One sample of a column with state z (n values): z <- A z + B x; tmp: n values.
   void step(double* z, double x, double* tmp) const {
@@ -126,41 +133,83 @@ class BlockFilter {
   }
 
  private:
-  //! (A, B, C) <- (M, T^-1 B, C T) with A T = T M, M block diagonal: sigma for a real pole, [[sigma, omega],
-  //! [-omega, sigma]] for a pair sigma +- i omega (T's columns: the eigenvectors, real and imaginary parts).
-  //! Kept as the DF2T when the poles are not distinct enough (T ill conditioned).
-  void to_modal() {
-    Eigen::EigenSolver<Eigen::MatrixXd> es(A_);
-    if (es.info() != Eigen::Success) return;
-    const Eigen::VectorXcd lam = es.eigenvalues();
-    const Eigen::MatrixXcd V = es.eigenvectors();
-    Eigen::MatrixXd T(n_, n_), M = Eigen::MatrixXd::Zero(n_, n_);
-    for (int k = 0; k < n_; ++k) {
-      if (lam[k].imag() == 0.0) {
-        T.col(k) = V.col(k).real();
-        M(k, k) = lam[k].real();
-        continue;
-      }
-      if (k + 1 >= n_ || lam[k + 1] != std::conj(lam[k])) return;
-      T.col(k) = V.col(k).real();
-      T.col(k + 1) = V.col(k).imag();
-      M(k, k) = M(k + 1, k + 1) = lam[k].real();
-      M(k, k + 1) = lam[k].imag();
-      M(k + 1, k) = -lam[k].imag();
-      ++k;
+  //! (A, B, C) <- (T^-1 A T, T^-1 B, C T): the balanced realisation (equal, diagonal controllability and
+  //! observability Gramians; |A|_2 <= 1 for a stable D: neither a jump nor a step amplifies the state's
+  //! rounding, and the state is on the output's scale). Computed in extended precision: the Gramians
+  //! W = A W A^T + B B^T (Kronecker system), their Cholesky factors Lc, Lo, the SVD U S V^T of Lo^T Lc,
+  //! T = Lc V S^-1/2, T^-1 = S^-1/2 U^T Lo^T. Kept as the DF2T when that fails (an unstable D, or one
+  //! with a pole cancelled by a zero: a singular Gramian).
+  void to_balanced() {
+    using Mld = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
+    using Vld = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
+    const int n = n_;
+    const Mld A = A_.cast<long double>();
+    const Vld B = B_.cast<long double>(), C = C_.cast<long double>();
+    auto gramian = [n](const Mld& F, const Vld& g) {  // W = F W F^T + g g^T
+      Mld K = Mld::Identity(n * n, n * n);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j)
+          for (int k = 0; k < n; ++k)
+            for (int l = 0; l < n; ++l) K(i * n + j, k * n + l) -= F(i, k) * F(j, l);
+      Vld r(n * n);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) r[i * n + j] = g[i] * g[j];
+      const Vld w = K.fullPivLu().solve(r);
+      Mld W(n, n);
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j) W(i, j) = 0.5L * (w[i * n + j] + w[j * n + i]);
+      return W;
+    };
+    const Eigen::LLT<Mld> lc(gramian(A, B)), lo(gramian(A.transpose(), C));
+    if (lc.info() != Eigen::Success || lo.info() != Eigen::Success) return;
+    const Mld Lc = lc.matrixL(), Lo = lo.matrixL();
+    const Eigen::JacobiSVD<Mld> svd(Lo.transpose() * Lc, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    const Vld hs = svd.singularValues();
+    if (!(hs[n - 1] > 1e-12L * hs[0])) return;
+    const Vld r = hs.cwiseSqrt().cwiseInverse();
+    const Mld T = Lc * svd.matrixV() * r.asDiagonal();
+    const Mld Ti = r.asDiagonal() * svd.matrixU().transpose() * Lo.transpose();
+    const Eigen::MatrixXd Ab = (Ti * A * T).cast<double>();
+    const Eigen::VectorXd Bb = (Ti * B).cast<double>(), Cb = (T.transpose() * C).cast<double>();
+    if (!Ab.allFinite() || !Bb.allFinite() || !Cb.allFinite()) return;
+    // the same filter: its impulse response C A^k B over the first kMarkovCheck samples, as rounded, within
+    // 1e-13 of the DF2T's (not so when the Gramians were too ill conditioned even in extended precision,
+    // e.g. a multiple pole very near 1)
+    Vld x = B, xb = Bb.cast<long double>();
+    const Mld Abl = Ab.cast<long double>();
+    const Vld Cbl = Cb.cast<long double>();
+    long double hmax = 0.0L, dmax = 0.0L;
+    for (int k = 0; k < kMarkovCheck; ++k) {
+      const long double h = C.dot(x), hb = Cbl.dot(xb);
+      hmax = std::max(hmax, std::fabs(h)), dmax = std::max(dmax, std::fabs(h - hb));
+      x = (A * x).eval(), xb = (Abl * xb).eval();
     }
-    Eigen::JacobiSVD<Eigen::MatrixXd> svd(T);
-    const Eigen::VectorXd sv = svd.singularValues();
-    if (!(sv[n_ - 1] > 0.0) || !(sv[0] / sv[n_ - 1] <= kMaxModalCondition)) return;
-    const Eigen::PartialPivLU<Eigen::MatrixXd> lu(T);
-    const Eigen::VectorXd Bm = lu.solve(B_);
-    const Eigen::VectorXd Cm = (C_.transpose() * T).transpose();
-    if (!Bm.allFinite() || !Cm.allFinite()) return;
-    A_ = M, B_ = Bm, C_ = Cm, modal_ = true;
+    if (!(dmax <= 1e-13L * hmax)) return;
+    A_ = Ab, B_ = Bb, C_ = Cb, balanced_ = true;
+  }
+
+  //! The response to a held unit input (kCheckSamples / 2 samples, then none) by jumps of g samples,
+  //! every g-th sample, within 1e-12 of its maximum of the DF2T's in extended precision.
+  bool jumps_agree(const Eigen::VectorXd& b, const Eigen::VectorXd& a, int g) const {
+    std::vector<long double> zr(n_, 0.0L);
+    std::vector<double> z(n_, 0.0), tmp(n_);
+    long double ymax = 0.0L, dmax = 0.0L;
+    for (int k = 0; k < kCheckSamples; ++k) {
+      const long double x = k < kCheckSamples / 2 ? 1.0L : 0.0L;
+      const long double y = zr[0] + b[0] * x;
+      if (k % g == 0) {
+        ymax = std::max(ymax, std::fabs(y));
+        dmax = std::max(dmax, std::fabs(y - static_cast<long double>(output(z.data(), static_cast<double>(x)))));
+        jump(z.data(), static_cast<double>(x), g, tmp.data());
+      }
+      for (int m = 0; m + 1 < n_; ++m) zr[m] = zr[m + 1] + b[m + 1] * x - a[m + 1] * y;
+      zr[n_ - 1] = b[n_] * x - a[n_] * y;
+    }
+    return dmax <= 1e-12L * ymax;
   }
 
   int n_ = 0, max_block_ = 1;
-  bool modal_ = false;
+  bool balanced_ = false;
   double d_ = 0.0;
   Eigen::MatrixXd A_;
   Eigen::VectorXd B_, C_;
