@@ -232,8 +232,8 @@ using Rows = py::array_t<int64_t, py::array::c_style | py::array::forcecast>;
 // The moving part of the everett fit's regressor columns (piezo_uio.hysteresis.everett.everett_cell_columns):
 // per sample k the cell fractions of E(a[k], b[k]) times sign[k] (cells in numpy's tril_indices order:
 // s_i(a) r_j(b) off the diagonal, max(s_i(a) + r_i(b) - 1, 0)^2 on it; s_i(a) = clip((a - e_i) / h_i, 0, 1),
-// r_j(b) = clip((e_{j+1} - b) / h_j, 0, 1)), each through the filter (b, a) from rest, at the rows.
-// Over a block of samples with one sign, s_i moves only where [min a, max a] meets cell i's interval and r_j
+// r_j(b) = clip((e_{j+1} - b) / h_j, 0, 1)), plus the frozen part frozen[level[k]] when given, each through
+// the filter (b, a) from rest, at the rows. A block ends where the sign or the level changes; over a block, s_i moves only where [min a, max a] meets cell i's interval and r_j
 // where [min b, max b] meets cell j's (monotone in a, b): the cells of those rows / columns are stepped,
 // the others (their fraction held) jump.
 class EverettFractions {
@@ -277,7 +277,8 @@ class EverettFractions {
 };
 
 py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const Array& sg, const Array& edges,
-                                           const Array& fb, const Array& fa, const Rows& rows) {
+                                           const Array& fb, const Array& fa, const Rows& rows,
+                                           const py::object& level_obj, const py::object& frozen_obj) {
   const char* where = "everett_moving_columns";
   const py::ssize_t n = A.shape(0);
   if (A.ndim() != 1 || B.ndim() != 1 || sg.ndim() != 1 || B.shape(0) != n || sg.shape(0) != n)
@@ -288,6 +289,26 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
   const int N = static_cast<int>(edges.shape(0) - 1);
   const int ncell = N * (N + 1) / 2;
   const py::ssize_t nr = rows.shape(0);
+  // the frozen part (optional): frozen[level[k]] added to the cells' inputs at sample k
+  if (level_obj.is_none() != frozen_obj.is_none())
+    throw py::value_error("everett_moving_columns: level and frozen go together");
+  Rows level;
+  Array frozen;
+  const int64_t* lv = nullptr;
+  const double* fz = nullptr;
+  if (!level_obj.is_none()) {
+    level = py::cast<Rows>(level_obj);
+    frozen = py::cast<Array>(frozen_obj);
+    if (level.ndim() != 1 || level.shape(0) != n)
+      throw py::value_error("everett_moving_columns: level must be a 1-D array of the samples' length");
+    if (frozen.ndim() != 2 || frozen.shape(1) != ncell)
+      throw py::value_error("everett_moving_columns: frozen must be an array (levels, N (N + 1) / 2)");
+    lv = level.data();
+    fz = frozen.data();
+    for (py::ssize_t k = 0; k < n; ++k)
+      if (lv[k] < 0 || lv[k] >= frozen.shape(0))
+        throw py::value_error("everett_moving_columns: level indexes past the frozen table");
+  }
   py::array_t<double> out({nr, static_cast<py::ssize_t>(ncell)});
   double* o = out.mutable_data();
   const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
@@ -307,6 +328,10 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
     auto at = [&](py::ssize_t k) {  // S, R and the fractions x at sample k
       fr.set(fr.clip_edges(pa[k]), fr.clip_edges(pb[k]));
       fr.all(ps[k], x.data());
+      if (fz) {
+        const double* f = fz + lv[k] * ncell;
+        for (int c = 0; c < ncell; ++c) x[c] += f[c];
+      }
     };
     auto emit = [&](py::ssize_t q) {  // output row q (x at its sample)
       double* oq = o + q * ncell;
@@ -321,12 +346,13 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
     for (py::ssize_t q = 0; q < nr; ++q) {
       const py::ssize_t target = rr[q];
       while (ord > 0 && cur < target) {
-        // block: the inputs of samples cur .. end-1 (one sign, <= kMaxBlock samples)
+        // block: the inputs of samples cur .. end-1 (one sign, one level, <= max_block samples)
         py::ssize_t end = std::min<py::ssize_t>(target, cur + F.max_block());
         const double s0 = ps[cur];
+        const int64_t l0 = lv ? lv[cur] : 0;
         double amin = fr.clip_edges(pa[cur]), amax = amin, bmin = fr.clip_edges(pb[cur]), bmax = bmin;
         for (py::ssize_t k = cur + 1; k < end; ++k) {
-          if (ps[k] != s0) {
+          if (ps[k] != s0 || (lv && lv[k] != l0)) {
             end = k;
             break;
           }
@@ -365,7 +391,9 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
             const double ak = fr.clip_edges(pa[k]), bk = fr.clip_edges(pb[k]);
             for (int i : vs) S[i] = fr.s(i, ak);
             for (int j : vr) R[j] = fr.r(j, bk);
-            for (int c : list) F.step(&z[static_cast<size_t>(c) * ord], fr.cell(cell_i[c], cell_j[c], s0), tmp.data());
+            for (int c : list)
+              F.step(&z[static_cast<size_t>(c) * ord], fr.cell(cell_i[c], cell_j[c], s0) + (fz ? fz[l0 * ncell + c] : 0.0),
+                     tmp.data());
           }
         }
         // the others jump with the fraction they hold (x at cur)
@@ -491,9 +519,11 @@ py::ssize_t play_forget_sample(const Array& u, const Array& r) {
 
 void init_fit_kernels(py::module_& m) {
   m.def("everett_moving_columns", &everett_moving_columns, py::arg("a"), py::arg("b"), py::arg("sign"),
-        py::arg("edges"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"),
+        py::arg("edges"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"), py::arg("level") = py::none(),
+        py::arg("frozen") = py::none(),
         "The moving part of the everett fit's columns: sign[k] times the cell fractions of E(a[k], b[k])\n"
-        "(cells in numpy's tril_indices order), each through the filter (b, a) from rest, at the rows\n"
+        "(cells in numpy's tril_indices order), plus frozen[level[k]] when given (the frozen part of F - F_0 per\n"
+        "cell, piecewise constant), each through the filter (b, a) from rest, at the rows\n"
         "(scipy.signal.lfilter's numbers to rounding).");
   m.def("pi_columns", &pi_columns, py::arg("u"), py::arg("thresholds"), py::arg("initial"), py::arg("filter_b"),
         py::arg("filter_a"), py::arg("rows"),

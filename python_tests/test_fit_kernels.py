@@ -9,7 +9,13 @@ import pytest
 import scipy.signal
 
 from piezo_uio import _core
-from piezo_uio.hysteresis.everett import _cell_fractions, _EverettMemory, _EverettTables, everett_trace
+from piezo_uio.hysteresis.everett import (
+    _cell_fractions,
+    _EverettMemory,
+    _EverettTables,
+    everett_cell_columns,
+    everett_trace,
+)
 from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs_scan
 
 #: max |kernel - lfilter| over the columns' largest |value|. The kernel (D's balanced realisation) is
@@ -61,6 +67,19 @@ def test_everett_moving_columns_match_lfilter_on_a_long_log(order, noise):
         want = scipy.signal.lfilter(b, a, X, axis=1)[:, rows].T
         got = _core.everett_moving_columns(A, B, sg, edges, b, a, rows)
         assert _rel(got, want) < REL_TOL, (order, noise, _rel(got, want))
+
+
+@pytest.mark.parametrize("order", [0, 3])
+def test_everett_cell_columns_compiled_equal_the_numpy_chunks(order):
+    # increasing rows go to the kernel (moving and frozen part in one pass); the same rows reversed take
+    # the numpy path (fractions per chunk, lfilter, the frozen part as step responses)
+    u = np.r_[quasi_static(40_000, noise=0.01), 3.0 * np.sin(np.arange(20_000) / 900.0)]
+    edges = np.linspace(u.min(), u.max(), 8)
+    filt = lightly_damped(order) if order else None
+    rows = np.arange(11, u.size, 46)
+    got = everett_cell_columns(u, edges, filt=filt, rows=rows)
+    want = everett_cell_columns(u, edges, filt=filt, rows=rows[::-1], chunk=4093)[::-1]
+    assert _rel(got, want) < (REL_TOL if order else 1e-15)  # (order 0: sums in another order)
 
 
 def test_everett_moving_columns_order_zero_are_the_fractions():

@@ -344,8 +344,9 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
     """The regressor columns of an everett fit: phi (len(rows), N (N + 1) / 2) with
     F - F_0 = phi @ mu for u from the demagnetised state (docs/hysteresis.md), so that the operator's
     output is ``phi @ weights + linear * u``. ``filt = (b, a)``: every column passed through that
-    linear filter (scipy.signal.lfilter, from rest) before ``rows`` (default: every sample) are taken;
-    computed in chunks of samples, so memory stays at chunk x cells."""
+    linear filter (scipy.signal.lfilter, from rest; its numbers to rounding) before ``rows`` (default:
+    every sample) are taken. Increasing rows: in the compiled core; other rows: in numpy, in chunks of
+    samples, so memory stays at chunk x cells."""
     u = as_input(u)
     e = np.asarray(edges, dtype=np.float64)
     N = e.size - 1
@@ -372,10 +373,19 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
     fb = fa = None
     if filt is not None:
         fb, fa = (np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
-    # the frozen part V[level] - F_0 is piecewise constant: through the filter it is a sum of step
-    # responses, one per change of level, read at the rows only (a product of a rows x changes matrix
-    # with the changes' vectors); with very many changes (a noisy voltage) it goes with the moving part
-    rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
+    if u.size and (rows.size < 2 or np.all(np.diff(rows) > 0)) and (
+            rows.size == 0 or (rows[0] >= 0 and rows[-1] < u.size)):
+        # the compiled core: the moving part and the frozen part V[level] - F_0 (piecewise constant) in one
+        # pass over the samples, the cells whose input holds advanced a block at a time
+        # (bindings/fit_kernels.cpp; lfilter's numbers to rounding)
+        from piezo_uio import _core
+
+        one = np.ones(1)
+        return _core.everett_moving_columns(A, B, sg, e, one if fb is None else fb, one if fa is None else fa,
+                                            rows, level=level, frozen=V - init[None, :])
+    # any other rows (or none): the same in numpy, chunk by chunk; the frozen part through the filter
+    # as a sum of step responses (one per change of level, read at the rows: a rows x changes matrix
+    # times the changes' vectors), or with the moving part when there are very many changes
     change = np.flatnonzero(np.diff(level)) + 1 if u.size else np.zeros(0, dtype=np.int64)
     change = np.r_[0, change] if u.size else change
     frozen_apart = rows.size * change.size <= 20_000_000  # the rows x changes matrix: <= 160 MB
@@ -386,15 +396,6 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
         lag = rows[:, None] - change[None, :]
         H = np.where(lag >= 0, step[np.maximum(lag, 0)], 0.0)
         out += H @ delta
-    if frozen_apart and u.size and (rows.size < 2 or np.all(np.diff(rows) > 0)) and (
-            rows.size == 0 or (rows[0] >= 0 and rows[-1] < u.size)):
-        # the moving part in the compiled core: the same fractions and filter, one pass over the samples
-        from piezo_uio import _core
-
-        one = np.ones(1)
-        out += _core.everett_moving_columns(A, B, sg, e, one if fb is None else fb, one if fa is None else fa,
-                                            rows.astype(np.int64))
-        return out
     zi = None
     if filt is not None:
         zi = np.zeros((ncell, max(fa.size, fb.size) - 1))
