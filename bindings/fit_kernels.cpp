@@ -120,6 +120,32 @@ class BlockFilter {
     return y;
   }
 
+  //! Many columns at once, the states by delay (z[m * count + c]): zout = A^g zin + (sum_{i<g} A^i B) x.
+  void jump_all(const double* __restrict zin, double* __restrict zout, const double* __restrict x, int count,
+                int g) const {
+    const double* P = jumps_.data() + static_cast<size_t>(g) * (n_ * n_ + n_);
+    const double* Q = P + n_ * n_;
+    for (int m = 0; m < n_; ++m) {
+      double* __restrict zo = zout + static_cast<size_t>(m) * count;
+      const double qm = Q[m];
+      for (int c = 0; c < count; ++c) zo[c] = qm * x[c];
+      for (int l = 0; l < n_; ++l) {
+        const double pml = P[m * n_ + l];
+        const double* __restrict zl = zin + static_cast<size_t>(l) * count;
+        for (int c = 0; c < count; ++c) zo[c] += pml * zl[c];
+      }
+    }
+  }
+  //! Many columns' outputs at once (states by delay): y = C z + D x.
+  void output_all(const double* __restrict z, const double* __restrict x, double* __restrict y, int count) const {
+    for (int c = 0; c < count; ++c) y[c] = d_ * x[c];
+    for (int m = 0; m < n_; ++m) {
+      const double cm = c_[m];
+      const double* __restrict zm = z + static_cast<size_t>(m) * count;
+      for (int c = 0; c < count; ++c) y[c] += cm * zm[c];
+    }
+  }
+
   //! z <- A^g z + (sum_{i<g} A^i B) x, 1 <= g <= max_block(); tmp: n values.
   void jump(double* z, double x, int g, double* tmp) const {
     const double* P = jumps_.data() + static_cast<size_t>(g) * (n_ * n_ + n_);
@@ -316,14 +342,18 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
     py::gil_scoped_release release;
     EverettFractions fr(edges.data(), N);
     const int ord = F.order();
-    std::vector<double> x(ncell), z(static_cast<size_t>(ncell) * std::max(ord, 1), 0.0), tmp(std::max(ord, 1));
+    // the states by delay, then cell (z[m * ncell + c]: the jumps run across the cells); the moving cells'
+    // states gathered cell by cell (zl[p * ord + m] for the p-th moving cell)
+    std::vector<double> x(ncell), z(static_cast<size_t>(ncell) * std::max(ord, 1), 0.0), znew(z.size()), zl(z.size()),
+        tmp(std::max(ord, 1));
     std::vector<int> cell_i(ncell), cell_j(ncell), rowstart(N + 1);
     for (int i = 0, q = 0; i < N; ++i) {
       rowstart[i] = q;
       for (int j = 0; j <= i; ++j, ++q) cell_i[q] = i, cell_j[q] = j;
     }
-    std::vector<char> moving(ncell, 0);
+    std::vector<char> moving(ncell, 0), is_vs(N, 0), is_vr(N, 0);
     std::vector<int> list, vs, vr;
+    std::vector<double> wS(static_cast<size_t>(N) * std::max(ord, 1)), wR(wS.size()), hold_s(N), hold_r(N);
     list.reserve(ncell);
     auto at = [&](py::ssize_t k) {  // S, R and the fractions x at sample k
       fr.set(fr.clip_edges(pa[k]), fr.clip_edges(pb[k]));
@@ -338,7 +368,7 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
       if (ord == 0) {
         for (int c = 0; c < ncell; ++c) oq[c] = F.output(nullptr, x[c]);
       } else {
-        for (int c = 0; c < ncell; ++c) oq[c] = F.output(&z[static_cast<size_t>(c) * ord], x[c]);
+        F.output_all(z.data(), x.data(), oq, ncell);
       }
     };
     py::ssize_t cur = 0;  // x holds the fractions at sample cur; z the state before cur
@@ -383,22 +413,49 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
             for (int i = j + 1; i < N; ++i)
               if (fr.s(i, amax) > 0.0) mark(rowstart[i] + j);
         }
-        // step the moving cells sample by sample (their states from before the block)
-        if (!list.empty()) {
+        // A moving off-diagonal cell whose s_i moves and r_j holds has the input (sign r_j) s_i[k] + frozen:
+        // by linearity its state is A^g z + (sign r_j) w_i + frozen (sum A^i B), with w_i the state that
+        // s_i[k] alone drives from rest over the block (one per moving row; likewise per moving column).
+        // The diagonal cells and those whose s_i and r_j both move are stepped sample by sample.
+        if (!list.empty()) hold_s = fr.S(), hold_r = fr.R();
+        for (int i : vs) is_vs[i] = 1;
+        for (int j : vr) is_vr[j] = 1;
+        const size_t nl = list.size();
+        for (size_t p = 0; p < nl; ++p)
+          for (int m = 0; m < ord; ++m) zl[p * ord + m] = z[static_cast<size_t>(m) * ncell + list[p]];
+        if (nl) {
+          std::fill(wS.begin(), wS.end(), 0.0);
+          std::fill(wR.begin(), wR.end(), 0.0);
           std::vector<double>& S = fr.S();
           std::vector<double>& R = fr.R();
           for (py::ssize_t k = cur; k < end; ++k) {
             const double ak = fr.clip_edges(pa[k]), bk = fr.clip_edges(pb[k]);
-            for (int i : vs) S[i] = fr.s(i, ak);
-            for (int j : vr) R[j] = fr.r(j, bk);
-            for (int c : list)
-              F.step(&z[static_cast<size_t>(c) * ord], fr.cell(cell_i[c], cell_j[c], s0) + (fz ? fz[l0 * ncell + c] : 0.0),
-                     tmp.data());
+            for (int i : vs) S[i] = fr.s(i, ak), F.step(&wS[static_cast<size_t>(i) * ord], S[i], tmp.data());
+            for (int j : vr) R[j] = fr.r(j, bk), F.step(&wR[static_cast<size_t>(j) * ord], R[j], tmp.data());
+            for (size_t p = 0; p < nl; ++p) {
+              const int c = list[p], i = cell_i[c], j = cell_j[c];
+              if (i == j || (is_vs[i] && is_vr[j]))
+                F.step(&zl[p * ord], fr.cell(i, j, s0) + (fz ? fz[l0 * ncell + c] : 0.0), tmp.data());
+            }
+          }
+          for (size_t p = 0; p < nl; ++p) {
+            const int c = list[p], i = cell_i[c], j = cell_j[c];
+            if (i == j || (is_vs[i] && is_vr[j])) continue;
+            double* zc = &zl[p * ord];
+            F.jump(zc, fz ? fz[l0 * ncell + c] : 0.0, g, tmp.data());
+            const double* w = is_vs[i] ? &wS[static_cast<size_t>(i) * ord] : &wR[static_cast<size_t>(j) * ord];
+            const double coef = is_vs[i] ? s0 * hold_r[j] : hold_s[i] * s0;
+            for (int m = 0; m < ord; ++m) zc[m] += coef * w[m];
           }
         }
-        // the others jump with the fraction they hold (x at cur)
-        for (int c = 0; c < ncell; ++c)
-          if (!moving[c]) F.jump(&z[static_cast<size_t>(c) * ord], x[c], g, tmp.data());
+        for (int i : vs) is_vs[i] = 0;
+        for (int j : vr) is_vr[j] = 0;
+        // every cell jumps with the fraction it holds at cur (across the cells), then the moving ones get
+        // their own states
+        F.jump_all(z.data(), znew.data(), x.data(), ncell, g);
+        z.swap(znew);
+        for (size_t p = 0; p < nl; ++p)
+          for (int m = 0; m < ord; ++m) z[static_cast<size_t>(m) * ncell + list[p]] = zl[p * ord + m];
         for (int c : list) moving[c] = 0;
         cur = end;
         at(cur);
