@@ -489,7 +489,7 @@ py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, 
     const int ord = F.order();
     std::vector<double> s(s0.data(), s0.data() + m), z(static_cast<size_t>(m) * std::max(ord, 1), 0.0),
         tmp(std::max(ord, 1));
-    std::vector<py::ssize_t> engaged;
+    std::vector<double> wu(std::max(ord, 1));
     auto advance = [&](py::ssize_t k) {  // the plays at sample k
       const double x = in[k];
       if (std::isfinite(x))
@@ -508,20 +508,40 @@ py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, 
         }
         // inputs of the block: s at cur .. end-1; the plays move at samples cur+1 .. end-1
         double umin = INFINITY, umax = -INFINITY;
-        for (py::ssize_t k = cur + 1; k < end; ++k)
-          if (std::isfinite(in[k])) umin = std::min(umin, in[k]), umax = std::max(umax, in[k]);
+        bool finite = std::isfinite(in[cur]), rising = true, falling = true;
+        for (py::ssize_t k = cur + 1; k < end; ++k) {
+          if (std::isfinite(in[k])) {
+            umin = std::min(umin, in[k]), umax = std::max(umax, in[k]);
+          } else {
+            finite = false;
+          }
+          rising = rising && in[k] >= in[k - 1];
+          falling = falling && in[k] <= in[k - 1];
+        }
         const int g = static_cast<int>(end - cur);
-        engaged.clear();
+        bool driven = false;  // wu: the state that u alone drives from rest over the block
         for (py::ssize_t i = 0; i < m; ++i) {
           double* zi = &z[static_cast<size_t>(i) * ord];
           if (umin > umax || (umax - th[i] <= s[i] && s[i] <= umin + th[i])) {
-            F.jump(zi, s[i], g, tmp.data());
-          } else {
-            engaged.push_back(i);
+            F.jump(zi, s[i], g, tmp.data());  // held
+            continue;
           }
-        }
-        for (py::ssize_t i : engaged) {
-          double* zi = &z[static_cast<size_t>(i) * ord];
+          // engaged throughout with a monotone input: s[k] = u[k] -+ r exactly (max(s, u - r) = u - r while
+          // u rises from s + r), so by linearity A^g z + wu -+ r (sum A^i B)
+          const double sign = !(th[i] >= 0.0) ? 0.0
+                              : (finite && rising && s[i] == in[cur] - th[i]) ? -1.0
+                              : (finite && falling && s[i] == in[cur] + th[i]) ? 1.0 : 0.0;
+          if (sign != 0.0) {
+            if (!driven) {
+              std::fill(wu.begin(), wu.end(), 0.0);
+              for (py::ssize_t k = cur; k < end; ++k) F.step(wu.data(), in[k], tmp.data());
+              driven = true;
+            }
+            F.jump(zi, sign * th[i], g, tmp.data());
+            for (int l = 0; l < ord; ++l) zi[l] += wu[l];
+            s[i] = in[end - 1] + sign * th[i];
+            continue;
+          }
           double si = s[i];
           F.step(zi, si, tmp.data());
           for (py::ssize_t k = cur + 1; k < end; ++k) {
@@ -540,6 +560,45 @@ py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, 
       } else {
         for (py::ssize_t i = 0; i < m; ++i) oq[i] = F.output(&z[static_cast<size_t>(i) * ord], s[i]);
       }
+    }
+  }
+  return out;
+}
+
+// ------------------------------------------------------------------------------------------------
+// The polynomial columns of the asymmetric PI: u^p for each power p, each through the filter (b, a) from
+// rest, at the rows (the input moves every sample: stepped, in D's balanced realisation).
+py::array_t<double> poly_columns(const Array& u, const py::array_t<int, py::array::c_style | py::array::forcecast>& powers,
+                                 const Array& fb, const Array& fa, const Rows& rows) {
+  const char* where = "poly_columns";
+  if (u.ndim() != 1) throw py::value_error("poly_columns: u must be a 1-D array");
+  if (powers.ndim() != 1) throw py::value_error("poly_columns: powers must be a 1-D array");
+  BlockFilter F(fb, fa, where);
+  const py::ssize_t n = u.shape(0), m = powers.shape(0), nr = rows.shape(0);
+  const int64_t* rr = checked_rows(rows, n, where);
+  const int* pw = powers.data();
+  for (py::ssize_t i = 0; i < m; ++i)
+    if (pw[i] < 0) throw py::value_error("poly_columns: powers must be >= 0");
+  py::array_t<double> out({nr, m});
+  double* o = out.mutable_data();
+  const double* in = u.data();
+  {
+    py::gil_scoped_release release;
+    const int ord = F.order();
+    std::vector<double> z(static_cast<size_t>(m) * std::max(ord, 1), 0.0), tmp(std::max(ord, 1)), x(m);
+    py::ssize_t q = 0;
+    const py::ssize_t last = nr ? rr[nr - 1] : -1;
+    for (py::ssize_t k = 0; k <= last; ++k) {
+      for (py::ssize_t i = 0; i < m; ++i) {
+        double v = 1.0;
+        for (int e = 0; e < pw[i]; ++e) v *= in[k];
+        x[i] = v;
+      }
+      if (k == rr[q]) {
+        for (py::ssize_t i = 0; i < m; ++i) o[q * m + i] = F.output(&z[static_cast<size_t>(i) * ord], x[i]);
+        ++q;
+      }
+      for (py::ssize_t i = 0; i < m && ord > 0; ++i) F.step(&z[static_cast<size_t>(i) * ord], x[i], tmp.data());
     }
   }
   return out;
@@ -587,6 +646,10 @@ void init_fit_kernels(py::module_& m) {
         "The PI fit's columns (len(rows), n): the play outputs of Eq. 6 from the states initial (a non-finite\n"
         "u[k] holds every play), each through the filter (b, a) from rest, at the rows (lfilter's numbers\n"
         "to rounding).");
+  m.def("poly_columns", &poly_columns, py::arg("u"), py::arg("powers"), py::arg("filter_b"), py::arg("filter_a"),
+        py::arg("rows"),
+        "The asymmetric PI's polynomial columns (len(rows), len(powers)): u^p through the filter (b, a) from\n"
+        "rest, at the rows (lfilter's numbers to rounding).");
   m.def("play_forget_sample", &play_forget_sample, py::arg("u"), py::arg("thresholds"),
         "The first sample of u from which the plays of these thresholds no longer depend on their initial\n"
         "state (those from -1e300 and from +1e300 agree), or len(u).");

@@ -16,7 +16,7 @@ from piezo_uio.hysteresis.everett import (
     everett_cell_columns,
     everett_trace,
 )
-from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs_scan
+from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs_scan, poly_columns
 
 #: max |kernel - lfilter| over the columns' largest |value|. The kernel (D's balanced realisation) is
 #: within ~3e-14 of an extended-precision filter on these D's; lfilter's direct form itself is ~1.2e-11
@@ -129,6 +129,15 @@ def test_pi_columns_without_filter_are_the_plays_bit_for_bit():
     rows = np.arange(3, u.size, 11)
     np.testing.assert_array_equal(play_columns(u, r, None, rows), play_outputs_scan(u, r)[rows])
     np.testing.assert_array_equal(play_columns(u[:50], r), play_outputs_scan(u[:50], r))
+
+
+@pytest.mark.parametrize("order", [0, 3, 5])
+def test_poly_columns_match_lfilter_of_the_powers(order):
+    u = quasi_static(100_000, seed=order, noise=0.01)
+    filt = lightly_damped(order) if order else None
+    rows = np.arange(7, u.size, 46)
+    want = np.column_stack([(scipy.signal.lfilter(*filt, u ** p) if filt else u ** p)[rows] for p in (2, 3, 4)])
+    assert _rel(poly_columns(u, (2, 3, 4), filt, rows), want) < (REL_TOL if order else 1e-15)  # (pow: 1 ulp)
 
 
 def _forget_numpy(u, r):

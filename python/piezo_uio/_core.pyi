@@ -71,6 +71,11 @@ def pi_columns(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike, filte
     """The PI fit's columns (len(rows), n): the play outputs of Eq. 6 from the states ``initial`` (a
     non-finite u[k] holds every play), each through the filter (b, a) from rest, at the rows."""
 
+def poly_columns(u: _ArrayLike, powers: _ArrayLike, filter_b: _ArrayLike, filter_a: _ArrayLike,
+                 rows: _ArrayLike) -> _F64:
+    """The asymmetric PI's polynomial columns (len(rows), len(powers)): u^p through the filter (b, a)
+    from rest, at the rows."""
+
 def play_forget_sample(u: _ArrayLike, thresholds: _ArrayLike) -> int:
     """The first sample of u from which the plays no longer depend on their initial state, or len(u)."""
 

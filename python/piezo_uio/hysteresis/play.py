@@ -16,7 +16,8 @@ from piezo_uio.errors import ModelError
 from piezo_uio.hysteresis.base import OperatorBase, as_input, held_input
 from piezo_uio.model.hysteresis_params import PIParams, check_params
 
-__all__ = ["play_outputs", "play_outputs_scan", "play_columns", "play_forget_sample", "PIOperator", "APIOperator"]
+__all__ = ["play_outputs", "play_outputs_scan", "play_columns", "poly_columns", "play_forget_sample", "PIOperator",
+           "APIOperator"]
 
 _SCAN_BLOCK = 32  #: samples per block of the play scan (log2 of it doubling steps, then one clip per block)
 
@@ -48,9 +49,27 @@ def play_columns(u, thresholds, filt=None, rows=None, initial=None) -> np.ndarra
     from piezo_uio import _core
 
     u, r, s0 = _checked(u, thresholds, initial)
-    b, a = (np.ones(1), np.ones(1)) if filt is None else (np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
+    b, a = _filter(filt)
     rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
     return _core.pi_columns(u, r, s0, b, a, rows)
+
+
+def _filter(filt):
+    if filt is None:
+        return np.ones(1), np.ones(1)
+    return tuple(np.atleast_1d(np.asarray(x, dtype=np.float64)) for x in filt)
+
+
+def poly_columns(u, powers, filt=None, rows=None) -> np.ndarray:
+    """The asymmetric PI's polynomial terms u^p (p in ``powers``) each through ``filt = (b, a)`` from rest
+    (lfilter's numbers to rounding; None: no filter), at the increasing ``rows`` (default: every
+    sample): (len(rows), len(powers)), in the compiled core."""
+    from piezo_uio import _core
+
+    u = as_input(u)
+    b, a = _filter(filt)
+    rows = np.arange(u.size) if rows is None else np.asarray(rows, dtype=np.int64)
+    return _core.poly_columns(u, np.asarray(powers, dtype=np.int32), b, a, rows)
 
 
 def play_forget_sample(u, thresholds) -> int:

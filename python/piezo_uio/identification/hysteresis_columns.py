@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 
 from piezo_uio.hysteresis.everett import everett_cell_columns
-from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs
+from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs, poly_columns
 from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
 from piezo_uio.identification.bounded_lsq import bounded_lsq
 from piezo_uio.identification.start_prediction import decay_samples
@@ -141,10 +141,12 @@ class Columns:
         key = ("poly",)
         if key not in self._cache:
             def full():
-                return (np.column_stack([self.filt(self.u ** p) for p in API_POWERS]),)
+                if callable(self.dyn):
+                    return (np.column_stack([self.filt(self.u ** p) for p in API_POWERS]),)
+                return (poly_columns(self.u, API_POWERS, self.dyn, self.ext_rows),)
 
             def head(L, nr):
-                return np.column_stack([self._filt_head(self.u[:L] ** p, L, nr) for p in API_POWERS])
+                return poly_columns(self.u[:L], API_POWERS, self.dyn, self.ext_rows[:nr])
 
             self._cache[key] = self._with_head(key, 0, full, head)  # (the log's part does not depend on it)
         return self._cache[key][0]
