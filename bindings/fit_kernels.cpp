@@ -304,7 +304,8 @@ class EverettFractions {
 
 py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const Array& sg, const Array& edges,
                                            const Array& fb, const Array& fa, const Rows& rows,
-                                           const py::object& level_obj, const py::object& frozen_obj) {
+                                           const py::object& level_obj, const py::object& frozen_obj,
+                                           const py::object& input_obj) {
   const char* where = "everett_moving_columns";
   const py::ssize_t n = A.shape(0);
   if (A.ndim() != 1 || B.ndim() != 1 || sg.ndim() != 1 || B.shape(0) != n || sg.shape(0) != n)
@@ -335,7 +336,17 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
       if (lv[k] < 0 || lv[k] >= frozen.shape(0))
         throw py::value_error("everett_moving_columns: level indexes past the frozen table");
   }
-  py::array_t<double> out({nr, static_cast<py::ssize_t>(ncell)});
+  // the input itself (optional): one more column, D[input] at the rows (the everett fit's linear term)
+  Array input;
+  const double* pu = nullptr;
+  if (!input_obj.is_none()) {
+    input = py::cast<Array>(input_obj);
+    if (input.ndim() != 1 || input.shape(0) != n)
+      throw py::value_error("everett_moving_columns: input must be a 1-D array of the samples' length");
+    pu = input.data();
+  }
+  const int width = ncell + (pu ? 1 : 0);
+  py::array_t<double> out({nr, static_cast<py::ssize_t>(width)});
   double* o = out.mutable_data();
   const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
   {
@@ -363,13 +374,15 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
         for (int c = 0; c < ncell; ++c) x[c] += f[c];
       }
     };
+    std::vector<double> zu(std::max(ord, 1), 0.0);  // the input's state
     auto emit = [&](py::ssize_t q) {  // output row q (x at its sample)
-      double* oq = o + q * ncell;
+      double* oq = o + q * width;
       if (ord == 0) {
         for (int c = 0; c < ncell; ++c) oq[c] = F.output(nullptr, x[c]);
       } else {
         F.output_all(z.data(), x.data(), oq, ncell);
       }
+      if (pu) oq[ncell] = F.output(ord ? zu.data() : nullptr, pu[rr[q]]);
     };
     py::ssize_t cur = 0;  // x holds the fractions at sample cur; z the state before cur
     if (nr) at(0);
@@ -453,6 +466,8 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
         // every cell jumps with the fraction it holds at cur (across the cells), then the moving ones get
         // their own states
         F.jump_all(z.data(), znew.data(), x.data(), ncell, g);
+        if (pu)
+          for (py::ssize_t k = cur; k < end; ++k) F.step(zu.data(), pu[k], tmp.data());
         z.swap(znew);
         for (size_t p = 0; p < nl; ++p)
           for (int m = 0; m < ord; ++m) z[static_cast<size_t>(m) * ncell + list[p]] = zl[p * ord + m];
@@ -636,10 +651,11 @@ py::ssize_t play_forget_sample(const Array& u, const Array& r) {
 void init_fit_kernels(py::module_& m) {
   m.def("everett_moving_columns", &everett_moving_columns, py::arg("a"), py::arg("b"), py::arg("sign"),
         py::arg("edges"), py::arg("filter_b"), py::arg("filter_a"), py::arg("rows"), py::arg("level") = py::none(),
-        py::arg("frozen") = py::none(),
+        py::arg("frozen") = py::none(), py::arg("input") = py::none(),
         "The moving part of the everett fit's columns: sign[k] times the cell fractions of E(a[k], b[k])\n"
         "(cells in numpy's tril_indices order), plus frozen[level[k]] when given (the frozen part of F - F_0 per\n"
-        "cell, piecewise constant), each through the filter (b, a) from rest, at the rows\n"
+        "cell, piecewise constant), each through the filter (b, a) from rest, at the rows; with input, one more\n"
+        "column: the input through the filter at the rows\n"
         "(scipy.signal.lfilter's numbers to rounding).");
   m.def("pi_columns", &pi_columns, py::arg("u"), py::arg("thresholds"), py::arg("initial"), py::arg("filter_b"),
         py::arg("filter_a"), py::arg("rows"),

@@ -77,8 +77,9 @@ def test_everett_cell_columns_compiled_equal_the_numpy_chunks(order):
     edges = np.linspace(u.min(), u.max(), 8)
     filt = lightly_damped(order) if order else None
     rows = np.arange(11, u.size, 46)
-    got = everett_cell_columns(u, edges, filt=filt, rows=rows)
-    want = everett_cell_columns(u, edges, filt=filt, rows=rows[::-1], chunk=4093)[::-1]
+    got = everett_cell_columns(u, edges, filt=filt, rows=rows, linear=True)
+    want = everett_cell_columns(u, edges, filt=filt, rows=rows[::-1], chunk=4093, linear=True)[::-1]
+    assert got.shape == (rows.size, 7 * 8 // 2 + 1)
     assert _rel(got, want) < (REL_TOL if order else 1e-15)  # (order 0: sums in another order)
 
 

@@ -61,10 +61,11 @@ def play_outputs(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike) -> 
 
 def everett_moving_columns(a: _ArrayLike, b: _ArrayLike, sign: _ArrayLike, edges: _ArrayLike, filter_b: _ArrayLike,
                            filter_a: _ArrayLike, rows: _ArrayLike, level: _ArrayLike | None = None,
-                           frozen: _ArrayLike | None = None) -> _F64:
+                           frozen: _ArrayLike | None = None, input: _ArrayLike | None = None) -> _F64:
     """The everett fit's columns (len(rows), N (N + 1) / 2): sign times the cell fractions of E(a, b),
     plus frozen[level] when given (the frozen part per cell), each through the filter (b, a) from rest,
-    at the rows (lfilter's numbers to rounding)."""
+    at the rows (lfilter's numbers to rounding); with ``input``, one more column: the input through the
+    filter at the rows."""
 
 def pi_columns(u: _ArrayLike, thresholds: _ArrayLike, initial: _ArrayLike, filter_b: _ArrayLike,
                filter_a: _ArrayLike, rows: _ArrayLike) -> _F64:

@@ -340,13 +340,14 @@ def _cell_fractions(tables: _EverettTables, a, b, sign=None, transposed: bool = 
     return out if transposed else out.T
 
 
-def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> np.ndarray:
+def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384, linear: bool = False) -> np.ndarray:
     """The regressor columns of an everett fit: phi (len(rows), N (N + 1) / 2) with
     F - F_0 = phi @ mu for u from the demagnetised state (docs/hysteresis.md), so that the operator's
     output is ``phi @ weights + linear * u``. ``filt = (b, a)``: every column passed through that
     linear filter (scipy.signal.lfilter, from rest; its numbers to rounding) before ``rows`` (default:
     every sample) are taken. Increasing rows: in the compiled core; other rows: in numpy, in chunks of
-    samples, so memory stays at chunk x cells."""
+    samples, so memory stays at chunk x cells. ``linear``: one more column, u itself (filtered, at the
+    rows: the regressor of the linear term)."""
     u = as_input(u)
     e = np.asarray(edges, dtype=np.float64)
     N = e.size - 1
@@ -382,7 +383,7 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
 
         one = np.ones(1)
         return _core.everett_moving_columns(A, B, sg, e, one if fb is None else fb, one if fa is None else fa,
-                                            rows, level=level, frozen=V - init[None, :])
+                                            rows, level=level, frozen=V - init[None, :], input=u if linear else None)
     # any other rows (or none): the same in numpy, chunk by chunk; the frozen part through the filter
     # as a sum of step responses (one per change of level, read at the rows: a rows x changes matrix
     # times the changes' vectors), or with the moving part when there are very many changes
@@ -408,6 +409,9 @@ def everett_cell_columns(u, edges, filt=None, rows=None, chunk: int = 16384) -> 
             part, zi = lfilter(fb, fa, part, axis=1, zi=zi)
         sel = (rows >= c0) & (rows < c1)
         out[sel] += part[:, rows[sel] - c0].T
+    if linear:
+        lin = (lfilter(fb, fa, u) if filt is not None else u)[rows] if u.size else np.zeros(rows.size)
+        out = np.column_stack([out, lin])
     return out
 
 

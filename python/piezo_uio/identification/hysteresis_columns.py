@@ -103,11 +103,6 @@ class Columns:
         cols[:nr] = head(L, nr)
         return ref[:-1] + (cols,)
 
-    def _filt_head(self, x, L, nr):
-        if self.dyn is None:
-            return np.asarray(x, float)[self.ext_rows[:nr]]
-        return scipy.signal.lfilter(*self.dyn, x[:L])[self.ext_rows[:nr]]
-
     def pi(self, n):
         key = ("pi", n)
         if key not in self._cache:
@@ -158,20 +153,17 @@ class Columns:
             edges = np.linspace(self.lo, self.hi, N + 1)
 
             def full():
-                cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
                 if self.dyn is None or not callable(self.dyn):
-                    cols[:, :-1] = everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows)
-                else:
-                    full = everett_cell_columns(self.u, edges)
-                    cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
+                    # the cells and the linear term (the last column) through D at the rows, one pass
+                    return edges, everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows, linear=True)
+                cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
+                full = everett_cell_columns(self.u, edges)
+                cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
                 cols[:, -1] = self.filt(self.u)
                 return edges, cols
 
             def head(L, nr):
-                cols = np.empty((nr, N * (N + 1) // 2 + 1))
-                cols[:, :-1] = everett_cell_columns(self.u[:L], edges, filt=self.dyn, rows=self.ext_rows[:nr])
-                cols[:, -1] = self._filt_head(self.u, L, nr)
-                return cols
+                return everett_cell_columns(self.u[:L], edges, filt=self.dyn, rows=self.ext_rows[:nr], linear=True)
 
             # the memory holds only the largest voltage (the upper edge) once the log reaches it: every
             # earlier turning point is wiped out (the prefix lies in the log's range and 0)
