@@ -620,6 +620,40 @@ py::array_t<double> poly_columns(const Array& u, const py::array_t<int, py::arra
 }
 
 // ------------------------------------------------------------------------------------------------
+// The PI operator's output over a log (piezo_uio.hysteresis.play.PIOperator): g[k] = sum_i w_i s_i[k] with
+// the plays of Eq. 6 from the states initial (a non-finite u[k] holds every play), and the plays' final
+// states; without the (N, n) array of every play output.
+py::tuple play_sum(const Array& u, const Array& r, const Array& w, const Array& s0) {
+  if (u.ndim() != 1) throw py::value_error("play_sum: u must be a 1-D array");
+  if (r.ndim() != 1 || w.ndim() != 1 || s0.ndim() != 1 || w.shape(0) != r.shape(0) || s0.shape(0) != r.shape(0))
+    throw py::value_error("play_sum: thresholds, weights and initial must be 1-D arrays of one length");
+  const py::ssize_t n = u.shape(0), m = r.shape(0);
+  py::array_t<double> g(n), state(m);
+  double* o = g.mutable_data();
+  double* st = state.mutable_data();
+  const double *in = u.data(), *th = r.data(), *ww = w.data();
+  {
+    py::gil_scoped_release release;
+    std::vector<double> s(s0.data(), s0.data() + m);
+    for (py::ssize_t k = 0; k < n; ++k) {
+      const double x = in[k];
+      double y = 0.0;
+      if (std::isfinite(x)) {
+        for (py::ssize_t i = 0; i < m; ++i) {
+          s[i] = std::min(std::max(s[i], x - th[i]), x + th[i]);
+          y += ww[i] * s[i];
+        }
+      } else {
+        for (py::ssize_t i = 0; i < m; ++i) y += ww[i] * s[i];
+      }
+      o[k] = y;
+    }
+    std::copy(s.begin(), s.end(), st);
+  }
+  return py::make_tuple(g, state);
+}
+
+// ------------------------------------------------------------------------------------------------
 // The first sample of u from which every play of thresholds r has forgotten its initial state: the plays
 // from -1e300 and from +1e300 agree there (and from then on: one recursion), or len(u).
 py::ssize_t play_forget_sample(const Array& u, const Array& r) {
@@ -666,6 +700,9 @@ void init_fit_kernels(py::module_& m) {
         py::arg("rows"),
         "The asymmetric PI's polynomial columns (len(rows), len(powers)): u^p through the filter (b, a) from\n"
         "rest, at the rows (lfilter's numbers to rounding).");
+  m.def("play_sum", &play_sum, py::arg("u"), py::arg("thresholds"), py::arg("weights"), py::arg("initial"),
+        "(g (N,), final states (n,)): the PI output sum_i w_i s_i[k] of the plays of Eq. 6 from the states\n"
+        "initial (a non-finite u[k] holds every play), without the (N, n) play outputs.");
   m.def("play_forget_sample", &play_forget_sample, py::arg("u"), py::arg("thresholds"),
         "The first sample of u from which the plays of these thresholds no longer depend on their initial\n"
         "state (those from -1e300 and from +1e300 agree), or len(u).");

@@ -141,6 +141,18 @@ def test_poly_columns_match_lfilter_of_the_powers(order):
     assert _rel(poly_columns(u, (2, 3, 4), filt, rows), want) < (REL_TOL if order else 1e-15)  # (pow: 1 ulp)
 
 
+def test_play_sum_is_the_weighted_play_outputs():
+    u = quasi_static(50_000, noise=0.02)
+    u[100:130] = np.nan
+    r = np.array([0.0, 0.4, 1.1, 3.0])
+    w = np.array([0.9, -0.2, 0.5, 0.05])
+    s0 = np.array([0.0, 0.3, -1.0, 2.5])
+    g, state = _core.play_sum(u, r, w, s0)
+    S = play_outputs_scan(u, r, s0)
+    np.testing.assert_array_equal(state, S[-1])  # (the same clips)
+    assert _rel(g, S @ w) < 1e-15  # (sums in another order: rounding)
+
+
 def _forget_numpy(u, r):
     big = np.full(len(r), 1e300)
     apart = np.flatnonzero(np.any(play_outputs_scan(u, r, -big) != play_outputs_scan(u, r, big), axis=1))

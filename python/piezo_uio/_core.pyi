@@ -77,6 +77,10 @@ def poly_columns(u: _ArrayLike, powers: _ArrayLike, filter_b: _ArrayLike, filter
     """The asymmetric PI's polynomial columns (len(rows), len(powers)): u^p through the filter (b, a)
     from rest, at the rows."""
 
+def play_sum(u: _ArrayLike, thresholds: _ArrayLike, weights: _ArrayLike, initial: _ArrayLike) -> tuple[_F64, _F64]:
+    """(g (N,), final states (n,)): the PI output of the plays from the states ``initial`` (a non-finite
+    u[k] holds every play), without the (N, n) play outputs."""
+
 def play_forget_sample(u: _ArrayLike, thresholds: _ArrayLike) -> int:
     """The first sample of u from which the plays no longer depend on their initial state, or len(u)."""
 

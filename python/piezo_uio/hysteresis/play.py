@@ -128,10 +128,12 @@ class PIOperator(OperatorBase):
         self.state = np.zeros(len(self.params.thresholds))
 
     def _h(self, u):
-        s = play_outputs(u, self.params.thresholds, self.state)
-        if s.shape[0]:
-            self.state = s[-1].copy()
-        return s @ self.params.weights
+        # (the weighted sum of the plays in the compiled core: no (N, n) array of every play output)
+        from piezo_uio import _core
+
+        g, self.state = _core.play_sum(u, np.asarray(self.params.thresholds, dtype=np.float64),
+                                       np.asarray(self.params.weights, dtype=np.float64), self.state)
+        return g
 
     def run(self, u) -> np.ndarray:
         """g (N,) for u (N,); state carries over."""
