@@ -1,6 +1,6 @@
-// piezo_uio._core: what the estimation bindings (estimation.cpp) and the log kernels (log_kernels.cpp)
-// share: the numpy array types and their shape checks, the force-error sums, the two init functions
-// that module.cpp calls.
+// piezo_uio._core: what the estimation bindings (estimation.cpp), the log kernels (log_kernels.cpp) and
+// the fit kernels (fit_kernels.cpp) share: the numpy array types and their shape checks, the force-error
+// sums, the three init functions that module.cpp calls.
 #pragma once
 
 #include <pybind11/numpy.h>

@@ -1,5 +1,5 @@
-// piezo_uio._core: the compiled extension, one module of two parts: the estimation bindings of the
-// header-only core (estimation.cpp) and the log kernels (log_kernels.cpp).
+// piezo_uio._core: the compiled extension, one module of three parts: the estimation bindings of the
+// header-only core (estimation.cpp), the log kernels (log_kernels.cpp) and the fit kernels (fit_kernels.cpp).
 #include <pybind11/pybind11.h>
 
 #include "common.hpp"
