@@ -138,7 +138,7 @@ def test_poly_columns_match_lfilter_of_the_powers(order):
     filt = lightly_damped(order) if order else None
     rows = np.arange(7, u.size, 46)
     want = np.column_stack([(scipy.signal.lfilter(*filt, u ** p) if filt else u ** p)[rows] for p in (2, 3, 4)])
-    assert _rel(poly_columns(u, (2, 3, 4), filt, rows), want) < (REL_TOL if order else 1e-15)  # (pow: 1 ulp)
+    assert _rel(poly_columns(u, (2, 3, 4), filt, rows), want) < (REL_TOL if order else 1e-15)  # (products vs pow: 1 ulp)
 
 
 def test_play_sum_is_the_weighted_play_outputs():
