@@ -1,6 +1,6 @@
-// piezo_uio._core: what the estimation bindings (estimation.cpp) and the log kernels (log_kernels.cpp)
-// share: the numpy array types and their shape checks, the force-error sums, the two init functions
-// that module.cpp calls.
+// piezo_uio._core: what the estimation bindings (estimation.cpp), the log kernels (log_kernels.cpp) and
+// the fit kernels (fit_kernels.cpp) share: the numpy array types and their shape checks, the force-error
+// sums, the three init functions that module.cpp calls.
 #pragma once
 
 #include <pybind11/numpy.h>
@@ -18,6 +18,8 @@ namespace py = pybind11;
 void init_estimation(py::module_& m);
 //! Defines the log kernels (CSV parse and format, block summary, error sums) in m.
 void init_log_kernels(py::module_& m);
+//! Defines the fit kernels (the hysteresis fit's regressor columns through D, at decimated rows) in m.
+void init_fit_kernels(py::module_& m);
 
 //! C-contiguous float64 input (converted when needed).
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;

@@ -1,5 +1,5 @@
-// piezo_uio._core: the compiled extension, one module of two parts: the estimation bindings of the
-// header-only core (estimation.cpp) and the log kernels (log_kernels.cpp).
+// piezo_uio._core: the compiled extension, one module of three parts: the estimation bindings of the
+// header-only core (estimation.cpp), the log kernels (log_kernels.cpp) and the fit kernels (fit_kernels.cpp).
 #include <pybind11/pybind11.h>
 
 #include "common.hpp"
@@ -9,4 +9,5 @@ PYBIND11_MODULE(_core, m) {
   m.attr("__version__") = PIEZO_UIO_VERSION;
   piezo_uio_bindings::init_estimation(m);
   piezo_uio_bindings::init_log_kernels(m);
+  piezo_uio_bindings::init_fit_kernels(m);
 }

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.signal
 
 from piezo_uio.hysteresis.everett import everett_cell_columns
-from piezo_uio.hysteresis.play import play_outputs
+from piezo_uio.hysteresis.play import play_columns, play_forget_sample, play_outputs, poly_columns
 from piezo_uio.hysteresis.preisach import preisach_centres, preisach_rows
 from piezo_uio.identification.bounded_lsq import bounded_lsq
 from piezo_uio.identification.start_prediction import decay_samples
@@ -103,11 +103,6 @@ class Columns:
         cols[:nr] = head(L, nr)
         return ref[:-1] + (cols,)
 
-    def _filt_head(self, x, L, nr):
-        if self.dyn is None:
-            return np.asarray(x, float)[self.ext_rows[:nr]]
-        return scipy.signal.lfilter(*self.dyn, x[:L])[self.ext_rows[:nr]]
-
     def pi(self, n):
         key = ("pi", n)
         if key not in self._cache:
@@ -115,12 +110,13 @@ class Columns:
                  else np.asarray(self.thresholds, float))
 
             def full():
-                S = play_outputs(self.u, r)
-                return r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)])
+                if callable(self.dyn):
+                    S = play_outputs(self.u, r)
+                    return r, np.column_stack([self.filt(S[:, i]) for i in range(r.size)])
+                return r, play_columns(self.u, r, self.dyn, self.ext_rows)
 
             def head(L, nr):
-                S = play_outputs(self.u[:L], r)
-                return np.column_stack([self._filt_head(S[:, i], L, nr) for i in range(r.size)])
+                return play_columns(self.u[:L], r, self.dyn, self.ext_rows[:nr])
 
             self._cache[key] = self._with_head(key, self._play_forget(r), full, head)
         return self._cache[key]
@@ -133,20 +129,19 @@ class Columns:
             return self.log.size
         key = ("forget", tuple(np.asarray(r, float).tolist()))
         if key not in self.ref._cache:
-            big = np.full(len(r), 1e300)
-            lo, hi = play_outputs(self.log, r, -big), play_outputs(self.log, r, big)
-            apart = np.flatnonzero(np.any(lo != hi, axis=1))
-            self.ref._cache[key] = int(apart[-1] + 1) if apart.size else 0
+            self.ref._cache[key] = play_forget_sample(self.log, r)
         return self.ref._cache[key]
 
     def poly(self):
         key = ("poly",)
         if key not in self._cache:
             def full():
-                return (np.column_stack([self.filt(self.u ** p) for p in API_POWERS]),)
+                if callable(self.dyn):
+                    return (np.column_stack([self.filt(self.u ** p) for p in API_POWERS]),)
+                return (poly_columns(self.u, API_POWERS, self.dyn, self.ext_rows),)
 
             def head(L, nr):
-                return np.column_stack([self._filt_head(self.u[:L] ** p, L, nr) for p in API_POWERS])
+                return poly_columns(self.u[:L], API_POWERS, self.dyn, self.ext_rows[:nr])
 
             self._cache[key] = self._with_head(key, 0, full, head)  # (the log's part does not depend on it)
         return self._cache[key][0]
@@ -158,20 +153,17 @@ class Columns:
             edges = np.linspace(self.lo, self.hi, N + 1)
 
             def full():
-                cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
                 if self.dyn is None or not callable(self.dyn):
-                    cols[:, :-1] = everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows)
-                else:
-                    full = everett_cell_columns(self.u, edges)
-                    cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
+                    # the cells and the linear term (the last column) through D at the rows, one pass
+                    return edges, everett_cell_columns(self.u, edges, filt=self.dyn, rows=self.ext_rows, linear=True)
+                cols = np.empty((self.rows.size, N * (N + 1) // 2 + 1))
+                full = everett_cell_columns(self.u, edges)
+                cols[:, :-1] = np.column_stack([self.filt(full[:, q]) for q in range(full.shape[1])])
                 cols[:, -1] = self.filt(self.u)
                 return edges, cols
 
             def head(L, nr):
-                cols = np.empty((nr, N * (N + 1) // 2 + 1))
-                cols[:, :-1] = everett_cell_columns(self.u[:L], edges, filt=self.dyn, rows=self.ext_rows[:nr])
-                cols[:, -1] = self._filt_head(self.u, L, nr)
-                return cols
+                return everett_cell_columns(self.u[:L], edges, filt=self.dyn, rows=self.ext_rows[:nr], linear=True)
 
             # the memory holds only the largest voltage (the upper edge) once the log reaches it: every
             # earlier turning point is wiped out (the prefix lies in the log's range and 0)
