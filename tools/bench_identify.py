@@ -100,9 +100,9 @@ def _timed(run, repeat: int) -> tuple[float, float, str]:
 def _recommended_logs(folder: str) -> dict:
     """The six calibration logs of the recommended profiles (written into ``folder`` unless there)."""
     from piezo_uio.identification.excitation import DEFAULTS
-    from piezo_uio.sim.labsim import LOG_NAMES, write_lab_logs
+    from piezo_uio.sim.labsim import LOG_FILES, LOG_NAMES, write_lab_logs
 
-    paths = {k: os.path.join(folder, f"{k}.csv") for k in LOG_NAMES}
+    paths = {k: os.path.join(folder, f"{LOG_FILES[k]}.csv") for k in LOG_NAMES}  # (as write_lab_logs names them)
     if all(os.path.exists(p) for p in paths.values()):
         return paths
     logs = write_lab_logs(folder, seed=0, sine_amplitude=DEFAULTS["amplitude"], sine_frequency=DEFAULTS["frequency"],
