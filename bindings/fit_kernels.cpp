@@ -31,9 +31,32 @@
 #include <cstdint>
 #include <string>
 #include <vector>
+#if defined(__SSE2__) || defined(_M_X64)
+#include <xmmintrin.h>
+#endif
 
 namespace piezo_uio_bindings {
 namespace {
+
+//! A column value below this is rounding left by a state decaying freely towards 0 (the columns' scale is
+//! >= 1e-10): written as 0, since subnormal numbers (and the subnormal products of tiny ones in the fit's
+//! Gram matrices) cost ~20x per operation (measured: X' X of the everett 24 columns 0.7 s instead of 0.03 s).
+constexpr double kTiny = 1e-150;
+
+void flush_tiny(double* p, py::ssize_t n) {
+  for (py::ssize_t i = 0; i < n; ++i)
+    if (std::abs(p[i]) < kTiny) p[i] = 0.0;
+}
+
+//! While it lives, this thread's SSE arithmetic takes subnormal inputs and results as 0 (x86; elsewhere
+//! nothing): the filter states of a column that holds decay through the subnormal range.
+struct FlushSubnormals {
+#if defined(__SSE2__) || defined(_M_X64)
+  unsigned saved = _mm_getcsr();
+  FlushSubnormals() { _mm_setcsr(saved | 0x8040u); }
+  ~FlushSubnormals() { _mm_setcsr(saved); }
+#endif
+};
 
 constexpr int kMaxBlock = 64;  //!< longest block of samples advanced by one jump (longer gaps: several)
 constexpr int kMarkovCheck = 512;  //!< samples of impulse response compared (BlockFilter)
@@ -351,6 +374,7 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
   const double *pa = A.data(), *pb = B.data(), *ps = sg.data();
   {
     py::gil_scoped_release release;
+    FlushSubnormals ftz;
     EverettFractions fr(edges.data(), N);
     const int ord = F.order();
     // the states by delay, then cell (z[m * ncell + c]: the jumps run across the cells); the moving cells'
@@ -479,6 +503,7 @@ py::array_t<double> everett_moving_columns(const Array& A, const Array& B, const
       emit(q);
     }
   }
+  flush_tiny(out.mutable_data(), out.size());
   return out;
 }
 
@@ -501,6 +526,7 @@ py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, 
   const double* th = r.data();
   {
     py::gil_scoped_release release;
+    FlushSubnormals ftz;
     const int ord = F.order();
     std::vector<double> s(s0.data(), s0.data() + m), z(static_cast<size_t>(m) * std::max(ord, 1), 0.0),
         tmp(std::max(ord, 1));
@@ -577,6 +603,7 @@ py::array_t<double> pi_columns(const Array& u, const Array& r, const Array& s0, 
       }
     }
   }
+  flush_tiny(out.mutable_data(), out.size());
   return out;
 }
 
@@ -599,6 +626,7 @@ py::array_t<double> poly_columns(const Array& u, const py::array_t<int, py::arra
   const double* in = u.data();
   {
     py::gil_scoped_release release;
+    FlushSubnormals ftz;
     const int ord = F.order();
     std::vector<double> z(static_cast<size_t>(m) * std::max(ord, 1), 0.0), tmp(std::max(ord, 1)), x(m);
     py::ssize_t q = 0;
@@ -616,6 +644,7 @@ py::array_t<double> poly_columns(const Array& u, const py::array_t<int, py::arra
       for (py::ssize_t i = 0; i < m && ord > 0; ++i) F.step(&z[static_cast<size_t>(i) * ord], x[i], tmp.data());
     }
   }
+  flush_tiny(out.mutable_data(), out.size());
   return out;
 }
 

@@ -34,7 +34,11 @@ import sys
 import tempfile
 import time
 
-import numpy as np
+# as the command-line tool sets them (piezo_uio.cli._single_threaded_blas), before numpy is imported
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+
+import numpy as np  # noqa: E402
 
 
 def _paper_chunks():
@@ -182,7 +186,6 @@ def main() -> int:
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the command-line tool sets it
     from piezo_uio.identification.identify import identify_from_chunks, identify_model
     from piezo_uio.sim.labsim import LOG_NAMES, write_lab_logs
 

@@ -483,11 +483,15 @@ def _parser() -> argparse.ArgumentParser:
 def _single_threaded_blas() -> None:
     """One BLAS thread unless the user chose otherwise: the tool's matrices are small (20 states), and
     OpenBLAS's idle threads spin on the cores that the estimate pipeline's reader, observer and writer
-    threads need. Takes effect only before numpy is first imported (as when run as ``piezo-uio``)."""
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        if var in os.environ:
-            return
-    if "numpy" not in sys.modules:
+    threads need. No transparent huge pages for numpy's arrays unless the user chose otherwise: the
+    tool allocates many short-lived arrays of a whole log, and on a virtual machine the first touch of
+    a huge page can cost far more than the work done in it (identify on the recommended profiles,
+    docs/performance.md: the Gamma fits 8 s instead of 11 s on a 2-core VM). Both take effect only
+    before numpy is first imported (as when run as ``piezo-uio``)."""
+    if "numpy" in sys.modules:
+        return
+    os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+    if not any(var in os.environ for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
