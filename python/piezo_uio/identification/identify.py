@@ -124,6 +124,29 @@ def _worker_init() -> None:
 
 
 @contextlib.contextmanager
+def _lean_numpy():
+    """For the identification: one BLAS thread (the worker processes share the cores; OpenBLAS's own
+    threads oversubscribe them) and no transparent-huge-page advice for numpy's arrays (the first touch
+    of a huge page on a VM costs more than the work done in many of identify's whole-log arrays;
+    docs/performance.md), restored after; the worker processes forked inside inherit both. The command
+    line sets the same before numpy is imported; this is for the Python API (identify_model: 22.7 s
+    -> 10.3 s on the recommended profiles on a 2-core VM)."""
+    from threadpoolctl import threadpool_limits
+
+    # (numpy's switch of its huge-page advice; the environment variable NUMPY_MADVISE_HUGEPAGE is read at
+    # import only; absent on a numpy without it: nothing changed)
+    set_huge = getattr(getattr(np, "_core", getattr(np, "core", None)), "multiarray", None)
+    set_huge = getattr(set_huge, "_set_madvise_hugepage", None)
+    before = set_huge(False) if set_huge is not None and os.environ.get("NUMPY_MADVISE_HUGEPAGE") != "1" else None
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+    finally:
+        if before is not None:
+            set_huge(before)
+
+
+@contextlib.contextmanager
 def _worker_pool(workers: int):
     """A process pool of ``workers`` (None when 1) for the step fits and the Gamma fits, its size as
     ``pool.size``; on an error or an interruption the workers end at once, not after their fits."""
@@ -265,7 +288,7 @@ def identify_from_chunks(chunks: Mapping[str, Any], names: Mapping[str, str] | N
         comp = fit_compliance([(chunks["push_y"].F, chunks["push_y"].delta),
                                (chunks["push_z"].F, chunks["push_z"].delta)], Ts)
     S = comp["compliance"] if known is None else known
-    with _worker_pool(workers) as pool:
+    with _lean_numpy(), _worker_pool(workers) as pool:
         stages.start("D(s) from the steps")
         dyn, fits = _identify_dynamics(report, chunks, checks, Ts, S, order, method, pool)
         _require_positive_direct_compliance(S)
