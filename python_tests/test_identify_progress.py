@@ -103,3 +103,26 @@ def test_every_output_path_is_checked_before_the_work(tmp_path, lab_logs, capsys
         assert (report if name == "identify --report" else bad) in err, (name, err)
         assert "identify: " not in err  # no stage ran
     assert not (tmp_path / "missing").exists()
+
+
+def test_identify_runs_with_one_blas_thread_and_no_huge_page_advice():
+    """identify_from_chunks (the Python API: numpy already imported) holds BLAS to one thread and numpy's
+    huge-page advice off while it runs (as the command line sets them before numpy is imported), and
+    restores both after."""
+    import numpy as np
+    from threadpoolctl import threadpool_info
+
+    from piezo_uio.identification.identify import _lean_numpy
+
+    switch = getattr(getattr(getattr(np, "_core", getattr(np, "core", None)), "multiarray", None),
+                     "_set_madvise_hugepage", None)
+    if switch is None:
+        pytest.skip("this numpy has no switch of its huge-page advice")
+    before = switch(True)  # (known state: on)
+    try:
+        with _lean_numpy():
+            assert all(p["num_threads"] == 1 for p in threadpool_info() if p["user_api"] == "blas")
+            assert switch(False) is False  # off inside (switch returns the previous setting)
+        assert switch(True) is True  # restored after
+    finally:
+        switch(before)
