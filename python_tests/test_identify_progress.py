@@ -109,13 +109,11 @@ def test_identify_runs_with_one_blas_thread_and_no_huge_page_advice():
     """identify_from_chunks (the Python API: numpy already imported) holds BLAS to one thread and numpy's
     huge-page advice off while it runs (as the command line sets them before numpy is imported), and
     restores both after."""
-    import numpy as np
     from threadpoolctl import threadpool_info
 
-    from piezo_uio.identification.identify import _lean_numpy
+    from piezo_uio.identification.identify import _huge_page_switch, _lean_numpy
 
-    switch = getattr(getattr(getattr(np, "_core", getattr(np, "core", None)), "multiarray", None),
-                     "_set_madvise_hugepage", None)
+    switch = _huge_page_switch()
     if switch is None:
         pytest.skip("this numpy has no switch of its huge-page advice")
     before = switch(True)  # (known state: on)

@@ -123,6 +123,13 @@ def _worker_init() -> None:
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
+def _huge_page_switch():
+    """numpy's switch of its huge-page advice (``set(enabled) -> previous``; the environment variable
+    NUMPY_MADVISE_HUGEPAGE is read at import only), or None on a numpy without it."""
+    core = getattr(np, "_core", None) or getattr(np, "core", None)  # (numpy 2 / numpy 1)
+    return getattr(getattr(core, "multiarray", None), "_set_madvise_hugepage", None)
+
+
 @contextlib.contextmanager
 def _lean_numpy():
     """For the identification: one BLAS thread (the worker processes share the cores; OpenBLAS's own
@@ -133,10 +140,7 @@ def _lean_numpy():
     -> 10.3 s on the recommended profiles on a 2-core VM)."""
     from threadpoolctl import threadpool_limits
 
-    # (numpy's switch of its huge-page advice; the environment variable NUMPY_MADVISE_HUGEPAGE is read at
-    # import only; absent on a numpy without it: nothing changed)
-    set_huge = getattr(getattr(np, "_core", getattr(np, "core", None)), "multiarray", None)
-    set_huge = getattr(set_huge, "_set_madvise_hugepage", None)
+    set_huge = _huge_page_switch()
     before = set_huge(False) if set_huge is not None and os.environ.get("NUMPY_MADVISE_HUGEPAGE") != "1" else None
     try:
         with threadpool_limits(limits=1, user_api="blas"):
